@@ -1,0 +1,24 @@
+"""flexpin: flexible-link manipulators carrying large uncertain payloads (Damaren 1996).
+
+The public API::
+
+    import flexpin
+    arm = flexpin.srms(payload=flexpin.Payload.paper())
+    result = flexpin.simulate(arm, torque, t_final=20.0)
+"""
+from .errors import FlexpinError, InputError, SimulationDiverged, SingularityError
+from .kinematics import P_t, P_t_dot, P_t_inv, RigidKinematics, S, euler_321, rotation_321, skew
+from .modes import Beam, beta_L, srms_beams
+from .payload import Payload, cross_op
+from .trajectory import CycloidalTrajectory, Desired, table2
+from .arm import FlexibleArm, srms, srms_urdf_path
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "FlexpinError", "InputError", "SimulationDiverged", "SingularityError",
+    "P_t", "P_t_dot", "P_t_inv", "RigidKinematics", "S", "euler_321", "rotation_321", "skew",
+    "Beam", "beta_L", "srms_beams", "Payload", "cross_op",
+    "CycloidalTrajectory", "Desired", "table2",
+    "FlexibleArm", "srms", "srms_urdf_path",
+]

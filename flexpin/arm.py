@@ -1,0 +1,515 @@
+"""FlexibleArm: a URDF, flexible links and a payload → the exact dynamics of eq. (1).
+
+    M(q) q̈ + D q̇ + K q = B τ + f_non(q, q̇),   q = col{θ, q_e}
+
+How the inertial terms are computed
+-----------------------------------
+A flexible link is a uniform beam whose centreline displacement and cross-section rotation
+are the assumed-modes field  u(x) = Φ(x) q_e,  ϑ(x) = Θ(x) q_e  in the link frame (floating
+frame of reference, clamped at the inboard joint).  Its kinetic energy
+
+    T = ½ ∫₀ᴸ ρA |ṙ(x)|² dx + ½ ∫₀ᴸ ρJ (e_x(x) · ω(x))² dx
+
+is evaluated by Gauss–Legendre quadrature: the beam becomes ``n_quadrature`` point bodies at the
+Gauss stations x_k (mass w_k ρA, polar inertia w_k ρJ about the section normal), each on a
+6-dof joint (translation then ZYX rotation) of the link frame whose coordinates *are* the
+modal field at x_k, and a massless tip body carrying the outboard joint, displaced by u(L) and
+rotated by the tip slopes and twist.  All those joint coordinates are the fixed linear map
+
+    q_fine = T q,   v_fine = T q̇
+
+so Pinocchio's exact rigid-body algorithms (C++) on the fine model give the exact Lagrangian
+dynamics of the modal model:  M = Tᵀ M_fine T,  h = Tᵀ h_fine,  with every inertial
+nonlinearity (elastic configuration dependence of M, all velocity-quadratic terms).  The
+quadrature is exact for mass, first and second moments of the undeformed rod (so q_e = 0 gives
+the URDF's rigid model exactly) and converges spectrally for the modal integrals (relative
+error < 1e-7 of the SRMS cantilever frequencies at the default 8 stations).
+
+Elastic energy is the exact modal ½ q_eᵀ K_ee q_e; no gravity; D = diag{0, D_ee}.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pinocchio as pin
+from scipy.linalg import cho_factor, cho_solve
+
+from ._checks import vector
+from .errors import InputError
+from .kinematics import P_t_inv, RigidKinematics, rho_from_se3
+from .modes import Beam, srms_beams
+from .payload import Payload
+
+#: Default number of Gauss stations per flexible link.
+DEFAULT_QUADRATURE = 8
+
+
+def _six_dof_joint() -> pin.JointModelComposite:
+    """Translation (3) then ZYX rotation (3): q = [u_x, u_y, u_z, ϑ_z, ϑ_y, ϑ_x], q̇ = v."""
+    j = pin.JointModelComposite(pin.JointModelTranslation())
+    j.addJoint(pin.JointModelSphericalZYX())
+    return j
+
+
+def _rotation_x_to(d: np.ndarray) -> np.ndarray:
+    """Smallest rotation taking e_x to the unit vector ``d`` (the beam frame's orientation)."""
+    ex = np.array([1.0, 0.0, 0.0])
+    c = float(ex @ d)
+    axis = np.cross(ex, d)
+    s = np.linalg.norm(axis)
+    if s < 1e-12:
+        if c > 0:
+            return np.eye(3)
+        return np.diag([-1.0, -1.0, 1.0])  # rotation by π about z
+    return pin.exp3(axis / s * np.arctan2(s, c))
+
+
+def _field_rows(beam: Beam, x: float) -> np.ndarray:
+    """6 × n_modes map q_e → [u_x, u_y, u_z, ϑ_z, ϑ_y, ϑ_x] at station x (ZYX joint order)."""
+    Phi, Th = beam.shapes([x])
+    return np.vstack([Phi[0], Th[0][[2, 1, 0]]])
+
+
+@dataclass(frozen=True)
+class FlexibleLink:
+    """Where one flexible link lives inside the assembled models."""
+
+    name: str
+    beam: Beam
+    rigid_joint: int          #: joint index (rigid model) whose body is this link
+    beam_placement: pin.SE3   #: beam frame in that joint's frame (x along the beam)
+    coord_slice: slice        #: its elastic coordinates inside q
+    node_joints: tuple        #: fine-model joint ids of the Gauss stations
+    tip_joint: int            #: fine-model joint id of the (massless) tip body
+    stations: np.ndarray      #: Gauss stations x_k (m)
+    weights: np.ndarray       #: Gauss weights w_k (m)
+
+
+def _add_beam(model: pin.Model, parent: int, placement: pin.SE3, beam: Beam, n_quadrature: int,
+              prefix: str):
+    """Add a beam's Gauss-station bodies and tip body under joint ``parent``.
+
+    Returns (node joint ids, tip joint id, stations, weights).
+    """
+    t, w = np.polynomial.legendre.leggauss(n_quadrature)
+    L = beam.length
+    xs, ws = 0.5 * L * (t + 1.0), 0.5 * L * w
+    nodes = []
+    for k, (x, wk) in enumerate(zip(xs, ws)):
+        pl = placement * pin.SE3(np.eye(3), np.array([x, 0.0, 0.0]))
+        jid = model.addJoint(parent, _six_dof_joint(), pl, f"{prefix}_node{k}")
+        model.appendBodyToJoint(
+            jid, pin.Inertia(wk * beam.rho_A, np.zeros(3), np.diag([wk * beam.rho_J, 0.0, 0.0])),
+            pin.SE3.Identity())
+        nodes.append(jid)
+    tip_pl = placement * pin.SE3(np.eye(3), np.array([L, 0.0, 0.0]))
+    tip = model.addJoint(parent, _six_dof_joint(), tip_pl, f"{prefix}_tip")
+    return tuple(nodes), tip, xs, ws
+
+
+def beam_rigid_inertia(beam: Beam, placement: pin.SE3) -> pin.Inertia:
+    """Rigid inertia of the undeformed uniform beam, expressed in the link joint frame."""
+    m, L = beam.mass, beam.length
+    I_beam = pin.Inertia(m, np.array([L / 2, 0.0, 0.0]), np.diag([beam.rho_J * L, m * L * L / 12, m * L * L / 12]))
+    return placement.act(I_beam)
+
+
+class FlexibleArm:
+    """A serial manipulator with flexible links and a rigid payload: the truth model.
+
+    Build it with :meth:`from_urdf` or :func:`flexpin.srms`.  Coordinates are
+    q = col{θ (n_joints), q_e (n_modes)}, velocities v = q̇ (same layout).
+
+    Attributes
+    ----------
+    rigid : RigidKinematics
+        F(θ), J_θ(θ, 0) of the rigid URDF model (what a controller may use).
+    rigid_model : pinocchio.Model
+        The URDF's rigid model with the payload attached (the q_e ≡ 0 limit).
+    model : pinocchio.Model
+        The fine model (links + Gauss-station bodies + tip bodies + payload).
+    T : ndarray (model.nv, nq)
+        q_fine = T q.
+    links : list[FlexibleLink]
+    stiffness, damping : ndarray (nq, nq)
+        K = diag{0, K_ee}, D = diag{0, D_ee}.
+    B : ndarray (nq, n_joints)
+        Input matrix, Bᵀ = [1 0].
+    """
+
+    def __init__(self, urdf_model: pin.Model, ee_frame: str = "ee", flexible: dict | None = None,
+                 payload: Payload | None = None, n_quadrature: int = DEFAULT_QUADRATURE,
+                 urdf_path: str | None = None):
+        flexible = dict(flexible or {})
+        if not isinstance(n_quadrature, (int, np.integer)) or n_quadrature < 2:
+            raise InputError(f"n_quadrature: must be an integer >= 2, got {n_quadrature!r}")
+        if payload is not None and not isinstance(payload, Payload):
+            raise InputError(f"payload: expected a flexpin.Payload, got {type(payload).__name__}")
+        self.urdf_path = urdf_path
+        self.urdf_model = urdf_model
+        self.rigid = RigidKinematics(urdf_model, ee_frame)  # validates ee_frame and nq == nv
+        self.ee_frame = ee_frame
+        self.payload = payload
+        self.n_quadrature = int(n_quadrature)
+        self.n_joints = urdf_model.nv
+        rm = urdf_model
+
+        # ---- which joint carries each flexible link, and its beam frame
+        body_joint = {f.name: f.parentJoint for f in rm.frames if f.type == pin.FrameType.BODY}
+        children = {j: [c for c in range(1, rm.njoints) if rm.parents[c] == j] for j in range(rm.njoints)}
+        specs = []
+        for name, beam in flexible.items():
+            if not isinstance(beam, Beam):
+                raise InputError(f"flexible[{name!r}]: expected a flexpin.Beam, got {type(beam).__name__}")
+            if name not in body_joint:
+                raise InputError(f"flexible: no link named {name!r} in the URDF; links are {sorted(body_joint)}")
+            j = body_joint[name]
+            if j == 0:
+                raise InputError(f"flexible[{name!r}]: the fixed base link cannot be flexible")
+            kids = children[j]
+            if len(kids) > 1:
+                raise InputError(f"flexible[{name!r}]: a flexible link must carry at most one outboard joint, "
+                                 f"it carries {[rm.names[c] for c in kids]}")
+            if kids:
+                d = rm.jointPlacements[kids[0]].translation
+                what = f"the offset of joint {rm.names[kids[0]]!r}"
+            else:
+                fid = self.rigid.ee_id
+                if rm.frames[fid].parentJoint != j:
+                    raise InputError(f"flexible[{name!r}]: the link has no outboard joint or end-effector "
+                                     f"frame, so its beam axis is undefined")
+                d = rm.frames[fid].placement.translation
+                what = f"the offset of frame {ee_frame!r}"
+            Ld = float(np.linalg.norm(d))
+            if abs(Ld - beam.length) > 1e-6 * max(1.0, Ld):
+                raise InputError(f"flexible[{name!r}].length: {beam.length} m disagrees with {what} in the URDF, "
+                                 f"{Ld:.9g} m: set length={Ld:.9g}")
+            specs.append((j, name, beam, pin.SE3(_rotation_x_to(d / Ld), np.zeros(3))))
+        specs.sort(key=lambda s: s[0])
+        flex_of_joint = {s[0]: s for s in specs}
+        self.n_modes = sum(s[2].n_modes for s in specs)
+        self.nq = self.n_joints + self.n_modes
+
+        # ---- assemble the fine model
+        fm = pin.Model()
+        fm.name = rm.name + "_flexible"
+        fine_joint = {0: 0}
+        tip_of = {}              # rigid joint id → (fine tip joint id, tip placement in link frame)
+        links = []
+        e0 = self.n_joints
+        for j in range(1, rm.njoints):
+            pj = rm.parents[j]
+            if pj in tip_of:
+                parent, tip_pl = tip_of[pj]
+                pl = tip_pl.inverse() * rm.jointPlacements[j]
+            else:
+                parent, pl = fine_joint[pj], rm.jointPlacements[j]
+            jid = fm.addJoint(parent, rm.joints[j], pl, rm.names[j],
+                              rm.effortLimit[rm.idx_vs[j]:rm.idx_vs[j] + 1],
+                              rm.velocityLimit[rm.idx_vs[j]:rm.idx_vs[j] + 1],
+                              rm.lowerPositionLimit[rm.idx_qs[j]:rm.idx_qs[j] + 1],
+                              rm.upperPositionLimit[rm.idx_qs[j]:rm.idx_qs[j] + 1])
+            fine_joint[j] = jid
+            if j in flex_of_joint:
+                _, name, beam, B_pl = flex_of_joint[j]
+                residual = rm.inertias[j] - beam_rigid_inertia(beam, B_pl)
+                if residual.mass < -1e-9 * rm.inertias[j].mass:
+                    raise InputError(
+                        f"flexible[{name!r}].rho_A: the beam mass rho_A*L = {beam.mass:.6g} kg exceeds the URDF "
+                        f"mass of link {name!r}, {rm.inertias[j].mass:.6g} kg: lower rho_A or fix the URDF")
+                fm.appendBodyToJoint(jid, residual, pin.SE3.Identity())
+                nodes, tip, xs, ws = _add_beam(fm, jid, B_pl, beam, self.n_quadrature, name)
+                tip_of[j] = (tip, B_pl * pin.SE3(np.eye(3), np.array([beam.length, 0.0, 0.0])))
+                links.append(FlexibleLink(name, beam, j, B_pl, slice(e0, e0 + beam.n_modes),
+                                          nodes, tip, xs, ws))
+                e0 += beam.n_modes
+            else:
+                fm.appendBodyToJoint(jid, rm.inertias[j], pin.SE3.Identity())
+        self.links = links
+
+        # ---- frames (links, joints, ee): frames on a flexible link at its tip follow the tip
+        frame_map = {0: 0}
+        for fid in range(1, len(rm.frames)):
+            f = rm.frames[fid]
+            pj, pl = f.parentJoint, f.placement
+            parent = fine_joint[pj]
+            if pj in tip_of:
+                tip, tip_pl = tip_of[pj]
+                if np.linalg.norm(pl.translation - tip_pl.translation) < 1e-9 * max(1.0, np.linalg.norm(tip_pl.translation)):
+                    parent, pl = tip, tip_pl.inverse() * pl
+            frame_map[fid] = fm.addFrame(
+                pin.Frame(f.name, parent, frame_map.get(f.parentFrame, 0), pl, f.type), False)
+        self.ee_id = fm.getFrameId(ee_frame)
+
+        # ---- payload, attached at the ee frame (to the fine model and to a rigid copy)
+        self.rigid_model = pin.Model(rm)
+        if payload is not None:
+            ef = fm.frames[self.ee_id]
+            fm.appendBodyToJoint(ef.parentJoint, payload.pinocchio_inertia(), ef.placement)
+            rf = rm.frames[self.rigid.ee_id]
+            self.rigid_model.appendBodyToJoint(rf.parentJoint, payload.pinocchio_inertia(), rf.placement)
+        # in orbit: no gravity (Pinocchio's default is -9.81 m/s^2 along z)
+        fm.gravity = pin.Motion.Zero()
+        self.rigid_model.gravity = pin.Motion.Zero()
+        self.model = fm
+        self.data = fm.createData()
+        self.rigid_data = self.rigid_model.createData()
+
+        # ---- the linear map q_fine = T q
+        T = np.zeros((fm.nv, self.nq))
+        for j in range(1, rm.njoints):
+            T[fm.idx_vs[fine_joint[j]], rm.idx_vs[j]] = 1.0
+        for lk in links:
+            for jid, x in zip(lk.node_joints + (lk.tip_joint,), list(lk.stations) + [lk.beam.length]):
+                T[fm.idx_vs[jid]:fm.idx_vs[jid] + 6, lk.coord_slice] = _field_rows(lk.beam, x)
+        self.T = T
+        self._Tt = np.ascontiguousarray(T.T)
+
+        # ---- K, D, B
+        K = np.zeros((self.nq, self.nq))
+        D = np.zeros((self.nq, self.nq))
+        for lk in links:
+            K[lk.coord_slice, lk.coord_slice] = lk.beam.modal_stiffness()
+            D[lk.coord_slice, lk.coord_slice] = lk.beam.modal_damping()
+        self.stiffness = K
+        self.damping = D
+        self.B = np.vstack([np.eye(self.n_joints), np.zeros((self.n_modes, self.n_joints))])
+        self.total_link_mass = float(sum(rm.inertias[j].mass for j in range(1, rm.njoints)))
+
+    # ================================================================== constructors
+    @classmethod
+    def from_urdf(cls, path, ee_frame: str = "ee", flexible: dict | None = None,
+                  payload: Payload | None = None, n_quadrature: int = DEFAULT_QUADRATURE) -> "FlexibleArm":
+        """Load a URDF (through Pinocchio) and declare some of its links flexible.
+
+        Parameters
+        ----------
+        path : str or Path
+            URDF file.
+        ee_frame : str
+            Frame F_{N+1} at which ρ is measured and the payload is clamped.
+        flexible : dict[str, Beam]
+            Link name → beam properties.  The beam runs from the link's joint to its outboard
+            joint (or to ``ee_frame`` on the last link); its length must match that offset.
+        payload : Payload, optional
+            Rigid payload clamped at ``ee_frame``.
+        n_quadrature : int
+            Gauss stations per flexible link.
+        """
+        path = Path(path)
+        if not path.is_file():
+            raise InputError(f"urdf: file not found: {path}")
+        try:
+            model = pin.buildModelFromUrdf(str(path))
+        except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with parser text
+            raise InputError(f"urdf: cannot parse {path}: {str(exc).splitlines()[0] if str(exc) else exc}") from exc
+        return cls(model, ee_frame, flexible, payload, n_quadrature, urdf_path=str(path))
+
+    # ================================================================== helpers
+    @property
+    def joint_names(self) -> list[str]:
+        """Names of the actuated joints, in θ order."""
+        return [self.urdf_model.names[j] for j in range(1, self.urdf_model.njoints)]
+
+    @property
+    def coordinate_names(self) -> list[str]:
+        """Names of the entries of q."""
+        return self.joint_names + [f"{lk.name}.{m}" for lk in self.links for m in lk.beam.mode_labels()]
+
+    def _q(self, q, name="q") -> np.ndarray:
+        return vector(q, self.nq, name)
+
+    def _fine(self, q) -> np.ndarray:
+        return self.T @ q
+
+    def split(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """(θ, q_e) of a coordinate vector."""
+        return q[: self.n_joints], q[self.n_joints:]
+
+    # ================================================================== dynamics
+    def mass_matrix(self, q) -> np.ndarray:
+        """M(q) = Tᵀ M_fine(T q) T (symmetric, positive definite)."""
+        q = self._q(q)
+        Mf = pin.crba(self.model, self.data, self._fine(q))
+        Mf = np.triu(Mf) + np.triu(Mf, 1).T
+        return self._Tt @ Mf @ self.T
+
+    def bias(self, q, v) -> np.ndarray:
+        """h(q, v) = −f_non(q, v): Coriolis and centrifugal terms, Tᵀ h_fine (no gravity)."""
+        q = self._q(q)
+        v = self._q(v, "v")
+        return self._Tt @ pin.nonLinearEffects(self.model, self.data, self._fine(q), self._fine(v))
+
+    def inverse_dynamics(self, q, v, a) -> np.ndarray:
+        """Generalised force M a + h + D v + K q (its first n_joints entries are τ)."""
+        q = self._q(q)
+        v = self._q(v, "v")
+        a = self._q(a, "a")
+        tf = pin.rnea(self.model, self.data, self._fine(q), self._fine(v), self._fine(a))
+        return self._Tt @ tf + self.damping @ v + self.stiffness @ q
+
+    def forward_dynamics(self, q, v, tau) -> np.ndarray:
+        """q̈ = M⁻¹ (B τ − h − D v − K q)."""
+        q = self._q(q)
+        v = self._q(v, "v")
+        tau = vector(tau, self.n_joints, "tau")
+        rhs = self.B @ tau - self.bias(q, v) - self.damping @ v - self.stiffness @ q
+        return cho_solve(cho_factor(self.mass_matrix(q)), rhs)
+
+    def energy(self, q, v) -> tuple[float, float]:
+        """(kinetic ½ vᵀ M v, elastic ½ qᵀ K q)."""
+        q = self._q(q)
+        v = self._q(v, "v")
+        return 0.5 * float(v @ self.mass_matrix(q) @ v), 0.5 * float(q @ self.stiffness @ q)
+
+    # ================================================================== tip kinematics
+    def tip_placement(self, q) -> pin.SE3:
+        """World placement of the end-effector frame for the flexible configuration q."""
+        q = self._q(q)
+        pin.framesForwardKinematics(self.model, self.data, self._fine(q))
+        return pin.SE3(self.data.oMf[self.ee_id])
+
+    def tip_pose(self, q) -> np.ndarray:
+        """ρ(θ, q_e)."""
+        return rho_from_se3(self.tip_placement(q))
+
+    def tip_twist(self, q, v) -> np.ndarray:
+        """Body twist ν_t = col{v_t, ω_t} of F_{N+1} (expressed in F_{N+1})."""
+        q = self._q(q)
+        v = self._q(v, "v")
+        pin.forwardKinematics(self.model, self.data, self._fine(q), self._fine(v))
+        return pin.getFrameVelocity(self.model, self.data, self.ee_id, pin.LOCAL).vector.copy()
+
+    def tip_velocity(self, q, v) -> np.ndarray:
+        """ρ̇ = J_θ θ̇ + J_e q̇_e."""
+        q = self._q(q)
+        nu = self.tip_twist(q, v)
+        pin.updateFramePlacements(self.model, self.data)
+        return P_t_inv(rho_from_se3(self.data.oMf[self.ee_id])) @ nu
+
+    def tip_state(self, q, v) -> tuple[np.ndarray, np.ndarray]:
+        """(ρ, ρ̇) in one kinematics pass."""
+        q = self._q(q)
+        v = self._q(v, "v")
+        pin.forwardKinematics(self.model, self.data, self._fine(q), self._fine(v))
+        pin.updateFramePlacements(self.model, self.data)
+        rho = rho_from_se3(self.data.oMf[self.ee_id])
+        nu = pin.getFrameVelocity(self.model, self.data, self.ee_id, pin.LOCAL).vector
+        return rho, P_t_inv(rho) @ nu
+
+    def tip_jacobians(self, q) -> tuple[np.ndarray, np.ndarray]:
+        """(J_θ(θ, q_e), J_e(θ, q_e)): ∂ρ/∂θᵀ and ∂ρ/∂q_eᵀ (Euler-rate rows)."""
+        q = self._q(q)
+        Jb = pin.computeFrameJacobian(self.model, self.data, self._fine(q), self.ee_id, pin.LOCAL) @ self.T
+        rho = rho_from_se3(self.data.oMf[self.ee_id])
+        J = P_t_inv(rho) @ Jb
+        return J[:, : self.n_joints], J[:, self.n_joints:]
+
+    def link_centreline(self, q, link: str, stations) -> tuple[np.ndarray, np.ndarray]:
+        """World positions and rotations of a flexible link's deformed centreline.
+
+        Parameters
+        ----------
+        q : array_like (nq,)
+        link : str
+            Name of a flexible link.
+        stations : array_like
+            Positions x along the undeformed beam (0 ≤ x ≤ L).
+
+        Returns
+        -------
+        p : ndarray (len(stations), 3)
+        R : ndarray (len(stations), 3, 3)
+            Orientation of the deformed cross-section (beam x axis along the centreline).
+        """
+        q = self._q(q)
+        lk = self._link(link)
+        pin.framesForwardKinematics(self.model, self.data, self._fine(q))
+        root = self.data.oMi[self._fine_joint_of(lk)] * lk.beam_placement
+        qe = q[lk.coord_slice]
+        Phi, Th = lk.beam.shapes(stations)
+        p, R = [], []
+        for x, P, Tt in zip(np.atleast_1d(stations), Phi, Th):
+            u, r = P @ qe, Tt @ qe
+            Rl = _zyx(r[2], r[1], r[0])
+            p.append(root.act(np.array([x, 0.0, 0.0]) + u))
+            R.append(root.rotation @ Rl)
+        return np.array(p), np.array(R)
+
+    def _link(self, name: str) -> FlexibleLink:
+        for lk in self.links:
+            if lk.name == name:
+                return lk
+        raise InputError(f"link: {name!r} is not a flexible link; flexible links are {[lk.name for lk in self.links]}")
+
+    def _fine_joint_of(self, lk: FlexibleLink) -> int:
+        return self.model.getJointId(self.urdf_model.names[lk.rigid_joint])
+
+    # ================================================================== modal checks
+    def cantilever_frequencies(self, assembled: bool = False) -> dict[str, np.ndarray]:
+        """Clamped-free natural frequencies (rad/s) of each flexible link.
+
+        Parameters
+        ----------
+        assembled : bool
+            False: from the analytic modal mass and stiffness matrices of the beam.
+            True: from the discretised model — the link's Gauss-station bodies assembled by
+            Pinocchio (CRBA) into a clamped model, eigenvalues of (K_ee, M_ee).
+        """
+        out = {}
+        for lk in self.links:
+            if not assembled:
+                out[lk.name] = lk.beam.cantilever_frequencies()
+                continue
+            out[lk.name] = np.sort(np.sqrt(np.linalg.eigvals(
+                np.linalg.solve(self.clamped_modal_mass(lk.name), lk.beam.modal_stiffness())).real))
+        return out
+
+    def clamped_modal_mass(self, link: str, n_quadrature: int | None = None) -> np.ndarray:
+        """M_ee of one link clamped at its root, assembled by Pinocchio from its Gauss bodies."""
+        lk = self._link(link)
+        n = self.n_quadrature if n_quadrature is None else n_quadrature
+        m = pin.Model()
+        nodes, tip, xs, _ = _add_beam(m, 0, pin.SE3.Identity(), lk.beam, n, lk.name)
+        Tm = np.zeros((m.nv, lk.beam.n_modes))
+        for jid, x in zip(nodes + (tip,), list(xs) + [lk.beam.length]):
+            Tm[m.idx_vs[jid]:m.idx_vs[jid] + 6] = _field_rows(lk.beam, x)
+        Mf = pin.crba(m, m.createData(), np.zeros(m.nq))
+        Mf = np.triu(Mf) + np.triu(Mf, 1).T
+        return Tm.T @ Mf @ Tm
+
+
+def _zyx(z: float, y: float, x: float) -> np.ndarray:
+    cz, sz, cy, sy, cx, sx = np.cos(z), np.sin(z), np.cos(y), np.sin(y), np.cos(x), np.sin(x)
+    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1.0]])
+    Ry = np.array([[cy, 0, sy], [0, 1.0, 0], [-sy, 0, cy]])
+    Rx = np.array([[1.0, 0, 0], [0, cx, -sx], [0, sx, cx]])
+    return Rz @ Ry @ Rx
+
+
+def srms_urdf_path() -> Path:
+    """Path of the packaged ``srms.urdf``."""
+    from importlib.resources import files
+
+    return Path(str(files("flexpin.urdf").joinpath("srms.urdf")))
+
+
+def srms(payload: Payload | None = None, flexible: bool = True, n_quadrature: int = DEFAULT_QUADRATURE,
+         **beam_overrides) -> FlexibleArm:
+    """The Shuttle arm of SPEC §2–§4: links 2–3 flexible with six modes each.
+
+    Parameters
+    ----------
+    payload : Payload, optional
+        Clamped at the end effector; ``Payload.paper()`` is the 15 t payload.
+    flexible : bool
+        False gives the rigid SRMS (no elastic coordinates).
+    n_quadrature : int
+        Gauss stations per boom.
+    **beam_overrides
+        Beam fields applied to both booms (``damping_ratio=0.01``, ``stretch=False`` …).
+    """
+    beams = srms_beams(**beam_overrides) if flexible else {}
+    return FlexibleArm.from_urdf(srms_urdf_path(), "ee", beams, payload, n_quadrature)

@@ -1,0 +1,279 @@
+"""Closed-loop integration of the truth model, divergence detection, and :class:`Result`.
+
+State x = col{q, v, z}: coordinates, velocities and the controller's internal states.
+The closed loop is stiff (undamped stretch/torsion modes near 1 100–2 800 rad/s, controller
+damping poles near −10⁴ s⁻¹), so the default integrator is the L-stable 3-stage Radau IIA
+(order 5) of :mod:`scipy.integrate` with an analytic Newton Jacobian built from Pinocchio's
+RNEA derivatives (see :func:`closed_loop_jacobian`).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+from scipy.integrate import Radau
+from scipy.linalg import cho_factor, cho_solve
+
+from ._checks import positive, vector
+from .arm import FlexibleArm
+from .errors import InputError
+from .interfaces import Controller, Measurement, TorqueFunction
+
+
+@dataclass
+class Result:
+    """Time histories of one simulation (one row per output time).
+
+    Attributes
+    ----------
+    t : (N,) ; q, v : (N, nq) ; z : (N, n_states) ; tau : (N, n_joints)
+    tip_pose, tip_velocity : (N, 6)   ρ and ρ̇ of the flexible tip.
+    status : "ok", "diverged" or "failed"; ``message`` says why, ``t_end`` where it stopped.
+    stats : integrator statistics (steps, function/Jacobian evaluations, LU decompositions,
+        wall time).
+    meta : free-form description (model, controller, scenario) written with the file.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    z: np.ndarray
+    tau: np.ndarray
+    tip_pose: np.ndarray
+    tip_velocity: np.ndarray
+    status: str = "ok"
+    message: str = ""
+    t_end: float = 0.0
+    stats: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        """True when the run reached t_final without divergence or failure."""
+        return self.status == "ok"
+
+    def save(self, path):
+        """Write this result to an ``.npz`` file atomically (see :func:`flexpin.results.save_result`)."""
+        from .results import save_result
+
+        return save_result(self, path)
+
+
+class _ClosedLoop:
+    """f(t, x) and its Jacobian for an arm driven by a controller."""
+
+    def __init__(self, arm: FlexibleArm, controller: Controller):
+        self.arm = arm
+        self.ctrl = controller
+        self.n = arm.nq
+        self.nj = arm.n_joints
+        self.nz = controller.n_states
+        self.nfev = 0
+        self.njev = 0
+
+    def split(self, x):
+        n = self.n
+        return x[:n], x[n:2 * n], x[2 * n:]
+
+    def measurement(self, q, v) -> Measurement:
+        rho, rho_dot = self.arm.tip_state(q, v)
+        nj = self.nj
+        return Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
+
+    def torque(self, t, q, v, z):
+        if isinstance(self.ctrl, TorqueFunction):
+            return np.asarray(self.ctrl.fn(t, q, v), dtype=float), np.zeros(0)
+        return self.ctrl.output(t, self.measurement(q, v), z)
+
+    def __call__(self, t, x):
+        self.nfev += 1
+        q, v, z = self.split(x)
+        tau, zdot = self.torque(t, q, v, z)
+        a = self.arm.forward_dynamics(q, v, tau)
+        return np.concatenate([v, a, zdot])
+
+    def jacobian(self, t, x):
+        """∂f/∂x: Pinocchio RNEA derivatives for the plant, chain rule through the measurement."""
+        self.njev += 1
+        arm, n, nj, nz = self.arm, self.n, self.nj, self.nz
+        q, v, z = self.split(x)
+        tau, _ = self.torque(t, q, v, z)
+        a = arm.forward_dynamics(q, v, tau)
+        T, Tt = arm.T, arm._Tt
+        dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, T @ q, T @ v, T @ a)
+        M = arm.mass_matrix(q)
+        Rq = Tt @ dtau_q @ T + arm.stiffness
+        Rv = Tt @ dtau_v @ T + arm.damping
+        # torque sensitivities
+        if isinstance(self.ctrl, TorqueFunction):
+            dtq, dtv, dtz = self._fd_torque(t, q, v)
+            dzq = np.zeros((nz, n))
+            dzv = np.zeros((nz, n))
+            dzz = np.zeros((nz, nz))
+        else:
+            y = self.measurement(q, v)
+            dtau_dy, dtau_dz, dzd_dy, dzd_dz = self.ctrl.jacobian(t, y, z)
+            dy_dq, dy_dv = self._measurement_jacobian(q, v)
+            dtq, dtv, dtz = dtau_dy @ dy_dq, dtau_dy @ dy_dv, dtau_dz
+            dzq, dzv, dzz = dzd_dy @ dy_dq, dzd_dy @ dy_dv, dzd_dz
+        B = arm.B
+        c = cho_factor(M)
+        J = np.zeros((2 * n + nz, 2 * n + nz))
+        J[:n, n:2 * n] = np.eye(n)
+        J[n:2 * n, :n] = cho_solve(c, B @ dtq - Rq)
+        J[n:2 * n, n:2 * n] = cho_solve(c, B @ dtv - Rv)
+        if nz:
+            J[n:2 * n, 2 * n:] = cho_solve(c, B @ dtz)
+            J[2 * n:, :n] = dzq
+            J[2 * n:, n:2 * n] = dzv
+            J[2 * n:, 2 * n:] = dzz
+        return J
+
+    def _fd_torque(self, t, q, v):
+        n = self.n
+        dq = np.zeros((self.nj, n))
+        dv = np.zeros((self.nj, n))
+        for i in range(n):
+            e = np.zeros(n)
+            e[i] = 1e-7
+            dq[:, i] = (self.torque(t, q + e, v, None)[0] - self.torque(t, q - e, v, None)[0]) / 2e-7
+            dv[:, i] = (self.torque(t, q, v + e, None)[0] - self.torque(t, q, v - e, None)[0]) / 2e-7
+        return dq, dv, np.zeros((self.nj, 0))
+
+    def _measurement_jacobian(self, q, v):
+        """∂y/∂q, ∂y/∂v for y = col{θ, θ̇, ρ, ρ̇}; ∂ρ̇/∂q by central differences."""
+        arm, n, nj = self.arm, self.n, self.nj
+        Jt, Je = arm.tip_jacobians(q)
+        J = np.hstack([Jt, Je])
+        dq = np.zeros((2 * nj + 12, n))
+        dv = np.zeros((2 * nj + 12, n))
+        dq[:nj, :nj] = np.eye(nj)
+        dv[nj:2 * nj, :nj] = np.eye(nj)
+        dq[2 * nj:2 * nj + 6] = J
+        dv[2 * nj + 6:] = J
+        for i in range(n):
+            h = 1e-7
+            e = np.zeros(n)
+            e[i] = h
+            dq[2 * nj + 6:, i] = (arm.tip_state(q + e, v)[1] - arm.tip_state(q - e, v)[1]) / (2 * h)
+        return dq, dv
+
+
+def _as_controller(torque) -> Controller:
+    if isinstance(torque, Controller):
+        return torque
+    if callable(torque):
+        return TorqueFunction(torque)
+    raise InputError("torque: expected a callable torque(t, q, v) -> tau or a flexpin Controller")
+
+
+def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out: float = 0.01,
+             rtol: float = 1e-6, atol: float | None = None, max_step: float = np.inf,
+             elastic_bound: float | None = None, progress=None, meta: dict | None = None) -> Result:
+    """Integrate the truth model under a torque law.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+        The truth model.
+    torque : callable or Controller
+        ``torque(t, q, v) -> τ`` (sees the full state), or a :class:`~flexpin.interfaces.Controller`
+        (sees only the :class:`~flexpin.interfaces.Measurement`).
+    t_final : float
+        End time (s).
+    q0, v0 : array_like, optional
+        Initial coordinates and velocities (zero by default).
+    dt_out : float
+        Spacing of the output samples (s); the integrator chooses its own steps.
+    rtol, atol : float
+        Integrator tolerances; ``atol`` defaults to ``rtol`` × a per-state scale
+        (1e-3 rad and m for coordinates, 1e-3 for velocities, 1 for controller states).
+    max_step : float
+        Largest step the integrator may take (s).
+    elastic_bound : float, optional
+        |q_e| above which the run is declared diverged (default: 0.25 × shortest beam length).
+    progress : callable, optional
+        ``progress(t)`` called after every accepted step (e.g. a tqdm update).
+    meta : dict, optional
+        Stored in :attr:`Result.meta`.
+
+    Returns
+    -------
+    Result
+        With ``status`` "ok", or "diverged"/"failed" and the data up to the last good time.
+    """
+    t_final = positive(t_final, "t_final")
+    dt_out = positive(dt_out, "dt_out")
+    n = arm.nq
+    q0 = np.zeros(n) if q0 is None else vector(q0, n, "q0")
+    v0 = np.zeros(n) if v0 is None else vector(v0, n, "v0")
+    ctrl = _as_controller(torque)
+    loop = _ClosedLoop(arm, ctrl)
+    z0 = np.asarray(ctrl.initial_state(), dtype=float)
+    x0 = np.concatenate([q0, v0, z0])
+    if elastic_bound is None:
+        elastic_bound = 0.25 * min([lk.beam.length for lk in arm.links], default=1.0)
+    if atol is None:
+        scale = np.concatenate([np.full(2 * n, 1e-3), np.maximum(1.0, np.abs(z0))])
+        atol = rtol * scale
+    t_out = np.arange(0.0, t_final + 0.5 * dt_out, dt_out)
+    t_out = t_out[t_out <= t_final + 1e-12]
+    xs = [x0]
+    status, message = "ok", ""
+    wall0 = time.perf_counter()
+    solver = Radau(loop, 0.0, x0, t_final, rtol=rtol, atol=atol, jac=loop.jacobian, max_step=max_step)
+    k = 1
+    n_steps = 0
+    t_good = 0.0
+    while k < len(t_out):
+        try:
+            msg = solver.step()
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
+            status, message = "failed", f"integrator failed at t = {solver.t:.6g} s: {exc}"
+            break
+        if solver.status == "failed":
+            status, message = "failed", f"integrator failed at t = {solver.t:.6g} s: {msg}"
+            break
+        n_steps += 1
+        x = solver.y
+        q, v, z = loop.split(x)
+        why = None
+        if not np.all(np.isfinite(x)):
+            why = "state became NaN/inf"
+        elif arm.n_modes and np.abs(q[arm.n_joints:]).max() > elastic_bound:
+            why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
+        elif not isinstance(ctrl, TorqueFunction):
+            why = ctrl.diverged(solver.t, loop.measurement(q, v), z)
+        dense = solver.dense_output()
+        while k < len(t_out) and t_out[k] <= solver.t + 1e-12:
+            xs.append(dense(t_out[k]))
+            k += 1
+        if why is not None:
+            status, message = "diverged", f"diverged at t = {solver.t:.4g} s: {why}"
+            # keep only finite samples before the blow-up
+            while xs and not np.all(np.isfinite(xs[-1])):
+                xs.pop()
+            break
+        t_good = solver.t
+        if progress is not None:
+            progress(solver.t)
+        if solver.status == "finished":
+            break
+    wall = time.perf_counter() - wall0
+    X = np.array(xs)
+    T = t_out[: len(X)]
+    Q, V, Z = X[:, :n], X[:, n:2 * n], X[:, 2 * n:]
+    taus, rhos, rhods = [], [], []
+    for ti, qi, vi, zi in zip(T, Q, V, Z):
+        taus.append(loop.torque(ti, qi, vi, zi)[0])
+        r, rd = arm.tip_state(qi, vi)
+        rhos.append(r)
+        rhods.append(rd)
+    stats = dict(method="Radau", rtol=rtol, n_steps=n_steps, nfev=loop.nfev, njev=loop.njev,
+                 nlu=int(getattr(solver, "nlu", 0)), wall_s=wall)
+    return Result(T, Q, V, Z, np.array(taus).reshape(len(T), arm.n_joints), np.array(rhos).reshape(len(T), 6),
+                  np.array(rhods).reshape(len(T), 6), status, message,
+                  float(T[-1]) if status == "ok" else float(t_good), stats, dict(meta or {}))
