@@ -11,7 +11,10 @@ from .kinematics import P_t, P_t_dot, P_t_inv, RigidKinematics, S, euler_321, ro
 from .modes import Beam, beta_L, srms_beams
 from .payload import Payload, cross_op
 from .trajectory import CycloidalTrajectory, Desired, table2
-from .arm import FlexibleArm, srms, srms_urdf_path
+from .arm import FlexibleArm, arm_from_description, srms, srms_urdf_path
+from .interfaces import Controller, Measurement
+from .simulate import Result, simulate
+from .results import load_result, save_result
 
 __version__ = "0.1.0"
 
@@ -20,5 +23,6 @@ __all__ = [
     "P_t", "P_t_dot", "P_t_inv", "RigidKinematics", "S", "euler_321", "rotation_321", "skew",
     "Beam", "beta_L", "srms_beams", "Payload", "cross_op",
     "CycloidalTrajectory", "Desired", "table2",
-    "FlexibleArm", "srms", "srms_urdf_path",
+    "FlexibleArm", "arm_from_description", "srms", "srms_urdf_path",
+    "Controller", "Measurement", "Result", "simulate", "load_result", "save_result",
 ]

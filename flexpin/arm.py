@@ -307,6 +307,21 @@ class FlexibleArm:
             raise InputError(f"urdf: cannot parse {path}: {str(exc).splitlines()[0] if str(exc) else exc}") from exc
         return cls(model, ee_frame, flexible, payload, n_quadrature, urdf_path=str(path))
 
+    # ================================================================== description
+    def describe(self) -> dict:
+        """A JSON-able description from which :func:`arm_from_description` rebuilds this arm."""
+        from dataclasses import asdict
+
+        pl = None
+        if self.payload is not None:
+            p = self.payload
+            pl = dict(mass=p.mass, first_moment=p.first_moment.tolist(), inertia=p.inertia.tolist(),
+                      length=p.length, radius=p.radius)
+        preset = getattr(self, "_preset", None)
+        return dict(preset=preset, urdf=None if preset else self.urdf_path, ee_frame=self.ee_frame,
+                    flexible={lk.name: asdict(lk.beam) for lk in self.links}, payload=pl,
+                    n_quadrature=self.n_quadrature)
+
     # ================================================================== helpers
     @property
     def joint_names(self) -> list[str]:
@@ -512,4 +527,23 @@ def srms(payload: Payload | None = None, flexible: bool = True, n_quadrature: in
         Beam fields applied to both booms (``damping_ratio=0.01``, ``stretch=False`` …).
     """
     beams = srms_beams(**beam_overrides) if flexible else {}
-    return FlexibleArm.from_urdf(srms_urdf_path(), "ee", beams, payload, n_quadrature)
+    arm = FlexibleArm.from_urdf(srms_urdf_path(), "ee", beams, payload, n_quadrature)
+    arm._preset = "srms"
+    return arm
+
+
+def arm_from_description(d: dict) -> FlexibleArm:
+    """Rebuild an arm from :meth:`FlexibleArm.describe` output (e.g. a result file's metadata)."""
+    try:
+        pl = d.get("payload")
+        payload = None if pl is None else Payload(pl["mass"], np.array(pl["first_moment"]), np.array(pl["inertia"]),
+                                                  pl.get("length"), pl.get("radius"))
+        flexible = {k: Beam(**v) for k, v in d.get("flexible", {}).items()}
+        path = srms_urdf_path() if d.get("preset") == "srms" else d["urdf"]
+        arm = FlexibleArm.from_urdf(path, d.get("ee_frame", "ee"), flexible, payload,
+                                    int(d.get("n_quadrature", DEFAULT_QUADRATURE)))
+    except (KeyError, TypeError) as exc:
+        raise InputError(f"arm description: missing or malformed field ({exc})") from exc
+    if d.get("preset") == "srms":
+        arm._preset = "srms"
+    return arm
