@@ -46,11 +46,19 @@ from .payload import Payload
 DEFAULT_QUADRATURE = 8
 
 
-def _six_dof_joint() -> pin.JointModelComposite:
-    """Translation (3) then ZYX rotation (3): q = [u_x, u_y, u_z, ϑ_z, ϑ_y, ϑ_x], q̇ = v."""
-    j = pin.JointModelComposite(pin.JointModelTranslation())
-    j.addJoint(pin.JointModelSphericalZYX())
-    return j
+def _add_six_dof(model: pin.Model, parent: int, placement: pin.SE3, name: str) -> tuple[int, int]:
+    """Translation (3) then rotations about z, y, x: q = [u_x, u_y, u_z, ϑ_z, ϑ_y, ϑ_x], q̇ = v.
+
+    Built as a chain of basic joints with massless intermediate bodies rather than a composite
+    or ``SphericalZYX`` joint: Pinocchio's RNEA derivatives and Coriolis matrix are wrong for
+    those (measured: errors of order 1 against finite differences), and correct for basic joints.
+    Returns (first joint id, last joint id); their velocity indices are contiguous.
+    """
+    first = model.addJoint(parent, pin.JointModelTranslation(), placement, f"{name}_t")
+    j = first
+    for axis, jm in (("rz", pin.JointModelRZ()), ("ry", pin.JointModelRY()), ("rx", pin.JointModelRX())):
+        j = model.addJoint(j, jm, pin.SE3.Identity(), f"{name}_{axis}")
+    return first, j
 
 
 def _rotation_x_to(d: np.ndarray) -> np.ndarray:
@@ -81,8 +89,8 @@ class FlexibleLink:
     rigid_joint: int          #: joint index (rigid model) whose body is this link
     beam_placement: pin.SE3   #: beam frame in that joint's frame (x along the beam)
     coord_slice: slice        #: its elastic coordinates inside q
-    node_joints: tuple        #: fine-model joint ids of the Gauss stations
-    tip_joint: int            #: fine-model joint id of the (massless) tip body
+    node_joints: tuple        #: fine-model ids of the first joint of each Gauss station
+    tip_joint: int            #: fine-model id of the first joint of the (massless) tip body
     stations: np.ndarray      #: Gauss stations x_k (m)
     weights: np.ndarray       #: Gauss weights w_k (m)
 
@@ -91,7 +99,8 @@ def _add_beam(model: pin.Model, parent: int, placement: pin.SE3, beam: Beam, n_q
               prefix: str):
     """Add a beam's Gauss-station bodies and tip body under joint ``parent``.
 
-    Returns (node joint ids, tip joint id, stations, weights).
+    Returns (first joint ids of the stations, (first, last) joint ids of the tip, stations,
+    weights); the tip's last joint carries the outboard chain.
     """
     t, w = np.polynomial.legendre.leggauss(n_quadrature)
     L = beam.length
@@ -99,14 +108,14 @@ def _add_beam(model: pin.Model, parent: int, placement: pin.SE3, beam: Beam, n_q
     nodes = []
     for k, (x, wk) in enumerate(zip(xs, ws)):
         pl = placement * pin.SE3(np.eye(3), np.array([x, 0.0, 0.0]))
-        jid = model.addJoint(parent, _six_dof_joint(), pl, f"{prefix}_node{k}")
+        first, last = _add_six_dof(model, parent, pl, f"{prefix}_node{k}")
         model.appendBodyToJoint(
-            jid, pin.Inertia(wk * beam.rho_A, np.zeros(3), np.diag([wk * beam.rho_J, 0.0, 0.0])),
+            last, pin.Inertia(wk * beam.rho_A, np.zeros(3), np.diag([wk * beam.rho_J, 0.0, 0.0])),
             pin.SE3.Identity())
-        nodes.append(jid)
+        nodes.append(first)
     tip_pl = placement * pin.SE3(np.eye(3), np.array([L, 0.0, 0.0]))
-    tip = model.addJoint(parent, _six_dof_joint(), tip_pl, f"{prefix}_tip")
-    return tuple(nodes), tip, xs, ws
+    tip_first, tip = _add_six_dof(model, parent, tip_pl, f"{prefix}_tip")
+    return tuple(nodes), (tip_first, tip), xs, ws
 
 
 def beam_rigid_inertia(beam: Beam, placement: pin.SE3) -> pin.Inertia:
@@ -220,10 +229,10 @@ class FlexibleArm:
                         f"flexible[{name!r}].rho_A: the beam mass rho_A*L = {beam.mass:.6g} kg exceeds the URDF "
                         f"mass of link {name!r}, {rm.inertias[j].mass:.6g} kg: lower rho_A or fix the URDF")
                 fm.appendBodyToJoint(jid, residual, pin.SE3.Identity())
-                nodes, tip, xs, ws = _add_beam(fm, jid, B_pl, beam, self.n_quadrature, name)
+                nodes, (tip_first, tip), xs, ws = _add_beam(fm, jid, B_pl, beam, self.n_quadrature, name)
                 tip_of[j] = (tip, B_pl * pin.SE3(np.eye(3), np.array([beam.length, 0.0, 0.0])))
                 links.append(FlexibleLink(name, beam, j, B_pl, slice(e0, e0 + beam.n_modes),
-                                          nodes, tip, xs, ws))
+                                          nodes, tip_first, xs, ws))
                 e0 += beam.n_modes
             else:
                 fm.appendBodyToJoint(jid, rm.inertias[j], pin.SE3.Identity())
@@ -357,6 +366,13 @@ class FlexibleArm:
         v = self._q(v, "v")
         return self._Tt @ pin.nonLinearEffects(self.model, self.data, self._fine(q), self._fine(v))
 
+    def coriolis_matrix(self, q, v) -> np.ndarray:
+        """C(q, v) with C v = h and Ṁ − 2C skew-symmetric (Tᵀ C_fine T, Pinocchio)."""
+        q = self._q(q)
+        v = self._q(v, "v")
+        Cf = pin.computeCoriolisMatrix(self.model, self.data, self._fine(q), self._fine(v))
+        return self._Tt @ Cf @ self.T
+
     def inverse_dynamics(self, q, v, a) -> np.ndarray:
         """Generalised force M a + h + D v + K q (its first n_joints entries are τ)."""
         q = self._q(q)
@@ -487,7 +503,7 @@ class FlexibleArm:
         lk = self._link(link)
         n = self.n_quadrature if n_quadrature is None else n_quadrature
         m = pin.Model()
-        nodes, tip, xs, _ = _add_beam(m, 0, pin.SE3.Identity(), lk.beam, n, lk.name)
+        nodes, (tip, _), xs, _ = _add_beam(m, 0, pin.SE3.Identity(), lk.beam, n, lk.name)
         Tm = np.zeros((m.nv, lk.beam.n_modes))
         for jid, x in zip(nodes + (tip,), list(xs) + [lk.beam.length]):
             Tm[m.idx_vs[jid]:m.idx_vs[jid] + 6] = _field_rows(lk.beam, x)
