@@ -34,7 +34,6 @@ from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
-from scipy.linalg import cho_factor, cho_solve
 
 from ._checks import vector
 from .errors import InputError
@@ -275,6 +274,10 @@ class FlexibleArm:
                 T[fm.idx_vs[jid]:fm.idx_vs[jid] + 6, lk.coord_slice] = _field_rows(lk.beam, x)
         self.T = T
         self._Tt = np.ascontiguousarray(T.T)
+        # Pinocchio's Python crba returns the full symmetric matrix in current releases; older
+        # ones filled only the upper triangle.  Check once instead of symmetrising every call.
+        Mf = pin.crba(fm, self.data, pin.neutral(fm))
+        self._crba_full = bool(np.allclose(Mf, Mf.T, rtol=0, atol=0))
 
         # ---- K, D, B
         K = np.zeros((self.nq, self.nq))
@@ -353,12 +356,28 @@ class FlexibleArm:
         return q[: self.n_joints], q[self.n_joints:]
 
     # ================================================================== dynamics
+    # ---- unchecked kernels (the integrator's hot path; public methods validate then call these)
+    def _mass(self, qf: np.ndarray) -> np.ndarray:
+        Mf = pin.crba(self.model, self.data, qf)
+        if not self._crba_full:
+            Mf = np.triu(Mf) + np.triu(Mf, 1).T
+        return self._Tt @ Mf @ self.T
+
+    def _accel(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """q̈ without input checks: one CRBA, one NLE (C++), one 18×18 solve."""
+        qf = self.T @ q
+        M = self._mass(qf)
+        rhs = self.stiffness @ q
+        rhs += self.damping @ v
+        rhs += self._Tt @ pin.nonLinearEffects(self.model, self.data, qf, self.T @ v)
+        rhs = -rhs
+        rhs[: self.n_joints] += tau
+        return np.linalg.solve(M, rhs)
+
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) = Tᵀ M_fine(T q) T (symmetric, positive definite)."""
         q = self._q(q)
-        Mf = pin.crba(self.model, self.data, self._fine(q))
-        Mf = np.triu(Mf) + np.triu(Mf, 1).T
-        return self._Tt @ Mf @ self.T
+        return self._mass(self._fine(q))
 
     def bias(self, q, v) -> np.ndarray:
         """h(q, v) = −f_non(q, v): Coriolis and centrifugal terms, Tᵀ h_fine (no gravity)."""
@@ -386,8 +405,7 @@ class FlexibleArm:
         q = self._q(q)
         v = self._q(v, "v")
         tau = vector(tau, self.n_joints, "tau")
-        rhs = self.B @ tau - self.bias(q, v) - self.damping @ v - self.stiffness @ q
-        return cho_solve(cho_factor(self.mass_matrix(q)), rhs)
+        return self._accel(q, v, tau)
 
     def energy(self, q, v) -> tuple[float, float]:
         """(kinetic ½ vᵀ M v, elastic ½ qᵀ K q)."""
@@ -422,13 +440,15 @@ class FlexibleArm:
 
     def tip_state(self, q, v) -> tuple[np.ndarray, np.ndarray]:
         """(ρ, ρ̇) in one kinematics pass."""
-        q = self._q(q)
-        v = self._q(v, "v")
-        pin.forwardKinematics(self.model, self.data, self._fine(q), self._fine(v))
-        pin.updateFramePlacements(self.model, self.data)
-        rho = rho_from_se3(self.data.oMf[self.ee_id])
-        nu = pin.getFrameVelocity(self.model, self.data, self.ee_id, pin.LOCAL).vector
-        return rho, P_t_inv(rho) @ nu
+        return self._tip_state(self._q(q), self._q(v, "v"))
+
+    def _tip_state(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        m, d = self.model, self.data
+        pin.forwardKinematics(m, d, self.T @ q, self.T @ v)
+        M = pin.updateFramePlacement(m, d, self.ee_id)
+        rho = rho_from_se3(M)
+        nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
+        return rho, rho_dot_from_twist_unchecked(rho, nu, M.rotation)
 
     def tip_jacobians(self, q) -> tuple[np.ndarray, np.ndarray]:
         """(J_θ(θ, q_e), J_e(θ, q_e)): ∂ρ/∂θᵀ and ∂ρ/∂q_eᵀ (Euler-rate rows)."""
@@ -510,6 +530,21 @@ class FlexibleArm:
         Mf = pin.crba(m, m.createData(), np.zeros(m.nq))
         Mf = np.triu(Mf) + np.triu(Mf, 1).T
         return Tm.T @ Mf @ Tm
+
+
+def rho_dot_from_twist_unchecked(rho: np.ndarray, nu: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """ρ̇ = P_t⁻¹ ν_t with the closed-form S⁻¹ (no checks; R is the frame rotation)."""
+    s1, c1 = np.sin(rho[3]), np.cos(rho[3])
+    t2 = np.tan(rho[4])
+    c2 = np.cos(rho[4])
+    w1, w2, w3 = nu[3], nu[4], nu[5]
+    a = s1 * w2 + c1 * w3
+    out = np.empty(6)
+    out[:3] = R @ nu[:3]
+    out[3] = w1 + t2 * a
+    out[4] = c1 * w2 - s1 * w3
+    out[5] = a / c2
+    return out
 
 
 def _zyx(z: float, y: float, x: float) -> np.ndarray:

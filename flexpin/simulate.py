@@ -79,7 +79,7 @@ class _ClosedLoop:
         return x[:n], x[n:2 * n], x[2 * n:]
 
     def measurement(self, q, v) -> Measurement:
-        rho, rho_dot = self.arm.tip_state(q, v)
+        rho, rho_dot = self.arm._tip_state(q, v)
         nj = self.nj
         return Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
 
@@ -92,7 +92,7 @@ class _ClosedLoop:
         self.nfev += 1
         q, v, z = self.split(x)
         tau, zdot = self.torque(t, q, v, z)
-        a = self.arm.forward_dynamics(q, v, tau)
+        a = self.arm._accel(q, v, tau)
         return np.concatenate([v, a, zdot])
 
     def jacobian(self, t, x):
