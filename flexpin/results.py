@@ -1,9 +1,14 @@
-"""Result files: one ``.npz`` per run (all time histories + JSON metadata), written atomically."""
+"""Result files: one ``.npz`` per run (all time histories + JSON metadata), written atomically,
+and the signal handling that makes an interrupted run leave complete files or none.
+"""
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import signal
 import tempfile
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -40,9 +45,34 @@ def atomic_write_text(path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
+def result_path(result: Result, path) -> Path:
+    """Where :func:`save_result` writes: ``path`` itself if it names an ``.npz`` file, else the
+    folder ``path`` and the file ``<result.meta["name"] or "result">.npz`` in it."""
+    path = Path(path)
+    if path.suffix == ".npz" and not path.is_dir():
+        return path
+    name = str((result.meta or {}).get("name") or "result")
+    return path / f"{name}.npz"
+
+
 def save_result(result: Result, path) -> Path:
-    """Write ``result`` to ``path`` (.npz): arrays, extra arrays and a JSON header."""
+    """Write ``result`` atomically (.npz): arrays, extra arrays and a JSON header.
+
+    Parameters
+    ----------
+    result : Result
+    path : str or Path
+        A file ending in ``.npz``, or a folder (created if needed) that receives
+        ``<result.meta["name"]>.npz`` (``result.npz`` when the result has no name).
+
+    Returns
+    -------
+    Path
+        The file written.
+    """
     import io
+
+    path = result_path(result, path)
 
     header = dict(status=result.status, message=result.message, t_end=result.t_end,
                   stats=result.stats, meta=result.meta)
@@ -87,3 +117,64 @@ def _jsonable(o):
     if isinstance(o, (np.floating, np.integer)):
         return o.item()
     return str(o)
+
+
+# ============================================================================ interrupted runs
+#: Exit status of a process stopped by each signal (128 + number), as shells report it.
+SIGNAL_EXIT = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+class Interrupted(KeyboardInterrupt):
+    """A run stopped by Ctrl-C or SIGTERM; ``signum`` says which (SIGINT when unknown)."""
+
+    def __init__(self, signum: int = signal.SIGINT):
+        super().__init__(signal.Signals(signum).name)
+        self.signum = int(signum)
+
+
+def _in_main_thread() -> bool:
+    return threading.current_thread() is threading.main_thread()
+
+
+@contextlib.contextmanager
+def interrupt_on_signals():
+    """Inside the block, SIGTERM (like Ctrl-C) raises :class:`Interrupted` in the main thread.
+
+    Outside the main thread (where Python cannot install handlers) this does nothing.
+    The previous handlers are restored on exit.
+    """
+    if not _in_main_thread():
+        yield
+        return
+
+    def handler(signum, frame):
+        raise Interrupted(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+@contextlib.contextmanager
+def deferred_interrupts():
+    """Hold SIGINT/SIGTERM while the block runs (e.g. writing a set of result files), then
+    raise :class:`Interrupted` if one arrived, so the set is written completely or not started."""
+    if not _in_main_thread():
+        yield
+        return
+    got: list[int] = []
+
+    def handler(signum, frame):
+        got.append(signum)
+
+    old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+    if got:
+        raise Interrupted(got[0])
