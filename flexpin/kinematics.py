@@ -172,7 +172,9 @@ class RigidKinematics:
         """Rigid Jacobian J_θ(θ) = ∂F/∂θᵀ (Euler-rate rows: ρ̇ = J_θ θ̇)."""
         theta = self._theta(theta)
         Jb = self.body_jacobian(theta)
-        rho = rho_from_se3(self.data.oMf[self.ee_id])
+        # computeFrameJacobian does not update data.oMf (nor oMi): the placement must be
+        # computed at this θ, not read from whatever the last kinematics call left behind.
+        rho = self.F(theta)
         return P_t_inv(rho) @ Jb
 
     def rho_derivatives(self, theta, theta_dot, theta_ddot):

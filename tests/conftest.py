@@ -1,0 +1,97 @@
+"""Shared fixtures: the models are built once per test session.
+
+Building an arm costs ~0.05–0.1 s; the simulations that use them are the expensive part, so
+every fixture here is session-scoped and must be treated as read-only by the tests.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+import pytest
+
+import flexpin
+
+#: The paper's manoeuvre end point (SPEC §6): every joint at 0.4 rad.
+THETA_PAPER = np.full(6, 0.4)
+
+
+@pytest.fixture(scope="session")
+def srms_urdf():
+    """Path of the packaged SRMS URDF."""
+    return flexpin.srms_urdf_path()
+
+
+@pytest.fixture(scope="session")
+def rigid_srms():
+    """The rigid SRMS, no payload (what `flexpin table2` uses)."""
+    return flexpin.srms(flexible=False)
+
+
+@pytest.fixture(scope="session")
+def kin(rigid_srms):
+    """RigidKinematics F(θ), J_θ of the SRMS URDF."""
+    return rigid_srms.rigid
+
+
+@pytest.fixture(scope="session")
+def paper_trajectory(kin):
+    """The paper's cycloidal manoeuvre 0 → 0.4 rad in 20 s."""
+    return flexpin.CycloidalTrajectory.paper(kin)
+
+
+@pytest.fixture(scope="session")
+def arm():
+    """The truth model: SRMS, links 2–3 flexible (6 modes each), 15 t paper payload."""
+    return flexpin.srms(payload=flexpin.Payload.paper())
+
+
+@pytest.fixture(scope="session")
+def arm_light():
+    """The same flexible SRMS carrying a light payload (15 kg, c_t and J_t scaled linearly)."""
+    return flexpin.srms(payload=flexpin.Payload.paper().scaled(15.0))
+
+
+@pytest.fixture(scope="session")
+def arm_damped():
+    """Flexible SRMS with 2 % modal damping (D ≠ 0) and the paper payload."""
+    return flexpin.srms(payload=flexpin.Payload.paper(), damping_ratio=0.02)
+
+
+@pytest.fixture()
+def rng():
+    """A fresh, seeded generator per test (reproducible, order-independent)."""
+    return np.random.default_rng(20240601)
+
+
+def random_state(arm, rng, theta_scale=1.0, rate=0.05, elastic_energy=1.0):
+    """A random (q, v) with physically scaled elastic coordinates.
+
+    θ uniform in ±``theta_scale`` rad, θ̇ normal with σ = ``rate`` rad/s; each elastic
+    coordinate q_ek is normal with σ such that ½ k_k σ² = ``elastic_energy`` J (equipartition
+    over the modes, so the 2 800 rad/s stretch modes are not a million times more energetic
+    than the bending modes), and q̇_ek likewise with ½ m_kk σ² = ``elastic_energy`` J.
+    """
+    nj, n = arm.n_joints, arm.nq
+    k = np.diag(arm.stiffness)[nj:]
+    q = np.concatenate([rng.uniform(-theta_scale, theta_scale, nj),
+                        rng.standard_normal(n - nj) * np.sqrt(2.0 * elastic_energy / k)])
+    m = np.diag(arm.mass_matrix(q))[nj:]
+    v = np.concatenate([rng.standard_normal(nj) * rate,
+                        rng.standard_normal(n - nj) * np.sqrt(2.0 * elastic_energy / m)])
+    return q, v
+
+
+def rel_err(a, b):
+    """max |a − b| / max |b| (scale-free max-norm relative error)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.abs(a - b).max() / np.abs(b).max())
+
+
+def payload_inertia_independent(payload: flexpin.Payload) -> pin.Inertia:
+    """pin.Inertia of a payload from (m_t, c_t, J_t) about the ee origin, by the parallel-axis
+    theorem written out here (not through Payload's own properties)."""
+    m = payload.mass
+    c = np.asarray(payload.first_moment, float) / m
+    J = np.asarray(payload.inertia, float)
+    I_com = J - m * (c @ c * np.eye(3) - np.outer(c, c))
+    return pin.Inertia(m, c, I_com)
