@@ -183,12 +183,13 @@ class PayloadSpec:
 class TrajectorySpec:
     """The prescribed joint motion: the paper's cycloid, or cycloidal blends through waypoints.
 
-    ``theta_final`` None means the paper's 0.4 rad for every joint; ``theta_start`` None means 0.
+    Angles in rad: a tuple with one entry per joint, or one number for every joint.
+    ``theta_start`` None means 0; ``theta_final`` (cycloid only) defaults to the paper's 0.4 rad.
     """
 
     kind: str = "cycloid"
     theta_start: tuple | float | None = None
-    theta_final: tuple | float | None = None
+    theta_final: tuple | float | None = 0.4
     T: float = 20.0
     waypoints: tuple = ()
     durations: tuple = ()
@@ -207,8 +208,9 @@ class TrajectorySpec:
                                  f"({len(self.waypoints)}), got {len(self.durations)}")
             for i, d in enumerate(self.durations):
                 V.positive(d, f"trajectory.durations[{i}]", "s")
-            if self.theta_final is not None:
+            if self.theta_final not in (None, 0.4):
                 raise InputError("trajectory.theta_final: not used with kind = 'waypoints' (the last waypoint is the end)")
+            object.__setattr__(self, "theta_final", None)
 
     @property
     def duration(self) -> float:
@@ -223,7 +225,7 @@ class TrajectorySpec:
         n = kinematics.n
         start = None if self.theta_start is None else V.vec(self.theta_start, n, "trajectory.theta_start", True)
         if self.kind == "cycloid":
-            fin = (0.4,) * n if self.theta_final is None else V.vec(self.theta_final, n, "trajectory.theta_final", True)
+            fin = V.vec(0.4 if self.theta_final is None else self.theta_final, n, "trajectory.theta_final", True)
             return CycloidalTrajectory(kinematics, np.array(fin), float(self.T), None if start is None else np.array(start))
         wps = [V.vec(w, n, f"trajectory.waypoints[{i}]") for i, w in enumerate(self.waypoints)]
         return WaypointTrajectory(kinematics, np.array(wps), np.array(self.durations, dtype=float),
@@ -416,9 +418,9 @@ class Scenario:
                              "integrator": asdict(self.integrator), "output": _drop_none(asdict(self.output))}
         d["payload"] = _listify(d["payload"])
         d["trajectory"] = _listify(d["trajectory"])
-        if d["trajectory"].get("kind") == "cycloid":
-            d["trajectory"].pop("waypoints", None)
-            d["trajectory"].pop("durations", None)
+        unused = ("waypoints", "durations") if self.trajectory.kind == "cycloid" else ("T", "theta_final")
+        for k in unused:
+            d["trajectory"].pop(k, None)
         d["controller"] = _listify(d["controller"])
         d["output"] = _listify(d["output"])
         if self.cases:
@@ -468,15 +470,38 @@ def _table(d: Mapping, key: str, where: str) -> dict:
     return dict(v)
 
 
-def _merge(base: dict, over: Mapping) -> dict:
-    """Deep merge: tables merge key by key, everything else is replaced."""
+def _merge(base: dict, over: Mapping, where: str = "") -> dict:
+    """Deep merge: tables merge key by key, everything else is replaced.
+
+    One rule keeps payloads physical: a ``payload`` override giving ``mass`` alone over a base
+    payload given in full (mass, first_moment, inertia) scales that base payload linearly to the
+    new mass (c_t, J_t ∝ m_t), as ``mass`` alone scales the paper's payload.
+    """
+    if where == "payload":
+        over = _scaled_payload_override(base, over)
     out = dict(base)
     for k, v in over.items():
+        sub = f"{where}.{k}" if where else k
         if isinstance(v, Mapping) and isinstance(out.get(k), Mapping):
-            out[k] = _merge(dict(out[k]), v)
+            out[k] = _merge(dict(out[k]), v, sub)
         else:
             out[k] = v
     return out
+
+
+def _scaled_payload_override(base: Mapping, over: Mapping) -> Mapping:
+    full = ("mass", "first_moment", "inertia")
+    if "mass" not in over or "first_moment" in over or "inertia" in over or not all(k in base for k in full):
+        return over
+    try:
+        s = float(over["mass"]) / float(base["mass"])
+        c = (np.asarray(base["first_moment"], dtype=float) * s).tolist()
+        J = (np.asarray(base["inertia"], dtype=float) * s).tolist()
+    except (TypeError, ValueError, ZeroDivisionError, OverflowError):
+        return over  # let validation name the bad field
+    if not (np.isfinite(s) and s > 0):
+        return over
+    return {**dict(over), "first_moment": c, "inertia": J}
 
 
 def _robot(d: dict, base_dir: Path) -> RobotSpec:
@@ -585,8 +610,10 @@ def _trajectory(d: dict) -> TrajectorySpec:
         if not isinstance(ds, list):
             raise InputError(f"trajectory.durations: expected a list of segment durations (s), got {ds!r}")
         kw["durations"] = tuple(V.positive(x, f"trajectory.durations[{i}]", "s") for i, x in enumerate(ds))
-    if kw.get("kind", "cycloid") == "waypoints" and "T" in kw:
-        raise InputError("trajectory.T: not used with kind = 'waypoints' (give durations per waypoint)")
+    if kw.get("kind", "cycloid") == "waypoints":
+        for k, why in (("T", "give durations per waypoint"), ("theta_final", "the last waypoint is the end")):
+            if k in kw:
+                raise InputError(f"trajectory.{k}: not used with kind = 'waypoints' ({why})")
     return TrajectorySpec(**kw)
 
 
