@@ -868,10 +868,26 @@ def prepare(scenario: Scenario) -> list[Prepared]:
             arm = c.robot.build(payload)
             traj = c.trajectory.build(arm.rigid)
             V.check_path(arm.rigid, traj.joint, c.trajectory.duration)
+            _check_gains(c.controller, payload, traj)
         except FlexpinError as exc:
             raise type(exc)(V.one_line(f"{pre}{exc}")) from exc
         out.append(Prepared(c, arm, payload, traj))
     return out
+
+
+def _check_gains(ctl: ControllerSpec, payload: Payload, trajectory) -> None:
+    """Design the gains as the controllers will (paper formulas, the true payload) so that their
+    objections — e.g. a path that does not excite a parameter of Γ's integral — come before the run."""
+    try:
+        from .control import PaperGains
+    except ImportError:
+        return
+    g = ctl.gains()
+    try:
+        PaperGains.design(payload, trajectory, **g)
+    except InputError as exc:
+        msg = str(exc)
+        raise InputError(V.one_line("controller." + msg[len("gains."):] if msg.startswith("gains.") else msg)) from exc
 
 
 def output_dir(scenario: Scenario, out=None) -> Path | None:
