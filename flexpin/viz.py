@@ -532,6 +532,9 @@ def _view(args) -> int:
         print(f"wrote {out['path']} ({out['bytes'] / 1e6:.2f} MB, {out['frames']} keyframes at "
               f"{out['fps']:g}/s, deflections ×{out['magnification']:g}, plays {out['duration']:.2f} s)")
         return EXIT_OK
+    import signal
+
+    signal.signal(signal.SIGTERM, _raise_interrupt)  # `kill PID` stops the server too
     live = play(args.result, speed=args.speed, port=args.port, fps=args.fps, magnification=args.magnification,
                 n_segments=args.segments, open_browser=args.open, title=Path(args.result).stem)
     try:
@@ -551,6 +554,10 @@ def _view(args) -> int:
     finally:
         live.close()
     return EXIT_OK
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
 
 
 def add_cli(subparsers) -> None:

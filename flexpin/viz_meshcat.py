@@ -91,8 +91,8 @@ class RecordingWindow:
         Commands are decoded synchronously in recording order (objects and transforms first,
         animations last), and ``window.viewer`` is the ``MeshCat.Viewer``.
         """
+        import meshcat
         from meshcat.servers.tree import walk
-        from meshcat.servers.zmqserver import VIEWER_ROOT
 
         blobs, animations = [], []
         for node in walk(self.tree):
@@ -104,7 +104,8 @@ class RecordingWindow:
             if node.animation is not None:
                 animations.append(node.animation)
         commands = ",\n".join('"' + base64.b64encode(b).decode("ascii") + '"' for b in blobs + animations)
-        with open(os.path.join(VIEWER_ROOT, "main.min.js"), encoding="utf-8") as f:
+        viewer_js = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")
+        with open(viewer_js, encoding="utf-8") as f:
             js = f.read().replace("</script", "<\\/script")
         caption = (f'<div id="flexpin-caption">{html.escape(self.caption)}</div>' if self.caption else "")
         return _PAGE.format(title=html.escape(self.title), mainminjs=js, commands=commands, caption=caption)
@@ -293,8 +294,22 @@ def _serve(port: int, tries: int = PORT_TRIES) -> None:
     print(f"zmq_url={bridge.zmq_url}")
     print(f"web_url={bridge.web_url}")
     print(f"port={bridge.fileserver_port}")
-    print("ready")
+    print("ready", flush=True)
+    _exit_with_parent(bridge)
     bridge.run()
+
+
+def _exit_with_parent(bridge) -> None:
+    """Stop serving when the process that started us is gone (even if it was SIGKILLed)."""
+    import tornado.ioloop
+
+    parent = os.getppid()
+
+    def check():
+        if os.getppid() != parent:
+            bridge.ioloop.stop()
+
+    tornado.ioloop.PeriodicCallback(check, 500).start()
 
 
 def main(argv=None) -> None:
