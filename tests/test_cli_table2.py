@@ -1,0 +1,48 @@
+"""`flexpin table2` and `flexpin table2 --json` through flexpin.cli.main."""
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from flexpin.cli import EXIT_OK, main
+from flexpin.trajectory import TABLE2_PAPER, table2
+
+
+@pytest.fixture(scope="module")
+def model_values(paper_trajectory):
+    return table2(paper_trajectory)
+
+
+def test_table2_text(capsys, model_values):
+    """12 rows, each |key| paper model unit; the model column is the library's value to 4 decimals."""
+    assert main(["table2"]) == EXIT_OK
+    out = capsys.readouterr().out
+    assert "Table 2" in out
+    rows = {}
+    for line in out.splitlines():
+        m = re.match(r"^\s*\|(\w+)\|\s+(\S+)\s+(\S+)\s+(\S+)\s*$", line)
+        if m:
+            rows[m.group(1)] = (float(m.group(2)), float(m.group(3)), m.group(4))
+    assert set(rows) == set(TABLE2_PAPER)
+    for k, (paper, model, unit) in rows.items():
+        assert paper == TABLE2_PAPER[k][0] and unit == TABLE2_PAPER[k][1]
+        assert model == pytest.approx(model_values[k], abs=0.5e-4)   # printed with 4 decimals
+
+
+def test_table2_json(capsys, model_values):
+    assert main(["table2", "--json"]) == EXIT_OK
+    d = json.loads(capsys.readouterr().out)
+    assert list(d) == list(TABLE2_PAPER)
+    for k, row in d.items():
+        assert row["paper"] == TABLE2_PAPER[k][0]
+        assert row["unit"] == TABLE2_PAPER[k][1]
+        assert row["model"] == pytest.approx(model_values[k], rel=1e-15)
+
+
+def test_no_subcommand_is_a_usage_error(capsys):
+    with pytest.raises(SystemExit) as e:
+        main([])
+    assert e.value.code == 2
+    assert "usage" in capsys.readouterr().err
