@@ -23,7 +23,7 @@ Tables and keys (every key optional)::
     [output]      dir (relative to the working folder), name, files = ["npz", "csv"]
     [[cases]]     a sweep: each case has a name and overrides any of the above
 
-Python API: :func:`load_scenario`, :func:`validate`, :func:`run`; command line: ``flexpin run``
+Python API: :func:`load_scenario`, :func:`check_scenario`, :func:`run`; command line: ``flexpin run``
 and ``flexpin check`` (:func:`add_cli`).  Bad input raises :class:`~flexpin.errors.InputError`
 with a one-line message naming the field, before anything is simulated or written.
 """
@@ -766,7 +766,7 @@ def load_scenario(path, overrides: Mapping | None = None) -> Scenario:
     InputError
         Missing file, malformed TOML, unknown key (with a suggestion), a value out of range.
         Checks that need the robot model (URDF, link and frame names, vector lengths,
-        singular paths) are done by :func:`validate`.
+        singular paths) are done by :func:`check_scenario`.
     """
     d, p = read_scenario_dict(path)
     if overrides:
@@ -896,7 +896,7 @@ def output_dir(scenario: Scenario, out=None) -> Path | None:
     return None if d is None else Path(d).expanduser()
 
 
-def validate(scenario: Scenario, out=None) -> list[Prepared]:
+def check_scenario(scenario: Scenario, out=None) -> list[Prepared]:
     """Every check short of simulating: :func:`prepare` plus a writable output folder.
 
     Parameters
@@ -971,7 +971,7 @@ def write_outputs(result, out_dir, name: str, files=OUTPUT_FILES) -> list[Path]:
 def run(scenario: Scenario, *, out=None, progress: bool = False, prepared: list[Prepared] | None = None):
     """Run a scenario (every case of a sweep) through :func:`flexpin.experiment.run_case`.
 
-    Everything is validated first (:func:`validate`); a bad input raises before anything is
+    Everything is validated first (:func:`check_scenario`); a bad input raises before anything is
     simulated or written.  Each case's files are written atomically as soon as it finishes
     (when an output folder is set); a diverged or failed run keeps its data up to the last good
     time, with ``status`` and ``message`` saying what happened.
@@ -984,7 +984,7 @@ def run(scenario: Scenario, *, out=None, progress: bool = False, prepared: list[
     progress : bool
         Show a progress bar with ETA per case.
     prepared : list of Prepared, optional
-        The output of :func:`validate` if it was already called.
+        The output of :func:`check_scenario` if it was already called.
 
     Returns
     -------
@@ -998,7 +998,7 @@ def run(scenario: Scenario, *, out=None, progress: bool = False, prepared: list[
     RunInterrupted
         Ctrl-C or SIGTERM; files are complete or absent and the exception lists them.
     """
-    prepared = validate(scenario, out) if prepared is None else prepared
+    prepared = check_scenario(scenario, out) if prepared is None else prepared
     d = output_dir(scenario, out)
     exp = _experiment()
     results, written = [], []
@@ -1119,7 +1119,7 @@ def _cmd_run(args) -> int:
         d = output_dir(sc, args.out)
         if d is None:
             raise InputError("output.dir: not set: give --out DIR or [output] dir = \"...\" in the scenario")
-        prepared = validate(sc, args.out)
+        prepared = check_scenario(sc, args.out)
     except FlexpinError as exc:
         print(f"flexpin: error: {V.one_line(exc)}", file=sys.stderr)
         return 2
@@ -1160,7 +1160,7 @@ def _cmd_run(args) -> int:
 def _cmd_check(args) -> int:
     try:
         sc = scenario_from_args(args)
-        validate(sc, args.out)
+        check_scenario(sc, args.out)
     except FlexpinError as exc:
         print(f"flexpin: error: {V.one_line(exc)}", file=sys.stderr)
         return 2
