@@ -289,6 +289,9 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
     -------
     SceneInfo
     """
+    from .viz_meshcat import import_meshcat
+
+    import_meshcat()
     import meshcat.geometry as mg
     from meshcat.animation import Animation
 
@@ -433,9 +436,9 @@ def export_html(result, path, arm: FlexibleArm | None = None, fps: float = DEFAU
         ``path``, ``bytes`` (file size), ``frames``, ``fps``, ``magnification``, ``duration``
         (playing time, s), ``n_tracks``.
     """
-    from meshcat import Visualizer
+    from .viz_meshcat import RecordingWindow, import_meshcat
 
-    from .viz_meshcat import RecordingWindow
+    Visualizer = import_meshcat().Visualizer
 
     res, stem = _result(result)
     title = stem if title is None else str(title)

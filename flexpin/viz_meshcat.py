@@ -31,6 +31,17 @@ DEFAULT_PORT = 7000
 PORT_TRIES = 100
 
 
+def import_meshcat():
+    """``import meshcat``, quieting the pyzmq deprecation warning meshcat 0.3.2 triggers."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="zmq.eventloop.ioloop is deprecated", category=DeprecationWarning)
+        import meshcat
+        import meshcat.servers.zmqserver  # noqa: F401  (the module that imports it)
+    return meshcat
+
+
 # ====================================================================== offline recorder
 class RecordingWindow:
     """A meshcat ``ViewerWindow`` look-alike that keeps the scene in memory.
@@ -49,6 +60,7 @@ class RecordingWindow:
     """
 
     def __init__(self, title: str = "flexpin", caption: str = "", float_precision: str = "single"):
+        import_meshcat()
         from meshcat.servers.tree import SceneTree
 
         self.tree = SceneTree()
@@ -188,7 +200,7 @@ class LiveServer:
             raise
         self.zmq_url, self.url, self.port = info["zmq_url"], info["web_url"], int(info["port"])
         threading.Thread(target=self._drain, daemon=True).start()
-        import meshcat
+        meshcat = import_meshcat()
 
         with contextlib.redirect_stdout(io.StringIO()):  # meshcat prints the URL itself
             self.visualizer = meshcat.Visualizer(zmq_url=self.zmq_url)
@@ -259,6 +271,7 @@ def _port(port) -> int:
 
 def _serve(port: int, tries: int = PORT_TRIES) -> None:
     """Child-process body: meshcat's bridge, web page on 127.0.0.1 from ``port`` on."""
+    import_meshcat()
     import meshcat.servers.zmqserver as zs
 
     class LoopbackBridge(zs.ZMQWebSocketBridge):
