@@ -258,17 +258,15 @@ def _camera(points: np.ndarray, aspect: float = 1.3) -> tuple[np.ndarray, float]
     return dist * d, 10.0 * (dist + radius)
 
 
-class _Plane:
-    """A three.js PlaneGeometry (meshcat 0.3.2 has no Python class for it): w × h in its x-y plane."""
+def _plane(width: float, height: float):
+    """A three.js PlaneGeometry, width × height in its x-y plane (meshcat 0.3.2 has no class for it)."""
+    import meshcat.geometry as mg
 
-    def __new__(cls, width: float, height: float):
-        import meshcat.geometry as mg
+    class Plane(mg.Geometry):
+        def lower(self, object_data):
+            return {"uuid": self.uuid, "type": "PlaneGeometry", "width": width, "height": height}
 
-        class Plane(mg.Geometry):
-            def lower(self, object_data):
-                return {"uuid": self.uuid, "type": "PlaneGeometry", "width": width, "height": height}
-
-        return Plane()
+    return Plane()
 
 
 def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: str = "") -> SceneInfo:
@@ -408,7 +406,7 @@ def _draw_label(fl, frames: Frames, title: str, root: np.ndarray, top: np.ndarra
         T_world[:3, :3] = R_world
         T_world[2, 3] = top[2] + 1.0 + 1.6 * (len(lines) - 1 - i)
         node = fl[name]
-        node.set_object(_Plane(size, size), mg.MeshBasicMaterial(map=tex, transparent=True, side=0))
+        node.set_object(_plane(size, size), mg.MeshBasicMaterial(map=tex, transparent=True, side=0))
         node.set_transform(np.linalg.inv(root) @ T_world)   # given in the flexpin frame
 
 
@@ -529,16 +527,20 @@ def play(result, arm: FlexibleArm | None = None, speed: float = 1.0, port: int |
 def _view(args) -> int:
     from .cli import EXIT_OK
 
+    res, _ = _result(args.result)
+    if res.status != "ok":
+        print(f"flexpin view: note: the run is {res.status} at t = {res.t_end:.4g} s; drawing the data up to there",
+              file=sys.stderr)
     if args.html:
-        out = export_html(args.result, args.html, fps=args.fps, magnification=args.magnification,
-                          n_segments=args.segments, speed=args.speed)
+        out = export_html(res, args.html, fps=args.fps, magnification=args.magnification,
+                          n_segments=args.segments, speed=args.speed, title=Path(args.result).stem)
         print(f"wrote {out['path']} ({out['bytes'] / 1e6:.2f} MB, {out['frames']} keyframes at "
               f"{out['fps']:g}/s, deflections ×{out['magnification']:g}, plays {out['duration']:.2f} s)")
         return EXIT_OK
     import signal
 
     signal.signal(signal.SIGTERM, _raise_interrupt)  # `kill PID` stops the server too
-    live = play(args.result, speed=args.speed, port=args.port, fps=args.fps, magnification=args.magnification,
+    live = play(res, speed=args.speed, port=args.port, fps=args.fps, magnification=args.magnification,
                 n_segments=args.segments, open_browser=args.open, title=Path(args.result).stem)
     try:
         if live.server.moved:
