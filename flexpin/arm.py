@@ -454,7 +454,8 @@ class FlexibleArm:
         """(J_θ(θ, q_e), J_e(θ, q_e)): ∂ρ/∂θᵀ and ∂ρ/∂q_eᵀ (Euler-rate rows)."""
         q = self._q(q)
         Jb = pin.computeFrameJacobian(self.model, self.data, self._fine(q), self.ee_id, pin.LOCAL) @ self.T
-        rho = rho_from_se3(self.data.oMf[self.ee_id])
+        # computeFrameJacobian updates the joint placements but not data.oMf
+        rho = rho_from_se3(pin.updateFramePlacement(self.model, self.data, self.ee_id))
         J = P_t_inv(rho) @ Jb
         return J[:, : self.n_joints], J[:, self.n_joints:]
 
