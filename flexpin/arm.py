@@ -453,9 +453,12 @@ class FlexibleArm:
     def tip_jacobians(self, q) -> tuple[np.ndarray, np.ndarray]:
         """(J_θ(θ, q_e), J_e(θ, q_e)): ∂ρ/∂θᵀ and ∂ρ/∂q_eᵀ (Euler-rate rows)."""
         q = self._q(q)
-        Jb = pin.computeFrameJacobian(self.model, self.data, self._fine(q), self.ee_id, pin.LOCAL) @ self.T
-        # computeFrameJacobian updates the joint placements but not data.oMf
-        rho = rho_from_se3(pin.updateFramePlacement(self.model, self.data, self.ee_id))
+        m, d = self.model, self.data
+        # computeFrameJacobian leaves data.oMi/oMf stale: use the joint-Jacobian pass, which
+        # runs the forward kinematics, then the frame placement and its LOCAL Jacobian.
+        pin.computeJointJacobians(m, d, self._fine(q))
+        rho = rho_from_se3(pin.updateFramePlacement(m, d, self.ee_id))
+        Jb = pin.getFrameJacobian(m, d, self.ee_id, pin.LOCAL) @ self.T
         J = P_t_inv(rho) @ Jb
         return J[:, : self.n_joints], J[:, self.n_joints:]
 
