@@ -229,10 +229,10 @@ def _visual_object(geom_obj):
     """meshcat geometry of a URDF visual, through Pinocchio's meshcat loaders."""
     from pinocchio.visualize import MeshcatVisualizer
 
-    loader = MeshcatVisualizer()
-    import coal
+    from .viz_scene import collision_lib
 
-    if isinstance(geom_obj.geometry, coal.ShapeBase):
+    loader = MeshcatVisualizer()
+    if isinstance(geom_obj.geometry, collision_lib().ShapeBase):
         return loader.loadPrimitive(geom_obj)
     return loader.loadMeshFromFile(geom_obj)
 
@@ -351,11 +351,9 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
         with anim.at_frame(vis, float(t - t0)) as f:
             for path, T in poses.items():
                 f[path].set_transform(T)
-    piece_t = _trail_piece_times(frames)
-    for path, ts in zip(trail_paths, piece_t):
-        f0 = anim.at_frame(vis, 0.0)[path]
-        f0.set_property("visible", "boolean", bool(ts <= t0 + 1e-12))
-        anim.at_frame(vis, float(ts - t0))[path].set_property("visible", "boolean", True)
+    for path, (t_on, _) in zip(trail_paths, _trail_pieces(frames)):
+        anim.at_frame(vis, 0.0)[path].set_property("visible", "boolean", bool(t_on <= t0 + 1e-12))
+        anim.at_frame(vis, float(t_on - t0))[path].set_property("visible", "boolean", True)
         anim.at_frame(vis, frames.duration)[path].set_property("visible", "boolean", True)
     vis.set_animation(anim, play=True, repetitions=1)
     animated = drawing.animated_paths
@@ -364,26 +362,34 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
                      frames.magnification, frames.fps, speed, cam)
 
 
-def _trail_piece_times(frames: Frames) -> np.ndarray:
-    n = max(1, int(np.ceil(frames.duration / TRAIL_PIECE_SECONDS - 1e-9)))
-    return frames.times[0] + TRAIL_PIECE_SECONDS * np.arange(n)
+def _trail_pieces(frames: Frames) -> list[tuple[float, np.ndarray]]:
+    """(time it appears, keyframe indices) of each piece of the tip trail.
+
+    Piece k covers [k, k+1] × TRAIL_PIECE_SECONDS of the run (with the keyframes on either side,
+    so the pieces join up) and appears when the run has reached its end: the trail only shows
+    where the tip has been.
+    """
+    t, t0, t1 = frames.times, frames.times[0], frames.times[-1]
+    n = max(1, int(np.ceil((t1 - t0) / TRAIL_PIECE_SECONDS - 1e-9)))
+    pieces = []
+    for k in range(n):
+        ts, te = t0 + k * TRAIL_PIECE_SECONDS, min(t0 + (k + 1) * TRAIL_PIECE_SECONDS, t1)
+        i0 = max(0, int(np.searchsorted(t, ts + 1e-9)) - 1)
+        i1 = min(len(t) - 1, int(np.searchsorted(t, te - 1e-9)))
+        idx = np.arange(i0, max(i1, i0 + 1) + 1) if len(t) > 1 else np.array([0, 0])
+        pieces.append((te, np.minimum(idx, len(t) - 1)))
+    return pieces
 
 
 def _draw_trail(fl, frames: Frames) -> list[str]:
-    """The drawn tip path in pieces of TRAIL_PIECE_SECONDS; piece k becomes visible at its start."""
+    """The drawn tip path, in pieces of TRAIL_PIECE_SECONDS (see :func:`_trail_pieces`)."""
     import meshcat.geometry as mg
 
-    starts = _trail_piece_times(frames)
     paths = []
     mat = mg.LineBasicMaterial(color=0xFF5533)
-    for k, ts in enumerate(starts):
-        te = ts + TRAIL_PIECE_SECONDS
-        sel = (frames.times >= ts - 1e-9) & (frames.times <= te + 1e-9)
-        pts = frames.tip[sel]
-        if len(pts) < 2:  # a last piece shorter than one keyframe step
-            pts = frames.tip[-2:] if len(frames.tip) > 1 else np.vstack([frames.tip, frames.tip])
+    for k, (_, idx) in enumerate(_trail_pieces(frames)):
         node = fl["tip_trail"][f"piece{k}"]
-        node.set_object(mg.Line(mg.PointsGeometry(pts.T.astype(np.float32)), mat))
+        node.set_object(mg.Line(mg.PointsGeometry(frames.tip[idx].T.astype(np.float32)), mat))
         paths.append(f"flexpin/tip_trail/piece{k}")
     return paths
 

@@ -171,10 +171,18 @@ def _segment_pose(p0: np.ndarray, p1: np.ndarray, R0: np.ndarray) -> np.ndarray:
     return T
 
 
+def collision_lib():
+    """Pinocchio's geometry library: ``coal`` (Pinocchio 3.4+ / 4) or ``hppfcl`` (older)."""
+    try:
+        import coal
+    except ImportError:  # pragma: no cover - older Pinocchio wheels
+        import hppfcl as coal
+    return coal
+
+
 def _is_beam_picture(geom_obj, beam_axis: np.ndarray, length: float) -> bool:
     """Is this visual the picture of the beam itself (a cylinder along the beam, ≥ half its length)?"""
-    import coal
-
+    coal = collision_lib()
     g = geom_obj.geometry
     if not isinstance(g, coal.Cylinder):
         return False

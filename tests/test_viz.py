@@ -128,6 +128,21 @@ def test_prepare_interpolates_to_the_stated_rate(run):
     np.testing.assert_allclose(frames.desired, run.extra["rho_d"][:, :3])
 
 
+def test_tip_trail_pieces_show_where_the_tip_has_been(run):
+    from flexpin.viz import _trail_pieces
+
+    for fps in (30, 3, 1):
+        _, frames = viz.prepare(run, fps=fps, magnification=1.0)
+        pieces = _trail_pieces(frames)
+        assert [t for t, _ in pieces] == pytest.approx([0.5, 1.0, 1.5])
+        n = len(frames.times)
+        assert pieces[0][1][0] == 0 and pieces[-1][1][-1] == n - 1          # the whole run ...
+        for (_, a), (_, b) in zip(pieces, pieces[1:]):
+            assert a[-1] >= b[0] and len(a) >= 2                              # ... in joined pieces
+        for t_on, idx in pieces:                                              # none runs ahead by a keyframe
+            assert frames.times[idx[-2]] < t_on + 1e-9
+
+
 # ---------------------------------------------------------------------------- HTML file
 def test_html_is_one_self_contained_file(run_file, tmp_path):
     out = tmp_path / "run.html"

@@ -108,6 +108,12 @@ JS_POSE_AT = """([t, path]) => {
     return [root.object.matrixWorld.elements, n.object.matrixWorld.elements];
 }"""
 
+JS_VISIBLE_AT = """([t, paths]) => {
+    viewer.animator.pause();
+    viewer.animator.seek(t);
+    return paths.map(p => { let n = viewer.scene_tree; for (const k of p.split('/')) n = n.children[k]; return n.object.visible; });
+}"""
+
 JS_FRAME_DRAWN = "() => new Promise(r => requestAnimationFrame(() => requestAnimationFrame(() => r(true))))"
 
 
@@ -146,6 +152,10 @@ def _check_scene(page, run, arm, speed: float) -> None:
     np.testing.assert_allclose(late, exp_late, atol=2e-3)
     assert np.linalg.norm(late - first) > 0.1                       # it moved ...
     np.testing.assert_allclose(late - first, exp_late - exp_first, atol=2e-3)
+    trail = [f"meshcat/flexpin/tip_trail/piece{k}" for k in range(3)]     # appear at 0.5, 1.0, 1.5 s
+    assert page.evaluate(JS_VISIBLE_AT, [0.0, trail]) == [False, False, False]
+    assert page.evaluate(JS_VISIBLE_AT, [T_LATE / speed, trail]) == [True, True, False]
+    assert page.evaluate(JS_VISIBLE_AT, [RUN_T / speed, trail]) == [True, True, True]
     rigid = _expected_segment(run, arm, T_LATE, "link3", N_SEG - 1, deformed=False)
     assert np.linalg.norm(late - rigid) > 0.05                      # ... and it is bent, as the file says
     np.testing.assert_allclose(late - rigid, exp_late - rigid, atol=2e-3)
