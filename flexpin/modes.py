@@ -208,13 +208,20 @@ class Beam:
 def srms_beams(**overrides) -> dict[str, Beam]:
     """The two SRMS booms of SPEC §4 (links 2 and 3), six modes each.
 
-    Keyword arguments override Beam fields for both booms (e.g. ``damping_ratio=0.01``).
+    Keyword arguments override Beam fields for both booms (e.g. ``damping_ratio=0.01``, or a
+    property such as ``EI_y``).
     """
+    from dataclasses import fields
+
+    unknown = sorted(set(overrides) - {f.name for f in fields(Beam)})
+    if unknown:
+        raise InputError(f"srms_beams: unknown Beam field(s) {unknown}; fields are "
+                         f"{[f.name for f in fields(Beam)]}")
     common = dict(n_bending=2, stretch=True, torsion=True)
-    common.update(overrides)
-    return {
-        "link2": Beam(length=6.37, rho_A=25.0782, EI_y=4.61712e6, EI_z=4.61712e6, EA=3.21259e9,
-                      rho_J=7.20845e-2, GJ=2.32679e6, **common),
-        "link3": Beam(length=7.06, rho_A=14.1950, EI_y=3.40130e6, EI_z=3.40130e6, EA=1.41832e9,
-                      rho_J=6.80825e-2, GJ=1.71291e6, **common),
+    props = {
+        "link2": dict(length=6.37, rho_A=25.0782, EI_y=4.61712e6, EI_z=4.61712e6, EA=3.21259e9,
+                      rho_J=7.20845e-2, GJ=2.32679e6),
+        "link3": dict(length=7.06, rho_A=14.1950, EI_y=3.40130e6, EI_z=3.40130e6, EA=1.41832e9,
+                      rho_J=6.80825e-2, GJ=1.71291e6),
     }
+    return {name: Beam(**{**p, **common, **overrides}) for name, p in props.items()}

@@ -57,19 +57,49 @@ def arm_damped():
     return flexpin.srms(payload=flexpin.Payload.paper(), damping_ratio=0.02)
 
 
+@pytest.fixture(scope="session")
+def arm_nopay():
+    """The flexible SRMS without a payload."""
+    return flexpin.srms()
+
+
+def ur5_beam() -> flexpin.Beam:
+    """The UR5 forearm (elbow_joint → wrist_1_joint, 0.39225 m) as an aluminium tube of outer
+    radius 40 mm, wall 3 mm: A = 7.26e-4 m², I = 5.39e-7 m⁴, J = 2I; E = 70 GPa, G = 26 GPa,
+    ρ = 2700 kg/m³.  ρA·L = 0.77 kg < the URDF link mass 2.275 kg (the rest stays rigid).
+    Cantilever frequencies 3 169 / 19 862 rad/s (bending), 20 387 (stretch), 12 422 (torsion)."""
+    return flexpin.Beam(length=0.39225, rho_A=1.96, EI_y=3.77e4, EI_z=3.77e4, EA=5.08e7,
+                        rho_J=2.91e-3, GJ=2.8e4, n_bending=2, stretch=True, torsion=True)
+
+
+@pytest.fixture(scope="session")
+def ur5_urdf():
+    """Path of example-robot-data's UR5 URDF (the loader returns a RobotWrapper with .urdf)."""
+    import example_robot_data
+
+    return example_robot_data.load("ur5").urdf
+
+
+@pytest.fixture(scope="session")
+def ur5_flex(ur5_urdf):
+    """The UR5 with its forearm flexible (6 modes), no payload, ee frame tool0."""
+    return flexpin.FlexibleArm.from_urdf(ur5_urdf, ee_frame="tool0", flexible={"forearm_link": ur5_beam()})
+
+
 @pytest.fixture()
 def rng():
     """A fresh, seeded generator per test (reproducible, order-independent)."""
     return np.random.default_rng(20240601)
 
 
-def random_state(arm, rng, theta_scale=1.0, rate=0.05, elastic_energy=1.0):
+def random_state(arm, rng, theta_scale=1.0, rate=0.05, elastic_energy=1.0, rigid_energy=None):
     """A random (q, v) with physically scaled elastic coordinates.
 
     θ uniform in ±``theta_scale`` rad, θ̇ normal with σ = ``rate`` rad/s; each elastic
     coordinate q_ek is normal with σ such that ½ k_k σ² = ``elastic_energy`` J (equipartition
     over the modes, so the 2 800 rad/s stretch modes are not a million times more energetic
     than the bending modes), and q̇_ek likewise with ½ m_kk σ² = ``elastic_energy`` J.
+    With ``rigid_energy`` the joint rates are rescaled so that ½ θ̇ᵀ M_θθ θ̇ equals it.
     """
     nj, n = arm.n_joints, arm.nq
     k = np.diag(arm.stiffness)[nj:]
@@ -78,6 +108,9 @@ def random_state(arm, rng, theta_scale=1.0, rate=0.05, elastic_energy=1.0):
     m = np.diag(arm.mass_matrix(q))[nj:]
     v = np.concatenate([rng.standard_normal(nj) * rate,
                         rng.standard_normal(n - nj) * np.sqrt(2.0 * elastic_energy / m)])
+    if rigid_energy is not None:
+        Mtt = arm.mass_matrix(q)[:nj, :nj]
+        v[:nj] *= np.sqrt(2.0 * rigid_energy / (v[:nj] @ Mtt @ v[:nj]))
     return q, v
 
 

@@ -275,3 +275,15 @@ def test_srms_beams_are_spec_section_4():
     assert all(b.n_modes == 6 and b.damping_ratio == 0 for b in BEAMS.values())
     assert srms_beams(damping_ratio=0.01)["link3"].damping_ratio == 0.01
     assert flexpin.srms_beams is srms_beams
+
+
+def test_srms_beams_overrides_any_field():
+    """Regression: overriding a property given explicitly (EI_y, rho_A, …) raised TypeError
+    ('multiple values for keyword argument'); now it overrides, and bad values are InputErrors."""
+    b = srms_beams(EI_y=1.0e6, n_bending=1, torsion=False)
+    assert b["link2"].EI_y == b["link3"].EI_y == 1.0e6
+    assert b["link2"].EI_z == 4.61712e6 and b["link2"].n_modes == 3
+    with pytest.raises(InputError, match=r"Beam\.EI_y"):
+        srms_beams(EI_y=-1.0)
+    with pytest.raises(InputError, match=r"srms_beams.*'stiffness'"):
+        srms_beams(stiffness=3.0)
