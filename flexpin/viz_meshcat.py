@@ -189,7 +189,8 @@ class LiveServer:
         requested = DEFAULT_PORT if port is None else _port(port)
         self.requested_port = requested
         self._stderr = tempfile.TemporaryFile()
-        cmd = [sys.executable, "-u", "-m", "flexpin.viz_meshcat", "--port", str(requested)]
+        cmd = [sys.executable, "-u", "-m", "flexpin.viz_meshcat", "--port", str(requested),
+               "--tries", str(int(PORT_TRIES))]
         self.process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._stderr,
                                         stdin=subprocess.DEVNULL, start_new_session=True)
         atexit.register(self.close)

@@ -230,6 +230,18 @@ def test_busy_port_moves_to_the_next_free_one_on_loopback(run):
         assert live.server.process.poll() is not None       # closed with the context
 
 
+def test_no_free_port_is_an_input_error(run, monkeypatch):
+    from flexpin import viz_meshcat
+
+    monkeypatch.setattr(viz_meshcat, "PORT_TRIES", 1)
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        with pytest.raises(flexpin.InputError, match=f"port: no free port in {port} … {port} on 127.0.0.1"):
+            viz.play(run, port=port, fps=5)
+
+
 def test_bad_port_is_an_input_error(run):
     with pytest.raises(flexpin.InputError, match="port:"):
         viz.play(run, port=80)
