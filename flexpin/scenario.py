@@ -18,7 +18,8 @@ Tables and keys (every key optional)::
                   (3x3, or its diagonal; about the end-effector origin), length, radius
     [trajectory]  kind = "cycloid": theta_start, theta_final (list, or one number for all), T
                   kind = "waypoints": theta_start, waypoints = [[...], ...], durations = [...]
-    [controller]  kind = "pd" | "fixed" | "adaptive", Omega_c, mu, Lambda, K_d, Gamma, a_hat0
+    [controller]  kind = "pd" | "fixed" | "adaptive", Omega_c, mu, Lambda, K_d, Gamma, a_hat0,
+                  design_payload_mass (design K_d, Γ for this mass instead of the true payload)
     [integrator]  rtol, dt_out
     [output]      dir (relative to the working folder), name, files = ["npz", "csv"]
     [[cases]]     a sweep: each case has a name and overrides any of the above
@@ -279,6 +280,9 @@ class ControllerSpec:
         Adaptation gain (default: the paper's integral formula).
     a_hat0 : 10 numbers, optional
         Initial estimate â(0) of the adaptive law (default 0).
+    design_payload_mass : float, optional
+        Design K_d and Γ for the true payload scaled to this mass (kg) instead of the true one
+        (the paper designs with the true payload).
     """
 
     kind: str = "adaptive"
@@ -288,6 +292,7 @@ class ControllerSpec:
     K_d: Any = None
     Gamma: Any = None
     a_hat0: tuple | None = None
+    design_payload_mass: float | None = None
 
     def __post_init__(self):
         V.string(self.kind, "controller.kind", CONTROLLERS)
@@ -305,6 +310,8 @@ class ControllerSpec:
             _pd_matrix(self.Gamma, 10, "controller.Gamma", scalar_ok=False)
         if self.a_hat0 is not None:
             V.vec(self.a_hat0, 10, "controller.a_hat0")
+        if self.design_payload_mass is not None:
+            V.positive(self.design_payload_mass, "controller.design_payload_mass", "kg")
 
     def gains(self) -> dict:
         """The ``gains`` dict of :func:`flexpin.experiment.run_case` (only what is set here)."""
@@ -313,6 +320,8 @@ class ControllerSpec:
             v = getattr(self, k)
             if v is not None:
                 g[k] = _as_gain_array(v, 6 if k != "Gamma" else 10)
+        if self.design_payload_mass is not None:
+            g["design_payload_mass"] = float(self.design_payload_mass)
         return g
 
 
@@ -622,7 +631,7 @@ def _controller(d: dict) -> ControllerSpec:
     kw = dict(d)
     if "kind" in kw:
         V.string(kw["kind"], "controller.kind", CONTROLLERS)
-    for k in ("Omega_c", "mu"):
+    for k in ("Omega_c", "mu", "design_payload_mass"):
         if k in kw:
             kw[k] = V.number(kw[k], f"controller.{k}")
     for k in ("Lambda", "K_d", "Gamma", "a_hat0"):
@@ -883,8 +892,9 @@ def _check_gains(ctl: ControllerSpec, payload: Payload, trajectory) -> None:
     except ImportError:
         return
     g = ctl.gains()
+    m = g.pop("design_payload_mass", None)
     try:
-        PaperGains.design(payload, trajectory, **g)
+        PaperGains.design(payload if m is None else payload.scaled(m), trajectory, **g)
     except InputError as exc:
         msg = str(exc)
         raise InputError(V.one_line("controller." + msg[len("gains."):] if msg.startswith("gains.") else msg)) from exc
@@ -1057,8 +1067,8 @@ def scenario_from_args(args) -> Scenario:
         return load_scenario(args.scenario, o)
     if "controller" not in o:
         raise InputError("run: give a SCENARIO.toml or --controller {pd,fixed,adaptive}")
-    name = args.controller + (f"-{args.payload_mass:g}kg" if args.payload_mass is not None else "")
-    o["name"] = name.replace("+", "")
+    mass = 15000.0 if args.payload_mass is None else args.payload_mass
+    o["name"] = f"{args.controller}_{mass:g}kg".replace("+", "")  # as flexpin.experiment.case_name
     return scenario_from_dict(o, source=None)
 
 

@@ -43,10 +43,10 @@ def test_divergence_keeps_data_and_exits_1(tmp_path, capsys, fake):
     code = main(["run", "--controller", "adaptive", "--payload-mass", "375", "--out", str(out), "--quiet"])
     cap = capsys.readouterr()
     assert code == 1
-    assert "adaptive-375kg: UNSTABLE (diverged at t = 12.3 s" in cap.out
+    assert "adaptive_375kg: UNSTABLE (diverged at t = 12.3 s" in cap.out
     assert "data up to t = 12.3 s kept" in cap.out
-    assert _files(out) == ["adaptive-375kg.npz", "adaptive-375kg_errors.csv"]
-    r = load_result(out / "adaptive-375kg.npz")
+    assert _files(out) == ["adaptive_375kg.npz", "adaptive_375kg_errors.csv"]
+    r = load_result(out / "adaptive_375kg.npz")
     assert r.status == "diverged" and r.t_end == pytest.approx(12.3)
     assert r.t[-1] == pytest.approx(12.3)
     assert r.meta["scenario"]["payload"]["mass"] == 375.0
@@ -62,9 +62,9 @@ def test_integrator_failure_reports_last_good_time(tmp_path, capsys, fake):
     code = main(["run", "--controller", "fixed", "--out", str(out), "--quiet"])
     cap = capsys.readouterr()
     assert code == 1
-    assert "fixed: FAILED (integrator failed at t = 3.1 s" in cap.out
+    assert "fixed_15000kg: FAILED (integrator failed at t = 3.1 s" in cap.out
     assert "last good time t = 3.1 s" in cap.out
-    assert load_result(out / "fixed.npz").status == "failed"
+    assert load_result(out / "fixed_15000kg.npz").status == "failed"
 
 
 def test_run_case_raising_divergence_exits_1(tmp_path, capsys, fake):
@@ -93,8 +93,8 @@ def test_sweep_runs_every_case_and_exits_1_when_one_diverges(tmp_path, capsys, f
     assert code == 1
     assert [c["payload"].mass for c in fake.calls] == [15000.0, 1500.0, 375.0]
     assert {c["controller"] for c in fake.calls} == {"adaptive"}
-    assert "adaptive-15000kg: ok" in cap.out and "adaptive-375kg: UNSTABLE" in cap.out
-    assert _files(out) == sorted(f"adaptive-{m}kg{s}" for m in (15000, 1500, 375) for s in (".npz", "_errors.csv"))
+    assert "adaptive_15000kg: ok" in cap.out and "adaptive_375kg: UNSTABLE" in cap.out
+    assert _files(out) == sorted(f"adaptive_{m}kg{s}" for m in (15000, 1500, 375) for s in (".npz", "_errors.csv"))
 
 
 # ---------------------------------------------------------------------------- signals
@@ -158,7 +158,7 @@ def test_signal_during_run_writes_nothing(tmp_path, signum, exit_code):
             p.kill()
     assert p.returncode == exit_code, stderr
     name = signal.Signals(signum).name
-    assert f"interrupted by {name} while running case 'adaptive': no file written for it; no files written" in stderr
+    assert f"interrupted by {name} while running case 'adaptive_15000kg': no file written for it; no files written" in stderr
     assert stderr.strip().count("\n") == 0, stderr
     assert _files(out) == []  # no result and no temporary file either
 
@@ -171,10 +171,10 @@ def test_sigterm_while_writing_completes_the_files(tmp_path):
         if p.poll() is None:
             p.kill()
     assert p.returncode == 143, stderr
-    assert "interrupted by SIGTERM after the files of case 'adaptive' were written" in stderr
-    assert _files(out) == ["adaptive.npz", "adaptive_errors.csv"]  # both complete, no temp file
-    assert load_result(out / "adaptive.npz").status == "ok"
-    assert (out / "adaptive_errors.csv").read_text() == "t\n0\n"
+    assert "interrupted by SIGTERM after the files of case 'adaptive_15000kg' were written" in stderr
+    assert _files(out) == ["adaptive_15000kg.npz", "adaptive_15000kg_errors.csv"]  # both complete, no temp file
+    assert load_result(out / "adaptive_15000kg.npz").status == "ok"
+    assert (out / "adaptive_15000kg_errors.csv").read_text() == "t\n0\n"
 
 
 def test_api_interrupt_lists_complete_files(tmp_path, monkeypatch, fake):
@@ -191,11 +191,11 @@ def test_api_interrupt_lists_complete_files(tmp_path, monkeypatch, fake):
     with pytest.raises(S.RunInterrupted) as ei:
         S.run(sc, out=tmp_path)
     e = ei.value
-    assert e.case == "adaptive-375kg" and not e.during_write
+    assert e.case == "adaptive_375kg" and not e.during_write
     assert sorted(p.name for p in e.written) == sorted(
-        f"adaptive-{m}kg{s}" for m in (15000, 1500) for s in (".npz", "_errors.csv"))
+        f"adaptive_{m}kg{s}" for m in (15000, 1500) for s in (".npz", "_errors.csv"))
     assert len(e.results) == 2
-    assert "while running case 'adaptive-375kg': no file written for it; complete files:" in str(e)
+    assert "while running case 'adaptive_375kg': no file written for it; complete files:" in str(e)
     assert _files(tmp_path) == sorted(p.name for p in e.written)
     assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL or callable(signal.getsignal(signal.SIGTERM))
 
@@ -211,11 +211,11 @@ def test_real_short_run_end_to_end(tmp_path, capsys):
     code = main(["run", "--controller", "adaptive", "--t-final", "0.5", "--out", str(out), "--quiet"])
     cap = capsys.readouterr()
     assert code == 0, cap.err
-    assert "adaptive: ok, t = 0.5 s" in cap.out
-    r = load_result(out / "adaptive.npz")
+    assert "adaptive_15000kg: ok, t = 0.5 s" in cap.out
+    r = load_result(out / "adaptive_15000kg.npz")
     assert r.status == "ok" and r.t[-1] == pytest.approx(0.5)
     assert np.all(np.isfinite(r.q))
-    assert (out / "adaptive_errors.csv").is_file()
+    assert (out / "adaptive_15000kg_errors.csv").is_file()
     assert r.meta["scenario"]["controller"]["kind"] == "adaptive"
     assert time.perf_counter() - t0 < 300
 
@@ -227,6 +227,6 @@ def test_real_scenario_file_same_path_as_flags(tmp_path, capsys):
     assert main(["run", "paper", "--controller", "pd", "--t-final", "0.2", "--out", str(a), "--quiet"]) == 0
     assert main(["run", "--controller", "pd", "--t-final", "0.2", "--out", str(b), "--quiet"]) == 0
     capsys.readouterr()
-    ra, rb = load_result(a / "paper.npz"), load_result(b / "pd.npz")
+    ra, rb = load_result(a / "paper.npz"), load_result(b / "pd_15000kg.npz")
     np.testing.assert_allclose(ra.q, rb.q, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(ra.tau, rb.tau, rtol=1e-12, atol=1e-9)

@@ -55,7 +55,7 @@ def test_packaged_paper_toml_is_the_default():
 def test_packaged_sweep_scales_the_payload_linearly():
     s = load_scenario("payload-sweep")
     cases = s.expand()
-    assert [c.name for c in cases] == ["adaptive-15000kg", "adaptive-1500kg", "adaptive-375kg"]
+    assert [c.name for c in cases] == ["adaptive_15000kg", "adaptive_1500kg", "adaptive_375kg"]
     assert all(c.controller.kind == "adaptive" and c.output.dir == "flexpin-out/payload-sweep" for c in cases)
     for c, m in zip(cases, (15000.0, 1500.0, 375.0)):
         p = c.payload.build()
@@ -218,7 +218,7 @@ def test_flags_and_file_build_the_same_scenario(tmp_path):
     flags = scenario_from_args(argparse.Namespace(scenario=None, **ns))
     filed = scenario_from_args(argparse.Namespace(scenario="paper", **ns))
     assert _physics(flags) == _physics(filed)
-    assert flags.name == "pd-1500kg"
+    assert flags.name == "pd_1500kg"
 
 
 def test_cli_run_prints_status_and_writes(tmp_path, capsys, fake):
@@ -235,7 +235,7 @@ def test_cli_run_prints_status_and_writes(tmp_path, capsys, fake):
 def test_cli_check_runs_nothing(tmp_path, capsys, fake):
     assert main(["check", "payload-sweep"]) == 0
     out = capsys.readouterr().out
-    assert "ok (3 cases; nothing run)" in out and "adaptive-375kg" in out
+    assert "ok (3 cases; nothing run)" in out and "adaptive_375kg" in out
     assert not fake.calls
 
 
@@ -258,8 +258,8 @@ def test_view_plays_each_result(tmp_path, capsys, fake, monkeypatch):
     code = main(["run", "--controller", "pd", "--t-final", "1", "--out", str(tmp_path), "--quiet",
                  "--view", "--hold", "0"])
     assert code == 0, capsys.readouterr().err
-    assert played == [("pd", 18, None), "closed"]
-    assert "view pd: open http://127.0.0.1:7000/static/" in capsys.readouterr().out
+    assert played == [("pd_15000kg", 18, None), "closed"]
+    assert "view pd_15000kg: open http://127.0.0.1:7000/static/" in capsys.readouterr().out
 
 
 # ---------------------------------------------------------------------------- results
