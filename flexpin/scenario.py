@@ -1064,7 +1064,15 @@ def scenario_from_args(args) -> Scenario:
     merged over it, or — without a file — the paper's defaults with the flags."""
     o = _flag_overrides(args)
     if args.scenario:
-        return load_scenario(args.scenario, o)
+        sc = load_scenario(args.scenario, o)
+        changed = [f for f, k in (("--controller", "controller"), ("--payload-mass", "payload")) if k in o]
+        if sc.cases and changed:
+            raise InputError(f"{changed[0]}: not allowed with a sweep scenario (its cases would keep their "
+                             f"names but not their meaning); edit the [[cases]] instead")
+        if changed:  # the file's name no longer says what runs: name the result after the run
+            name = f"{sc.name}_{sc.controller.kind}_{sc.payload.mass:g}kg".replace("+", "")
+            sc = replace(sc, name=name, output=replace(sc.output, name=None))
+        return sc
     if "controller" not in o:
         raise InputError("run: give a SCENARIO.toml or --controller {pd,fixed,adaptive}")
     mass = 15000.0 if args.payload_mass is None else args.payload_mass

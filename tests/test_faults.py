@@ -227,6 +227,6 @@ def test_real_scenario_file_same_path_as_flags(tmp_path, capsys):
     assert main(["run", "paper", "--controller", "pd", "--t-final", "0.2", "--out", str(a), "--quiet"]) == 0
     assert main(["run", "--controller", "pd", "--t-final", "0.2", "--out", str(b), "--quiet"]) == 0
     capsys.readouterr()
-    ra, rb = load_result(a / "paper.npz"), load_result(b / "pd_15000kg.npz")
+    ra, rb = load_result(a / "paper_pd_15000kg.npz"), load_result(b / "pd_15000kg.npz")
     np.testing.assert_allclose(ra.q, rb.q, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(ra.tau, rb.tau, rtol=1e-12, atol=1e-9)

@@ -281,3 +281,30 @@ def test_mass_override_scales_a_full_base_payload():
     assert p.mass == 50.0
     np.testing.assert_allclose(p.first_moment, [100.0, 0, 0])
     np.testing.assert_allclose(np.diag(p.inertia), [5.0, 250.0, 250.0])
+
+
+def test_flags_over_a_file_rename_the_result():
+    ns = dict(controller="pd", payload_mass=None, t_final=None, out=None)
+    s = scenario_from_args(argparse.Namespace(scenario="paper", **ns))
+    assert s.name == "paper_pd_15000kg" and s.controller.kind == "pd"
+    ns["controller"] = None
+    assert scenario_from_args(argparse.Namespace(scenario="paper", **ns)).name == "paper"
+
+
+def test_flags_that_change_a_sweep_are_refused():
+    ns = dict(controller="pd", payload_mass=None, t_final=None, out=None)
+    with pytest.raises(InputError, match="--controller: not allowed with a sweep scenario"):
+        scenario_from_args(argparse.Namespace(scenario="payload-sweep", **ns))
+    ns.update(controller=None, t_final=2.0)
+    assert all(c.t_final == 2.0 for c in scenario_from_args(argparse.Namespace(scenario="payload-sweep", **ns)).expand())
+
+
+def test_result_files_get_ordinary_permissions(tmp_path):
+    import os
+    import stat
+
+    arm = flexpin.srms(flexible=False)
+    p = fakes.fake_result(arm, 0.1, name="perm").save(tmp_path)
+    um = os.umask(0o022)
+    os.umask(um)
+    assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~um
