@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import flexpin
 from flexpin import load_result
 from flexpin.cli import main
 from flexpin.errors import SimulationDiverged
@@ -230,3 +231,28 @@ def test_real_scenario_file_same_path_as_flags(tmp_path, capsys):
     ra, rb = load_result(a / "paper_pd_15000kg.npz"), load_result(b / "pd_15000kg.npz")
     np.testing.assert_allclose(ra.q, rb.q, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(ra.tau, rb.tau, rtol=1e-12, atol=1e-9)
+
+
+@needs_experiment
+@pytest.mark.slow
+def test_real_divergence_stops_keeps_data_exits_1(tmp_path, capsys):
+    """The adaptive law at 375 kg with the paper's Γ scaled up 10⁷ blows up within 0.6 s (the
+    paper's own 375 kg case diverges at t ≈ 19 s, too long for a test): the run stops at the
+    first bound exceeded, keeps its data and exits 1."""
+    from flexpin.control import PaperGains
+    from flexpin.trajectory import CycloidalTrajectory
+
+    p = flexpin.Payload.paper().scaled(375.0)
+    G = np.diag(PaperGains.design(p, CycloidalTrajectory.paper(flexpin.srms(flexible=False).rigid)).Gamma)
+    f = tmp_path / "blowup.toml"
+    f.write_text(f"t_final = 1.0\n[payload]\nmass = 375.0\n[controller]\nGamma = {[float(g) * 1e7 for g in G]}\n"
+                 f"[integrator]\nrtol = 1e-4\n")
+    out = tmp_path / "out"
+    code = main(["run", str(f), "--out", str(out), "--quiet"])
+    cap = capsys.readouterr()
+    assert code == 1, cap.err
+    assert "blowup: UNSTABLE (diverged at t = " in cap.out and "parameter estimate" in cap.out
+    r = load_result(out / "blowup.npz")
+    assert r.status == "diverged" and 0.1 < r.t_end < 1.0
+    assert r.t[-1] <= r.t_end + 1e-12 and np.all(np.isfinite(r.z))
+    assert (out / "blowup_errors.csv").is_file()
