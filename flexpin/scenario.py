@@ -22,7 +22,8 @@ Tables and keys (every key optional)::
                   design_payload_mass (design K_d, Γ for this mass instead of the true payload)
     [integrator]  rtol, dt_out
     [output]      dir (relative to the working folder), name, files = ["npz", "csv"]
-    [[cases]]     a sweep: each case has a name and overrides any of the above
+    [[cases]]     a sweep: each case has a name and overrides any of the above (payload.mass
+                  alone scales the base payload linearly)
 
 Python API: :func:`load_scenario`, :func:`check_scenario`, :func:`run`; command line: ``flexpin run``
 and ``flexpin check`` (:func:`add_cli`).  Bad input raises :class:`~flexpin.errors.InputError`
@@ -37,12 +38,16 @@ import importlib.util
 import re
 import sys
 import time
-import tomllib
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
+
+try:
+    import tomllib
+except ImportError:  # Python 3.10: the same parser from PyPI (a dependency there)
+    import tomli as tomllib
 
 from . import validate as V
 from .errors import FlexpinError, InputError, SimulationDiverged
@@ -878,6 +883,7 @@ def prepare(scenario: Scenario) -> list[Prepared]:
             traj = c.trajectory.build(arm.rigid)
             V.check_path(arm.rigid, traj.joint, c.trajectory.duration)
             _check_gains(c.controller, payload, traj)
+            _check_start(traj)
         except FlexpinError as exc:
             raise type(exc)(V.one_line(f"{pre}{exc}")) from exc
         out.append(Prepared(c, arm, payload, traj))
@@ -898,6 +904,32 @@ def _check_gains(ctl: ControllerSpec, payload: Payload, trajectory) -> None:
     except InputError as exc:
         msg = str(exc)
         raise InputError(V.one_line("controller." + msg[len("gains."):] if msg.startswith("gains.") else msg)) from exc
+
+
+def _run_case_accepts(key: str) -> bool:
+    import inspect
+
+    try:
+        fn = importlib.import_module("flexpin.experiment").run_case
+        params = inspect.signature(fn).parameters
+    except (ImportError, AttributeError, TypeError, ValueError):
+        return False
+    return key in params or any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+
+
+def _check_start(trajectory) -> None:
+    """The arm starts at rest at θ(0) of the path; refuse θ(0) ≠ 0 if run_case cannot start there."""
+    if np.any(trajectory.theta_start != 0.0) and not _run_case_accepts("q0"):
+        raise InputError("trajectory.theta_start: must be 0 with this flexpin.experiment (its run_case has no "
+                         "q0, so the arm would start at theta = 0, away from the path): start the path at 0")
+
+
+def _initial_q(prep: "Prepared") -> np.ndarray | None:
+    """q(0) = col{θ(0) of the path, q_e = 0}, or None for the default θ(0) = 0."""
+    th = np.asarray(prep.trajectory.theta_start, dtype=float)
+    if not np.any(th != 0.0):
+        return None
+    return np.concatenate([th, np.zeros(prep.arm.nq - th.size)])
 
 
 def output_dir(scenario: Scenario, out=None) -> Path | None:
@@ -1021,10 +1053,12 @@ def run(scenario: Scenario, *, out=None, progress: bool = False, prepared: list[
                 ctl = c.controller
                 a0 = None if ctl.a_hat0 is None else np.array(ctl.a_hat0, dtype=float)
                 t0 = time.perf_counter()
+                q0 = _initial_q(prep)
+                extra = {} if q0 is None else {"q0": q0}  # the arm starts at rest on the path
                 res = exp.run_case(ctl.kind, payload=prep.payload, t_final=float(c.t_final), arm=prep.arm,
                                    trajectory=prep.trajectory, gains=ctl.gains(), a_hat0=a0,
                                    rtol=float(c.integrator.rtol), dt_out=float(c.integrator.dt_out),
-                                   progress=progress, name=c.file_name)
+                                   progress=progress, name=c.file_name, **extra)
                 res.meta = dict(res.meta or {})
                 res.meta.setdefault("name", c.file_name)
                 res.meta["scenario"] = c.to_dict()
@@ -1074,7 +1108,7 @@ def scenario_from_args(args) -> Scenario:
             sc = replace(sc, name=name, output=replace(sc.output, name=None))
         return sc
     if "controller" not in o:
-        raise InputError("run: give a SCENARIO.toml or --controller {pd,fixed,adaptive}")
+        raise InputError("scenario: give a SCENARIO.toml or --controller {pd,fixed,adaptive}")
     mass = 15000.0 if args.payload_mass is None else args.payload_mass
     o["name"] = f"{args.controller}_{mass:g}kg".replace("+", "")  # as flexpin.experiment.case_name
     return scenario_from_dict(o, source=None)

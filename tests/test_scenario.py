@@ -308,3 +308,41 @@ def test_result_files_get_ordinary_permissions(tmp_path):
     um = os.umask(0o022)
     os.umask(um)
     assert stat.S_IMODE(p.stat().st_mode) == 0o666 & ~um
+
+
+def test_arm_starts_on_the_path(tmp_path, fake):
+    """θ(0) ≠ 0: run_case gets q0 = col{θ(0), 0} so the arm starts at rest on the path."""
+    s = scenario_from_dict({"t_final": 1.0, "trajectory": {"theta_start": [0.1] * 6, "theta_final": 0.3}})
+    run(s)
+    q0 = fake.calls[0]["q0"]
+    np.testing.assert_array_equal(q0[:6], 0.1)
+    np.testing.assert_array_equal(q0[6:], 0.0)
+    assert q0.size == 18
+    run(Scenario(t_final=1.0))
+    assert "q0" not in fake.calls[1]  # the paper's start: the contract's call, unchanged
+
+
+def test_start_off_zero_refused_when_run_case_cannot_start_there(monkeypatch, fake):
+    import flexpin.experiment as ex
+
+    def run_case(controller, *, payload=None, payload_mass=None, t_final=30.0, arm=None, trajectory=None,
+                 gains=None, a_hat0=None, rtol=1e-6, dt_out=0.01, progress=False, name=None):
+        raise AssertionError("not reached")
+
+    monkeypatch.setattr(ex, "run_case", run_case)
+    s = scenario_from_dict({"trajectory": {"theta_start": [0.1] * 6}})
+    with pytest.raises(InputError, match="trajectory.theta_start: must be 0 with this flexpin.experiment"):
+        prepare(s)
+    prepare(Scenario())
+
+
+@pytest.mark.skipif(not fakes.has_experiment(), reason="flexpin.experiment not written yet")
+def test_real_waypoint_run(tmp_path, capsys):
+    f = tmp_path / "wp.toml"
+    f.write_text("t_final = 0.3\n[trajectory]\nkind = 'waypoints'\n"
+                 "waypoints = [[0.3, 0.2, 0.5, 0.2, 0.1, 0.3], [0.2, 0.4, 0.6, 0.1, 0.2, 0.2]]\n"
+                 "durations = [8.0, 6.0]\n[controller]\nkind = 'fixed'\n")
+    assert main(["run", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 0, capsys.readouterr().err
+    r = load_result(tmp_path / "o" / "wp.npz")
+    assert r.ok and r.meta["scenario"]["trajectory"]["durations"] == [8.0, 6.0]
+    assert np.abs(r.extra["tip_error"][:, :3]).max() < 0.05
