@@ -50,9 +50,17 @@ class FakeExperiment:
         return {"npz": npz, "csv": csv}
 
 
-def install(monkeypatch) -> FakeExperiment:
-    """Route flexpin.experiment.run_case/write_case to a FakeExperiment (module faked if absent)."""
+def install(monkeypatch, gains_check: bool = False) -> FakeExperiment:
+    """Route flexpin.experiment.run_case/write_case to a FakeExperiment (module faked if absent).
+
+    ``gains_check`` False also skips the up-front design of the paper's gains (≈ 1 s per case,
+    the controllers' own validation, tested where it matters) to keep the plumbing tests fast.
+    """
     fake = FakeExperiment()
+    if not gains_check:
+        import flexpin.scenario
+
+        monkeypatch.setattr(flexpin.scenario, "_check_gains", lambda *a, **k: None)
     try:
         mod = importlib.import_module("flexpin.experiment")
     except ImportError:

@@ -363,10 +363,12 @@ def test_sweep_duplicate_names(tmp_path, capsys, fake):
     _assert_bad(code, err, out, "cases: two cases write the same file name 'a'")
 
 
-def test_path_that_does_not_excite_the_adaptation(tmp_path, capsys, fake):
+def test_path_that_does_not_excite_the_adaptation(tmp_path, capsys, monkeypatch):
     pytest.importorskip("flexpin.control")
+    fakes.install(monkeypatch, gains_check=True)
     # only the wrist roll moves: the tip does not translate, so Gamma's integral has zero
     # diagonal entries and the paper's formula is undefined
     text = "[trajectory]\ntheta_start = [0, 0, 0.5, 0, 0, 0]\ntheta_final = [0, 0, 0.5, 0, 0, 0.4]\n"
     code, err, out = _run(tmp_path, capsys, text)
     _assert_bad(code, err, out, "controller.Gamma:", "does not excite")
+

@@ -346,3 +346,9 @@ def test_real_waypoint_run(tmp_path, capsys):
     r = load_result(tmp_path / "o" / "wp.npz")
     assert r.ok and r.meta["scenario"]["trajectory"]["durations"] == [8.0, 6.0]
     assert np.abs(r.extra["tip_error"][:, :3]).max() < 0.05
+
+
+def test_mu_zero_is_allowed(monkeypatch):
+    """μ ∈ [0, 1): μ = 0 (the rigid, joint-based tip estimate) passes every check, gains included."""
+    fakes.install(monkeypatch, gains_check=True)
+    prepare(scenario_from_dict({"controller": {"mu": 0.0}}))
