@@ -1,0 +1,772 @@
+"""μ-tip controllers of the paper: regressor W, PD / fixed-parameter / adaptive laws, gains.
+
+Everything here follows the paper's "Summary of the Adaptive Controller" term by term.  At
+time t, from the measurement {θ, θ̇, ρ, ρ̇} and the prescribed {ρ_d, ρ̇_d, ρ̈_d}:
+
+1. μ-tip errors, eqs. (28)–(29), with the *rigid* kinematics F(θ), J_θ(θ, 0) of ``arm.rigid``::
+
+       ρ̃̇_μ = [μ ρ̇ + (1 − μ) J_θ(θ, 0) θ̇] − ρ̇_d
+       ρ̃_μ = [μ ρ + (1 − μ) F(θ)] − ρ_d
+
+2. filtered error and body-frame rates::
+
+       s_μ  = ρ̃̇_μ + Λ ρ̃_μ                                              (14)
+       ν_t  = P_t(ρ) ρ̇                                                   (3)
+       ν_r  = P_t(ρ_d) [ρ̇_d − Λ ρ̃_μ]                                     (13), ρ → ρ_d
+       ν̇_r  = Ṗ_t(ρ_d) P_t⁻¹(ρ_d) ν_r + P_t(ρ_d) [ρ̈_d − Λ ρ̃̇_μ]
+
+   (Ṗ_t(ρ_d) is the time derivative of t ↦ P_t(ρ_d(t)), i.e. ``P_t_dot(ρ_d, ρ̇_d)``.)
+
+3. torque, eq. (30) — **how this module reads it**::
+
+       τ = Ĵ_θᵀ(θ, 0) W(ν̇_r, ν_r, ν_t) â − J_θᵀ(θ, 0) K_d s_μ,   Ĵ_θ ≜ P_t J_θ
+
+   The printed eq. (30) carries the hat on the *second* Jacobian and eq. (24) on neither,
+   but eqs. (9), (15) and (21) put the hat on the feed-forward Jacobian, and the units
+   decide it: W â = M̂_t ν̇_r + ν_r^⊗ M̂_t ν_t is a body-frame wrench (eq. 6:
+   M_t ν̇_t + ν_t^⊗ M_t ν_t = Ĵ_θ^{-T} τ), so it maps to torque through Ĵ_θᵀ, while
+   K_d s_μ is a force in ρ-coordinates (K_d = Ω_c P_tᵀ M_t P_t, s_μ a ρ-rate), which maps
+   through J_θᵀ — the feedback of eq. (20), J_θ^{-T} τ̄ = −K_d s_μ.  Only this reading gives
+   J_θ^{-T} Ĵ_θᵀ W ã = P_tᵀ W ã, the term cancelled by the adaptation law in eqs. (23), (27).
+   Ĵ_θ(θ, 0) = P_t(F(θ)) J_θ(θ, 0) is the rigid arm's body (LOCAL) Jacobian, as the paper's
+   remark "J_θ(θ, 0) (Ĵ_θ(θ, 0) in the feedforward part of the controller)" says.
+
+4. adaptation, eq. (25) with P_t(ρ) → P_t(ρ_d) (summary step 4)::
+
+       ż = â̇ = −Γ Wᵀ(ν̇_r, ν_r, ν_t) P_t(ρ_d) s_μ
+
+The three cases of §4 are :class:`PDController` (â ≡ 0), :class:`FixedParameterController`
+(â ≡ a) and :class:`AdaptiveController` (â(0) given, zero by default).
+
+Gains (:class:`PaperGains`): Ω_c = 1 rad/s, Λ = Ω_c 1, μ = 0.99,
+K_d = Ω_c P_tᵀ(ρ̄_d) M_t P_t(ρ̄_d) with ρ̄_d = ρ_d(T), and Γ diagonal with
+Γ_mm = 10 Ω_c / [∫₀ᵀ Wᵀ(ν̇_d, ν_d, ν_d) K̄_d⁻¹ W(ν̇_d, ν_d, ν_d) dt]_mm, K̄_d the diagonal of
+K_d, computed here by Gauss–Legendre quadrature.  **K_d and Γ are designed with the payload's
+mass matrix M_t** — in the paper that is the true payload (the designer's nominal knowledge);
+:meth:`PaperGains.design` takes the design payload explicitly so that the choice is visible.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pinocchio as pin
+
+from ._checks import matrix, positive, vector
+from .errors import InputError
+from .interfaces import Controller, Measurement
+from .kinematics import RigidKinematics
+from .payload import Payload, cross_op, mass_matrix_from_params
+
+__all__ = [
+    "regressor", "mass_times", "cross_op_right", "PaperGains", "DivergenceBounds",
+    "MuTipController", "PDController", "FixedParameterController", "AdaptiveController",
+    "make_controller", "CONTROLLERS",
+]
+
+
+# ============================================================================ small kinematics
+# Fast, unchecked versions of kinematics.P_t & co. (the controller is evaluated ~10⁵ times per
+# run; kinematics.P_t validates its input and costs ~15 µs).  Tested against kinematics.*.
+
+def _sk(w) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def _C_S(psi) -> tuple[np.ndarray, np.ndarray]:
+    """C_{N+1,0} = Rᵀ and S(ψ) for R = Rz(ψ3)Ry(ψ2)Rx(ψ1)."""
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    c3, s3 = math.cos(psi[2]), math.sin(psi[2])
+    C = np.array([
+        [c3 * c2, s3 * c2, -s2],
+        [c3 * s2 * s1 - s3 * c1, s3 * s2 * s1 + c3 * c1, c2 * s1],
+        [c3 * s2 * c1 + s3 * s1, s3 * s2 * c1 - c3 * s1, c2 * c1],
+    ])
+    S = np.array([[1.0, 0.0, -s2], [0.0, c1, s1 * c2], [0.0, -s1, c1 * c2]])
+    return C, S
+
+
+def _S_inv(psi) -> np.ndarray:
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    t2 = s2 / c2
+    return np.array([[1.0, s1 * t2, c1 * t2], [0.0, c1, -s1], [0.0, s1 / c2, c1 / c2]])
+
+
+def _S_dot(psi, psi_dot) -> np.ndarray:
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    d1, d2 = psi_dot[0], psi_dot[1]
+    return np.array([
+        [0.0, 0.0, -c2 * d2],
+        [0.0, -s1 * d1, c1 * c2 * d1 - s1 * s2 * d2],
+        [0.0, -c1 * d1, -s1 * c2 * d1 - c1 * s2 * d2],
+    ])
+
+
+def _P(rho) -> np.ndarray:
+    C, S = _C_S(rho[3:])
+    P = np.zeros((6, 6))
+    P[:3, :3] = C
+    P[3:, 3:] = S
+    return P
+
+
+def _P_inv(rho) -> np.ndarray:
+    C, _ = _C_S(rho[3:])
+    P = np.zeros((6, 6))
+    P[:3, :3] = C.T
+    P[3:, 3:] = _S_inv(rho[3:])
+    return P
+
+
+def _P_dot(rho, rho_dot) -> np.ndarray:
+    """Ṗ_t(ρ, ρ̇); linear in ρ̇, so ``_P_dot(ρ, δ)`` is also the directional derivative of P_t."""
+    C, S = _C_S(rho[3:])
+    w = S @ rho_dot[3:]
+    P = np.zeros((6, 6))
+    P[:3, :3] = -_sk(w) @ C
+    P[3:, 3:] = _S_dot(rho[3:], rho_dot[3:])
+    return P
+
+
+def _dPx_drho(rho, x) -> np.ndarray:
+    """∂(P_t(ρ) x)/∂ρ (6×6; only the ψ columns are non-zero)."""
+    psi = rho[3:]
+    C, S = _C_S(psi)
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    D = np.zeros((6, 6))
+    # d(C x_v) = −(S dψ) × (C x_v) = (C x_v)^× S dψ
+    D[:3, 3:] = _sk(C @ x[:3]) @ S
+    x1, x2 = x[4], x[5]
+    D[3:, 3] = (0.0, -s1 * x1 + c1 * c2 * x2, -c1 * x1 - s1 * c2 * x2)
+    D[3:, 4] = (-c2 * x2, -s1 * s2 * x2, -c1 * s2 * x2)
+    return D
+
+
+def _ad(xi) -> np.ndarray:
+    """ad_ξ for ξ = col{v, ω}: [[ω^×, v^×], [0, ω^×]] (Pinocchio's motion cross product)."""
+    A = np.zeros((6, 6))
+    A[:3, :3] = A[3:, 3:] = _sk(xi[3:])
+    A[:3, 3:] = _sk(xi[:3])
+    return A
+
+
+def _wrap_angles(e) -> np.ndarray:
+    """Angle components (3:6) of a ρ difference wrapped into (−π, π]."""
+    e = e.copy()
+    e[3:] = -np.remainder(-e[3:] + np.pi, 2.0 * np.pi) + np.pi
+    return e
+
+
+# ============================================================================ regressor
+def mass_times(nu) -> np.ndarray:
+    """Y(ν) (6×10) with M_t(a) ν = Y(ν) a for every a (a ordered as ``Payload.params``).
+
+    M_t ν = col{m_t v − c_t × ω, c_t × v + J_t ω} for ν = col{v, ω} (eq. 5).
+    """
+    nu = np.asarray(nu, dtype=float)
+    v, w = nu[:3], nu[3:]
+    Y = np.zeros((6, 10))
+    Y[:3, 0] = v
+    Y[:3, 1:4] = _sk(w)           # −c × ω = ω × c
+    Y[3:, 1:4] = -_sk(v)          # c × v = −v × c
+    # J ω with j = [J11, J22, J33, J12, J13, J23]
+    Y[3, 4], Y[3, 7], Y[3, 8] = w[0], w[1], w[2]
+    Y[4, 5], Y[4, 7], Y[4, 9] = w[1], w[0], w[2]
+    Y[5, 6], Y[5, 8], Y[5, 9] = w[2], w[0], w[1]
+    return Y
+
+
+def cross_op_right(x) -> np.ndarray:
+    """X̄(x) (6×6) with ν^⊗ x = X̄(x) ν for every ν (eq. 4 read as linear in ν).
+
+    For x = col{f, n}: ν^⊗ x = col{ω × f, v × f + ω × n}, hence X̄ = [[0, −f^×], [−f^×, −n^×]].
+    """
+    x = np.asarray(x, dtype=float)
+    X = np.zeros((6, 6))
+    fx = _sk(x[:3])
+    X[:3, 3:] = -fx
+    X[3:, :3] = -fx
+    X[3:, 3:] = -_sk(x[3:])
+    return X
+
+
+def regressor(nu_r_dot, nu_r, nu_t) -> np.ndarray:
+    """The payload regressor W(ν̇_r, ν_r, ν_t) (6×10) of eq. (9):
+
+        W(ν̇_r, ν_r, ν_t) a = M_t ν̇_r + ν_r^⊗ M_t ν_t
+
+    exactly, for a = col{m_t, c_t, j_t} ordered as :attr:`flexpin.Payload.params`.
+
+    Parameters
+    ----------
+    nu_r_dot, nu_r, nu_t : array_like (6,)
+        Body-frame twists col{v, ω} (m/s, rad/s) and the derivative of the first.
+
+    Returns
+    -------
+    W : ndarray (6, 10)
+    """
+    nu_r_dot = vector(nu_r_dot, 6, "nu_r_dot")
+    nu_r = vector(nu_r, 6, "nu_r")
+    nu_t = vector(nu_t, 6, "nu_t")
+    return _regressor(nu_r_dot, nu_r, nu_t)
+
+
+def _regressor(nu_r_dot, nu_r, nu_t) -> np.ndarray:
+    return mass_times(nu_r_dot) + cross_op(nu_r) @ mass_times(nu_t)
+
+
+def _M_apply(a, nu) -> np.ndarray:
+    """M_t(a) ν = col{m v − c × ω, c × v + J ω} without forming M_t (hot path)."""
+    m, c0, c1, c2, J11, J22, J33, J12, J13, J23 = a
+    v0, v1, v2, w0, w1, w2 = nu
+    return np.array([m * v0 - (c1 * w2 - c2 * w1), m * v1 - (c2 * w0 - c0 * w2), m * v2 - (c0 * w1 - c1 * w0),
+                     c1 * v2 - c2 * v1 + J11 * w0 + J12 * w1 + J13 * w2,
+                     c2 * v0 - c0 * v2 + J12 * w0 + J22 * w1 + J23 * w2,
+                     c0 * v1 - c1 * v0 + J13 * w0 + J23 * w1 + J33 * w2])
+
+
+def _Yt_apply(nu, u) -> np.ndarray:
+    """Y(ν)ᵀ u (10,) without forming Y: col{v·u₁, u₁ × ω + v × u₂, Ω(ω)ᵀ u₂}."""
+    v0, v1, v2, w0, w1, w2 = nu
+    a0, a1, a2, b0, b1, b2 = u
+    return np.array([v0 * a0 + v1 * a1 + v2 * a2,
+                     a1 * w2 - a2 * w1 + v1 * b2 - v2 * b1,
+                     a2 * w0 - a0 * w2 + v2 * b0 - v0 * b2,
+                     a0 * w1 - a1 * w0 + v0 * b1 - v1 * b0,
+                     w0 * b0, w1 * b1, w2 * b2, w1 * b0 + w0 * b1, w2 * b0 + w0 * b2, w2 * b1 + w1 * b2])
+
+
+def _crossT_apply(nu, u) -> np.ndarray:
+    """(ν^⊗)ᵀ u = col{u₂ × v + u₁ × ω, u₂ × ω} for ν = col{v, ω}, u = col{u₁, u₂}."""
+    v0, v1, v2, w0, w1, w2 = nu
+    a0, a1, a2, b0, b1, b2 = u
+    return np.array([b1 * v2 - b2 * v1 + a1 * w2 - a2 * w1,
+                     b2 * v0 - b0 * v2 + a2 * w0 - a0 * w2,
+                     b0 * v1 - b1 * v0 + a0 * w1 - a1 * w0,
+                     b1 * w2 - b2 * w1, b2 * w0 - b0 * w2, b0 * w1 - b1 * w0])
+
+
+def _cross_apply(nu, x) -> np.ndarray:
+    """ν^⊗ x = col{ω × f, v × f + ω × n} for x = col{f, n} (eq. 4)."""
+    v0, v1, v2, w0, w1, w2 = nu
+    f0, f1, f2, n0, n1, n2 = x
+    a0, a1, a2 = w1 * f2 - w2 * f1, w2 * f0 - w0 * f2, w0 * f1 - w1 * f0
+    return np.array([a0, a1, a2,
+                     v1 * f2 - v2 * f1 + w1 * n2 - w2 * n1,
+                     v2 * f0 - v0 * f2 + w2 * n0 - w0 * n2,
+                     v0 * f1 - v1 * f0 + w0 * n1 - w1 * n0])
+
+
+_EMPTY = np.zeros(0)
+
+
+# ============================================================================ gains
+def _square(x, n: int, name: str) -> np.ndarray:
+    """A gain given as a scalar (× 1), an n-vector (diagonal) or an n×n matrix."""
+    a = np.asarray(x, dtype=float) if not isinstance(x, np.ndarray) else x.astype(float)
+    if a.ndim == 0:
+        a = float(a) * np.eye(n)
+    elif a.ndim == 1:
+        a = np.diag(vector(a, n, name))
+    a = matrix(a, (n, n), name)
+    if not np.allclose(a, a.T, rtol=1e-10, atol=1e-12 * max(1.0, np.abs(a).max())):
+        raise InputError(f"{name}: must be symmetric")
+    a = 0.5 * (a + a.T)
+    ev = np.linalg.eigvalsh(a)
+    if ev.min() <= 0:
+        raise InputError(f"{name}: must be positive definite, its smallest eigenvalue is {ev.min():.3g}")
+    return a
+
+
+def nu_d_history(trajectory, t) -> tuple[np.ndarray, np.ndarray]:
+    """ν_d = P_t(ρ_d) ρ̇_d and ν̇_d = Ṗ_t(ρ_d, ρ̇_d) ρ̇_d + P_t(ρ_d) ρ̈_d at the times ``t``."""
+    nus, nuds = [], []
+    for ti in np.atleast_1d(t):
+        d = trajectory(float(ti))
+        P = _P(d.rho)
+        nus.append(P @ d.rho_dot)
+        nuds.append(_P_dot(d.rho, d.rho_dot) @ d.rho_dot + P @ d.rho_ddot)
+    return np.array(nus), np.array(nuds)
+
+
+def gamma_integral(trajectory, K_d_bar: np.ndarray, n_nodes: int = 240) -> np.ndarray:
+    """∫₀ᵀ Wᵀ(ν̇_d, ν_d, ν_d) K̄_d⁻¹ W(ν̇_d, ν_d, ν_d) dt (10×10) by Gauss–Legendre quadrature.
+
+    The integrand is smooth on [0, T] (cycloidal joint motion), so ``n_nodes`` Gauss nodes
+    converge spectrally (tested against twice as many).
+    """
+    T = positive(getattr(trajectory, "T", None), "trajectory.T")
+    x, w = np.polynomial.legendre.leggauss(int(n_nodes))
+    t = 0.5 * T * (x + 1.0)
+    w = 0.5 * T * w
+    nu, nud = nu_d_history(trajectory, t)
+    Kinv = np.linalg.inv(K_d_bar)
+    G = np.zeros((10, 10))
+    for wi, n, nd in zip(w, nu, nud):
+        W = _regressor(nd, n, n)
+        G += wi * (W.T @ Kinv @ W)
+    return G
+
+
+@dataclass(frozen=True)
+class PaperGains:
+    """Gains of the μ-tip controllers (paper §4).
+
+    Attributes
+    ----------
+    Omega_c : float
+        Ω_c (rad/s), 1 in the paper.
+    mu : float
+        μ of the μ-tip (0.99 in the paper; 1 gives the true tip).
+    Lambda : ndarray (6, 6)
+        Λ = Ω_c 1 (1/s).
+    K_d : ndarray (6, 6)
+        Ω_c P_tᵀ(ρ̄_d) M_t P_t(ρ̄_d) with ρ̄_d = ρ_d(T).
+    Gamma : ndarray (10, 10)
+        Diagonal, Γ_mm = 10 Ω_c / [∫₀ᵀ Wᵀ K̄_d⁻¹ W dt]_mm.
+    a_design : ndarray (10,)
+        Parameters of the payload used to design K_d and Γ (the true payload in the paper).
+    rho_bar_d : ndarray (6,)
+        ρ̄_d = ρ_d(T).
+    overridden : tuple[str, ...]
+        Names of the gains that were given instead of computed by the paper's formulas.
+    """
+
+    Omega_c: float
+    mu: float
+    Lambda: np.ndarray
+    K_d: np.ndarray
+    Gamma: np.ndarray
+    a_design: np.ndarray
+    rho_bar_d: np.ndarray
+    overridden: tuple = field(default=())
+
+    @classmethod
+    def design(cls, payload: Payload, trajectory, *, Omega_c: float = 1.0, mu: float = 0.99,
+               Lambda=None, K_d=None, Gamma=None, n_nodes: int = 240) -> "PaperGains":
+        """The paper's gains for a design payload and a prescribed trajectory.
+
+        Parameters
+        ----------
+        payload : Payload
+            The payload whose M_t enters K_d and Γ.  The paper uses the true payload.
+        trajectory : CycloidalTrajectory
+            Gives ρ̄_d = ρ_d(T) and the ν_d, ν̇_d of the Γ integral over [0, T].
+        Omega_c : float
+            Ω_c (rad/s).
+        mu : float
+            μ, in [0, 1] (the passivity result needs μ < 1; μ = 1 is the true tip).
+        Lambda, K_d, Gamma : scalar, vector (diagonal) or matrix, optional
+            Overrides of the paper's formulas (must be symmetric positive definite).
+        n_nodes : int
+            Gauss–Legendre nodes of the Γ integral.
+        """
+        if not isinstance(payload, Payload):
+            raise InputError(f"gains.payload: expected a flexpin.Payload, got {type(payload).__name__}")
+        Omega_c = positive(Omega_c, "gains.Omega_c")
+        try:
+            mu = float(mu)
+        except (TypeError, ValueError) as exc:
+            raise InputError(f"gains.mu: expected a number in [0, 1], got {mu!r}") from exc
+        if not (0.0 <= mu <= 1.0):
+            raise InputError(f"gains.mu: must lie in [0, 1], got {mu!r}")
+        over = []
+        if Lambda is None:
+            Lam = Omega_c * np.eye(6)
+        else:
+            Lam, _ = _square(Lambda, 6, "gains.Lambda"), over.append("Lambda")
+        rho_bar = np.asarray(trajectory(trajectory.T).rho, dtype=float)
+        if K_d is None:
+            P = _P(rho_bar)
+            Kd = Omega_c * (P.T @ payload.M_t @ P)
+            Kd = 0.5 * (Kd + Kd.T)
+        else:
+            Kd, _ = _square(K_d, 6, "gains.K_d"), over.append("K_d")
+        if Gamma is None:
+            G = gamma_integral(trajectory, np.diag(np.diag(Kd)), n_nodes)
+            dg = np.diag(G)
+            if np.any(dg <= 0) or not np.all(np.isfinite(dg)):
+                bad = [i for i in range(10) if not dg[i] > 0]
+                raise InputError(f"gains.Gamma: the trajectory does not excite parameter(s) {bad} "
+                                 f"(zero diagonal of the Gamma integral); give gains.Gamma explicitly")
+            Gam = np.diag(10.0 * Omega_c / dg)
+        else:
+            Gam, _ = _square(Gamma, 10, "gains.Gamma"), over.append("Gamma")
+        return cls(Omega_c, mu, Lam, Kd, Gam, payload.params.copy(), rho_bar, tuple(over))
+
+    def to_dict(self) -> dict:
+        """A JSON-able record of the gains (matrices as nested lists)."""
+        return dict(Omega_c=self.Omega_c, mu=self.mu, Lambda=self.Lambda.tolist(), K_d=self.K_d.tolist(),
+                    Gamma_diag=np.diag(self.Gamma).tolist(), Gamma=self.Gamma.tolist(),
+                    a_design=self.a_design.tolist(), rho_bar_d=self.rho_bar_d.tolist(),
+                    overridden=list(self.overridden),
+                    design="K_d = Omega_c P_t^T(rho_bar_d) M_t P_t(rho_bar_d), "
+                           "Gamma_mm = 10 Omega_c / [int_0^T W^T Kbar_d^-1 W dt]_mm, M_t of a_design")
+
+
+# ============================================================================ divergence
+@dataclass(frozen=True)
+class DivergenceBounds:
+    """Bounds beyond which a μ-tip controller declares the closed loop diverged.
+
+    Attributes
+    ----------
+    position_error : float
+        Largest |x − x_d|, |y − y_d|, |z − z_d| (m).  The arm is 16.2 m long; the paper's
+        errors are centimetres.
+    attitude_error : float
+        Largest |ψ_i − ψ_id| (rad).
+    estimate_factor : float
+        An estimate â_m is diverged when |â_m| > estimate_factor × scale_m, the scale being
+        the design payload's m_t, max|c_t| (or m_t·1 m) and max|J_t| for the mass, first-moment
+        and inertia entries.
+    """
+
+    position_error: float = 2.0
+    attitude_error: float = 1.0
+    estimate_factor: float = 100.0
+
+    def __post_init__(self):
+        positive(self.position_error, "bounds.position_error")
+        positive(self.attitude_error, "bounds.attitude_error")
+        positive(self.estimate_factor, "bounds.estimate_factor")
+
+
+def _estimate_scale(a_design: np.ndarray) -> np.ndarray:
+    m = abs(a_design[0])
+    c = max(np.abs(a_design[1:4]).max(), m * 1.0)
+    J = max(np.abs(a_design[4:]).max(), m * 1.0)
+    return np.concatenate([[m], np.full(3, c), np.full(6, J)])
+
+
+# ============================================================================ controllers
+@dataclass
+class MuTipTerms:
+    """The summary's intermediate quantities at one instant (see the module docstring)."""
+
+    rho_d: np.ndarray
+    rho_dot_d: np.ndarray
+    rho_ddot_d: np.ndarray
+    rho_tilde_mu: np.ndarray
+    rho_tilde_mu_dot: np.ndarray
+    s_mu: np.ndarray
+    nu_t: np.ndarray
+    nu_r: np.ndarray
+    nu_r_dot: np.ndarray
+    W: np.ndarray | None
+    a_hat: np.ndarray
+    tau: np.ndarray
+    a_hat_dot: np.ndarray
+
+
+class MuTipController(Controller):
+    """Common machinery of the μ-tip laws: eqs. (28)–(30) and (25) (module docstring).
+
+    Parameters
+    ----------
+    kinematics : RigidKinematics or FlexibleArm
+        The rigid kinematics F(θ), J_θ(θ, 0) the controller may use (``arm.rigid``).  Must be a
+        serial chain of 6 one-dof joints.
+    trajectory : callable
+        ``trajectory(t)`` → object with ``rho``, ``rho_dot``, ``rho_ddot`` (ρ_d, ρ̇_d, ρ̈_d).
+    gains : PaperGains
+    bounds : DivergenceBounds, optional
+    P_t_of : {"rho_d", "rho"}
+        "rho_d" (default): the summary's simplification P_t(ρ) → P_t(ρ_d) in ν_r, ν̇_r and the
+        adaptation law.  "rho": eqs. (13) and (25) as analysed in §3, with the measured ρ —
+        used to check the Lyapunov function on the approximate model (analytic
+        :meth:`jacobian` only for "rho_d"; "rho" falls back to finite differences).
+    """
+
+    name = "mu_tip"
+    #: True when â is a state (adaptive law)
+    adaptive = False
+
+    def __init__(self, kinematics, trajectory, gains: PaperGains, bounds: DivergenceBounds | None = None,
+                 P_t_of: str = "rho_d"):
+        kin = getattr(kinematics, "rigid", kinematics)
+        if not isinstance(kin, RigidKinematics):
+            raise InputError(f"kinematics: expected a RigidKinematics or FlexibleArm, got {type(kinematics).__name__}")
+        if kin.n != 6:
+            raise InputError(f"kinematics: the μ-tip law needs an invertible J_θ, i.e. 6 joints; the model has {kin.n}")
+        m = kin.model
+        if any(m.parents[j] != j - 1 for j in range(1, m.njoints)) or m.nq != 6:
+            raise InputError("kinematics: the model must be a serial chain of 6 one-dof joints")
+        if not isinstance(gains, PaperGains):
+            raise InputError(f"gains: expected a PaperGains, got {type(gains).__name__}")
+        if P_t_of not in ("rho_d", "rho"):
+            raise InputError(f"P_t_of: must be 'rho_d' (the paper's summary) or 'rho' (eqs. 13, 25), got {P_t_of!r}")
+        self.kinematics = kin
+        self.trajectory = trajectory
+        self.gains = gains
+        self.bounds = bounds or DivergenceBounds()
+        self.P_t_of = P_t_of
+        self._model = m
+        self._data = m.createData()   # own Data: the trajectory may share the kinematics object
+        self._ee = kin.ee_id
+        mu = gains.mu
+        self.mu = mu
+        self._Lam = np.ascontiguousarray(gains.Lambda)
+        self._Kd = np.ascontiguousarray(gains.K_d)
+        self._Gam = np.ascontiguousarray(gains.Gamma)
+        self._est_scale = _estimate_scale(gains.a_design)
+        self._des_cache: dict = {}
+        self._zero_ff = False       # PD: â ≡ 0, no feed-forward
+
+    # ------------------------------------------------------------------ pieces
+    def _desired(self, t: float):
+        """(ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)), cached for the last few times."""
+        c = self._des_cache.get(t)
+        if c is None:
+            d = self.trajectory(t)
+            rho_d = np.asarray(d.rho, dtype=float)
+            rd = np.asarray(d.rho_dot, dtype=float)
+            c = (rho_d, rd, np.asarray(d.rho_ddot, dtype=float), _P(rho_d), _P_dot(rho_d, rd))
+            if len(self._des_cache) > 16:
+                self._des_cache.clear()
+            self._des_cache[t] = c
+        return c
+
+    def _rigid(self, theta):
+        """F(θ), Ĵ_θ(θ, 0) = the rigid body (LOCAL) Jacobian, and P_t⁻¹(F(θ))."""
+        # NB pin.computeFrameJacobian does not update data.oMf (Pinocchio 3/4), hence this sequence
+        m, d = self._model, self._data
+        pin.computeJointJacobians(m, d, theta)
+        M = pin.updateFramePlacement(m, d, self._ee)
+        Jb = pin.getFrameJacobian(m, d, self._ee, pin.LOCAL)
+        R = M.rotation
+        # 3-2-1 angles of R (kinematics.euler_321 without the singularity check)
+        F = np.empty(6)
+        F[:3] = M.translation
+        F[3] = math.atan2(R[2, 1], R[2, 2])
+        F[4] = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
+        F[5] = math.atan2(R[1, 0], R[0, 0])
+        return F, Jb, _P_inv(F)
+
+    def a_hat_of(self, z: np.ndarray) -> np.ndarray:
+        """â used by the torque law for controller state z."""
+        raise NotImplementedError
+
+    def _terms(self, t: float, y: Measurement, z: np.ndarray, want_W: bool):
+        theta = np.asarray(y.theta, dtype=float)
+        theta_dot = np.asarray(y.theta_dot, dtype=float)
+        rho = np.asarray(y.rho, dtype=float)
+        rho_dot = np.asarray(y.rho_dot, dtype=float)
+        mu, Lam = self.mu, self._Lam
+        rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d = self._desired(float(t))
+        F, Jb, Pinv_F = self._rigid(theta)
+        # (28)-(29): μ-tip errors from the measured ρ, ρ̇ and the rigid F(θ), J_θ(θ, 0) θ̇
+        e = mu * rho + (1.0 - mu) * F - rho_d
+        if abs(e[3]) > math.pi or abs(e[4]) > math.pi or abs(e[5]) > math.pi:
+            e = mu * _wrap_angles(rho - rho_d) + (1.0 - mu) * _wrap_angles(F - rho_d)
+        e_dot = mu * rho_dot + (1.0 - mu) * (Pinv_F @ (Jb @ theta_dot)) - rho_dot_d
+        s = e_dot + Lam @ e
+        P_rho = _P(rho)
+        nu_t = P_rho @ rho_dot
+        if self.P_t_of == "rho_d":
+            P_r, Pdot_r = P_d, Pdot_d
+        else:
+            P_r, Pdot_r = P_rho, _P_dot(rho, rho_dot)
+        x = rho_dot_d - Lam @ e
+        nu_r = P_r @ x
+        # ν̇_r = Ṗ_t P_t⁻¹ ν_r + P_t [ρ̈_d − Λ ρ̃̇_μ]  (Ṗ_t P_t⁻¹ ν_r = Ṗ_t x)
+        nu_r_dot = Pdot_r @ x + P_r @ (rho_ddot_d - Lam @ e_dot)
+        a_hat = self.a_hat_of(z)
+        # W(ν̇_r, ν_r, ν_t) â = M̂_t ν̇_r + ν_r^⊗ M̂_t ν_t
+        W = _regressor(nu_r_dot, nu_r, nu_t) if want_W else None
+        if self._zero_ff:
+            wrench = np.zeros(6)
+        else:
+            wrench = _M_apply(a_hat, nu_r_dot) + _cross_apply(nu_r, _M_apply(a_hat, nu_t))
+        Ks = self._Kd @ s
+        # eq. (30): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ = Ĵ_θᵀ [W â − P_t^{-T}(F(θ)) K_d s_μ]
+        tau = Jb.T @ (wrench - Pinv_F.T @ Ks)
+        if self.adaptive:
+            # eq. (25), summary step 4: â̇ = −Γ Wᵀ u, u = P_t(ρ_d) s_μ, with
+            # Wᵀ u = Y(ν̇_r)ᵀ u + Y(ν_t)ᵀ (ν_r^⊗)ᵀ u
+            u = P_r @ s
+            a_hat_dot = -self._Gam @ (_Yt_apply(nu_r_dot, u) + _Yt_apply(nu_t, _crossT_apply(nu_r, u)))
+        else:
+            u, a_hat_dot = None, _EMPTY
+        cache = (theta, theta_dot, rho, rho_dot, F, Jb, Pinv_F, e, e_dot, s, P_rho, P_r, Pdot_r, x,
+                 nu_t, nu_r, nu_r_dot, a_hat, W, wrench, Ks, u)
+        return tau, a_hat_dot, cache, (rho_d, rho_dot_d, rho_ddot_d)
+
+    # ------------------------------------------------------------------ Controller API
+    def output(self, t: float, y: Measurement, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(τ, ż): the torque of eq. (30) and, for the adaptive law, â̇ of eq. (25)."""
+        tau, zdot, _, _ = self._terms(t, y, z, False)
+        return tau, zdot
+
+    def terms(self, t: float, y: Measurement, z: np.ndarray) -> MuTipTerms:
+        """All the summary's intermediate quantities at one instant (for result files and tests)."""
+        tau, zdot, c, des = self._terms(t, y, z, True)
+        (_, _, _, _, _, _, _, e, e_dot, s, _, _, _, _, nu_t, nu_r, nu_r_dot, a_hat, W, _, _, _) = c
+        return MuTipTerms(des[0], des[1], des[2], e, e_dot, s, nu_t, nu_r, nu_r_dot, W, a_hat, tau,
+                          zdot)
+
+    def jacobian(self, t: float, y: Measurement, z: np.ndarray):
+        """Analytic (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z), y = col{θ, θ̇, ρ, ρ̇}.
+
+        Derivatives of the rigid Jacobians use the serial-chain identity
+        ∂Ĵ_θ[:, j]/∂θ_k = ad(Ĵ_θ[:, j]) Ĵ_θ[:, k] for k > j (0 otherwise) and
+        ∂J_θ/∂θ_k = P_t⁻¹ (∂Ĵ_θ/∂θ_k − Ṗ_t(F, J_θ[:, k]) J_θ).
+        """
+        if self.P_t_of != "rho_d":
+            return super().jacobian(t, y, z)
+        tau, zdot, c, _ = self._terms(t, y, z, True)
+        (theta, theta_dot, rho, rho_dot, F, Jb, Pinv_F, e, e_dot, s, P_rho, P_r, Pdot_r, x,
+         nu_t, nu_r, nu_r_dot, a_hat, W, wrench, Ks, u) = c
+        Jt = Pinv_F @ Jb
+        n = 6
+        mu, Lam = self.mu, self._Lam
+        I6 = np.eye(6)
+        # ---- ∂Ĵ_θ/∂θ_k and ∂J_θ/∂θ_k
+        dJb = np.zeros((n, 6, n))
+        for k in range(n):
+            for j in range(k):
+                dJb[k][:, j] = _ad(Jb[:, j]) @ Jb[:, k]
+        dJt = np.empty((n, 6, n))
+        for k in range(n):
+            dJt[k] = Pinv_F @ (dJb[k] - _P_dot(F, Jt[:, k]) @ Jt)
+        ny = 4 * n
+        sl_th, sl_thd, sl_r, sl_rd = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + 6), slice(2 * n + 6, ny)
+        # ---- ρ̃_μ, ρ̃̇_μ, s_μ
+        de = np.zeros((6, ny))
+        de[:, sl_th] = (1.0 - mu) * Jt
+        de[:, sl_r] = mu * I6
+        dedot = np.zeros((6, ny))
+        dedot[:, sl_th] = (1.0 - mu) * np.einsum("kij,j->ik", dJt, theta_dot)
+        dedot[:, sl_thd] = (1.0 - mu) * Jt
+        dedot[:, sl_rd] = mu * I6
+        ds = dedot + Lam @ de
+        # ---- ν_t, ν_r, ν̇_r
+        dnu_t = np.zeros((6, ny))
+        dnu_t[:, sl_r] = _dPx_drho(rho, rho_dot)
+        dnu_t[:, sl_rd] = P_rho
+        dnu_r = -P_r @ Lam @ de
+        dnu_r_dot = -Pdot_r @ Lam @ de - P_r @ Lam @ dedot
+        # ---- wrench w = W â = M̂ ν̇_r + ν_r^⊗ M̂ ν_t
+        Mh = mass_matrix_from_params(a_hat)
+        dw = Mh @ dnu_r_dot + cross_op_right(Mh @ nu_t) @ dnu_r + cross_op(nu_r) @ Mh @ dnu_t
+        # ---- τ = Ĵ_θᵀ w − J_θᵀ K_d s
+        dtau_dy = Jb.T @ dw - Jt.T @ self._Kd @ ds
+        dtau_dy[:, sl_th] += np.einsum("kij,i->jk", dJb, wrench) - np.einsum("kij,i->jk", dJt, Ks)
+        dtau_dz = Jb.T @ W if self.adaptive else np.zeros((n, 0))
+        if not self.adaptive:
+            return dtau_dy, dtau_dz, np.zeros((0, ny)), np.zeros((0, 0))
+        # ---- ż = −Γ Wᵀ u, u = P_t(ρ_d) s.  Wᵀu = Y(u)ᵀ ν̇_r + Y(g)ᵀ ν_t, g = (ν_r^⊗)ᵀ u
+        g = cross_op(nu_r).T @ u
+        du = P_r @ ds
+        # ∂g/∂ν_r: (ν^⊗)ᵀ u = Q(u) ν with Q(u) = [[u2^×, u1^×], [0, u2^×]]
+        Q = np.zeros((6, 6))
+        Q[:3, :3] = Q[3:, 3:] = _sk(u[3:])
+        Q[:3, 3:] = _sk(u[:3])
+        dg = Q @ dnu_r + cross_op(nu_r).T @ du
+        # Y(ν)ᵀ u = Y(u)ᵀ ν (M_t symmetric), so d(Y(ν̇_r)ᵀ u) = Y(u)ᵀ dν̇_r + Y(ν̇_r)ᵀ du
+        dWtu = (mass_times(u).T @ dnu_r_dot + mass_times(nu_r_dot).T @ du
+                + mass_times(g).T @ dnu_t + mass_times(nu_t).T @ dg)
+        dzd_dy = -self._Gam @ dWtu
+        return dtau_dy, dtau_dz, dzd_dy, np.zeros((10, 10))
+
+    def diverged(self, t: float, y: Measurement, z: np.ndarray) -> str | None:
+        """A message when ρ̃, â or the measurement leave the bounds of :class:`DivergenceBounds`."""
+        yv = y.as_vector()
+        if not np.all(np.isfinite(yv)) or not np.all(np.isfinite(z)):
+            return "measurement or controller state is NaN/inf"
+        rho_d = self._desired(float(t))[0]
+        err = _wrap_angles(np.asarray(y.rho, dtype=float) - rho_d)
+        b = self.bounds
+        ep = np.abs(err[:3]).max()
+        if ep > b.position_error:
+            return f"tip position error {ep:.3g} m exceeds {b.position_error:g} m"
+        ea = np.abs(err[3:]).max()
+        if ea > b.attitude_error:
+            return f"tip attitude error {ea:.3g} rad exceeds {b.attitude_error:g} rad"
+        if self.adaptive:
+            r = np.abs(z) / self._est_scale
+            m = int(np.argmax(r))
+            if r[m] > b.estimate_factor:
+                from .payload import PARAM_NAMES
+                return (f"parameter estimate {PARAM_NAMES[m]} = {z[m]:.3g} exceeds {b.estimate_factor:g} x "
+                        f"its design scale {self._est_scale[m]:.3g}")
+        return None
+
+
+class PDController(MuTipController):
+    """PD feedback alone, â ≡ 0: τ = −J_θᵀ(θ, 0) K_d s_μ (paper §4, Figs. 4–5)."""
+
+    name = "pd"
+
+    def __init__(self, kinematics, trajectory, gains: PaperGains, **kw):
+        super().__init__(kinematics, trajectory, gains, **kw)
+        self._zero_ff = True
+
+    def a_hat_of(self, z):
+        return np.zeros(10)
+
+
+
+class FixedParameterController(MuTipController):
+    """The fixed-parameter law, eq. (24) with â ≡ a (the true payload parameters).
+
+    Parameters
+    ----------
+    a : array_like (10,), optional
+        The parameters used in the feed-forward; defaults to ``gains.a_design``.
+    """
+
+    name = "fixed"
+
+    def __init__(self, kinematics, trajectory, gains: PaperGains, a=None, **kw):
+        super().__init__(kinematics, trajectory, gains, **kw)
+        self.a = gains.a_design.copy() if a is None else vector(a, 10, "a")
+
+    def a_hat_of(self, z):
+        return self.a
+
+
+class AdaptiveController(MuTipController):
+    """The adaptive law: eq. (30) with â the state z, ż = â̇ = −Γ Wᵀ P_t(ρ_d) s_μ.
+
+    Parameters
+    ----------
+    a_hat0 : array_like (10,), optional
+        â(0); zero by default (the paper).
+    """
+
+    name = "adaptive"
+    adaptive = True
+    n_states = 10
+
+    def __init__(self, kinematics, trajectory, gains: PaperGains, a_hat0=None, **kw):
+        super().__init__(kinematics, trajectory, gains, **kw)
+        self.a_hat0 = np.zeros(10) if a_hat0 is None else vector(a_hat0, 10, "a_hat0")
+
+    def initial_state(self) -> np.ndarray:
+        return self.a_hat0.copy()
+
+    def a_hat_of(self, z):
+        return np.asarray(z, dtype=float)
+
+
+#: Controller names accepted by :func:`make_controller` (and ``flexpin run --controller``).
+CONTROLLERS = {"pd": PDController, "fixed": FixedParameterController, "adaptive": AdaptiveController}
+
+
+def make_controller(name: str, kinematics, trajectory, gains: PaperGains, *, a=None, a_hat0=None,
+                    bounds: DivergenceBounds | None = None) -> MuTipController:
+    """Build one of the paper's three controllers by name ("pd", "fixed", "adaptive")."""
+    if name not in CONTROLLERS:
+        raise InputError(f"controller: must be one of {sorted(CONTROLLERS)}, got {name!r}")
+    if name == "pd":
+        return PDController(kinematics, trajectory, gains, bounds=bounds)
+    if name == "fixed":
+        return FixedParameterController(kinematics, trajectory, gains, a=a, bounds=bounds)
+    return AdaptiveController(kinematics, trajectory, gains, a_hat0=a_hat0, bounds=bounds)
