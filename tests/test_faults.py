@@ -6,7 +6,6 @@ real controllers are exercised on a short horizon when flexpin.experiment exists
 """
 from __future__ import annotations
 
-import os
 import signal
 import subprocess
 import sys
