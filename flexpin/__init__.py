@@ -15,6 +15,7 @@ from .arm import FlexibleArm, arm_from_description, srms, srms_urdf_path
 from .interfaces import Controller, Measurement
 from .simulate import Result, simulate
 from .results import load_result, save_result
+from .scenario import RunInterrupted, Scenario, check_scenario, load_scenario, run
 
 __version__ = "0.1.0"
 
@@ -25,4 +26,5 @@ __all__ = [
     "CycloidalTrajectory", "Desired", "table2",
     "FlexibleArm", "arm_from_description", "srms", "srms_urdf_path",
     "Controller", "Measurement", "Result", "simulate", "load_result", "save_result",
+    "RunInterrupted", "Scenario", "check_scenario", "load_scenario", "run",
 ]
