@@ -30,6 +30,14 @@ def _table2(args) -> int:
     return EXIT_OK
 
 
+def _not_implemented(name: str, module: str):
+    def run(args) -> int:
+        print(f"flexpin {name}: not implemented yet (flexpin.{module} is not part of this build)", file=sys.stderr)
+        return EXIT_BAD_INPUT
+
+    return run
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand registered."""
     p = argparse.ArgumentParser(prog="flexpin", description=__doc__.split("\n")[0])
@@ -40,12 +48,17 @@ def build_parser() -> argparse.ArgumentParser:
     # subcommands owned by other modules: each module's add_cli(sub) registers its own
     import importlib
 
-    for mod in ("experiment", "scenario", "viz"):
+    planned = {"experiment": ("reproduce",), "scenario": ("run", "check"), "viz": ("view",)}
+    for mod, commands in planned.items():
         try:
             m = importlib.import_module(f"flexpin.{mod}")
         except ImportError as exc:  # a module not written yet must not break the others
             if f"flexpin.{mod}" not in str(exc):
                 raise
+            for name in commands:
+                sp = sub.add_parser(name, help="not implemented yet")
+                sp.add_argument("rest", nargs=argparse.REMAINDER)
+                sp.set_defaults(func=_not_implemented(name, mod))
             continue
         if hasattr(m, "add_cli"):
             m.add_cli(sub)
