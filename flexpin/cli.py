@@ -57,8 +57,7 @@ def build_parser() -> argparse.ArgumentParser:
                 raise
             for name in commands:
                 sp = sub.add_parser(name, help="not implemented yet")
-                sp.add_argument("rest", nargs=argparse.REMAINDER)
-                sp.set_defaults(func=_not_implemented(name, mod))
+                sp.set_defaults(func=_not_implemented(name, mod), _stub=True)
             continue
         if hasattr(m, "add_cli"):
             m.add_cli(sub)
@@ -68,7 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``flexpin`` console script."""
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args, extra = parser.parse_known_args(argv)
+    if extra and not getattr(args, "_stub", False):
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return int(args.func(args) or 0)
     except FlexpinError as exc:
