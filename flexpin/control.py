@@ -482,6 +482,11 @@ class MuTipController(Controller):
         adaptation law.  "rho": eqs. (13) and (25) as analysed in §3, with the measured ρ —
         used to check the Lyapunov function on the approximate model (analytic
         :meth:`jacobian` only for "rho_d"; "rho" falls back to finite differences).
+    eq30 : {"hat_on_feedforward", "as_printed"}
+        "hat_on_feedforward" (default, see the module docstring): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ.
+        "as_printed": the literal typography of eq. (30), τ = J_θᵀ W â − Ĵ_θᵀ K_d s_μ — kept only
+        to show (``flexpin.experiment`` diagnostic) that it is not the law; finite-difference
+        :meth:`jacobian`.
     """
 
     name = "mu_tip"
@@ -489,7 +494,7 @@ class MuTipController(Controller):
     adaptive = False
 
     def __init__(self, kinematics, trajectory, gains: PaperGains, bounds: DivergenceBounds | None = None,
-                 P_t_of: str = "rho_d"):
+                 P_t_of: str = "rho_d", eq30: str = "hat_on_feedforward"):
         kin = getattr(kinematics, "rigid", kinematics)
         if not isinstance(kin, RigidKinematics):
             raise InputError(f"kinematics: expected a RigidKinematics or FlexibleArm, got {type(kinematics).__name__}")
@@ -502,6 +507,9 @@ class MuTipController(Controller):
             raise InputError(f"gains: expected a PaperGains, got {type(gains).__name__}")
         if P_t_of not in ("rho_d", "rho"):
             raise InputError(f"P_t_of: must be 'rho_d' (the paper's summary) or 'rho' (eqs. 13, 25), got {P_t_of!r}")
+        if eq30 not in ("hat_on_feedforward", "as_printed"):
+            raise InputError(f"eq30: must be 'hat_on_feedforward' or 'as_printed', got {eq30!r}")
+        self.eq30 = eq30
         self.kinematics = kin
         self.trajectory = trajectory
         self.gains = gains
@@ -586,7 +594,10 @@ class MuTipController(Controller):
             wrench = _M_apply(a_hat, nu_r_dot) + _cross_apply(nu_r, _M_apply(a_hat, nu_t))
         Ks = self._Kd @ s
         # eq. (30): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ = Ĵ_θᵀ [W â − P_t^{-T}(F(θ)) K_d s_μ]
-        tau = Jb.T @ (wrench - Pinv_F.T @ Ks)
+        if self.eq30 == "hat_on_feedforward":
+            tau = Jb.T @ (wrench - Pinv_F.T @ Ks)
+        else:  # the literal typography of (30): J_θᵀ W â − Ĵ_θᵀ K_d s_μ (diagnostic only)
+            tau = (Pinv_F @ Jb).T @ wrench - Jb.T @ Ks
         if self.adaptive:
             # eq. (25), summary step 4: â̇ = −Γ Wᵀ u, u = P_t(ρ_d) s_μ, with
             # Wᵀ u = Y(ν̇_r)ᵀ u + Y(ν_t)ᵀ (ν_r^⊗)ᵀ u
@@ -618,7 +629,7 @@ class MuTipController(Controller):
         ∂Ĵ_θ[:, j]/∂θ_k = ad(Ĵ_θ[:, j]) Ĵ_θ[:, k] for k > j (0 otherwise) and
         ∂J_θ/∂θ_k = P_t⁻¹ (∂Ĵ_θ/∂θ_k − Ṗ_t(F, J_θ[:, k]) J_θ).
         """
-        if self.P_t_of != "rho_d":
+        if self.P_t_of != "rho_d" or self.eq30 != "hat_on_feedforward":
             return super().jacobian(t, y, z)
         tau, zdot, c, _ = self._terms(t, y, z, True)
         (theta, theta_dot, rho, rho_dot, F, Jb, Pinv_F, e, e_dot, s, P_rho, P_r, Pdot_r, x,

@@ -25,7 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .control import CONTROLLERS, PaperGains, _estimate_scale, _wrap_angles, make_controller
+from .control import (CONTROLLERS, FixedParameterController, PaperGains, _estimate_scale, _wrap_angles,
+                      make_controller)
 from .errors import InputError
 from .interfaces import Measurement
 from .payload import PARAM_NAMES, Payload
@@ -312,6 +313,12 @@ def case_summary(result: Result) -> dict:
         max_rate=_per_coord(np.abs(ed).max(axis=0)) if len(e) else None,
         wall_s=meta.get("wall_s", (result.stats or {}).get("wall_s")), stats=result.stats,
     )
+    t = np.asarray(result.t, dtype=float)[: len(finite)][finite]
+    if len(e):
+        pn = np.linalg.norm(e[:, :3], axis=1)
+        d["t_peak_position_error"] = float(t[int(np.argmax(pn))])
+        late = t > 10.0
+        d["late_max_position_error"] = float(pn[late].max()) if late.any() else None
     ex = result.extra or {}
     if "tip_deflection" in ex and len(ex["tip_deflection"]):
         dfl = np.asarray(ex["tip_deflection"], dtype=float)[finite]
@@ -329,6 +336,8 @@ def case_summary(result: Result) -> dict:
         d["a_hat_final_relative_error"] = dict(zip(PARAM_NAMES, ((ah[-1] - a_true) / scale).tolist()))
         d["a_hat_max_relative"] = dict(zip(PARAM_NAMES, (np.abs(ah).max(axis=0) / scale).tolist()))
         d["a_hat_scale"] = dict(zip(PARAM_NAMES, scale.tolist()))
+        half = np.nonzero(ah[:, 0] >= 0.5 * a_true[0])[0]
+        d["t_mass_estimate_half"] = float(t[half[0]]) if len(half) else None
     return d
 
 
@@ -384,16 +393,20 @@ def _claims(cases: dict, ratios: dict) -> dict:
     r = ratios.get("pd_over_fixed_rms_position")
     if r:
         out["fixed_vs_pd"] = dict(paper=PAPER_CLAIMS["fixed_vs_pd"], measured=r, min_ratio=min(r.values()),
+                                  criterion="PD/fixed RMS position ratio >= 10 in every coordinate",
                                   holds=bool(min(r.values()) >= 10.0))
     r = ratios.get("fixed_over_adaptive_rms_position")
     if r:
         gm = float(np.exp(np.mean(np.log(list(r.values())))))
         out["adaptive_vs_fixed"] = dict(paper=PAPER_CLAIMS["adaptive_vs_fixed"], measured=r, geometric_mean=gm,
+                                        criterion="geometric mean over the coordinates of fixed/adaptive RMS "
+                                                  "position ratio within [2.5, 6]",
                                         holds=bool(2.5 <= gm <= 6.0))
     c = cases.get("adaptive_15000kg")
     if c and c.get("a_hat_final_relative_error"):
         rel = c["a_hat_final_relative_error"]
         out["estimates"] = dict(paper=PAPER_CLAIMS["estimates"], final_relative_error=rel,
+                                criterion="some final estimate off by more than 5 % of its scale",
                                 holds=bool(max(abs(v) for v in rel.values()) > 0.05))
     c = cases.get("adaptive_1500kg")
     if c:
@@ -414,6 +427,7 @@ DIAGNOSTICS = {
     "fixed_rigid_arm": "rigid SRMS (same links and payload): no flexibility, unmodelled link inertia only",
     "fixed_true_jacobian": "true J_theta(theta, q_e) in eq. (30) instead of J_theta(theta, 0) (needs q_e: "
                            "not implementable, diagnostic only)",
+    "fixed_eq30_as_printed": "eq. (30) with the hat where the paper prints it: J_theta^T W a - Jhat_theta^T K_d s_mu",
 }
 
 
@@ -447,6 +461,19 @@ def run_diagnostic(kind: str, *, t_final: float = 30.0, rtol: float = 1e-6, dt_o
     if kind == "fixed_rigid_arm":
         res = run_case("fixed", arm=srms(flexible=False, payload=payload), t_final=t_final, rtol=rtol,
                        dt_out=dt_out, name=kind, progress_callback=progress_callback)
+    elif kind == "fixed_eq30_as_printed":
+        arm = srms(payload=payload)
+        traj = CycloidalTrajectory.paper(arm.rigid)
+        g = PaperGains.design(payload, traj)
+        ctrl = FixedParameterController(arm, traj, g, eq30="as_printed")
+        meta = dict(name=kind, controller="fixed", arm=arm.describe(), gains=g.to_dict(),
+                    payload=dict(zip(PARAM_NAMES, payload.params.tolist())), trajectory=_trajectory_meta(traj),
+                    t_final=t_final, rtol=rtol, dt_out=dt_out)
+        t0 = time.perf_counter()
+        res = simulate(arm, ctrl, t_final, dt_out=dt_out, rtol=rtol, progress=progress_callback, meta=meta)
+        res.extra.update(case_signals(res, arm, ctrl))
+        res.meta["wall_s"] = time.perf_counter() - t0
+        res.meta["stability"] = "stable" if res.status == "ok" else "unstable"
     else:
         arm = srms(payload=payload)
         traj = CycloidalTrajectory.paper(arm.rigid)
@@ -543,8 +570,9 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     tasks = list(cases)
     if diagnostics:
         # the slow true-Jacobian diagnostic first, so that it overlaps the paper's runs
-        tasks = [(k, "diagnostic", 15000.0) for k in ("fixed_true_jacobian",)] + tasks + [
-            (k, "diagnostic", 15000.0) for k in DIAGNOSTICS if k != "fixed_true_jacobian"]
+        slow = ("fixed_true_jacobian", "fixed_eq30_as_printed")
+        tasks = [(k, "diagnostic", 15000.0) for k in slow] + tasks + [
+            (k, "diagnostic", 15000.0) for k in DIAGNOSTICS if k not in slow]
     done_t = {c[0]: 0.0 for c in tasks}
     state = {"bar": None}
 

@@ -145,6 +145,9 @@ def sweep_figure(results: list, title: str | None = None) -> Figure:
         if r.status != "ok":
             for ax in axes:
                 ax.axvline(r.t_end, color=ln.get_color(), lw=0.8, ls="--")
+    for ax in axes:
+        lo, hi = ax.get_ylim()
+        ax.set_ylim(max(lo, hi * 1e-5), hi)
     axes[0].set_ylabel("|position error| (m)")
     axes[1].set_ylabel("|attitude error| (rad)")
     axes[1].set_xlabel("time t (s)")

@@ -186,8 +186,12 @@ def render(summary: dict) -> str:
         rows = []
         for name, d in diag.items():
             rp = d.get("rms_position") or {}
-            rows.append([f"`{name}`", d.get("description", "")] + [_f(rp.get(k)) for k in _COORDS])
-        L.append(_table(rows, ["run", "what changes"] + [f"{h} RMS" for h in _HEAD]))
+            v = d.get("verdict", "")
+            if v != "stable" and d.get("diverged_at") is not None:
+                v += f" at {_f(d['diverged_at'])} s"
+            rows.append([f"`{name}`", d.get("description", ""), v] + [_f(rp.get(k)) for k in _COORDS])
+        L.append(_table(rows, ["run", "what changes", "verdict"] + [f"{h} RMS ({'m' if i < 3 else 'rad'})"
+                                                                    for i, h in enumerate(_HEAD)]))
         L.append("")
 
     # ---------------------------------------------------------------- explanation
@@ -203,6 +207,18 @@ def render(summary: dict) -> str:
              "wrench (eq. 6), K_d s_μ a force in ρ-coordinates.  Only this reading makes J_θ^{-T} τ̃ = P_tᵀ W ã, "
              "the term cancelled by the adaptation law in eq. (27); it is checked in `tests/test_approx.py` "
              "(the Lyapunov function of eq. 26 decreases exactly as −s_μᵀ K_d s_μ on the approximate model).")
+    pr = (summary.get("diagnostics") or {}).get("fixed_eq30_as_printed")
+    if pr:
+        if pr.get("verdict") != "stable":
+            L.append("")
+            L.append(f"The literal typography, τ = J_θᵀ W a − Ĵ_θᵀ K_d s_μ, was also run with the fixed parameters "
+                     f"(diagnostic `fixed_eq30_as_printed`): it is {pr['verdict']} ({pr.get('message')}).")
+        else:
+            rp = pr.get("rms_position") or {}
+            L.append("")
+            L.append("The literal typography, τ = J_θᵀ W a − Ĵ_θᵀ K_d s_μ, was also run with the fixed parameters "
+                     "(diagnostic `fixed_eq30_as_printed`): RMS position errors "
+                     + ", ".join(f"{h} {_f(rp.get(k), 2)}" for h, k in zip(_HEAD[:3], _COORDS[:3])) + " m.")
     L.append("")
     return "\n".join(L)
 
@@ -216,6 +232,13 @@ def _explanation(summary: dict) -> list[str]:
     dfl = fx.get("max_tip_deflection")
     off = fx.get("max_mu_tip_offset")
     r = ratios.get("pd_over_fixed_rms_position")
+    cc = summary.get("static_tip_compliance_theta0")
+    comp = ""
+    if cc:
+        comp = (f" — the booms have the stiffnesses that give Table 1's frequencies with the SPEC's boom masses, "
+                f"and the straight arm's static tip compliance J_e K_ee⁻¹ J_eᵀ is {_f(cc['y'], 2)} m/N sideways, "
+                f"so the kilonewtons needed to accelerate a 15 t payload along this path bend it by the better "
+                f"part of a metre")
     if r and dfl:
         worst = min(r, key=r.get)
         out.append(
@@ -223,10 +246,8 @@ def _explanation(summary: dict) -> list[str]:
             f"the smallest PD/fixed ratio is {_f(r[worst], 2)} ({worst}).  The booms of this truth model bend "
             f"quasi-statically under the feed-forward loads: in the fixed-parameter run the elastic part of the tip "
             f"pose, ρ − F(θ), reaches {_f(dfl['x'], 2)}, {_f(dfl['y'], 2)}, {_f(dfl['z'], 2)} m in x, y, z and "
-            f"{_f(dfl['psi3'], 2)} rad in ψ3 (the stiffnesses are those that give Table 1's frequencies with the "
-            f"SPEC's boom masses; the static tip compliance at θ = 0 is 2.5·10⁻⁴ m/N, so the ≈ 2 kN needed to "
-            f"accelerate 15 t at 0.15 m/s² deflects the tip by metres' worth of fractions).  Two approximations of "
-            f"the implementable law (the paper's summary) are then no longer small:")
+            f"{_f(dfl['psi3'], 2)} rad in ψ3{comp}.  Two approximations of the implementable law (the paper's "
+            f"summary) are then no longer small:")
         out.append("")
         out.append(
             "1. **The rigid Jacobian J_θ(θ, 0)** (eq. 30) maps the feed-forward wrench to torques as if the tip were "
@@ -261,22 +282,36 @@ def _explanation(summary: dict) -> list[str]:
     ra = ratios.get("fixed_over_adaptive_rms_position")
     if ra:
         gm = math.exp(sum(math.log(v) for v in ra.values()) / len(ra))
+        ad = cases.get("adaptive_15000kg") or {}
+        timing = ""
+        if ad.get("t_mass_estimate_half") is not None and ad.get("t_peak_position_error") is not None:
+            timing = (f" (m̂_t first reaches half the true mass at t = {_f(ad['t_mass_estimate_half'], 2)} s; the "
+                      f"largest position error is at t = {_f(ad['t_peak_position_error'], 2)} s, and "
+                      f"|ρ̃| in position stays below {_f(ad.get('late_max_position_error'), 2)} m after t = 10 s "
+                      f"against {_f((cases.get('fixed_15000kg') or {}).get('late_max_position_error'), 2)} m for "
+                      f"the fixed-parameter law)")
         out.append(
             f"**Adaptive versus fixed.** The paper finds the adaptive law ≈ 4× better than the fixed-parameter law "
             f"and attributes it to the adaptation absorbing the errors of the approximate model (6)–(7).  Here the "
             f"ratio fixed/adaptive is {_f(gm, 2)} (geometric mean over the six coordinates).  The adaptive law starts "
-            f"from â(0) = 0, so it is a PD law while Γ (normalised by the paper's formula to act over the "
-            f"whole manoeuvre) builds the estimates up, and the error sources above are not of the form W ã: the "
-            f"Jacobian error rotates and shifts the applied wrench with the configuration and load, and the μ-tip "
-            f"offset is invisible to s_μ.  The paper's model must have deflected much less than this one for its "
-            f"fixed-parameter errors to be dominated by errors an adaptation of a can absorb.")
+            f"from â(0) = 0, so it is a PD law while Γ builds the estimates up{timing}, and the error sources above "
+            f"are not of the form W ã: the Jacobian error rotates and shifts the applied wrench with the "
+            f"configuration and the deflection, and the μ-tip offset is invisible to s_μ.  Presumably the paper's "
+            f"model deflected much less than this one, so that its fixed-parameter errors were dominated by errors "
+            f"an adaptation of a can absorb; its figures are not available to check.")
         out.append("")
     st = cases.get("adaptive_375kg")
     if st:
         if st["verdict"] != "stable":
-            out.append(f"**Small payloads.** As in the paper the adaptive law is stable at 1 500 kg and unstable at "
-                       f"375 kg (detected at t = {_f(st['diverged_at'])} s: {st['message']}); the estimates grow "
-                       f"far beyond the true values before the elastic coordinates run away.")
+            mx = st.get("a_hat_max_relative") or {}
+            grow = ""
+            if mx:
+                big = sorted(mx.items(), key=lambda kv: -kv[1])[:3]
+                grow = ("; before that the estimates reached " + ", ".join(f"{k} {_f(v, 2)}" for k, v in big)
+                        + " times their scale (m_t, max|c_t|, max|J_t| of the true payload)")
+            s15 = cases.get("adaptive_1500kg") or {}
+            out.append(f"**Small payloads.** As in the paper the adaptive law is {s15.get('verdict', '?')} at 1 500 kg "
+                       f"and unstable at 375 kg (detected at t = {_f(st['diverged_at'])} s: {st['message']}){grow}.")
         else:
             out.append("**Small payloads.** Unlike the paper, the adaptive law did not diverge at 375 kg within the run.")
         out.append("")

@@ -243,3 +243,17 @@ def test_fixed_law_mu1_rigid_arm_error_decays(setup):
     assert e[-1] < 0.05 * e[0]
     # decays on the whole (mean over the last seconds well below the first)
     assert e[r.t > 9].max() < 0.1 * e[r.t < 1].max()
+
+
+def test_eq30_as_printed_option(setup):
+    """The literal typography of eq. (30) (diagnostic only): J_θᵀ W a − Ĵ_θᵀ K_d s_μ."""
+    pl, arm, traj, g = setup
+    rng = np.random.default_rng(8)
+    y = _measurement(arm, rng)
+    c = C.FixedParameterController(arm, traj, g, eq30="as_printed")
+    tm = c.terms(2.0, y, np.zeros(0))
+    kin = arm.rigid
+    expect = kin.J_theta(y.theta).T @ (tm.W @ pl.params) - kin.body_jacobian(y.theta).T @ g.K_d @ tm.s_mu
+    np.testing.assert_allclose(c.output(2.0, y, np.zeros(0))[0], expect, rtol=1e-10, atol=1e-8 * np.abs(expect).max())
+    with pytest.raises(InputError, match="eq30"):
+        C.FixedParameterController(arm, traj, g, eq30="other")
