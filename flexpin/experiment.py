@@ -493,6 +493,53 @@ def run_diagnostic(kind: str, *, t_final: float = 30.0, rtol: float = 1e-6, dt_o
     return res
 
 
+def feedforward_wrench_error(result: Result, every: int = 10, max_cond: float = 1e4) -> dict | None:
+    """How wrong the feed-forward wrench is on the flexible arm, along a fixed-parameter run.
+
+    The law applies τ_ff = Ĵ_θᵀ(θ, 0) W a; on the truth model that torque acts on the payload as
+    the wrench f = Ĵ_θ^{-T}(θ, q_e) τ_ff (eq. 6 with the true Jacobian).  Returns the RMS and max of
+    |f − W a| / max_t |W a| over the run (force and moment parts separately), skipping the samples
+    where Ĵ_θ(θ, q_e) is near-singular (condition number > ``max_cond``: the start at θ = 0);
+    None when every sample is.
+    """
+    from .arm import arm_from_description
+    from .kinematics import P_t
+
+    meta = result.meta or {}
+    arm = arm_from_description(meta["arm"])
+    traj = CycloidalTrajectory.paper(arm.rigid)
+    g = PaperGains.design(arm.payload, traj)
+    ctrl = make_controller("fixed", arm, traj, g)
+    n = arm.n_joints
+    wa, err = [], []
+    for k in range(0, len(result.t), max(1, int(every))):
+        q, v = result.q[k], result.v[k]
+        rho, rho_dot = result.tip_pose[k], result.tip_velocity[k]
+        tm = ctrl.terms(float(result.t[k]), Measurement(q[:n], v[:n], rho, rho_dot), np.zeros(0))
+        w = tm.W @ ctrl.a
+        tau_ff = arm.rigid.body_jacobian(q[:n]).T @ w
+        Jt, _ = arm.tip_jacobians(q)
+        Jh = P_t(rho) @ Jt
+        if np.linalg.cond(Jh) > max_cond:     # θ(0) = 0 is a singular configuration of the SRMS
+            continue
+        f = np.linalg.solve(Jh.T, tau_ff)
+        wa.append(w)
+        err.append(f - w)
+    if not wa:
+        return None
+    wa, err = np.array(wa), np.array(err)
+    out = {}
+    for part, sl in (("force", slice(0, 3)), ("moment", slice(3, 6))):
+        ref = np.linalg.norm(wa[:, sl], axis=1).max()
+        e = np.linalg.norm(err[:, sl], axis=1) / ref
+        out[part] = dict(rms_relative=float(np.sqrt(np.mean(e ** 2))), max_relative=float(e.max()),
+                         max_abs=float(np.linalg.norm(err[:, sl], axis=1).max()), max_reference=float(ref))
+    out["samples"] = int(len(wa))
+    # translational feedback stiffness of the PD part at ρ̄_d: (K_d Λ)_xx = Ω_c² m_t for the paper's gains
+    out["feedback_stiffness_N_per_m"] = float((g.K_d @ g.Lambda)[0, 0])
+    return out
+
+
 def static_tip_compliance(arm=None) -> dict:
     """Diagonal of the tip compliance J_e K_ee⁻¹ J_eᵀ at θ = 0, q_e = 0 (m/N and rad/(N m))."""
     from .arm import srms
@@ -634,6 +681,8 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     if diagnostics:
         summary["diagnostics"] = {o["name"]: o["summary"] for o in outs if o["diagnostic"]}
         summary["static_tip_compliance_theta0"] = static_tip_compliance()
+        if "fixed_15000kg" in results:
+            summary["feedforward_wrench_error"] = feedforward_wrench_error(results["fixed_15000kg"])
     files = [f for o in outs for f in o["files"].values()]
     from . import plots, report
 

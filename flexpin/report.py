@@ -249,11 +249,22 @@ def _explanation(summary: dict) -> list[str]:
             f"{_f(dfl['psi3'], 2)} rad in ψ3{comp}.  Two approximations of the implementable law (the paper's "
             f"summary) are then no longer small:")
         out.append("")
+        fw = summary.get("feedforward_wrench_error")
+        meas = ""
+        kf = (fw or {}).get("feedback_stiffness_N_per_m")
+        if fw and kf:
+            meas = (f": along the fixed-parameter run the wrench the feed-forward torque really applies to the "
+                    f"payload, Ĵ_θ^{{-T}}(θ, q_e) Ĵ_θᵀ(θ, 0) W a, misses W a by {_f(100 * fw['force']['rms_relative'], 2)} % "
+                    f"RMS (up to {_f(100 * fw['force']['max_relative'], 2)} %) "
+                    f"of the largest feed-forward force and {_f(100 * fw['moment']['rms_relative'], 2)} % RMS (up to "
+                    f"{_f(100 * fw['moment']['max_relative'], 2)} %) of the largest moment.  Against the feedback "
+                    f"stiffness (K_d Λ)_xx = Ω_c² m_t = {_f(kf / 1000.0, 3)} kN/m a force error of "
+                    f"{_f(fw['force']['max_abs'] / 1000.0, 2)} kN is {_f(fw['force']['max_abs'] / kf, 2)} m of tip "
+                    f"error, the size of the fixed-parameter law's largest errors")
         out.append(
             "1. **The rigid Jacobian J_θ(θ, 0)** (eq. 30) maps the feed-forward wrench to torques as if the tip were "
-            "at F(θ); with the tip a metre away and rotated by ~0.1–0.2 rad the wrench actually applied to the "
-            "payload, Ĵ_θ^{-T}(θ, q_e) τ, differs from W a by a few per cent of the 15 t payload's inertial "
-            "loads — comparable to the PD feedback forces that remain.")
+            "at F(θ), undeflected" + (meas or "; with the tip a metre away and rotated by 0.1–0.2 rad the wrench "
+                                      "actually applied to the payload differs from W a") + ".")
         if off:
             out.append(
                 f"2. **The μ-tip offset.** With ρ_μd ≈ ρ_d (eqs. 28–29) the loop regulates ρ_μ = μ ρ + (1 − μ) F(θ), "

@@ -148,3 +148,13 @@ def test_cli_reproduce_bad_input(tmp_path, capsys):
     assert "--out" in capsys.readouterr().err
     assert main(["reproduce", "--out", str(tmp_path / "d"), "--t-final", "-1", "--quiet"]) == 2
     assert main(["reproduce", "--out", str(tmp_path / "d"), "--jobs", "0", "--quiet"]) == 2
+
+
+def test_feedforward_wrench_error_vanishes_on_rigid_arm():
+    """On the rigid SRMS Ĵ_θ(θ, q_e) = Ĵ_θ(θ, 0): the feed-forward wrench is exactly W a."""
+    arm = flexpin.srms(flexible=False, payload=flexpin.Payload.paper())
+    r = E.run_case("fixed", arm=arm, t_final=3.0, dt_out=0.1)
+    fw = E.feedforward_wrench_error(r, every=1, max_cond=1e9)
+    assert fw is not None and fw["samples"] > 10
+    assert fw["force"]["max_relative"] < 1e-9 and fw["moment"]["max_relative"] < 1e-9
+    assert fw["feedback_stiffness_N_per_m"] == pytest.approx(15000.0)
