@@ -104,10 +104,11 @@ def _progress_bar(enabled: bool, t_final: float, name: str):
     state = {"t": 0.0}
 
     def cb(t):
-        dt = float(t) - state["t"]
-        if dt >= 0.01 * t_final or t >= t_final:
-            bar.update(round(dt, 6))
-            state["t"] = float(t)
+        t = min(float(t), t_final)
+        if t - state["t"] >= 0.01 * t_final or t >= t_final:
+            bar.n = round(t, 3)      # set, not accumulate: no rounding drift past the total
+            bar.refresh()
+            state["t"] = t
 
     return bar, cb
 
@@ -633,10 +634,13 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
 
     def advance(name, t):
         bar = state["bar"]
-        if bar is not None and t > done_t[name]:
-            bar.update(round(t - done_t[name], 6))
-            bar.set_postfix_str(name, refresh=False)
-        done_t[name] = max(done_t[name], t)
+        t = min(float(t), t_final)
+        if t > done_t[name]:
+            done_t[name] = t
+            if bar is not None:
+                bar.n = min(round(sum(done_t.values()), 3), bar.total)
+                bar.set_postfix_str(name, refresh=False)
+                bar.refresh()
 
     outs = []
     try:
