@@ -320,6 +320,15 @@ def case_summary(result: Result) -> dict:
         d["t_peak_position_error"] = float(t[int(np.argmax(pn))])
         late = t > 10.0
         d["late_max_position_error"] = float(pn[late].max()) if late.any() else None
+    th_d = _joint_path(meta.get("trajectory") or {}, t)
+    if th_d is not None and len(t):
+        th = np.asarray(result.q, dtype=float)[: len(finite)][finite][:, : th_d.shape[1]]
+        d["max_joint_deviation"] = (np.abs(th - th_d).max(axis=0)).tolist()
+        d["final_joint_deviation"] = (np.abs(th[-1] - th_d[-1])).tolist()
+        # sign changes of each joint angle after the start (e.g. the elbow passing straight, θ3 = 0)
+        late = t > 0.5
+        d["joint_sign_changes"] = [[float(x) for x in t[late][1:][np.diff(np.sign(th[late, j])) != 0]]
+                                   for j in range(th.shape[1])]
     ex = result.extra or {}
     if "tip_deflection" in ex and len(ex["tip_deflection"]):
         dfl = np.asarray(ex["tip_deflection"], dtype=float)[finite]
@@ -340,6 +349,18 @@ def case_summary(result: Result) -> dict:
         half = np.nonzero(ah[:, 0] >= 0.5 * a_true[0])[0]
         d["t_mass_estimate_half"] = float(t[half[0]]) if len(half) else None
     return d
+
+
+def _joint_path(tr: dict, t: np.ndarray) -> np.ndarray | None:
+    """θ_d(t) of a cycloidal trajectory described in result metadata (None for other kinds)."""
+    if tr.get("kind") != "CycloidalTrajectory" or "theta_final" not in tr:
+        return None
+    T = float(tr["T"])
+    th0 = np.asarray(tr.get("theta_start", np.zeros(len(tr["theta_final"]))), dtype=float)
+    d = np.asarray(tr["theta_final"], dtype=float) - th0
+    tc = np.clip(t, 0.0, T)
+    s = tc / T - np.sin(2.0 * np.pi * tc / T) / (2.0 * np.pi)
+    return th0 + np.outer(s, d)
 
 
 def _ratio(a: dict | None, b: dict | None) -> dict | None:

@@ -151,6 +151,17 @@ def render(summary: dict) -> str:
     L.append("")
     rows = []
     for name, c in cases.items():
+        jd = c.get("max_joint_deviation")
+        if jd:
+            rows.append([f"`{name}`"] + [_f(v, 2) for v in jd])
+    if rows:
+        L.append("Joint motion: max |θ_n − θ_nd| (rad) against the cycloidal joint path the reference comes from — "
+                 "the μ-tip laws servo the tip, not the joints:")
+        L.append("")
+        L.append(_table(rows, ["run"] + [f"θ{j + 1}" for j in range(len(rows[0]) - 1)]))
+    L.append("")
+    rows = []
+    for name, c in cases.items():
         d, o = c.get("max_tip_deflection"), c.get("max_mu_tip_offset")
         if d:
             rows.append([f"`{name}`"] + [_f(d[k]) for k in _COORDS] + [_f(max(o[k] for k in _COORDS[:3])) if o else "—"])
@@ -289,6 +300,19 @@ def _explanation(summary: dict) -> list[str]:
                 "On the *rigid* SRMS (same links, payload and law) the fixed-parameter errors are "
                 + ", ".join(f"{h} {_f(rg['rms_position'][k], 2)}" for h, k in zip(_HEAD[:3], _COORDS[:3]))
                 + " m: the 411 kg of unmodelled link inertia costs little; the flexibility is what costs.")
+        out.append("")
+    pd = cases.get("pd_15000kg") or {}
+    sc = pd.get("joint_sign_changes")
+    if sc and len(sc) >= 3 and sc[2]:
+        out.append(
+            f"**PD law.** With errors of decimetres the PD run leaves the joint path far behind (max |θ3 − θ3d| = "
+            f"{_f(pd['max_joint_deviation'][2], 2)} rad): the elbow (θ3) passes through straight — a singular "
+            f"configuration of the three parallel pitch joints — at t ≈ "
+            + ", ".join(_f(x, 3) for x in sc[2]) + " s, which is where the sharp swings of the PD rate errors "
+            "(Fig. 5) are." + ("  It still ends in the reference's joint configuration θ(T) (final max |θ − θ_d| = "
+                               + _f(max(pd["final_joint_deviation"]), 2) + " rad)."
+                               if pd.get("final_joint_deviation") and max(pd["final_joint_deviation"]) < 0.05
+                               else ""))
         out.append("")
     ra = ratios.get("fixed_over_adaptive_rms_position")
     if ra:
