@@ -15,6 +15,10 @@ from .arm import FlexibleArm, arm_from_description, srms, srms_urdf_path
 from .interfaces import Controller, Measurement
 from .simulate import Result, simulate
 from .results import load_result, save_result
+from .control import (AdaptiveController, FixedParameterController, PaperGains, PDController,
+                      make_controller, regressor)
+from .approx import ElasticPayloadModel, RigidPayloadModel
+from .experiment import reproduce, run_case, summarize, write_case
 from .scenario import RunInterrupted, Scenario, check_scenario, load_scenario, run
 
 __version__ = "0.1.0"
@@ -26,5 +30,7 @@ __all__ = [
     "CycloidalTrajectory", "Desired", "table2",
     "FlexibleArm", "arm_from_description", "srms", "srms_urdf_path",
     "Controller", "Measurement", "Result", "simulate", "load_result", "save_result",
+    "AdaptiveController", "FixedParameterController", "PaperGains", "PDController", "make_controller",
+    "regressor", "ElasticPayloadModel", "RigidPayloadModel", "reproduce", "run_case", "summarize", "write_case",
     "RunInterrupted", "Scenario", "check_scenario", "load_scenario", "run",
 ]
