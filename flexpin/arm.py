@@ -37,7 +37,7 @@ import pinocchio as pin
 
 from ._checks import vector
 from .errors import InputError
-from .kinematics import P_t_inv, RigidKinematics, rho_from_se3
+from .kinematics import P_t_inv, RigidKinematics, S_inv, rho_from_se3
 from .modes import Beam, srms_beams
 from .payload import Payload
 
@@ -538,17 +538,7 @@ class FlexibleArm:
 
 def rho_dot_from_twist_unchecked(rho: np.ndarray, nu: np.ndarray, R: np.ndarray) -> np.ndarray:
     """ρ̇ = P_t⁻¹ ν_t with the closed-form S⁻¹ (no checks; R is the frame rotation)."""
-    s1, c1 = np.sin(rho[3]), np.cos(rho[3])
-    t2 = np.tan(rho[4])
-    c2 = np.cos(rho[4])
-    w1, w2, w3 = nu[3], nu[4], nu[5]
-    a = s1 * w2 + c1 * w3
-    out = np.empty(6)
-    out[:3] = R @ nu[:3]
-    out[3] = w1 + t2 * a
-    out[4] = c1 * w2 - s1 * w3
-    out[5] = a / c2
-    return out
+    return np.concatenate([R @ nu[:3], S_inv(rho[3:]) @ nu[3:]])
 
 
 def _zyx(z: float, y: float, x: float) -> np.ndarray:

@@ -56,7 +56,8 @@ import pinocchio as pin
 from ._checks import matrix, positive, vector
 from .errors import InputError
 from .interfaces import Controller, Measurement
-from .kinematics import RigidKinematics
+from .kinematics import (P_t_dot_fast, P_t_fast, P_t_inv_fast, RigidKinematics, S, S_dot, S_inv,
+                         rotation_321, skew)
 from .payload import Payload, cross_op, mass_matrix_from_params
 
 __all__ = [
@@ -67,69 +68,20 @@ __all__ = [
 
 
 # ============================================================================ small kinematics
-# Fast, unchecked versions of kinematics.P_t & co. (the controller is evaluated ~10⁵ times per
-# run; kinematics.P_t validates its input and costs ~15 µs).  Tested against kinematics.*.
+# The unchecked kernels of flexpin.kinematics (the controller is evaluated ~10⁵ times per run;
+# kinematics.P_t validates its input first).
 
-def _sk(w) -> np.ndarray:
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+_sk = skew
+_S_inv = S_inv
+_S_dot = S_dot
+_P = P_t_fast
+_P_inv = P_t_inv_fast
+_P_dot = P_t_dot_fast
 
 
 def _C_S(psi) -> tuple[np.ndarray, np.ndarray]:
     """C_{N+1,0} = Rᵀ and S(ψ) for R = Rz(ψ3)Ry(ψ2)Rx(ψ1)."""
-    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
-    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
-    c3, s3 = math.cos(psi[2]), math.sin(psi[2])
-    C = np.array([
-        [c3 * c2, s3 * c2, -s2],
-        [c3 * s2 * s1 - s3 * c1, s3 * s2 * s1 + c3 * c1, c2 * s1],
-        [c3 * s2 * c1 + s3 * s1, s3 * s2 * c1 - c3 * s1, c2 * c1],
-    ])
-    S = np.array([[1.0, 0.0, -s2], [0.0, c1, s1 * c2], [0.0, -s1, c1 * c2]])
-    return C, S
-
-
-def _S_inv(psi) -> np.ndarray:
-    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
-    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
-    t2 = s2 / c2
-    return np.array([[1.0, s1 * t2, c1 * t2], [0.0, c1, -s1], [0.0, s1 / c2, c1 / c2]])
-
-
-def _S_dot(psi, psi_dot) -> np.ndarray:
-    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
-    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
-    d1, d2 = psi_dot[0], psi_dot[1]
-    return np.array([
-        [0.0, 0.0, -c2 * d2],
-        [0.0, -s1 * d1, c1 * c2 * d1 - s1 * s2 * d2],
-        [0.0, -c1 * d1, -s1 * c2 * d1 - c1 * s2 * d2],
-    ])
-
-
-def _P(rho) -> np.ndarray:
-    C, S = _C_S(rho[3:])
-    P = np.zeros((6, 6))
-    P[:3, :3] = C
-    P[3:, 3:] = S
-    return P
-
-
-def _P_inv(rho) -> np.ndarray:
-    C, _ = _C_S(rho[3:])
-    P = np.zeros((6, 6))
-    P[:3, :3] = C.T
-    P[3:, 3:] = _S_inv(rho[3:])
-    return P
-
-
-def _P_dot(rho, rho_dot) -> np.ndarray:
-    """Ṗ_t(ρ, ρ̇); linear in ρ̇, so ``_P_dot(ρ, δ)`` is also the directional derivative of P_t."""
-    C, S = _C_S(rho[3:])
-    w = S @ rho_dot[3:]
-    P = np.zeros((6, 6))
-    P[:3, :3] = -_sk(w) @ C
-    P[3:, 3:] = _S_dot(rho[3:], rho_dot[3:])
-    return P
+    return rotation_321(psi).T, S(psi)
 
 
 def _dPx_drho(rho, x) -> np.ndarray:

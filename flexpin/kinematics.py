@@ -11,6 +11,8 @@ converts between its SE3/LOCAL quantities and ρ-coordinates.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pinocchio as pin
 
@@ -28,9 +30,9 @@ def skew(w: np.ndarray) -> np.ndarray:
 
 def rotation_321(psi: np.ndarray) -> np.ndarray:
     """R = Rz(ψ3) Ry(ψ2) Rx(ψ1): end-effector components → F0 components."""
-    c1, s1 = np.cos(psi[0]), np.sin(psi[0])
-    c2, s2 = np.cos(psi[1]), np.sin(psi[1])
-    c3, s3 = np.cos(psi[2]), np.sin(psi[2])
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    c3, s3 = math.cos(psi[2]), math.sin(psi[2])
     return np.array([
         [c3 * c2, c3 * s2 * s1 - s3 * c1, c3 * s2 * c1 + s3 * s1],
         [s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1],
@@ -57,21 +59,57 @@ def euler_321(R: np.ndarray) -> np.ndarray:
 
 def S(psi: np.ndarray) -> np.ndarray:
     """S(ψ): Euler rates ψ̇ → body-frame angular velocity ω_t = S ψ̇ (3-2-1 sequence)."""
-    c1, s1 = np.cos(psi[0]), np.sin(psi[0])
-    c2, s2 = np.cos(psi[1]), np.sin(psi[1])
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
     return np.array([[1.0, 0.0, -s2], [0.0, c1, s1 * c2], [0.0, -s1, c1 * c2]])
+
+
+def S_inv(psi: np.ndarray) -> np.ndarray:
+    """S(ψ)⁻¹ in closed form (singular at |ψ2| = π/2; no check: see :func:`P_t_inv`)."""
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    t2 = s2 / c2
+    return np.array([[1.0, s1 * t2, c1 * t2], [0.0, c1, -s1], [0.0, s1 / c2, c1 / c2]])
 
 
 def S_dot(psi: np.ndarray, psi_dot: np.ndarray) -> np.ndarray:
     """Time derivative of :func:`S` along ψ̇."""
-    c1, s1 = np.cos(psi[0]), np.sin(psi[0])
-    c2, s2 = np.cos(psi[1]), np.sin(psi[1])
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
     d1, d2 = psi_dot[0], psi_dot[1]
     return np.array([
         [0.0, 0.0, -c2 * d2],
         [0.0, -s1 * d1, c1 * c2 * d1 - s1 * s2 * d2],
         [0.0, -c1 * d1, -s1 * c2 * d1 - c1 * s2 * d2],
     ])
+
+
+# ---- unchecked kernels: the controllers and the integrator's hot path call these ~10⁵ times a
+# run; the public P_t, P_t_inv, P_t_dot validate ρ (size, finiteness, Euler singularity) first.
+def P_t_fast(rho: np.ndarray) -> np.ndarray:
+    """:func:`P_t` without input checks."""
+    P = np.zeros((6, 6))
+    P[:3, :3] = rotation_321(rho[3:]).T
+    P[3:, 3:] = S(rho[3:])
+    return P
+
+
+def P_t_inv_fast(rho: np.ndarray) -> np.ndarray:
+    """:func:`P_t_inv` without input checks."""
+    Pi = np.zeros((6, 6))
+    Pi[:3, :3] = rotation_321(rho[3:])
+    Pi[3:, 3:] = S_inv(rho[3:])
+    return Pi
+
+
+def P_t_dot_fast(rho: np.ndarray, rho_dot: np.ndarray) -> np.ndarray:
+    """:func:`P_t_dot` without input checks; linear in ρ̇ (so also the directional derivative of P_t)."""
+    psi, psi_dot = rho[3:], rho_dot[3:]
+    C = rotation_321(psi).T
+    Pd = np.zeros((6, 6))
+    Pd[:3, :3] = -skew(S(psi) @ psi_dot) @ C
+    Pd[3:, 3:] = S_dot(psi, psi_dot)
+    return Pd
 
 
 def _check_rho(rho, name="rho") -> np.ndarray:
@@ -85,33 +123,17 @@ def _check_rho(rho, name="rho") -> np.ndarray:
 
 def P_t(rho) -> np.ndarray:
     """P_t(ρ) = diag{C_{N+1,0}(ρ), S(ψ)} (eq. 3): ρ̇ → body twist ν_t = col{v_t, ω_t}."""
-    rho = _check_rho(rho)
-    P = np.zeros((6, 6))
-    P[:3, :3] = rotation_321(rho[3:]).T
-    P[3:, 3:] = S(rho[3:])
-    return P
+    return P_t_fast(_check_rho(rho))
 
 
 def P_t_inv(rho) -> np.ndarray:
     """P_t(ρ)⁻¹ (closed form: Cᵀ and S⁻¹)."""
-    rho = _check_rho(rho)
-    Pi = np.zeros((6, 6))
-    Pi[:3, :3] = rotation_321(rho[3:])
-    Pi[3:, 3:] = np.linalg.inv(S(rho[3:]))
-    return Pi
+    return P_t_inv_fast(_check_rho(rho))
 
 
 def P_t_dot(rho, rho_dot) -> np.ndarray:
     """Ṗ_t(ρ, ρ̇) = diag{Ċ_{N+1,0}, Ṡ}, with Ċ = −ω_t^× C and ω_t = S ψ̇."""
-    rho = _check_rho(rho)
-    rho_dot = vector(rho_dot, 6, "rho_dot")
-    psi, psi_dot = rho[3:], rho_dot[3:]
-    C = rotation_321(psi).T
-    w = S(psi) @ psi_dot
-    Pd = np.zeros((6, 6))
-    Pd[:3, :3] = -skew(w) @ C
-    Pd[3:, 3:] = S_dot(psi, psi_dot)
-    return Pd
+    return P_t_dot_fast(_check_rho(rho), vector(rho_dot, 6, "rho_dot"))
 
 
 def rho_from_se3(M: pin.SE3) -> np.ndarray:

@@ -250,16 +250,14 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
             why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
         elif not isinstance(ctrl, TorqueFunction):
             why = ctrl.diverged(solver.t, loop.measurement(q, v), z)
+        if why is not None:
+            # keep the data up to the last good step: the diverged step contributes no samples
+            status, message = "diverged", f"diverged at t = {solver.t:.4g} s: {why}"
+            break
         dense = solver.dense_output()
         while k < len(t_out) and t_out[k] <= solver.t + 1e-12:
             xs.append(dense(t_out[k]))
             k += 1
-        if why is not None:
-            status, message = "diverged", f"diverged at t = {solver.t:.4g} s: {why}"
-            # keep only finite samples before the blow-up
-            while xs and not np.all(np.isfinite(xs[-1])):
-                xs.pop()
-            break
         t_good = solver.t
         if progress is not None:
             progress(solver.t)
