@@ -37,7 +37,7 @@ import pinocchio as pin
 
 from ._checks import vector
 from .errors import InputError
-from .kinematics import P_t_inv, RigidKinematics, S_inv, rho_from_se3
+from .kinematics import P_t_inv, RigidKinematics, S_inv, rho_from_se3, rotation_321
 from .modes import Beam, srms_beams
 from .payload import Payload
 
@@ -449,6 +449,43 @@ class FlexibleArm:
         rho = rho_from_se3(M)
         nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
         return rho, rho_dot_from_twist_unchecked(rho, nu, M.rotation)
+
+    def tip_state_derivatives(self, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(ρ, ρ̇, J, ∂ρ̇/∂q) with J = ∂ρ/∂q = ∂ρ̇/∂q̇ = [J_θ, J_e] (6 × nq).
+
+        ∂ρ̇/∂q = P_t⁻¹ ∂ν_t/∂q + ∂(P_t⁻¹(ρ) ν_t)/∂ρ · J, with ∂ν_t/∂q from Pinocchio's
+        frame-velocity derivatives (LOCAL) and the ψ-dependence of P_t⁻¹ by central differences
+        of its closed form.  Used by the integrator's Jacobian.
+        """
+        return self._tip_state_derivatives(self._q(q), self._q(v, "v"))
+
+    def _tip_state_derivatives(self, q: np.ndarray, v: np.ndarray):
+        m, d, T = self.model, self.data, self.T
+        qf, vf = T @ q, T @ v
+        pin.computeForwardKinematicsDerivatives(m, d, qf, vf, np.zeros(m.nv))
+        pin.computeJointJacobians(m, d, qf)
+        M = pin.updateFramePlacement(m, d, self.ee_id)
+        R = M.rotation.copy()
+        rho = rho_from_se3(M)
+        nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector.copy()
+        dnu_dq, dnu_dv = pin.getFrameVelocityDerivatives(m, d, self.ee_id, pin.LOCAL)
+        Jb = pin.getFrameJacobian(m, d, self.ee_id, pin.LOCAL) @ T
+        Pinv = np.zeros((6, 6))
+        Pinv[:3, :3] = R
+        Pinv[3:, 3:] = S_inv(rho[3:])
+        J = Pinv @ Jb
+        rho_dot = Pinv @ nu
+        # ∂(P_t⁻¹(ρ) ν)/∂ψ at fixed ν
+        D = np.zeros((6, 3))
+        for i in range(3):
+            h = 1e-6
+            e = np.zeros(3)
+            e[i] = h
+            pp, pm = rho[3:] + e, rho[3:] - e
+            D[:3, i] = (rotation_321(pp) - rotation_321(pm)) @ nu[:3] / (2 * h)
+            D[3:, i] = (S_inv(pp) - S_inv(pm)) @ nu[3:] / (2 * h)
+        drho_dot_dq = Pinv @ (dnu_dq @ T) + D @ J[3:]
+        return rho, rho_dot, J, drho_dot_dq
 
     def tip_jacobians(self, q) -> tuple[np.ndarray, np.ndarray]:
         """(J_θ(θ, q_e), J_e(θ, q_e)): ∂ρ/∂θᵀ and ∂ρ/∂q_eᵀ (Euler-rate rows)."""

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 from scipy.integrate import Radau
-from scipy.linalg import cho_factor, cho_solve
+
+from .integrators import Rodas4
 
 from ._checks import positive, vector
 from .arm import FlexibleArm
@@ -100,33 +101,46 @@ class _ClosedLoop:
         self.njev += 1
         arm, n, nj, nz = self.arm, self.n, self.nj, self.nz
         q, v, z = self.split(x)
-        tau, _ = self.torque(t, q, v, z)
-        a = arm.forward_dynamics(q, v, tau)
         T, Tt = arm.T, arm._Tt
-        dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, T @ q, T @ v, T @ a)
-        M = arm.mass_matrix(q)
+        qf, vf = T @ q, T @ v
+        if isinstance(self.ctrl, TorqueFunction):
+            tau = np.asarray(self.ctrl.fn(t, q, v), dtype=float)
+            dtq, dtv, dtz = self._fd_torque(t, q, v)
+            dzq = dzv = dzz = None
+        else:
+            rho, rho_dot, Jtip, drho_dot_dq = arm._tip_state_derivatives(q, v)
+            y = Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
+            tau, _ = self.ctrl.output(t, y, z)
+            dtau_dy, dtau_dz, dzd_dy, dzd_dz = self.ctrl.jacobian(t, y, z)
+            # y = col{θ, θ̇, ρ, ρ̇}: ∂y/∂q = [E; 0; J; ∂ρ̇/∂q], ∂y/∂v = [0; E; 0; J]
+            def chain_q(D):
+                return np.hstack([D[:, :nj], np.zeros((D.shape[0], n - nj))]) + D[:, 2 * nj:2 * nj + 6] @ Jtip \
+                    + D[:, 2 * nj + 6:] @ drho_dot_dq
+
+            def chain_v(D):
+                return np.hstack([D[:, nj:2 * nj], np.zeros((D.shape[0], n - nj))]) + D[:, 2 * nj + 6:] @ Jtip
+
+            dtq, dtv, dtz = chain_q(dtau_dy), chain_v(dtau_dy), dtau_dz
+            dzq, dzv, dzz = chain_q(dzd_dy), chain_v(dzd_dy), dzd_dz
+        M = arm._mass(qf)
+        rhs = -(arm.stiffness @ q + arm.damping @ v + Tt @ pin.nonLinearEffects(arm.model, arm.data, qf, vf))
+        rhs[:nj] += tau
+        a = np.linalg.solve(M, rhs)
+        dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, qf, vf, T @ a)
         Rq = Tt @ dtau_q @ T + arm.stiffness
         Rv = Tt @ dtau_v @ T + arm.damping
-        # torque sensitivities
-        if isinstance(self.ctrl, TorqueFunction):
-            dtq, dtv, dtz = self._fd_torque(t, q, v)
-            dzq = np.zeros((nz, n))
-            dzv = np.zeros((nz, n))
-            dzz = np.zeros((nz, nz))
-        else:
-            y = self.measurement(q, v)
-            dtau_dy, dtau_dz, dzd_dy, dzd_dz = self.ctrl.jacobian(t, y, z)
-            dy_dq, dy_dv = self._measurement_jacobian(q, v)
-            dtq, dtv, dtz = dtau_dy @ dy_dq, dtau_dy @ dy_dv, dtau_dz
-            dzq, dzv, dzz = dzd_dy @ dy_dq, dzd_dy @ dy_dv, dzd_dz
-        B = arm.B
-        c = cho_factor(M)
+        Rq[:nj] -= dtq
+        Rv[:nj] -= dtv
+        blocks = [-Rq, -Rv]
+        if nz:
+            Bz = np.zeros((n, nz))
+            Bz[:nj] = dtz
+            blocks.append(Bz)
+        sol = np.linalg.solve(M, np.hstack(blocks))
         J = np.zeros((2 * n + nz, 2 * n + nz))
         J[:n, n:2 * n] = np.eye(n)
-        J[n:2 * n, :n] = cho_solve(c, B @ dtq - Rq)
-        J[n:2 * n, n:2 * n] = cho_solve(c, B @ dtv - Rv)
+        J[n:2 * n, :] = sol
         if nz:
-            J[n:2 * n, 2 * n:] = cho_solve(c, B @ dtz)
             J[2 * n:, :n] = dzq
             J[2 * n:, n:2 * n] = dzv
             J[2 * n:, 2 * n:] = dzz
@@ -143,24 +157,6 @@ class _ClosedLoop:
             dv[:, i] = (self.torque(t, q, v + e, None)[0] - self.torque(t, q, v - e, None)[0]) / 2e-7
         return dq, dv, np.zeros((self.nj, 0))
 
-    def _measurement_jacobian(self, q, v):
-        """∂y/∂q, ∂y/∂v for y = col{θ, θ̇, ρ, ρ̇}; ∂ρ̇/∂q by central differences."""
-        arm, n, nj = self.arm, self.n, self.nj
-        Jt, Je = arm.tip_jacobians(q)
-        J = np.hstack([Jt, Je])
-        dq = np.zeros((2 * nj + 12, n))
-        dv = np.zeros((2 * nj + 12, n))
-        dq[:nj, :nj] = np.eye(nj)
-        dv[nj:2 * nj, :nj] = np.eye(nj)
-        dq[2 * nj:2 * nj + 6] = J
-        dv[2 * nj + 6:] = J
-        for i in range(n):
-            h = 1e-7
-            e = np.zeros(n)
-            e[i] = h
-            dq[2 * nj + 6:, i] = (arm.tip_state(q + e, v)[1] - arm.tip_state(q - e, v)[1]) / (2 * h)
-        return dq, dv
-
 
 def _as_controller(torque) -> Controller:
     if isinstance(torque, Controller):
@@ -172,7 +168,8 @@ def _as_controller(torque) -> Controller:
 
 def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out: float = 0.01,
              rtol: float = 1e-6, atol: float | None = None, max_step: float = np.inf,
-             elastic_bound: float | None = None, progress=None, meta: dict | None = None) -> Result:
+             elastic_bound: float | None = None, progress=None, meta: dict | None = None,
+             method: str = "rodas4") -> Result:
     """Integrate the truth model under a torque law.
 
     Parameters
@@ -202,6 +199,9 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         ``progress(t)`` called after every accepted step (e.g. a tqdm update).
     meta : dict, optional
         Stored in :attr:`Result.meta`.
+    method : {"rodas4", "radau"}
+        Integrator: RODAS4 (:mod:`flexpin.integrators`, linearly implicit, one exact Jacobian and
+        LU per step) or scipy's Radau IIA (simplified Newton).
 
     Returns
     -------
@@ -227,7 +227,14 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     xs = [x0]
     status, message = "ok", ""
     wall0 = time.perf_counter()
-    solver = Radau(loop, 0.0, x0, t_final, rtol=rtol, atol=atol, jac=loop.jacobian, max_step=max_step)
+    if method == "rodas4":
+        solver = Rodas4(loop, loop.jacobian, 0.0, x0, t_final, rtol=rtol, atol=atol, max_step=max_step)
+        dense_of = lambda s: s.dense  # noqa: E731
+    elif method == "radau":
+        solver = Radau(loop, 0.0, x0, t_final, rtol=rtol, atol=atol, jac=loop.jacobian, max_step=max_step)
+        dense_of = lambda s: s.dense_output()  # noqa: E731
+    else:
+        raise InputError(f"method: must be 'rodas4' or 'radau', got {method!r}")
     k = 1
     n_steps = 0
     t_good = 0.0
@@ -254,7 +261,7 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
             # keep the data up to the last good step: the diverged step contributes no samples
             status, message = "diverged", f"diverged at t = {solver.t:.4g} s: {why}"
             break
-        dense = solver.dense_output()
+        dense = dense_of(solver)
         while k < len(t_out) and t_out[k] <= solver.t + 1e-12:
             xs.append(dense(t_out[k]))
             k += 1
@@ -273,8 +280,11 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         r, rd = arm.tip_state(qi, vi)
         rhos.append(r)
         rhods.append(rd)
-    stats = dict(method="Radau", rtol=rtol, n_steps=n_steps, nfev=loop.nfev, njev=loop.njev,
-                 nlu=int(getattr(solver, "nlu", 0)), wall_s=wall)
+    nlu = solver.stats.nlu if method == "rodas4" else int(getattr(solver, "nlu", 0))
+    stats = dict(method=method, rtol=rtol, n_steps=n_steps, nfev=loop.nfev, njev=loop.njev, nlu=nlu,
+                 wall_s=wall)
+    if method == "rodas4":
+        stats["n_rejected"] = solver.stats.n_rejected
     return Result(T, Q, V, Z, np.array(taus).reshape(len(T), arm.n_joints), np.array(rhos).reshape(len(T), 6),
                   np.array(rhods).reshape(len(T), 6), status, message,
                   float(T[-1]) if status == "ok" else float(t_good), stats, dict(meta or {}))

@@ -1,0 +1,146 @@
+"""Stiff integrators for the closed loop.
+
+:func:`rodas4` — the 6-stage, order-4(3), L-stable, stiffly accurate Rosenbrock method RODAS4
+of Hairer & Wanner (*Solving ODEs II*, §IV.7; coefficients as tabulated there).  A Rosenbrock
+method is *linearly* implicit: each step solves six linear systems with one matrix
+G = 1/(hγ) − J, J the exact Jacobian at the step start, and needs no Newton iteration.
+That suits flexpin's closed loop, whose stiff part (undamped stretch modes near 3 000 rad/s,
+controller poles near −10⁴ s⁻¹) is strongly configuration dependent: scipy's Radau spends most
+of its time in simplified-Newton iterations that contract slowly (measured rate ≈ 0.7) and
+are abandoned in more than half of its steps.
+
+Output between steps is by cubic Hermite interpolation of (y, f) at the step ends.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import lu_factor, lu_solve
+
+# RODAS4 (Hairer & Wanner), in the form  G K_i = f(t + α_i h, y + Σ a_ij K_j) + Σ (c_ij/h) K_j
+# + h γ_i ∂f/∂t,  y₁ = y + Σ m_j K_j,  error estimate K_6.
+_GAMMA = 0.25
+_ALPHA = np.array([0.0, 0.386, 0.210, 0.630, 1.0, 1.0])
+_GAMMA_I = np.array([0.25, -0.1043, 0.1035, -0.3620000000000023e-01, 0.0, 0.0])
+_A = np.zeros((6, 6))
+_C = np.zeros((6, 6))
+_a = [1.544, 0.9466785280815826, 0.2557011698983284, 3.314825187068521, 2.896124015972201,
+      0.9986419139977817, 1.221224509226641, 6.019134481288629, 12.53708332932087,
+      -0.6878860361058950, 1.221224509226641, 6.019134481288629, 12.53708332932087,
+      -0.6878860361058950, 1.0]
+_c = [-5.6688, -2.430093356833875, -0.2063599157091915, -0.1073529058151375,
+      -9.594562251023355, -20.47028614809616, 7.496443313967647, -10.24680431464352,
+      -33.99990352819905, 11.70890893206160, 8.083246795921522, -7.981132988064893,
+      -31.52159432874371, 16.31930543123136, -6.058818238834054]
+_k = 0
+for _i in range(1, 6):
+    for _j in range(_i):
+        _A[_i, _j] = _a[_k]
+        _C[_i, _j] = _c[_k]
+        _k += 1
+_M = np.array([1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0, 1.0])
+
+
+@dataclass
+class StepStats:
+    """Work counters of one integration."""
+
+    n_steps: int = 0
+    n_rejected: int = 0
+    nfev: int = 0
+    njev: int = 0
+    nlu: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+class Rodas4:
+    """Step-by-step RODAS4 integrator with error control (the interface flexpin.simulate drives).
+
+    Parameters
+    ----------
+    fun : callable ``fun(t, y) -> ydot``
+    jac : callable ``jac(t, y) -> ∂f/∂y`` (exact: the method's order relies on it)
+    t0, y0 : initial time and state
+    t_bound : final time
+    rtol, atol : error tolerances (atol scalar or per component)
+    h0 : first step (default 1e-4 · max(1, |t_bound − t0|))
+    max_step : largest step
+    """
+
+    safety, fac_min, fac_max = 0.9, 0.2, 6.0
+
+    def __init__(self, fun, jac, t0: float, y0, t_bound: float, rtol: float = 1e-6, atol=1e-6,
+                 h0: float | None = None, max_step: float = np.inf):
+        self.fun, self.jac = fun, jac
+        self.t = float(t0)
+        self.y = np.array(y0, dtype=float)
+        self.t_bound = float(t_bound)
+        self.rtol = rtol
+        self.atol = np.broadcast_to(np.asarray(atol, dtype=float), self.y.shape).copy()
+        self.h = h0 if h0 is not None else 1e-4 * max(1.0, abs(t_bound - t0))
+        self.max_step = max_step
+        self.stats = StepStats()
+        self.f = self._f(self.t, self.y)
+        self.status = "running"
+        self.t_old = self.y_old = self.f_old = None
+
+    def _f(self, t, y):
+        self.stats.nfev += 1
+        return self.fun(t, y)
+
+    def step(self) -> None:
+        """Advance by one accepted step (sets ``t``, ``y``, ``f``; ``t_old``… keep the previous end)."""
+        t, y, f0 = self.t, self.y, self.f
+        n = y.size
+        J = self.jac(t, y)
+        self.stats.njev += 1
+        # ∂f/∂t by a forward difference (one evaluation per step)
+        dt = 1e-7 * max(1.0, abs(t))
+        dfdt = (self._f(t + dt, y) - f0) / dt
+        reject_last = False
+        eye = np.eye(n)
+        K = np.empty((6, n))
+        while True:
+            h = min(self.h, self.max_step, self.t_bound - t)
+            lu = lu_factor(eye / (h * _GAMMA) - J, check_finite=False)
+            self.stats.nlu += 1
+            for i in range(6):
+                if i == 0:
+                    Fi = f0
+                else:
+                    Fi = self._f(t + _ALPHA[i] * h, y + _A[i, :i] @ K[:i])
+                rhs = Fi + (_C[i, :i] / h) @ K[:i] + (h * _GAMMA_I[i]) * dfdt
+                K[i] = lu_solve(lu, rhs, check_finite=False)
+            y_new = y + _M @ K
+            scale = self.atol + self.rtol * np.maximum(np.abs(y), np.abs(y_new))
+            err = K[5] / scale
+            err_norm = max(float(np.sqrt(np.mean(err * err))), 1e-10) if np.all(np.isfinite(err)) else np.inf
+            fac = min(self.fac_max, max(self.fac_min, self.safety / err_norm ** 0.25)) if np.isfinite(err_norm) else self.fac_min
+            self.stats.n_steps += 1
+            if err_norm <= 1.0:
+                self.t_old, self.y_old, self.f_old = t, y, f0
+                self.t = t + h
+                self.y = y_new
+                self.f = self._f(self.t, y_new)
+                self.h = h * (min(fac, 1.0) if reject_last else fac)
+                if self.t >= self.t_bound - 1e-14 * max(1.0, abs(self.t_bound)):
+                    self.status = "finished"
+                return
+            self.stats.n_rejected += 1
+            self.h = h * (0.1 if reject_last else fac)
+            reject_last = True
+            if self.h < 1e-14 * max(1.0, abs(t)):
+                self.status = "failed"
+                raise FloatingPointError(f"step size underflow at t = {t:.6g} s (h = {self.h:.3g} s)")
+
+    def dense(self, t: float) -> np.ndarray:
+        """Cubic Hermite interpolant on the last step [t_old, t]."""
+        t0, t1 = self.t_old, self.t
+        h = t1 - t0
+        s = (t - t0) / h
+        h00 = (1 + 2 * s) * (1 - s) ** 2
+        h10 = s * (1 - s) ** 2
+        h01 = s * s * (3 - 2 * s)
+        h11 = s * s * (s - 1)
+        return h00 * self.y_old + h10 * h * self.f_old + h01 * self.y + h11 * h * self.f
