@@ -1,7 +1,8 @@
 """Benchmark of the truth model and closed-loop integration (prints figures; asserts nothing).
 
-    python scripts/bench.py            # per-evaluation costs + 20 s SRMS under joint PD
-    python scripts/bench.py --reference  # also a tight-tolerance reference run for the accuracy figure
+    python scripts/bench.py                # per-evaluation costs, 20 s SRMS under joint PD,
+                                           # the paper's 30 s runs (pd, fixed, adaptive)
+    python scripts/bench.py --reference    # also tight-tolerance reference runs (minutes)
 
 Figures: µs per dynamics evaluation (forward dynamics, M, h, Newton Jacobian), then for 20 s of
 the SRMS with the paper payload under a joint PD law: wall time, integrator steps, function and
@@ -59,13 +60,29 @@ def main() -> None:
     print(f"\n{args.t_final:g} s of the SRMS, 15 t payload, joint PD (Kp={KP:g}, Kd={KD:g}):")
     r = simulate(arm, pd, args.t_final, rtol=1e-6)
     s = r.stats
-    print(f"  Radau rtol=1e-6: wall {s['wall_s']:.2f} s ({args.t_final / s['wall_s']:.1f}x real time), "
+    print(f"  {s['method']} rtol=1e-6: wall {s['wall_s']:.2f} s ({args.t_final / s['wall_s']:.1f}x real time), "
           f"steps {s['n_steps']}, f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, status {r.status}")
     if args.reference:
         ref = simulate(arm, pd, args.t_final, rtol=1e-10)
         d = np.abs(r.tip_pose - ref.tip_pose).max(axis=0)
         print(f"  reference rtol=1e-10: wall {ref.stats['wall_s']:.1f} s, steps {ref.stats['n_steps']}")
         print(f"  max |tip pose - reference|: position {d[:3].max():.2e} m, attitude {d[3:].max():.2e} rad")
+
+    print("\nThe paper's 30 s runs, 15 t payload (flexpin.run_case, default rtol = 1e-6):")
+    from flexpin.experiment import run_case
+
+    for name in ("pd", "fixed", "adaptive"):
+        res = run_case(name, t_final=30.0)
+        s = res.stats
+        rms = np.sqrt(((res.tip_pose - res.extra["rho_d"]) ** 2).mean(axis=0))
+        line = (f"  {name:8s}: wall {s['wall_s']:5.2f} s, steps {s['n_steps']}, f-evals {s['nfev']}, "
+                f"Jacobians {s['njev']}, LUs {s['nlu']}, status {res.status}")
+        if args.reference:
+            ref = run_case(name, t_final=30.0, rtol=1e-9)
+            rms_ref = np.sqrt(((ref.tip_pose - ref.extra["rho_d"]) ** 2).mean(axis=0))
+            line += (f"; RMS tip errors vs rtol=1e-9 reference ({ref.stats['wall_s']:.0f} s): "
+                     f"max relative deviation {np.max(np.abs(rms - rms_ref) / rms_ref):.1e}")
+        print(line, flush=True)
 
 
 if __name__ == "__main__":
