@@ -187,12 +187,12 @@ def test_rigid_srms_is_the_urdf(rigid_srms, srms_urdf, rng):
     """srms(flexible=False): no elastic coordinates, dynamics = the bare URDF's (gravity off)."""
     assert rigid_srms.nq == 6 and rigid_srms.n_modes == 0
     m = pin.buildModelFromUrdf(str(srms_urdf))
+    m.gravity = pin.Motion.Zero()
     d = m.createData()
     for _ in range(3):
         th, thd = rng.uniform(-1, 1, 6), rng.standard_normal(6)
         Mr = pin.crba(m, d, th)
         assert rel_err(rigid_srms.mass_matrix(th), np.triu(Mr) + np.triu(Mr, 1).T) < 1e-12
-        m.gravity = pin.Motion.Zero()
         assert rel_err(rigid_srms.bias(th, thd), pin.nonLinearEffects(m, d, th, thd)) < 1e-12
 
 

@@ -83,7 +83,8 @@ def test_srms_free_motion_conserves_energy(arm, rng):
 def test_srms_energy_change_equals_work(arm, rng):
     """Smooth joint torques (1–2 kN m, 0.1–0.5 Hz, ramped in over 1 s) for 20 s from rest at a
     random configuration: E(t) − E(0) = W(t) = ∫τᵀθ̇ dt to 1e-8 of max|W| at 41 instants.
-    The torques do ~100 J of work and excite the booms (several J of elastic energy)."""
+    Observed 4.7e-12 (0.29 M evaluations, ~30 s); the torques do up to 367 J of work and
+    put up to 27 J into the booms."""
     q0 = np.r_[rng.uniform(-1, 1, 6), np.zeros(arm.n_modes)]
     v0 = np.zeros(arm.nq)
     amp, freq, phase = rng.uniform(1e3, 2e3, 6), rng.uniform(0.1, 0.5, 6), rng.uniform(0, 2 * np.pi, 6)
@@ -98,7 +99,7 @@ def test_srms_energy_change_equals_work(arm, rng):
     n = arm.nq
     V = np.array([arm.energy(x[:n], x[n:2 * n])[1] for x in sol.y.T])
     print(f"  max|W| = {np.abs(W).max():.1f} J, max elastic energy = {V.max():.2f} J")
-    assert np.abs(W).max() > 10.0 and V.max() > 0.5     # a real energy flow, booms excited
+    assert np.abs(W).max() > 100.0 and V.max() > 5.0     # a real energy flow, booms excited
     assert err < 1e-8
 
 

@@ -65,10 +65,11 @@ def test_table2_matches_spec_expected_digits(t2, key):
 
 def test_table2_maxima_are_converged_in_sampling(paper_trajectory, t2):
     """The maxima of smooth curves sampled every 5 ms are off by ~½|f''|Δt² ≲ 1e-6 relative;
-    a 4× finer grid must agree to 1e-5 relative (and never be smaller than a sampled max by more)."""
+    a 4× finer grid (which contains the coarse one) must agree to 1e-5 and never be smaller."""
     fine = table2(paper_trajectory, n_samples=16001)
     for k in t2:
         assert abs(fine[k] - t2[k]) <= 1e-5 * abs(fine[k]), k
+        assert fine[k] >= t2[k] * (1 - 1e-15), k
 
 
 def test_x_max_is_the_straight_arm(t2, kin):
