@@ -147,14 +147,20 @@ class _ClosedLoop:
         return J
 
     def _fd_torque(self, t, q, v):
-        n = self.n
-        dq = np.zeros((self.nj, n))
-        dv = np.zeros((self.nj, n))
+        """∂τ/∂q, ∂τ/∂v of a plain torque callable by forward differences (n + n + 1 calls;
+        relative error ~1e-8, ample for the Rosenbrock matrix)."""
+        n, fn = self.n, self.ctrl.fn
+        tau0 = np.asarray(fn(t, q, v), dtype=float)
+        dq = np.empty((self.nj, n))
+        dv = np.empty((self.nj, n))
         for i in range(n):
+            hq = 1e-7 * max(1.0, abs(q[i]))
             e = np.zeros(n)
-            e[i] = 1e-7
-            dq[:, i] = (self.torque(t, q + e, v, None)[0] - self.torque(t, q - e, v, None)[0]) / 2e-7
-            dv[:, i] = (self.torque(t, q, v + e, None)[0] - self.torque(t, q, v - e, None)[0]) / 2e-7
+            e[i] = hq
+            dq[:, i] = (np.asarray(fn(t, q + e, v), dtype=float) - tau0) / hq
+            hv = 1e-7 * max(1.0, abs(v[i]))
+            e[i] = hv
+            dv[:, i] = (np.asarray(fn(t, q, v + e), dtype=float) - tau0) / hv
         return dq, dv, np.zeros((self.nj, 0))
 
 

@@ -58,15 +58,19 @@ def main() -> None:
     print(f"  closed-loop Jacobian (analytic): {per_call_us(lambda: loop.jacobian(1.0, x), 200):8.1f} us")
 
     print(f"\n{args.t_final:g} s of the SRMS, 15 t payload, joint PD (Kp={KP:g}, Kd={KD:g}):")
-    r = simulate(arm, pd, args.t_final, rtol=1e-6)
-    s = r.stats
-    print(f"  {s['method']} rtol=1e-6: wall {s['wall_s']:.2f} s ({args.t_final / s['wall_s']:.1f}x real time), "
-          f"steps {s['n_steps']}, f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, status {r.status}")
-    if args.reference:
-        ref = simulate(arm, pd, args.t_final, rtol=1e-10)
-        d = np.abs(r.tip_pose - ref.tip_pose).max(axis=0)
-        print(f"  reference rtol=1e-10: wall {ref.stats['wall_s']:.1f} s, steps {ref.stats['n_steps']}")
-        print(f"  max |tip pose - reference|: position {d[:3].max():.2e} m, attitude {d[3:].max():.2e} rad")
+    ref = simulate(arm, pd, args.t_final, rtol=1e-9) if args.reference else None
+    if ref is not None:
+        print(f"  reference rtol=1e-9: wall {ref.stats['wall_s']:.1f} s, steps {ref.stats['n_steps']}")
+    for rtol in (1e-6, 1e-5):
+        r = simulate(arm, pd, args.t_final, rtol=rtol)
+        s = r.stats
+        line = (f"  {s['method']} rtol={rtol:g}: wall {s['wall_s']:.2f} s ({args.t_final / s['wall_s']:.0f}x real "
+                f"time), steps {s['n_steps']}, f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, "
+                f"status {r.status}")
+        if ref is not None:
+            d = np.abs(r.tip_pose - ref.tip_pose).max(axis=0)
+            line += f"; max |tip pose - reference| {d[:3].max():.1e} m, {d[3:].max():.1e} rad"
+        print(line, flush=True)
 
     print("\nThe paper's 30 s runs, 15 t payload (flexpin.run_case, default rtol = 1e-6):")
     from flexpin.experiment import run_case
