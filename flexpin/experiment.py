@@ -30,7 +30,7 @@ from .control import (CONTROLLERS, FixedParameterController, PaperGains, _estima
 from .errors import InputError
 from .interfaces import Measurement
 from .payload import PARAM_NAMES, Payload
-from .results import atomic_write_text, save_result
+from .results import _jsonable, atomic_write_text, save_result
 from .simulate import Result, simulate
 from .trajectory import CycloidalTrajectory
 
@@ -721,14 +721,6 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=_jsonable))
     atomic_write_text(out / "report.md", report.render(summary))
     return summary
-
-
-def _jsonable(o):
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, (np.floating, np.integer)):
-        return o.item()
-    return str(o)
 
 
 def unstable_unexpected(summary: dict) -> list[str]:

@@ -1,10 +1,11 @@
 """Closed-loop integration of the truth model, divergence detection, and :class:`Result`.
 
 State x = col{q, v, z}: coordinates, velocities and the controller's internal states.
-The closed loop is stiff (undamped stretch/torsion modes near 1 100–2 800 rad/s, controller
-damping poles near −10⁴ s⁻¹), so the default integrator is the L-stable 3-stage Radau IIA
-(order 5) of :mod:`scipy.integrate` with an analytic Newton Jacobian built from Pinocchio's
-RNEA derivatives (see :func:`closed_loop_jacobian`).
+The closed loop is stiff (undamped stretch/torsion modes near 1 100–2 900 rad/s, controller
+damping poles near −10⁴ s⁻¹), so the default integrator is the L-stable Rosenbrock method
+RODAS4 (:mod:`flexpin.integrators`) with the exact Jacobian of :meth:`_ClosedLoop.jacobian`
+(Pinocchio's RNEA and frame-velocity derivatives, the controller's analytic Jacobian);
+scipy's Radau IIA is available as ``method="radau"``.
 """
 from __future__ import annotations
 
@@ -15,11 +16,10 @@ import numpy as np
 import pinocchio as pin
 from scipy.integrate import Radau
 
-from .integrators import Rodas4
-
 from ._checks import positive, vector
 from .arm import FlexibleArm
 from .errors import InputError
+from .integrators import Rodas4
 from .interfaces import Controller, Measurement, TorqueFunction
 
 
