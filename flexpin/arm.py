@@ -363,8 +363,8 @@ class FlexibleArm:
             Mf = np.triu(Mf) + np.triu(Mf, 1).T
         return self._Tt @ Mf @ self.T
 
-    def _accel(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        """q̈ without input checks: one CRBA, one NLE (C++), one 18×18 solve."""
+    def _accel_and_mass(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(q̈, M) without input checks: one CRBA, one NLE (C++), one 18×18 solve."""
         qf = self.T @ q
         M = self._mass(qf)
         rhs = self.stiffness @ q
@@ -372,7 +372,11 @@ class FlexibleArm:
         rhs += self._Tt @ pin.nonLinearEffects(self.model, self.data, qf, self.T @ v)
         rhs = -rhs
         rhs[: self.n_joints] += tau
-        return np.linalg.solve(M, rhs)
+        return np.linalg.solve(M, rhs), M
+
+    def _accel(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> np.ndarray:
+        """q̈ without input checks."""
+        return self._accel_and_mass(q, v, tau)[0]
 
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) = Tᵀ M_fine(T q) T (symmetric, positive definite)."""

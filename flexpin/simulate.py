@@ -122,10 +122,7 @@ class _ClosedLoop:
 
             dtq, dtv, dtz = chain_q(dtau_dy), chain_v(dtau_dy), dtau_dz
             dzq, dzv, dzz = chain_q(dzd_dy), chain_v(dzd_dy), dzd_dz
-        M = arm._mass(qf)
-        rhs = -(arm.stiffness @ q + arm.damping @ v + Tt @ pin.nonLinearEffects(arm.model, arm.data, qf, vf))
-        rhs[:nj] += tau
-        a = np.linalg.solve(M, rhs)
+        a, M = arm._accel_and_mass(q, v, tau)
         dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, qf, vf, T @ a)
         Rq = Tt @ dtau_q @ T + arm.stiffness
         Rv = Tt @ dtau_v @ T + arm.damping
