@@ -9,14 +9,14 @@ controller poles near −10⁴ s⁻¹) is strongly configuration dependent: scip
 of its time in simplified-Newton iterations that contract slowly (measured rate ≈ 0.7) and
 are abandoned in more than half of its steps.
 
-Output between steps is by cubic Hermite interpolation of (y, f) at the step ends.
+Output between steps uses the method's own continuous extension of order 3 (from the stages).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import lu_factor, lu_solve
+from scipy.linalg.lapack import dgetrf as _getrf, dgetrs as _getrs
 
 # RODAS4 (Hairer & Wanner), in the form  G K_i = f(t + α_i h, y + Σ a_ij K_j) + Σ (c_ij/h) K_j
 # + h γ_i ∂f/∂t,  y₁ = y + Σ m_j K_j,  error estimate K_6.
@@ -40,6 +40,12 @@ for _i in range(1, 6):
         _C[_i, _j] = _c[_k]
         _k += 1
 _M = np.array([1.221224509226641, 6.019134481288629, 12.53708332932087, -0.6878860361058950, 1.0, 1.0])
+# continuous extension of order 3 (Hairer & Wanner, rodas.f):
+# y(t₀ + s h) = (1 − s) y₀ + s [y₁ + (1 − s)(D₂·K + s D₃·K)]
+_D2 = np.array([10.12623508344586, -7.487995877610167, -34.80091861555747, -7.992771707568823,
+                1.025137723295662, 0.0])
+_D3 = np.array([-0.6762803392801253, 6.087714651680015, 16.43084320892478, 24.76722511418386,
+                -6.594389125716872, 0.0])
 
 
 @dataclass
@@ -60,7 +66,10 @@ class Rodas4:
     Parameters
     ----------
     fun : callable ``fun(t, y) -> ydot``
-    jac : callable ``jac(t, y) -> ∂f/∂y`` (exact: the method's order relies on it)
+    jac : callable ``jac(t, y) -> ∂f/∂y`` (exact: the method's order relies on it), or, with
+        ``jac_gives_dfdt``, ``jac(t, y) -> (∂f/∂y, ∂f/∂t)``
+    jac_gives_dfdt : bool
+        False: ∂f/∂t is taken by a forward difference of ``fun`` (one evaluation per step).
     t0, y0 : initial time and state
     t_bound : final time
     rtol, atol : error tolerances (atol scalar or per component)
@@ -71,8 +80,9 @@ class Rodas4:
     safety, fac_min, fac_max = 0.9, 0.2, 6.0
 
     def __init__(self, fun, jac, t0: float, y0, t_bound: float, rtol: float = 1e-6, atol=1e-6,
-                 h0: float | None = None, max_step: float = np.inf):
+                 h0: float | None = None, max_step: float = np.inf, jac_gives_dfdt: bool = False):
         self.fun, self.jac = fun, jac
+        self.jac_gives_dfdt = jac_gives_dfdt
         self.t = float(t0)
         self.y = np.array(y0, dtype=float)
         self.t_bound = float(t_bound)
@@ -93,25 +103,37 @@ class Rodas4:
         """Advance by one accepted step (sets ``t``, ``y``, ``f``; ``t_old``… keep the previous end)."""
         t, y, f0 = self.t, self.y, self.f
         n = y.size
-        J = self.jac(t, y)
         self.stats.njev += 1
-        # ∂f/∂t by a forward difference (one evaluation per step)
-        dt = 1e-7 * max(1.0, abs(t))
-        dfdt = (self._f(t + dt, y) - f0) / dt
+        if self.jac_gives_dfdt:
+            J, dfdt = self.jac(t, y)
+        else:
+            J = self.jac(t, y)
+            # ∂f/∂t by a forward difference (one evaluation per step)
+            dt = 1e-7 * max(1.0, abs(t))
+            dfdt = (self._f(t + dt, y) - f0) / dt
         reject_last = False
-        eye = np.eye(n)
+        negJ = -J
+        diag = np.arange(n)
         K = np.empty((6, n))
         while True:
             h = min(self.h, self.max_step, self.t_bound - t)
-            lu = lu_factor(eye / (h * _GAMMA) - J, check_finite=False)
+            G = negJ.copy()
+            G[diag, diag] += 1.0 / (h * _GAMMA)
+            # LAPACK getrf/getrs directly: scipy's lu_factor/lu_solve wrappers cost 4-6x more
+            # than the factorisation of this 46 x 46 matrix
+            lu, piv, info = _getrf(G, overwrite_a=True)
+            if info > 0:
+                raise np.linalg.LinAlgError(f"Rosenbrock matrix 1/(h gamma) - J is singular (h = {h:.3g} s)")
             self.stats.nlu += 1
             for i in range(6):
                 if i == 0:
-                    Fi = f0
+                    rhs = f0 + (h * _GAMMA_I[0]) * dfdt
                 else:
-                    Fi = self._f(t + _ALPHA[i] * h, y + _A[i, :i] @ K[:i])
-                rhs = Fi + (_C[i, :i] / h) @ K[:i] + (h * _GAMMA_I[i]) * dfdt
-                K[i] = lu_solve(lu, rhs, check_finite=False)
+                    # (a new array: fun's return value is never modified in place)
+                    rhs = self._f(t + _ALPHA[i] * h, y + _A[i, :i] @ K[:i]) + (_C[i, :i] / h) @ K[:i]
+                    if _GAMMA_I[i]:
+                        rhs += (h * _GAMMA_I[i]) * dfdt
+                K[i] = _getrs(lu, piv, rhs)[0]
             y_new = y + _M @ K
             scale = self.atol + self.rtol * np.maximum(np.abs(y), np.abs(y_new))
             err = K[5] / scale
@@ -120,6 +142,7 @@ class Rodas4:
             self.stats.n_steps += 1
             if err_norm <= 1.0:
                 self.t_old, self.y_old, self.f_old = t, y, f0
+                self._d2, self._d3 = _D2 @ K, _D3 @ K
                 self.t = t + h
                 self.y = y_new
                 self.f = self._f(self.t, y_new)
@@ -135,12 +158,10 @@ class Rodas4:
                 raise FloatingPointError(f"step size underflow at t = {t:.6g} s (h = {self.h:.3g} s)")
 
     def dense(self, t: float) -> np.ndarray:
-        """Cubic Hermite interpolant on the last step [t_old, t]."""
-        t0, t1 = self.t_old, self.t
-        h = t1 - t0
-        s = (t - t0) / h
-        h00 = (1 + 2 * s) * (1 - s) ** 2
-        h10 = s * (1 - s) ** 2
-        h01 = s * s * (3 - 2 * s)
-        h11 = s * s * (s - 1)
-        return h00 * self.y_old + h10 * h * self.f_old + h01 * self.y + h11 * h * self.f
+        """RODAS4's own continuous extension (order 3) on the last step [t_old, t].
+
+        Built from the stage values K, so it inherits the method's damping of the stiff
+        components; a Hermite cubic of (y, f) would multiply the large stiff parts of f by h.
+        """
+        s = (t - self.t_old) / (self.t - self.t_old)
+        return (1.0 - s) * self.y_old + s * (self.y + (1.0 - s) * (self._d2 + s * self._d3))
