@@ -276,8 +276,9 @@ class FlexibleArm:
         self._Tt = np.ascontiguousarray(T.T)
         # Pinocchio's Python crba returns the full symmetric matrix in current releases; older
         # ones filled only the upper triangle.  Check once instead of symmetrising every call.
-        Mf = pin.crba(fm, self.data, pin.neutral(fm))
+        Mf = pin.crba(fm, self.data, pin.neutral(fm), pin.Convention.WORLD)
         self._crba_full = bool(np.allclose(Mf, Mf.T, rtol=0, atol=0))
+        self.T = np.ascontiguousarray(T)
 
         # ---- K, D, B
         K = np.zeros((self.nq, self.nq))
@@ -356,12 +357,67 @@ class FlexibleArm:
         return q[: self.n_joints], q[self.n_joints:]
 
     # ================================================================== dynamics
+    @property
+    def _kernels(self):
+        """The compiled hot-path kernels (:mod:`flexpin._kernels`; numba is imported on first use)."""
+        from . import _kernels
+
+        return _kernels
+
     # ---- unchecked kernels (the integrator's hot path; public methods validate then call these)
     def _mass(self, qf: np.ndarray) -> np.ndarray:
         Mf = pin.crba(self.model, self.data, qf)
         if not self._crba_full:
             Mf = np.triu(Mf) + np.triu(Mf, 1).T
         return self._Tt @ Mf @ self.T
+
+    def _state_terms(self, q: np.ndarray, v: np.ndarray):
+        """Everything one closed-loop evaluation needs from the plant, in two C++ passes.
+
+        Returns (M, n, ρ, ρ̇) with n = h + D q̇ + K q, so that M q̈ = B τ − n.  The CRBA runs in
+        the WORLD convention, which leaves ``data.oMi`` current (the tip placement), and the
+        NLE leaves the LOCAL joint velocities ``data.v`` (the tip twist): no separate
+        forward-kinematics pass.
+        """
+        m, d, T = self.model, self.data, self.T
+        K = self._kernels
+        qf = T @ q
+        Mf = pin.crba(m, d, qf, pin.Convention.WORLD)
+        if not self._crba_full:
+            Mf = np.triu(Mf) + np.triu(Mf, 1).T
+        M, n = K.modal_terms(Mf, pin.nonLinearEffects(m, d, qf, T @ v), T, self._Tt, self.stiffness,
+                             self.damping, q, v)
+        Mt = pin.updateFramePlacement(m, d, self.ee_id)
+        R = Mt.rotation
+        rho = K.rho_of(R, Mt.translation)
+        if rho[4] != rho[4]:  # NaN: the kernel's mark of the Euler singularity
+            rho_from_se3(Mt)  # raises SingularityError with the explanation
+        return M, n, rho, K.rho_dot_of(rho, R, pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector)
+
+    def _tip_derivatives_after_rnea(self, rho: np.ndarray, nu: np.ndarray | None = None):
+        """(J, ∂ρ̇/∂q) from ``data`` filled by ``computeRNEADerivatives`` (or the forward-kinematics
+        derivatives) at the same (q, q̇): that pass leaves the joint Jacobians and the velocity
+        derivatives that ``getFrameVelocityDerivatives`` reads.  See :meth:`tip_state_derivatives`."""
+        m, d, T = self.model, self.data, self.T
+        Mt = pin.updateFramePlacement(m, d, self.ee_id)
+        if nu is None:
+            nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
+        dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, self.ee_id, pin.LOCAL)
+        Jb = pin.getFrameJacobian(m, d, self.ee_id, pin.LOCAL) @ T
+        Pinv = np.zeros((6, 6))
+        Pinv[:3, :3] = Mt.rotation
+        Pinv[3:, 3:] = S_inv(rho[3:])
+        J = Pinv @ Jb
+        # ∂(P_t⁻¹(ρ) ν)/∂ψ at fixed ν, by central differences of the closed form
+        D = np.zeros((6, 3))
+        for i in range(3):
+            h = 1e-6
+            e = np.zeros(3)
+            e[i] = h
+            pp, pm = rho[3:] + e, rho[3:] - e
+            D[:3, i] = (rotation_321(pp) - rotation_321(pm)) @ nu[:3] / (2 * h)
+            D[3:, i] = (S_inv(pp) - S_inv(pm)) @ nu[3:] / (2 * h)
+        return J, Pinv @ (dnu_dq @ T) + D @ J[3:]
 
     def _accel_and_mass(self, q: np.ndarray, v: np.ndarray, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(q̈, M) without input checks: one CRBA, one NLE (C++), one 18×18 solve."""
@@ -468,28 +524,11 @@ class FlexibleArm:
         qf, vf = T @ q, T @ v
         pin.computeForwardKinematicsDerivatives(m, d, qf, vf, np.zeros(m.nv))
         pin.computeJointJacobians(m, d, qf)
-        M = pin.updateFramePlacement(m, d, self.ee_id)
-        R = M.rotation.copy()
-        rho = rho_from_se3(M)
+        Mt = pin.updateFramePlacement(m, d, self.ee_id)
+        rho = rho_from_se3(Mt)
         nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector.copy()
-        dnu_dq, dnu_dv = pin.getFrameVelocityDerivatives(m, d, self.ee_id, pin.LOCAL)
-        Jb = pin.getFrameJacobian(m, d, self.ee_id, pin.LOCAL) @ T
-        Pinv = np.zeros((6, 6))
-        Pinv[:3, :3] = R
-        Pinv[3:, 3:] = S_inv(rho[3:])
-        J = Pinv @ Jb
-        rho_dot = Pinv @ nu
-        # ∂(P_t⁻¹(ρ) ν)/∂ψ at fixed ν
-        D = np.zeros((6, 3))
-        for i in range(3):
-            h = 1e-6
-            e = np.zeros(3)
-            e[i] = h
-            pp, pm = rho[3:] + e, rho[3:] - e
-            D[:3, i] = (rotation_321(pp) - rotation_321(pm)) @ nu[:3] / (2 * h)
-            D[3:, i] = (S_inv(pp) - S_inv(pm)) @ nu[3:] / (2 * h)
-        drho_dot_dq = Pinv @ (dnu_dq @ T) + D @ J[3:]
-        return rho, rho_dot, J, drho_dot_dq
+        J, drho_dot_dq = self._tip_derivatives_after_rnea(rho, nu)
+        return rho, rho_dot_from_twist_unchecked(rho, nu, Mt.rotation), J, drho_dot_dq
 
     def tip_jacobians(self, q) -> tuple[np.ndarray, np.ndarray]:
         """(J_θ(θ, q_e), J_e(θ, q_e)): ∂ρ/∂θᵀ and ∂ρ/∂q_eᵀ (Euler-rate rows)."""

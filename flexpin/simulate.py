@@ -64,7 +64,15 @@ class Result:
 
 
 class _ClosedLoop:
-    """f(t, x) and its Jacobian for an arm driven by a controller."""
+    """f(t, x), and its Jacobian with ∂f/∂t, for an arm driven by a controller.
+
+    Each evaluation keeps what it computed (M, q̈, τ, the measurement) for the state it was
+    given; the integrator asks for the Jacobian at the state it has just evaluated (the step's
+    end point), and :meth:`jacobian` then reuses those instead of recomputing them.
+    """
+
+    #: forward-difference step of ∂τ/∂t, ∂ż/∂t (relative to max(1, |t|))
+    dt_rel = 1e-7
 
     def __init__(self, arm: FlexibleArm, controller: Controller):
         self.arm = arm
@@ -74,6 +82,10 @@ class _ClosedLoop:
         self.nz = controller.n_states
         self.nfev = 0
         self.njev = 0
+        self._plain = isinstance(controller, TorqueFunction)
+        self._last = None  # (t, x, M, qdd, tau, zdot, measurement) of the last evaluation
+        n = self.n
+        self._Jbuf_eye = np.eye(n)
 
     def split(self, x):
         n = self.n
@@ -84,64 +96,118 @@ class _ClosedLoop:
         nj = self.nj
         return Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
 
+    def measurement_of(self, t, x) -> Measurement:
+        """The measurement at state x (from the last evaluation when it was at x)."""
+        c = self._last
+        if c is not None and c[0] == t and (c[1] is x or np.array_equal(c[1], x)):
+            return c[6]
+        q, v, _ = self.split(x)
+        return self.measurement(q, v)
+
     def torque(self, t, q, v, z):
-        if isinstance(self.ctrl, TorqueFunction):
+        if self._plain:
             return np.asarray(self.ctrl.fn(t, q, v), dtype=float), np.zeros(0)
         return self.ctrl.output(t, self.measurement(q, v), z)
 
+    def _evaluate(self, t, x):
+        """(M, q̈, τ, ż, y): one CRBA + NLE pass and one controller output."""
+        q, v, z = self.split(x)
+        M, nvec, rho, rho_dot = self.arm._state_terms(q, v)
+        nj = self.nj
+        y = Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
+        if self._plain:
+            tau, zdot = np.asarray(self.ctrl.fn(t, q, v), dtype=float), np.zeros(0)
+        else:
+            tau, zdot = self.ctrl.output(t, y, z)
+        nvec = -nvec
+        nvec[:nj] += tau
+        qdd = np.linalg.solve(M, nvec)
+        self._last = (t, x, M, qdd, tau, zdot, y)
+        return M, qdd, tau, zdot, y
+
     def __call__(self, t, x):
         self.nfev += 1
-        q, v, z = self.split(x)
-        tau, zdot = self.torque(t, q, v, z)
-        a = self.arm._accel(q, v, tau)
-        return np.concatenate([v, a, zdot])
+        _, qdd, _, zdot, _ = self._evaluate(t, x)
+        n = self.n
+        out = np.empty(x.size)
+        out[:n] = x[n:2 * n]
+        out[n:2 * n] = qdd
+        out[2 * n:] = zdot
+        return out
 
     def jacobian(self, t, x):
         """∂f/∂x: Pinocchio RNEA derivatives for the plant, chain rule through the measurement."""
+        return self.jacobian_and_time_derivative(t, x)[0]
+
+    def jacobian_and_time_derivative(self, t, x):
+        """(∂f/∂x, ∂f/∂t).
+
+        The plant is autonomous, so ∂f/∂t = col{0, M⁻¹ B ∂τ/∂t, ∂ż/∂t}: a forward difference of
+        the controller alone at the fixed measurement.
+        """
         self.njev += 1
         arm, n, nj, nz = self.arm, self.n, self.nj, self.nz
         q, v, z = self.split(x)
         T, Tt = arm.T, arm._Tt
+        c = self._last
+        if c is not None and c[0] == t and (c[1] is x or np.array_equal(c[1], x)):
+            M, qdd, tau, zdot, y = c[2:]
+        else:
+            M, qdd, tau, zdot, y = self._evaluate(t, x)
+        dt = self.dt_rel * max(1.0, abs(t))
         qf, vf = T @ q, T @ v
-        if isinstance(self.ctrl, TorqueFunction):
-            tau = np.asarray(self.ctrl.fn(t, q, v), dtype=float)
+        # RNEA derivatives at (q, q̇, q̈); the pass also leaves the tip-velocity derivatives
+        dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, qf, vf, T @ qdd)
+        if self._plain:
             dtq, dtv, dtz = self._fd_torque(t, q, v)
             dzq = dzv = dzz = None
+            dtau_dt = (np.asarray(self.ctrl.fn(t + dt, q, v), dtype=float) - tau) / dt
+            dzdt = np.zeros(0)
         else:
-            rho, rho_dot, Jtip, drho_dot_dq = arm._tip_state_derivatives(q, v)
-            y = Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
-            tau, _ = self.ctrl.output(t, y, z)
+            Jtip, drho_dot_dq = arm._tip_derivatives_after_rnea(y.rho)
             dtau_dy, dtau_dz, dzd_dy, dzd_dz = self.ctrl.jacobian(t, y, z)
             # y = col{θ, θ̇, ρ, ρ̇}: ∂y/∂q = [E; 0; J; ∂ρ̇/∂q], ∂y/∂v = [0; E; 0; J]
+            sr, srd = slice(2 * nj, 2 * nj + 6), slice(2 * nj + 6, 2 * nj + 12)
+
             def chain_q(D):
-                return np.hstack([D[:, :nj], np.zeros((D.shape[0], n - nj))]) + D[:, 2 * nj:2 * nj + 6] @ Jtip \
-                    + D[:, 2 * nj + 6:] @ drho_dot_dq
+                out = D[:, sr] @ Jtip + D[:, srd] @ drho_dot_dq
+                out[:, :nj] += D[:, :nj]
+                return out
 
             def chain_v(D):
-                return np.hstack([D[:, nj:2 * nj], np.zeros((D.shape[0], n - nj))]) + D[:, 2 * nj + 6:] @ Jtip
+                out = D[:, srd] @ Jtip
+                out[:, :nj] += D[:, nj:2 * nj]
+                return out
 
             dtq, dtv, dtz = chain_q(dtau_dy), chain_v(dtau_dy), dtau_dz
             dzq, dzv, dzz = chain_q(dzd_dy), chain_v(dzd_dy), dzd_dz
-        a, M = arm._accel_and_mass(q, v, tau)
-        dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, qf, vf, T @ a)
-        Rq = Tt @ dtau_q @ T + arm.stiffness
-        Rv = Tt @ dtau_v @ T + arm.damping
+            tau1, zdot1 = self.ctrl.output(t + dt, y, z)
+            dtau_dt, dzdt = (tau1 - tau) / dt, (zdot1 - zdot) / dt
+        Rq = Tt @ dtau_q @ T
+        Rq += arm.stiffness
+        Rv = Tt @ dtau_v @ T
+        Rv += arm.damping
         Rq[:nj] -= dtq
         Rv[:nj] -= dtv
-        blocks = [-Rq, -Rv]
+        rhs = np.zeros((n, 2 * n + nz + 1))
+        rhs[:, :n] = -Rq
+        rhs[:, n:2 * n] = -Rv
         if nz:
-            Bz = np.zeros((n, nz))
-            Bz[:nj] = dtz
-            blocks.append(Bz)
-        sol = np.linalg.solve(M, np.hstack(blocks))
-        J = np.zeros((2 * n + nz, 2 * n + nz))
-        J[:n, n:2 * n] = np.eye(n)
-        J[n:2 * n, :] = sol
+            rhs[:nj, 2 * n:2 * n + nz] = dtz
+        rhs[:nj, -1] = dtau_dt
+        sol = np.linalg.solve(M, rhs)
+        N = 2 * n + nz
+        J = np.zeros((N, N))
+        J[:n, n:2 * n] = self._Jbuf_eye
+        J[n:2 * n, :] = sol[:, :N]
+        dfdt = np.zeros(N)
+        dfdt[n:2 * n] = sol[:, -1]
         if nz:
             J[2 * n:, :n] = dzq
             J[2 * n:, n:2 * n] = dzv
             J[2 * n:, 2 * n:] = dzz
-        return J
+            dfdt[2 * n:] = dzdt
+        return J, dfdt
 
     def _fd_torque(self, t, q, v):
         """∂τ/∂q, ∂τ/∂v of a plain torque callable by forward differences (n + n + 1 calls;
@@ -231,7 +297,8 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     status, message = "ok", ""
     wall0 = time.perf_counter()
     if method == "rodas4":
-        solver = Rodas4(loop, loop.jacobian, 0.0, x0, t_final, rtol=rtol, atol=atol, max_step=max_step)
+        solver = Rodas4(loop, loop.jacobian_and_time_derivative, 0.0, x0, t_final, rtol=rtol, atol=atol,
+                        max_step=max_step, jac_gives_dfdt=True)
         dense_of = lambda s: s.dense  # noqa: E731
     elif method == "radau":
         solver = Radau(loop, 0.0, x0, t_final, rtol=rtol, atol=atol, jac=loop.jacobian, max_step=max_step)
@@ -259,7 +326,7 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         elif arm.n_modes and np.abs(q[arm.n_joints:]).max() > elastic_bound:
             why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
         elif not isinstance(ctrl, TorqueFunction):
-            why = ctrl.diverged(solver.t, loop.measurement(q, v), z)
+            why = ctrl.diverged(solver.t, loop.measurement_of(solver.t, x), z)
         if why is not None:
             # keep the data up to the last good step: the diverged step contributes no samples
             status, message = "diverged", f"diverged at t = {solver.t:.4g} s: {why}"
@@ -279,10 +346,10 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     Q, V, Z = X[:, :n], X[:, n:2 * n], X[:, 2 * n:]
     taus, rhos, rhods = [], [], []
     for ti, qi, vi, zi in zip(T, Q, V, Z):
-        taus.append(loop.torque(ti, qi, vi, zi)[0])
-        r, rd = arm.tip_state(qi, vi)
-        rhos.append(r)
-        rhods.append(rd)
+        y = loop.measurement(qi, vi)
+        taus.append(np.asarray(ctrl.fn(ti, qi, vi), dtype=float) if loop._plain else ctrl.output(ti, y, zi)[0])
+        rhos.append(y.rho)
+        rhods.append(y.rho_dot)
     nlu = solver.stats.nlu if method == "rodas4" else int(getattr(solver, "nlu", 0))
     stats = dict(method=method, rtol=rtol, n_steps=n_steps, nfev=loop.nfev, njev=loop.njev, nlu=nlu,
                  wall_s=wall)

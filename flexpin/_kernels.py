@@ -1,0 +1,109 @@
+"""Compiled (numba) kernels of the truth model's hot path.
+
+The integrator evaluates the closed loop ~10⁴ times per run; each evaluation is two Pinocchio
+C++ passes (CRBA, NLE) followed by a few dozen small-array operations (the modal projection
+M = Tᵀ M_fine T, the 3-2-1 angles of the tip, ρ̇ from the tip twist) whose cost in numpy is
+dominated by per-call overhead.  These kernels do that arithmetic in one compiled call.  They
+compute exactly what the numpy code in :mod:`flexpin.kinematics` and :mod:`flexpin.arm`
+computes (tests compare the two); they do no input checking beyond the Euler singularity.
+
+Compiled on first use and cached on disk (``cache=True``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .kinematics import EULER_SINGULAR_COS
+
+
+@njit(cache=True)
+def euler_321_of(R):
+    """ψ = [ψ1, ψ2, ψ3] of R = Rz(ψ3) Ry(ψ2) Rx(ψ1) (no singularity check)."""
+    psi = np.empty(3)
+    psi[0] = math.atan2(R[2, 1], R[2, 2])
+    psi[1] = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
+    psi[2] = math.atan2(R[1, 0], R[0, 0])
+    return psi
+
+
+@njit(cache=True)
+def rho_of(R, p):
+    """ρ = [p, ψ] of a placement (R, p); NaN angles at the Euler singularity |ψ2| = π/2."""
+    rho = np.empty(6)
+    rho[:3] = p
+    if math.hypot(R[0, 0], R[1, 0]) < EULER_SINGULAR_COS:
+        rho[3:] = np.nan
+    else:
+        rho[3:] = euler_321_of(R)
+    return rho
+
+
+@njit(cache=True)
+def S_inv_apply(psi, w):
+    """S(ψ)⁻¹ w (closed form)."""
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    out = np.empty(3)
+    out[0] = w[0] + (s1 * w[1] + c1 * w[2]) * s2 / c2
+    out[1] = c1 * w[1] - s1 * w[2]
+    out[2] = (s1 * w[1] + c1 * w[2]) / c2
+    return out
+
+
+@njit(cache=True)
+def rho_dot_of(rho, R, nu):
+    """ρ̇ = P_t(ρ)⁻¹ ν_t = [R v_t, S(ψ)⁻¹ ω_t] for the body twist ν_t = [v_t, ω_t]."""
+    out = np.empty(6)
+    for i in range(3):
+        out[i] = R[i, 0] * nu[0] + R[i, 1] * nu[1] + R[i, 2] * nu[2]
+    out[3:] = S_inv_apply(rho[3:], nu[3:])
+    return out
+
+
+@njit(cache=True)
+def rho_rates_of(R, p, nu, nu_dot):
+    """(ρ, ρ̇, ρ̈) of a frame from its placement, LOCAL twist ν and LOCAL acceleration ν̇.
+
+    ρ̈ = P_t⁻¹ (ν̇ − Ṗ_t ρ̇), Ṗ_t = diag{−(S ψ̇)^× Rᵀ, Ṡ(ψ, ψ̇)}.
+    """
+    rho = rho_of(R, p)
+    rho_dot = rho_dot_of(rho, R, nu)
+    psi, pd = rho[3:], rho_dot[3:]
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    # ω = S ψ̇, and Ṗ_t ρ̇ = [−ω × (Rᵀ ṗ), Ṡ ψ̇]
+    w0 = pd[0] - s2 * pd[2]
+    w1 = c1 * pd[1] + s1 * c2 * pd[2]
+    w2 = -s1 * pd[1] + c1 * c2 * pd[2]
+    u = np.empty(3)
+    for i in range(3):
+        u[i] = R[0, i] * rho_dot[0] + R[1, i] * rho_dot[1] + R[2, i] * rho_dot[2]
+    a = np.empty(6)
+    a[0] = nu_dot[0] + (w1 * u[2] - w2 * u[1])
+    a[1] = nu_dot[1] + (w2 * u[0] - w0 * u[2])
+    a[2] = nu_dot[2] + (w0 * u[1] - w1 * u[0])
+    d1, d2 = pd[0], pd[1]
+    a[3] = nu_dot[3] - (-c2 * d2 * pd[2])
+    a[4] = nu_dot[4] - (-s1 * d1 * pd[1] + (c1 * c2 * d1 - s1 * s2 * d2) * pd[2])
+    a[5] = nu_dot[5] - (-c1 * d1 * pd[1] + (-s1 * c2 * d1 - c1 * s2 * d2) * pd[2])
+    rho_ddot = rho_dot_of(rho, R, a)
+    return rho, rho_dot, rho_ddot
+
+
+@njit(cache=True)
+def modal_terms(Mf, hf, T, Tt, K, D, q, v):
+    """M = Tᵀ M_fine T and n = Tᵀ h_fine + D q̇ + K q (so that M q̈ = B τ − n)."""
+    M = Tt @ (Mf @ T)
+    n = Tt @ hf + K @ q + D @ v
+    return M, n
+
+
+@njit(cache=True)
+def accel(M, n, tau):
+    """q̈ = M⁻¹ (B τ − n), B = [E; 0]."""
+    rhs = -n
+    rhs[:tau.size] += tau
+    return np.linalg.solve(M, rhs)
