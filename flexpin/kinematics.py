@@ -207,13 +207,30 @@ class RigidKinematics:
         theta = self._theta(theta)
         theta_dot = self._theta(theta_dot, "theta_dot")
         theta_ddot = self._theta(theta_ddot, "theta_ddot")
+        rho, rho_dot, rho_ddot = self._rho_derivatives(theta, theta_dot, theta_ddot)
+        _check_rho(rho)
+        return rho, rho_dot, rho_ddot
+
+    def _rho_derivatives(self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray):
+        """:meth:`rho_derivatives` without input checks (the controllers' hot path)."""
         m, d = self.model, self.data
         pin.forwardKinematics(m, d, theta, theta_dot, theta_ddot)
-        pin.updateFramePlacements(m, d)
-        rho = rho_from_se3(d.oMf[self.ee_id])
+        M = pin.updateFramePlacement(m, d, self.ee_id)
         nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
         nu_dot = pin.getFrameAcceleration(m, d, self.ee_id, pin.LOCAL).vector
-        Pinv = P_t_inv(rho)
+        from ._kernels import rho_rates_of
+
+        # ρ = F(θ), ρ̇ = P_t⁻¹ ν, ρ̈ = P_t⁻¹ (ν̇ − Ṗ_t ρ̇)  (compiled; _rho_derivatives_numpy is the same in numpy)
+        return rho_rates_of(M.rotation, M.translation, nu, nu_dot)
+
+    def _rho_derivatives_numpy(self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray):
+        """Reference numpy implementation of :meth:`_rho_derivatives` (for the tests)."""
+        m, d = self.model, self.data
+        pin.forwardKinematics(m, d, theta, theta_dot, theta_ddot)
+        rho = rho_from_se3(pin.updateFramePlacement(m, d, self.ee_id))
+        nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
+        nu_dot = pin.getFrameAcceleration(m, d, self.ee_id, pin.LOCAL).vector
+        Pinv = P_t_inv_fast(rho)
         rho_dot = Pinv @ nu
-        rho_ddot = Pinv @ (nu_dot - P_t_dot(rho, rho_dot) @ rho_dot)
+        rho_ddot = Pinv @ (nu_dot - P_t_dot_fast(rho, rho_dot) @ rho_dot)
         return rho, rho_dot, rho_ddot

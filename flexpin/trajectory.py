@@ -67,9 +67,21 @@ class CycloidalTrajectory:
 
     def __call__(self, t: float) -> Desired:
         """ρ_d, ρ̇_d, ρ̈_d at time ``t``."""
-        th, thd, thdd = self.joint(float(t))
-        rho, rho_dot, rho_ddot = self.kinematics.rho_derivatives(th, thd, thdd)
-        return Desired(float(t), rho, rho_dot, rho_ddot)
+        t = float(t)
+        if t >= self.T or t <= 0.0:
+            # at rest: ρ_d is constant, computed once per end (the integrator asks ~10⁴ times)
+            key = "_rest_end" if t >= self.T else "_rest_start"
+            rest = self.__dict__.get(key)
+            if rest is None:
+                th, thd, thdd = self.joint(t)
+                rest = self.kinematics.rho_derivatives(th, thd, thdd)
+                for a in rest:
+                    a.setflags(write=False)   # shared by every Desired at rest
+                self.__dict__[key] = rest
+            return Desired(t, *rest)
+        th, thd, thdd = self.joint(t)
+        rho, rho_dot, rho_ddot = self.kinematics._rho_derivatives(th, thd, thdd)
+        return Desired(t, rho, rho_dot, rho_ddot)
 
     def sample(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """ρ_d, ρ̇_d, ρ̈_d at the times ``t`` as (len(t), 6) arrays."""
