@@ -1,22 +1,33 @@
-"""Benchmark of the truth model and closed-loop integration (prints figures; asserts nothing).
+"""Benchmark of the truth model and the closed loop (prints figures; asserts nothing).
 
-    python scripts/bench.py                # per-evaluation costs, 20 s SRMS under joint PD,
-                                           # the paper's 30 s runs (pd, fixed, adaptive)
-    python scripts/bench.py --reference    # also tight-tolerance reference runs (minutes)
+    python scripts/bench.py                 # per-evaluation costs, 20 s joint PD, the paper's runs,
+                                            # flexpin reproduce
+    python scripts/bench.py --reference     # also rtol = 1e-9 reference runs (about 8 min) and
+                                            # the deviation of every RMS figure from them
+    python scripts/bench.py --quick         # per-evaluation costs and the 20 s joint-PD run only
 
-Figures: µs per dynamics evaluation (forward dynamics, M, h, Newton Jacobian), then for 20 s of
-the SRMS with the paper payload under a joint PD law: wall time, integrator steps, function and
-Jacobian evaluations, LU decompositions, and the deviation of the tip pose from a reference run
-(rtol = 1e-10) when --reference is given.
+Figures:
+1. µs per dynamics evaluation (forward dynamics, M, h, the fused hot-path pass), per closed-loop
+   f(t, x) and per closed-loop Jacobian.
+2. 20 s of the SRMS with the paper payload under a joint PD law (issue 3's benchmark): wall
+   time, steps, f-evaluations, Jacobians, LU factorisations; with --reference the largest tip
+   pose deviation from an rtol = 1e-9 run.
+3. The paper's runs (pd, fixed, adaptive at 15 t; adaptive at 1.5 t and 375 kg), 30 s each, as
+   ``flexpin run`` does them: integration wall time, whole-run wall time (signals included),
+   steps, evaluations; with --reference the largest relative deviation of the summary's RMS
+   figures (position and rate, every coordinate) from an rtol = 1e-9 run of the same model.
+4. ``flexpin reproduce`` wall time (2 workers), without and with the diagnostic runs.
 """
 from __future__ import annotations
 
 import argparse
+import tempfile
 import time
 
 import numpy as np
 
 import flexpin
+from flexpin.experiment import PAPER_CASES, case_summary, reproduce, run_case
 from flexpin.simulate import _as_controller, _ClosedLoop, simulate
 
 KP, KD = 2e5, 2e6  # joint PD gains (N m/rad, N m s/rad) for the 15 t payload
@@ -30,10 +41,86 @@ def per_call_us(fn, n=2000) -> float:
     return (time.perf_counter() - t0) / n * 1e6
 
 
+def rms_deviation(res, ref) -> float:
+    """Largest relative deviation of the RMS position/rate figures of ``res`` from ``ref``."""
+    a, b = case_summary(res), case_summary(ref)
+    return max(abs(a[k][c] - b[k][c]) / abs(b[k][c]) for k in ("rms_position", "rms_rate") for c in a[k])
+
+
+def evaluation_costs(arm, pd) -> None:
+    rng = np.random.default_rng(0)
+    q, v = rng.normal(size=arm.nq) * 0.05, rng.normal(size=arm.nq) * 0.05
+    tau = np.zeros(arm.n_joints)
+    print(f"SRMS truth model: nq = {arm.nq}, fine Pinocchio model nv = {arm.model.nv}, "
+          f"{arm.n_quadrature} Gauss stations per boom")
+    print(f"  forward dynamics (checked API)  : {per_call_us(lambda: arm.forward_dynamics(q, v, tau)):8.1f} us")
+    print(f"  mass matrix M(q)                : {per_call_us(lambda: arm.mass_matrix(q)):8.1f} us")
+    print(f"  bias h(q, v)                    : {per_call_us(lambda: arm.bias(q, v)):8.1f} us")
+    print(f"  hot path M, n, rho, rho_dot     : {per_call_us(lambda: arm._state_terms(q, v)):8.1f} us")
+    loop = _ClosedLoop(arm, _as_controller(pd))
+    x = np.concatenate([q, v])
+    print(f"  closed-loop f(t, x), joint PD   : {per_call_us(lambda: loop(1.0, x)):8.1f} us")
+    from flexpin.control import PaperGains, make_controller
+
+    traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
+    g = PaperGains.design(arm.payload, traj)
+    ctrl = make_controller("adaptive", arm.rigid, traj, g)
+    loop = _ClosedLoop(arm, ctrl)
+    x = np.concatenate([q, v, np.asarray(ctrl.initial_state(), float)])
+    ts = iter(np.linspace(1.0, 19.0, 10 ** 6))   # a new t each call, as in a run
+    print(f"  closed-loop f(t, x), adaptive   : {per_call_us(lambda: loop(next(ts), x)):8.1f} us")
+    print(f"  closed-loop Jacobian + df/dt    : {per_call_us(lambda: loop.jacobian_and_time_derivative(next(ts), x), 300):8.1f} us")
+
+
+def joint_pd_run(arm, pd, t_final, reference: bool) -> None:
+    print(f"\n{t_final:g} s of the SRMS, 15 t payload, joint PD (Kp={KP:g}, Kd={KD:g}):")
+    ref = simulate(arm, pd, t_final, rtol=1e-9) if reference else None
+    if ref is not None:
+        print(f"  reference rtol=1e-9: wall {ref.stats['wall_s']:.1f} s, steps {ref.stats['n_steps']}")
+    for rtol in (1e-6, 1e-5):
+        r = simulate(arm, pd, t_final, rtol=rtol)
+        s = r.stats
+        line = (f"  {s['method']} rtol={rtol:g}: wall {s['wall_s']:.2f} s ({t_final / s['wall_s']:.0f}x real "
+                f"time), steps {s['n_steps']}, f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, "
+                f"status {r.status}")
+        if ref is not None:
+            d = np.abs(r.tip_pose - ref.tip_pose).max(axis=0)
+            line += f"; max |tip pose - reference| {d[:3].max():.1e} m, {d[3:].max():.1e} rad"
+        print(line, flush=True)
+
+
+def paper_runs(reference: bool) -> None:
+    print("\nThe paper's runs, 30 s each (flexpin.run_case, default rtol = 1e-6):")
+    for name, controller, mass in PAPER_CASES:
+        t0 = time.perf_counter()
+        res = run_case(controller, payload_mass=mass, t_final=30.0)
+        whole = time.perf_counter() - t0
+        s = res.stats
+        line = (f"  {name:17s}: integration {s['wall_s']:5.2f} s, whole run {whole:5.2f} s, steps {s['n_steps']}, "
+                f"f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, {res.status}")
+        if reference:
+            ref = run_case(controller, payload_mass=mass, t_final=30.0, rtol=1e-9)
+            line += (f"; RMS figures vs rtol=1e-9 ({ref.stats['wall_s']:.0f} s, {ref.stats['n_steps']} steps): "
+                     f"max relative deviation {rms_deviation(res, ref):.1e}")
+        print(line, flush=True)
+
+
+def reproduce_runs() -> None:
+    print("\nflexpin reproduce (2 workers, 30 s runs):")
+    for diagnostics in (False, True):
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            reproduce(d, progress=False, diagnostics=diagnostics)
+            w = time.perf_counter() - t0
+        what = "paper cases + diagnostics" if diagnostics else "paper cases (3 controllers + sweep)"
+        print(f"  {what:38s}: {w:5.1f} s", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--reference", action="store_true", help="also run a tight-tolerance reference (slow)")
-    ap.add_argument("--t-final", type=float, default=20.0)
+    ap.add_argument("--reference", action="store_true", help="also run rtol = 1e-9 references (slow)")
+    ap.add_argument("--quick", action="store_true", help="evaluation costs and the joint-PD run only")
+    ap.add_argument("--t-final", type=float, default=20.0, help="length of the joint-PD run (s)")
     args = ap.parse_args()
 
     arm = flexpin.srms(payload=flexpin.Payload.paper())
@@ -43,50 +130,12 @@ def main() -> None:
         th, thd, _ = traj.joint(t)
         return KP * (th - q[:6]) + KD * (thd - v[:6])
 
-    rng = np.random.default_rng(0)
-    q, v = rng.normal(size=arm.nq) * 0.05, rng.normal(size=arm.nq) * 0.05
-    tau = np.zeros(arm.n_joints)
-    loop = _ClosedLoop(arm, _as_controller(pd))
-    x = np.concatenate([q, v])
-    print(f"SRMS truth model: nq = {arm.nq}, fine Pinocchio model nv = {arm.model.nv}, "
-          f"{arm.n_quadrature} Gauss stations per boom")
-    print(f"  forward dynamics (checked API) : {per_call_us(lambda: arm.forward_dynamics(q, v, tau)):8.1f} us")
-    print(f"  forward dynamics (hot path)    : {per_call_us(lambda: arm._accel(q, v, tau)):8.1f} us")
-    print(f"  mass matrix M(q)               : {per_call_us(lambda: arm.mass_matrix(q)):8.1f} us")
-    print(f"  bias h(q, v)                   : {per_call_us(lambda: arm.bias(q, v)):8.1f} us")
-    print(f"  closed-loop f(t, x) (PD)       : {per_call_us(lambda: loop(1.0, x)):8.1f} us")
-    print(f"  closed-loop Jacobian (analytic): {per_call_us(lambda: loop.jacobian(1.0, x), 200):8.1f} us")
-
-    print(f"\n{args.t_final:g} s of the SRMS, 15 t payload, joint PD (Kp={KP:g}, Kd={KD:g}):")
-    ref = simulate(arm, pd, args.t_final, rtol=1e-9) if args.reference else None
-    if ref is not None:
-        print(f"  reference rtol=1e-9: wall {ref.stats['wall_s']:.1f} s, steps {ref.stats['n_steps']}")
-    for rtol in (1e-6, 1e-5):
-        r = simulate(arm, pd, args.t_final, rtol=rtol)
-        s = r.stats
-        line = (f"  {s['method']} rtol={rtol:g}: wall {s['wall_s']:.2f} s ({args.t_final / s['wall_s']:.0f}x real "
-                f"time), steps {s['n_steps']}, f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, "
-                f"status {r.status}")
-        if ref is not None:
-            d = np.abs(r.tip_pose - ref.tip_pose).max(axis=0)
-            line += f"; max |tip pose - reference| {d[:3].max():.1e} m, {d[3:].max():.1e} rad"
-        print(line, flush=True)
-
-    print("\nThe paper's 30 s runs, 15 t payload (flexpin.run_case, default rtol = 1e-6):")
-    from flexpin.experiment import run_case
-
-    for name in ("pd", "fixed", "adaptive"):
-        res = run_case(name, t_final=30.0)
-        s = res.stats
-        rms = np.sqrt(((res.tip_pose - res.extra["rho_d"]) ** 2).mean(axis=0))
-        line = (f"  {name:8s}: wall {s['wall_s']:5.2f} s, steps {s['n_steps']}, f-evals {s['nfev']}, "
-                f"Jacobians {s['njev']}, LUs {s['nlu']}, status {res.status}")
-        if args.reference:
-            ref = run_case(name, t_final=30.0, rtol=1e-9)
-            rms_ref = np.sqrt(((ref.tip_pose - ref.extra["rho_d"]) ** 2).mean(axis=0))
-            line += (f"; RMS tip errors vs rtol=1e-9 reference ({ref.stats['wall_s']:.0f} s): "
-                     f"max relative deviation {np.max(np.abs(rms - rms_ref) / rms_ref):.1e}")
-        print(line, flush=True)
+    evaluation_costs(arm, pd)
+    joint_pd_run(arm, pd, args.t_final, args.reference)
+    if args.quick:
+        return
+    paper_runs(args.reference)
+    reproduce_runs()
 
 
 if __name__ == "__main__":
