@@ -10,6 +10,11 @@ of its time in simplified-Newton iterations that contract slowly (measured rate 
 are abandoned in more than half of its steps.
 
 Output between steps uses the method's own continuous extension of order 3 (from the stages).
+
+:class:`Rosenbrock` runs any tableau in that form; :data:`ROS4` (L-stable, 3 f-evaluations per
+step instead of 6) is the alternative that was measured and rejected: on the paper's
+fixed-parameter run it needs 4 094 steps where RODAS4 needs 1 729 (rtol 1e-6), and is slower
+overall (``simulate(..., method="ros4")``).
 """
 from __future__ import annotations
 
@@ -48,6 +53,55 @@ _D3 = np.array([-0.6762803392801253, 6.087714651680015, 16.43084320892478, 24.76
                 -6.594389125716872, 0.0])
 
 
+@dataclass(frozen=True)
+class RosenbrockTableau:
+    """Coefficients of a Rosenbrock method in Hairer & Wanner's form (see the module docstring).
+
+    ``new_f[i]`` False: stage i has the same argument as stage i−1 and reuses its f.
+    ``E``: error estimate Σ E_i K_i.  ``D2, D3``: continuous extension (None: cubic Hermite).
+    """
+
+    name: str
+    gamma: float
+    alpha: np.ndarray
+    gamma_i: np.ndarray
+    A: np.ndarray
+    C: np.ndarray
+    M: np.ndarray
+    E: np.ndarray
+    new_f: tuple
+    D2: np.ndarray | None = None
+    D3: np.ndarray | None = None
+
+
+def _lower(vals, s):
+    L = np.zeros((s, s))
+    k = 0
+    for i in range(1, s):
+        for j in range(i):
+            L[i, j] = vals[k]
+            k += 1
+    return L
+
+
+RODAS4 = RosenbrockTableau("RODAS4", _GAMMA, _ALPHA, _GAMMA_I, _A, _C, _M,
+                           np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0]), (True,) * 6, _D2, _D3)
+
+#: ROS4, the L-stable member (Hairer & Wanner, ros4.f method 5): order 4(3), 4 stages of which
+#: the 4th reuses the 3rd's argument — 3 f-evaluations per step instead of RODAS4's 6; not
+#: stiffly accurate, output by cubic Hermite.
+ROS4 = RosenbrockTableau(
+    "ROS4", 0.57282,
+    np.array([0.0, 1.14564, 0.65521686381559, 0.65521686381559]),
+    np.array([0.57282, -1.769193891319233, 0.7592633437920482, -0.1049021087100450]),
+    _lower([2.0, 1.867943637803922, 0.2344449711399156, 1.867943637803922, 0.2344449711399156, 0.0], 4),
+    _lower([-7.137615036412310, 2.580708087951457, 0.6515950076447975, -2.137148994382534,
+            -0.3214669691237626, -0.6949742501781779], 4),
+    np.array([2.255570073418735, 0.2870493262186792, 0.4353179431840180, 1.093502252409163]),
+    np.array([-0.2815431932141155, -0.07276199124938920, -0.1082196201495311, -1.093502252409163]),
+    (True, True, True, False))
+
+
 @dataclass
 class StepStats:
     """Work counters of one integration."""
@@ -60,8 +114,8 @@ class StepStats:
     extra: dict = field(default_factory=dict)
 
 
-class Rodas4:
-    """Step-by-step RODAS4 integrator with error control (the interface flexpin.simulate drives).
+class Rosenbrock:
+    """Step-by-step Rosenbrock integrator with error control (the interface flexpin.simulate drives).
 
     Parameters
     ----------
@@ -75,12 +129,16 @@ class Rodas4:
     rtol, atol : error tolerances (atol scalar or per component)
     h0 : first step (default 1e-4 · max(1, |t_bound − t0|))
     max_step : largest step
+    tableau : RosenbrockTableau
+        :data:`RODAS4` (default) or :data:`ROS4`.
     """
 
     safety, fac_min, fac_max = 0.9, 0.2, 6.0
 
     def __init__(self, fun, jac, t0: float, y0, t_bound: float, rtol: float = 1e-6, atol=1e-6,
-                 h0: float | None = None, max_step: float = np.inf, jac_gives_dfdt: bool = False):
+                 h0: float | None = None, max_step: float = np.inf, jac_gives_dfdt: bool = False,
+                 tableau: RosenbrockTableau = RODAS4):
+        self.tab = tableau
         self.fun, self.jac = fun, jac
         self.jac_gives_dfdt = jac_gives_dfdt
         self.t = float(t0)
@@ -114,35 +172,38 @@ class Rodas4:
         reject_last = False
         negJ = -J
         diag = np.arange(n)
-        K = np.empty((6, n))
+        tab = self.tab
+        ns = len(tab.M)
+        K = np.empty((ns, n))
         while True:
             h = min(self.h, self.max_step, self.t_bound - t)
             G = negJ.copy()
-            G[diag, diag] += 1.0 / (h * _GAMMA)
+            G[diag, diag] += 1.0 / (h * tab.gamma)
             # LAPACK getrf/getrs directly: scipy's lu_factor/lu_solve wrappers cost 4-6x more
             # than the factorisation of this 46 x 46 matrix
             lu, piv, info = _getrf(G, overwrite_a=True)
             if info > 0:
                 raise np.linalg.LinAlgError(f"Rosenbrock matrix 1/(h gamma) - J is singular (h = {h:.3g} s)")
             self.stats.nlu += 1
-            for i in range(6):
-                if i == 0:
-                    rhs = f0 + (h * _GAMMA_I[0]) * dfdt
-                else:
-                    # (a new array: fun's return value is never modified in place)
-                    rhs = self._f(t + _ALPHA[i] * h, y + _A[i, :i] @ K[:i]) + (_C[i, :i] / h) @ K[:i]
-                    if _GAMMA_I[i]:
-                        rhs += (h * _GAMMA_I[i]) * dfdt
+            Fi = f0
+            for i in range(ns):
+                if i > 0 and tab.new_f[i]:
+                    Fi = self._f(t + tab.alpha[i] * h, y + tab.A[i, :i] @ K[:i])
+                # (new arrays: fun's return value is never modified in place)
+                rhs = Fi + (tab.C[i, :i] / h) @ K[:i] if i else Fi.copy()
+                if tab.gamma_i[i]:
+                    rhs += (h * tab.gamma_i[i]) * dfdt
                 K[i] = _getrs(lu, piv, rhs)[0]
-            y_new = y + _M @ K
+            y_new = y + tab.M @ K
             scale = self.atol + self.rtol * np.maximum(np.abs(y), np.abs(y_new))
-            err = K[5] / scale
+            err = (tab.E @ K) / scale
             err_norm = max(float(np.sqrt(np.mean(err * err))), 1e-10) if np.all(np.isfinite(err)) else np.inf
             fac = min(self.fac_max, max(self.fac_min, self.safety / err_norm ** 0.25)) if np.isfinite(err_norm) else self.fac_min
             self.stats.n_steps += 1
             if err_norm <= 1.0:
                 self.t_old, self.y_old, self.f_old = t, y, f0
-                self._d2, self._d3 = _D2 @ K, _D3 @ K
+                if tab.D2 is not None:
+                    self._d2, self._d3 = tab.D2 @ K, tab.D3 @ K
                 self.t = t + h
                 self.y = y_new
                 self.f = self._f(self.t, y_new)
@@ -158,10 +219,22 @@ class Rodas4:
                 raise FloatingPointError(f"step size underflow at t = {t:.6g} s (h = {self.h:.3g} s)")
 
     def dense(self, t: float) -> np.ndarray:
-        """RODAS4's own continuous extension (order 3) on the last step [t_old, t].
+        """The solution on the last step [t_old, t]: the method's continuous extension (RODAS4,
+        order 3, from the stages) or else the cubic Hermite interpolant of (y, f) at its ends."""
+        h = self.t - self.t_old
+        s = (t - self.t_old) / h
+        if self.tab.D2 is not None:
+            return (1.0 - s) * self.y_old + s * (self.y + (1.0 - s) * (self._d2 + s * self._d3))
+        h00 = (1 + 2 * s) * (1 - s) ** 2
+        h10 = s * (1 - s) ** 2
+        h01 = s * s * (3 - 2 * s)
+        h11 = s * s * (s - 1)
+        return h00 * self.y_old + h10 * h * self.f_old + h01 * self.y + h11 * h * self.f
 
-        Built from the stage values K, so it inherits the method's damping of the stiff
-        components; a Hermite cubic of (y, f) would multiply the large stiff parts of f by h.
-        """
-        s = (t - self.t_old) / (self.t - self.t_old)
-        return (1.0 - s) * self.y_old + s * (self.y + (1.0 - s) * (self._d2 + s * self._d3))
+
+class Rodas4(Rosenbrock):
+    """:class:`Rosenbrock` with the RODAS4 tableau (flexpin's default integrator)."""
+
+    def __init__(self, fun, jac, t0: float, y0, t_bound: float, **kw):
+        kw.setdefault("tableau", RODAS4)
+        super().__init__(fun, jac, t0, y0, t_bound, **kw)

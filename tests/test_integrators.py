@@ -7,7 +7,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 import flexpin
-from flexpin.integrators import Rodas4
+from flexpin.integrators import RODAS4, ROS4, Rodas4, Rosenbrock
 from flexpin.simulate import _ClosedLoop, simulate
 
 
@@ -17,7 +17,8 @@ def _run(solver):
     return solver
 
 
-def test_stiff_linear_oscillator_matches_matrix_exponential():
+@pytest.mark.parametrize("tableau", [RODAS4, ROS4], ids=lambda t: t.name)
+def test_stiff_linear_oscillator_matches_matrix_exponential(tableau):
     """y' = A y with an undamped 3 000 rad/s oscillator, a 35 rad/s one and a −10⁴ s⁻¹ pole —
     the spectrum of flexpin's closed loop — against expm(A t) y0."""
     w1, w2, lam = 3000.0, 35.0, -1.0e4
@@ -29,13 +30,15 @@ def test_stiff_linear_oscillator_matches_matrix_exponential():
     y0 = np.array([1e-6, 0.0, 0.1, 0.0, 1.0])
     t_end = 2.0
     exact = expm(A * t_end) @ y0
-    s = _run(Rodas4(lambda t, y: A @ y, lambda t, y: A, 0.0, y0, t_end, rtol=1e-9, atol=1e-12))
+    s = _run(Rosenbrock(lambda t, y: A @ y, lambda t, y: A, 0.0, y0, t_end, rtol=1e-9, atol=1e-12,
+                        tableau=tableau))
     # slow mode to the tolerance; the unresolved 3 000 rad/s mode is damped (L-stability), never amplified
     np.testing.assert_allclose(s.y[2:], exact[2:], rtol=0, atol=1e-7)
     assert np.hypot(s.y[0], s.y[1] / w1) <= 1.0001 * np.hypot(y0[0], y0[1] / w1)
 
 
-def test_order_four_on_a_nonlinear_nonautonomous_problem():
+@pytest.mark.parametrize("tableau", [RODAS4, ROS4], ids=lambda t: t.name)
+def test_order_four_on_a_nonlinear_nonautonomous_problem(tableau):
     """Fixed steps h, h/2, h/4: the error falls by ≈ 2⁴ per halving (observed order in [3.6, 5])."""
     def f(t, y):
         return np.array([-y[0] ** 2 * np.sin(t) + y[1], -y[1] + np.cos(3 * t)])
@@ -46,7 +49,7 @@ def test_order_four_on_a_nonlinear_nonautonomous_problem():
     ref = solve_ivp(f, (0, 2), [1.0, 0.5], method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
     errs = []
     for N in (20, 40, 80):
-        s = Rodas4(f, jac, 0.0, [1.0, 0.5], 2.0, rtol=1.0, atol=1e6, h0=2.0 / N)
+        s = Rosenbrock(f, jac, 0.0, [1.0, 0.5], 2.0, rtol=1.0, atol=1e6, h0=2.0 / N, tableau=tableau)
         s.fac_max, s.safety = 1.0, 1e9  # hold the step fixed
         errs.append(np.abs(_run(s).y - ref).max())
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
@@ -93,3 +96,25 @@ def test_rodas4_agrees_with_scipy_radau_on_the_closed_loop(closed_loop):
     assert a.ok and b.ok
     np.testing.assert_allclose(a.tip_pose, b.tip_pose, rtol=0, atol=1e-8)
     np.testing.assert_allclose(a.z, b.z, rtol=1e-6, atol=1e-6 * np.abs(b.z).max())
+
+
+@pytest.mark.parametrize("tableau", [RODAS4, ROS4], ids=lambda t: t.name)
+def test_dense_output_is_third_order_accurate_inside_steps(tableau):
+    """y' = −y + sin t: the interpolant between accepted steps against the exact solution."""
+    def exact(t):
+        return 1.5 * np.exp(-t) + 0.5 * (np.sin(t) - np.cos(t))
+
+    errs = []
+    for N in (10, 20, 40):
+        s = Rosenbrock(lambda t, y: -y + np.sin(t), lambda t, y: -np.eye(1), 0.0, [1.0], 2.0,
+                       rtol=1.0, atol=1e6, h0=2.0 / N, tableau=tableau)
+        s.fac_max, s.safety = 1.0, 1e9
+        e = 0.0
+        while s.status == "running":
+            s.step()
+            for th in (0.25, 0.5, 0.75):
+                tm = s.t_old + th * (s.t - s.t_old)
+                e = max(e, abs(s.dense(tm)[0] - exact(tm)))
+        errs.append(e)
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 2.7), orders
