@@ -44,6 +44,12 @@ K_d = Ω_c P_tᵀ(ρ̄_d) M_t P_t(ρ̄_d) with ρ̄_d = ρ_d(T), and Γ diagonal
 K_d, computed here by Gauss–Legendre quadrature.  **K_d and Γ are designed with the payload's
 mass matrix M_t** — in the paper that is the true payload (the designer's nominal knowledge);
 :meth:`PaperGains.design` takes the design payload explicitly so that the choice is visible.
+
+Implementation: in the default configuration (``P_t_of="rho_d"``, ``eq30="hat_on_feedforward"``)
+:meth:`MuTipController.output` and :meth:`MuTipController.jacobian` run numba kernels
+(:mod:`flexpin._mu_tip_kernel`, loaded on the first controller built); the numpy code
+(``_output_numpy``, ``_jacobian_numpy``, :meth:`MuTipController.terms`) is the reference they
+are tested against, and serves every other configuration.
 """
 from __future__ import annotations
 
@@ -216,6 +222,26 @@ def _cross_apply(nu, x) -> np.ndarray:
 
 
 _EMPTY = np.zeros(0)
+
+
+# ============================================================================ numba kernels
+_KERNEL = None      # flexpin._mu_tip_kernel once loaded; False if numba is not installed
+
+
+def _mu_tip_kernel():
+    """The module of compiled kernels (:mod:`flexpin._mu_tip_kernel`), or None without numba.
+
+    Imported on the first controller construction, not at ``import flexpin``: numba's import
+    (~0.5 s when nothing else loaded it) is paid only by the processes that use a μ-tip law.
+    """
+    global _KERNEL
+    if _KERNEL is None:
+        try:
+            from . import _mu_tip_kernel as k
+        except ImportError:     # numba missing: the numpy reference path is used throughout
+            k = False
+        _KERNEL = k
+    return _KERNEL or None
 
 
 # ============================================================================ gains
@@ -478,6 +504,7 @@ class MuTipController(Controller):
         self._est_scale = _estimate_scale(gains.a_design)
         self._des_cache: dict = {}
         self._zero_ff = False       # PD: â ≡ 0, no feed-forward
+        _mu_tip_kernel()            # load (or compile once, then cache on disk) the numba kernels
 
     # ------------------------------------------------------------------ pieces
     def _desired(self, t: float):
@@ -485,21 +512,32 @@ class MuTipController(Controller):
         c = self._des_cache.get(t)
         if c is None:
             d = self.trajectory(t)
-            rho_d = np.asarray(d.rho, dtype=float)
-            rd = np.asarray(d.rho_dot, dtype=float)
-            c = (rho_d, rd, np.asarray(d.rho_ddot, dtype=float), _P(rho_d), _P_dot(rho_d, rd))
+            # own writeable C-contiguous copies (the trajectory's are read-only at rest): one array
+            # type for the compiled kernels, hence no second compilation
+            rho_d = np.array(d.rho, dtype=float)
+            rd = np.array(d.rho_dot, dtype=float)
+            rdd = np.array(d.rho_ddot, dtype=float)
+            if _KERNEL:
+                P_d, Pdot_d = _KERNEL.desired_P(rho_d, rd)
+            else:
+                P_d, Pdot_d = _P(rho_d), _P_dot(rho_d, rd)
+            c = (rho_d, rd, rdd, P_d, Pdot_d)
             if len(self._des_cache) > 16:
                 self._des_cache.clear()
             self._des_cache[t] = c
         return c
 
-    def _rigid(self, theta):
-        """F(θ), Ĵ_θ(θ, 0) = the rigid body (LOCAL) Jacobian, and P_t⁻¹(F(θ))."""
+    def _rigid_placement(self, theta):
+        """Placement of the rigid end-effector frame at θ and Ĵ_θ(θ, 0) (the LOCAL Jacobian)."""
         # NB pin.computeFrameJacobian does not update data.oMf (Pinocchio 3/4), hence this sequence
         m, d = self._model, self._data
         pin.computeJointJacobians(m, d, theta)
         M = pin.updateFramePlacement(m, d, self._ee)
-        Jb = pin.getFrameJacobian(m, d, self._ee, pin.LOCAL)
+        return M, pin.getFrameJacobian(m, d, self._ee, pin.LOCAL)
+
+    def _rigid(self, theta):
+        """F(θ), Ĵ_θ(θ, 0) = the rigid body (LOCAL) Jacobian, and P_t⁻¹(F(θ))."""
+        M, Jb = self._rigid_placement(theta)
         R = M.rotation
         # 3-2-1 angles of R (kinematics.euler_321 without the singularity check)
         F = np.empty(6)
@@ -561,9 +599,37 @@ class MuTipController(Controller):
                  nu_t, nu_r, nu_r_dot, a_hat, W, wrench, Ks, u)
         return tau, a_hat_dot, cache, (rho_d, rho_dot_d, rho_ddot_d)
 
+    def _kernel_args(self, t: float, y: Measurement, z: np.ndarray):
+        """The arguments of the compiled kernels (see :func:`flexpin._mu_tip_kernel.mu_tip_output`)."""
+        theta_dot = np.ascontiguousarray(y.theta_dot, dtype=float)
+        rho = np.ascontiguousarray(y.rho, dtype=float)
+        rho_dot = np.ascontiguousarray(y.rho_dot, dtype=float)
+        a_hat = np.ascontiguousarray(self.a_hat_of(z), dtype=float)
+        if theta_dot.shape != (6,) or rho.shape != (6,) or rho_dot.shape != (6,) or a_hat.shape != (10,):
+            raise InputError(f"measurement: expected theta_dot, rho, rho_dot of shape (6,) and a_hat of (10,), "
+                             f"got {theta_dot.shape}, {rho.shape}, {rho_dot.shape}, {a_hat.shape}")
+        rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d = self._desired(float(t))
+        M, J_hat = self._rigid_placement(np.asarray(y.theta, dtype=float))
+        return (theta_dot, rho, rho_dot, M.translation, M.rotation, J_hat, rho_d, rho_dot_d, rho_ddot_d,
+                P_d, Pdot_d, self.mu, self._Lam, self._Kd, self._Gam, a_hat, self._zero_ff, self.adaptive)
+
+    def _uses_kernel(self) -> bool:
+        """True in the default configuration, which the compiled kernels implement."""
+        return bool(_KERNEL) and self.P_t_of == "rho_d" and self.eq30 == "hat_on_feedforward"
+
     # ------------------------------------------------------------------ Controller API
     def output(self, t: float, y: Measurement, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(τ, ż): the torque of eq. (30) and, for the adaptive law, â̇ of eq. (25)."""
+        """(τ, ż): the torque of eq. (30) and, for the adaptive law, â̇ of eq. (25).
+
+        Compiled (:mod:`flexpin._mu_tip_kernel`) in the default configuration; the same
+        arithmetic as :meth:`_output_numpy` to rounding.
+        """
+        if not self._uses_kernel():
+            return self._output_numpy(t, y, z)
+        return _KERNEL.mu_tip_output(*self._kernel_args(t, y, z))
+
+    def _output_numpy(self, t: float, y: Measurement, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`output` in numpy (the reference implementation; any configuration)."""
         tau, zdot, _, _ = self._terms(t, y, z, False)
         return tau, zdot
 
@@ -579,8 +645,16 @@ class MuTipController(Controller):
 
         Derivatives of the rigid Jacobians use the serial-chain identity
         ∂Ĵ_θ[:, j]/∂θ_k = ad(Ĵ_θ[:, j]) Ĵ_θ[:, k] for k > j (0 otherwise) and
-        ∂J_θ/∂θ_k = P_t⁻¹ (∂Ĵ_θ/∂θ_k − Ṗ_t(F, J_θ[:, k]) J_θ).
+        ∂J_θ/∂θ_k = P_t⁻¹ (∂Ĵ_θ/∂θ_k − Ṗ_t(F, J_θ[:, k]) J_θ).  Compiled in the default
+        configuration (the arithmetic of :meth:`_jacobian_numpy`); central differences of
+        :meth:`output` otherwise.
         """
+        if not self._uses_kernel():
+            return self._jacobian_numpy(t, y, z)
+        return _KERNEL.mu_tip_jacobian(*self._kernel_args(t, y, z))
+
+    def _jacobian_numpy(self, t: float, y: Measurement, z: np.ndarray):
+        """:meth:`jacobian` in numpy (the reference implementation)."""
         if self.P_t_of != "rho_d" or self.eq30 != "hat_on_feedforward":
             return super().jacobian(t, y, z)
         tau, zdot, c, _ = self._terms(t, y, z, True)
