@@ -119,9 +119,7 @@ class _ClosedLoop:
             tau, zdot = np.asarray(self.ctrl.fn(t, q, v), dtype=float), np.zeros(0)
         else:
             tau, zdot = self.ctrl.output(t, y, z)
-        nvec = -nvec
-        nvec[:nj] += tau
-        qdd = np.linalg.solve(M, nvec)
+        qdd = self.arm._kernels.accel(M, nvec, tau)
         self._last = (t, x, M, qdd, tau, zdot, y)
         return M, qdd, tau, zdot, y
 
