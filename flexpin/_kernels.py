@@ -107,3 +107,49 @@ def accel(M, n, tau):
     rhs = -n
     rhs[:tau.size] += tau
     return np.linalg.solve(M, rhs)
+
+
+@njit(cache=True)
+def _rotation_321(p0, p1, p2):
+    c1, s1 = math.cos(p0), math.sin(p0)
+    c2, s2 = math.cos(p1), math.sin(p1)
+    c3, s3 = math.cos(p2), math.sin(p2)
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = c3 * c2, c3 * s2 * s1 - s3 * c1, c3 * s2 * c1 + s3 * s1
+    R[1, 0], R[1, 1], R[1, 2] = s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1
+    R[2, 0], R[2, 1], R[2, 2] = -s2, c2 * s1, c2 * c1
+    return R
+
+
+@njit(cache=True)
+def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T):
+    """(J, ∂ρ̇/∂q) of the tip from Pinocchio's LOCAL frame Jacobian and velocity derivatives.
+
+    J = P_t⁻¹ Ĵ T and ∂ρ̇/∂q = P_t⁻¹ (∂ν/∂q) T + ∂(P_t⁻¹(ρ) ν)/∂ψ · J[3:], the ψ-derivative by
+    central differences (step 1e-6) of the closed forms R(ψ), S(ψ)⁻¹ — the arithmetic of
+    :meth:`flexpin.arm.FlexibleArm._tip_derivatives_after_rnea_numpy`.
+    """
+    Pinv = np.zeros((6, 6))
+    Pinv[:3, :3] = R
+    c1, s1 = math.cos(rho[3]), math.sin(rho[3])
+    c2, s2 = math.cos(rho[4]), math.sin(rho[4])
+    t2 = s2 / c2
+    Pinv[3, 3], Pinv[3, 4], Pinv[3, 5] = 1.0, s1 * t2, c1 * t2
+    Pinv[4, 4], Pinv[4, 5] = c1, -s1
+    Pinv[5, 4], Pinv[5, 5] = s1 / c2, c1 / c2
+    J = Pinv @ (Jb @ T)
+    D = np.zeros((6, 3))
+    h = 1e-6
+    for i in range(3):
+        pp = rho[3:].copy()
+        pm = rho[3:].copy()
+        pp[i] += h
+        pm[i] -= h
+        Rp, Rm = _rotation_321(pp[0], pp[1], pp[2]), _rotation_321(pm[0], pm[1], pm[2])
+        wp, wm = S_inv_apply(pp, nu[3:]), S_inv_apply(pm, nu[3:])
+        for r in range(3):
+            D[r, i] = ((Rp[r, 0] - Rm[r, 0]) * nu[0] + (Rp[r, 1] - Rm[r, 1]) * nu[1]
+                       + (Rp[r, 2] - Rm[r, 2]) * nu[2]) / (2 * h)
+            D[3 + r, i] = (wp[r] - wm[r]) / (2 * h)
+    drho_dot_dq = Pinv @ (dnu_dq @ T) + D @ np.ascontiguousarray(J[3:])
+    return J, drho_dot_dq

@@ -397,7 +397,19 @@ class FlexibleArm:
     def _tip_derivatives_after_rnea(self, rho: np.ndarray, nu: np.ndarray | None = None):
         """(J, ∂ρ̇/∂q) from ``data`` filled by ``computeRNEADerivatives`` (or the forward-kinematics
         derivatives) at the same (q, q̇): that pass leaves the joint Jacobians and the velocity
-        derivatives that ``getFrameVelocityDerivatives`` reads.  See :meth:`tip_state_derivatives`."""
+        derivatives that ``getFrameVelocityDerivatives`` reads.  See :meth:`tip_state_derivatives`;
+        compiled (:func:`flexpin._kernels.tip_rate_jacobians`), the arithmetic of
+        :meth:`_tip_derivatives_after_rnea_numpy`."""
+        m, d = self.model, self.data
+        Mt = pin.updateFramePlacement(m, d, self.ee_id)
+        if nu is None:
+            nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
+        dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, self.ee_id, pin.LOCAL)
+        Jb = pin.getFrameJacobian(m, d, self.ee_id, pin.LOCAL)
+        return self._kernels.tip_rate_jacobians(rho, Mt.rotation, nu, Jb, dnu_dq, self.T)
+
+    def _tip_derivatives_after_rnea_numpy(self, rho: np.ndarray, nu: np.ndarray | None = None):
+        """Reference numpy implementation of :meth:`_tip_derivatives_after_rnea` (for the tests)."""
         m, d, T = self.model, self.data, self.T
         Mt = pin.updateFramePlacement(m, d, self.ee_id)
         if nu is None:

@@ -55,8 +55,12 @@ def test_tip_derivatives_from_the_rnea_pass_equal_the_kinematics_derivatives(arm
         pin.forwardKinematics(arm.model, arm.data, np.zeros(arm.model.nq), np.ones(arm.model.nv))
         pin.computeRNEADerivatives(arm.model, arm.data, T @ q, T @ v, T @ np.ones(arm.nq))
         J2, drd2 = arm._tip_derivatives_after_rnea(rho)
-        assert_allclose(J2, J, rtol=0, atol=1e-13)
-        assert_allclose(drd2, drd, rtol=0, atol=1e-12)
+        J3, drd3 = arm._tip_derivatives_after_rnea_numpy(rho)
+        for a, b in ((J2, J), (J3, J)):
+            assert_allclose(a, b, rtol=0, atol=1e-13 * max(1.0, np.abs(b).max()))
+        # ∂ρ̇/∂q holds a central difference (step 1e-6) of P_t⁻¹(ψ) ν: round-off ≈ ε|ν|/1e-6 ≈ 1e-10
+        for a, b in ((drd2, drd), (drd3, drd)):
+            assert_allclose(a, b, rtol=0, atol=1e-9 * max(1.0, np.abs(b).max()))
 
 
 def test_compiled_rho_rates_equal_the_numpy_formula(arm):
