@@ -404,8 +404,11 @@ def mu_tip_errors(theta_dot, rho, rho_dot, F, Pinv_F, Jb, rho_d, rho_dot_d, mu):
 
 @_jit
 def mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
-                 mu, Lam, Kd, a_hat, zero_ff):
-    """The summary's quantities at one instant (default configuration).
+                 mu, Lam, Kd, a_hat, zero_ff, as_printed=False):
+    """The summary's quantities at one instant (P_t of ρ_d, as in the summary).
+
+    ``as_printed``: eq. (30) with the typography of the paper, τ = J_θᵀ W â − Ĵ_θᵀ K_d s_μ
+    (the diagnostic); otherwise τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ.
 
     Returns
     -------
@@ -434,9 +437,15 @@ def mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d
         for i in range(6):
             wrench[i] += w2[i]
     Ks = _mv(Kd, s_mu)
-    # eq. (30): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ = Ĵ_θᵀ [W â − P_t^{-T}(F(θ)) K_d s_μ]
-    f = wrench.copy()
-    _gemv_t(f, Pinv_F, Ks, -1.0)
+    if as_printed:
+        # J_θᵀ W â − Ĵ_θᵀ K_d s_μ = Ĵ_θᵀ [P_t^{-T}(F(θ)) W â − K_d s_μ]
+        f = _mtv(Pinv_F, wrench)
+        for i in range(6):
+            f[i] -= Ks[i]
+    else:
+        # eq. (30): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ = Ĵ_θᵀ [W â − P_t^{-T}(F(θ)) K_d s_μ]
+        f = wrench.copy()
+        _gemv_t(f, Pinv_F, Ks, -1.0)
     tau = _mtv(Jb, f)
     return F, Pinv_F, e, e_dot, s_mu, P_rho, nu_t, nu_r, nu_r_dot, wrench, Ks, tau
 
@@ -456,7 +465,7 @@ def a_hat_dot_of(Gam, P_d, s_mu, nu_r_dot, nu_r, nu_t):
 
 @_jit
 def mu_tip_output(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
-                  mu, Lam, Kd, Gam, a_hat, zero_ff, adaptive):
+                  mu, Lam, Kd, Gam, a_hat, zero_ff, adaptive, as_printed=False):
     """(τ, ż) of eqs. (30) and (25) (ż empty unless ``adaptive``).
 
     Parameters
@@ -479,6 +488,8 @@ def mu_tip_output(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_
         â (ignored when ``zero_ff``).
     zero_ff, adaptive : bool
         PD law (no feed-forward); adaptive law (return â̇).
+    as_printed : bool
+        Eq. (30) as typeset in the paper (diagnostic), see :func:`mu_tip_terms`.
 
     Returns
     -------
@@ -487,7 +498,7 @@ def mu_tip_output(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_
     """
     (F, Pinv_F, e, e_dot, s_mu, P_rho, nu_t, nu_r, nu_r_dot, wrench, Ks,
      tau) = mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
-                         mu, Lam, Kd, a_hat, zero_ff)
+                         mu, Lam, Kd, a_hat, zero_ff, as_printed)
     if adaptive:
         return tau, a_hat_dot_of(Gam, P_d, s_mu, nu_r_dot, nu_r, nu_t)
     return tau, np.zeros(0)

@@ -53,6 +53,7 @@ are tested against, and serves every other configuration.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -273,6 +274,15 @@ def nu_d_history(trajectory, t) -> tuple[np.ndarray, np.ndarray]:
     return np.array(nus), np.array(nuds)
 
 
+@functools.lru_cache(maxsize=8)
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss–Legendre nodes and weights on [−1, 1], computed once per n (≈ 0.1 s at n = 240)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
 def gamma_integral(trajectory, K_d_bar: np.ndarray, n_nodes: int = 240) -> np.ndarray:
     """∫₀ᵀ Wᵀ(ν̇_d, ν_d, ν_d) K̄_d⁻¹ W(ν̇_d, ν_d, ν_d) dt (10×10) by Gauss–Legendre quadrature.
 
@@ -280,7 +290,7 @@ def gamma_integral(trajectory, K_d_bar: np.ndarray, n_nodes: int = 240) -> np.nd
     converge spectrally (tested against twice as many).
     """
     T = positive(getattr(trajectory, "T", None), "trajectory.T")
-    x, w = np.polynomial.legendre.leggauss(int(n_nodes))
+    x, w = _gauss_legendre(int(n_nodes))
     t = 0.5 * T * (x + 1.0)
     w = 0.5 * T * w
     nu, nud = nu_d_history(trajectory, t)
@@ -617,6 +627,10 @@ class MuTipController(Controller):
         """True in the default configuration, which the compiled kernels implement."""
         return bool(_KERNEL) and self.P_t_of == "rho_d" and self.eq30 == "hat_on_feedforward"
 
+    def _output_compiled(self) -> bool:
+        """True when :meth:`output` is compiled: P_t of ρ_d, eq. (30) either way."""
+        return bool(_KERNEL) and self.P_t_of == "rho_d"
+
     # ------------------------------------------------------------------ Controller API
     def output(self, t: float, y: Measurement, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(τ, ż): the torque of eq. (30) and, for the adaptive law, â̇ of eq. (25).
@@ -624,14 +638,35 @@ class MuTipController(Controller):
         Compiled (:mod:`flexpin._mu_tip_kernel`) in the default configuration; the same
         arithmetic as :meth:`_output_numpy` to rounding.
         """
-        if not self._uses_kernel():
+        if not self._output_compiled():
             return self._output_numpy(t, y, z)
-        return _KERNEL.mu_tip_output(*self._kernel_args(t, y, z))
+        return _KERNEL.mu_tip_output(*self._kernel_args(t, y, z), self.eq30 == "as_printed")
 
     def _output_numpy(self, t: float, y: Measurement, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`output` in numpy (the reference implementation; any configuration)."""
         tau, zdot, _, _ = self._terms(t, y, z, False)
         return tau, zdot
+
+    def signals(self, t: float, y: Measurement, z: np.ndarray):
+        """(ρ_d, ρ̇_d, ρ̃_μ, s_μ, F(θ)) at one instant: the signals written to result files.
+
+        Compiled in the default configuration (one kernel call); :meth:`terms` otherwise.
+        """
+        if not self._uses_kernel():
+            tm = self.terms(t, y, z)
+            return tm.rho_d, tm.rho_dot_d, tm.rho_tilde_mu, tm.s_mu, self.kinematics.F(y.theta)
+        args = self._kernel_args(t, y, z)
+        F, _, e, _, s_mu = _KERNEL.mu_tip_terms(*args[:14], args[15], args[16])[:5]
+        return args[6], args[7], e, s_mu, F
+
+    def feedforward_and_feedback(self, t: float, y: Measurement, z: np.ndarray):
+        """(W â, K_d s_μ): the payload wrench of the feed-forward and the feedback wrench of eq. (30)."""
+        if not self._uses_kernel():
+            tm = self.terms(t, y, z)
+            return tm.W @ tm.a_hat, self._Kd @ tm.s_mu
+        args = self._kernel_args(t, y, z)
+        out = _KERNEL.mu_tip_terms(*args[:14], args[15], args[16])
+        return out[9], out[10]
 
     def terms(self, t: float, y: Measurement, z: np.ndarray) -> MuTipTerms:
         """All the summary's intermediate quantities at one instant (for result files and tests)."""

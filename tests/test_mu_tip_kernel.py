@@ -118,13 +118,29 @@ def test_fixed_kernel_follows_a(arm, design):
 
 def test_other_configurations_keep_the_numpy_code(arm, design):
     rng = np.random.default_rng(14)
-    for kw in (dict(P_t_of="rho"), dict(eq30="as_printed")):
-        ctrl = _controller("fixed", arm, design, **kw)
-        assert not ctrl._uses_kernel()
+    ctrl = _controller("fixed", arm, design, P_t_of="rho")
+    assert not ctrl._uses_kernel() and not ctrl._output_compiled()
+    q, v = random_state(arm, rng, theta_scale=0.5)
+    y = _ClosedLoop(arm, ctrl).measurement(q, v)
+    for a, b in zip(ctrl.output(4.0, y, np.zeros(0)), ctrl._output_numpy(4.0, y, np.zeros(0))):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_eq30_as_printed_output_is_compiled_and_equals_numpy(arm, design):
+    """The diagnostic law (eq. 30 with the paper's typography): compiled output, numpy reference;
+    its Jacobian stays the central differences of the output."""
+    rng = np.random.default_rng(16)
+    ctrl = _controller("fixed", arm, design, eq30="as_printed")
+    assert ctrl._output_compiled() and not ctrl._uses_kernel()
+    for t in (4.0, 13.0, 26.0):
         q, v = random_state(arm, rng, theta_scale=0.5)
         y = _ClosedLoop(arm, ctrl).measurement(q, v)
-        for a, b in zip(ctrl.output(4.0, y, np.zeros(0)), ctrl._output_numpy(4.0, y, np.zeros(0))):
-            np.testing.assert_array_equal(a, b)
+        tau, _ = ctrl.output(t, y, np.zeros(0))
+        ref, _ = ctrl._output_numpy(t, y, np.zeros(0))
+        np.testing.assert_allclose(tau, ref, rtol=1e-11, atol=1e-13 * np.abs(ref).max())
+        # and it is not the default law at the same state
+        tau_default, _ = _controller("fixed", arm, design).output(t, y, np.zeros(0))
+        assert np.abs(tau - tau_default).max() > 1e-6 * np.abs(tau_default).max()
 
 
 def test_no_recompilation_at_rest_or_for_a_slice_of_the_state(arm, design):
@@ -208,3 +224,43 @@ def test_payload_algebra_kernels_match_numpy():
         np.testing.assert_allclose(MK.cross_apply(n1, n2), C._cross_apply(n1, n2), rtol=0, atol=0)
         np.testing.assert_allclose(MK.crossT_apply(n1, n2), C._crossT_apply(n1, n2), rtol=0, atol=0)
         np.testing.assert_allclose(MK.Yt_apply(n1, n2), C._Yt_apply(n1, n2), rtol=0, atol=0)
+
+
+def test_signals_equal_the_terms_of_the_numpy_path():
+    """:meth:`MuTipController.signals` (compiled, used for result files) against :meth:`terms`."""
+    import flexpin
+    from flexpin.experiment import _design_gains, make_controller
+    from flexpin.simulate import _ClosedLoop
+
+    arm = flexpin.srms(payload=flexpin.Payload.paper())
+    traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
+    g = _design_gains(None, arm.payload, traj)
+    rng = np.random.default_rng(7)
+    for name in ("pd", "fixed", "adaptive"):
+        ctrl = make_controller(name, arm, traj, g)
+        loop = _ClosedLoop(arm, ctrl)
+        for t in (0.0, 7.3, 24.0):
+            q = rng.normal(size=arm.nq) * 0.05
+            v = rng.normal(size=arm.nq) * 0.05
+            z = arm.payload.params * rng.uniform(0.5, 1.5, 10) if ctrl.adaptive else np.zeros(0)
+            y = loop.measurement(q, v)
+            rho_d, rho_dot_d, e, s_mu, F = ctrl.signals(t, y, z)
+            tm = ctrl.terms(t, y, z)
+            np.testing.assert_allclose(rho_d, tm.rho_d, rtol=0, atol=1e-14)
+            np.testing.assert_allclose(rho_dot_d, tm.rho_dot_d, rtol=0, atol=1e-14)
+            np.testing.assert_allclose(e, tm.rho_tilde_mu, rtol=0, atol=1e-13)
+            np.testing.assert_allclose(s_mu, tm.s_mu, rtol=0, atol=1e-13)
+            np.testing.assert_allclose(F, arm.rigid.F(q[:6]), rtol=0, atol=1e-13)
+
+
+def test_feedforward_and_feedback_equal_the_terms(arm, design):
+    rng = np.random.default_rng(17)
+    for name in ("pd", "fixed", "adaptive"):
+        ctrl = _controller(name, arm, design)
+        q, v = random_state(arm, rng, theta_scale=0.5)
+        y = _ClosedLoop(arm, ctrl).measurement(q, v)
+        z = _z(name, arm, rng)
+        w, Ks = ctrl.feedforward_and_feedback(9.0, y, z)
+        tm = ctrl.terms(9.0, y, z)
+        np.testing.assert_allclose(w, tm.W @ tm.a_hat, rtol=1e-11, atol=1e-9 * max(1.0, np.abs(w).max()))
+        np.testing.assert_allclose(Ks, design[1].K_d @ tm.s_mu, rtol=1e-11, atol=1e-9 * np.abs(Ks).max())
