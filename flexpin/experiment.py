@@ -231,14 +231,14 @@ def case_signals(res: Result, arm, ctrl) -> dict:
     out = {k: [] for k in keys}
     for t, q, v, z, rho, rho_dot in zip(res.t, res.q, res.v, res.z, res.tip_pose, res.tip_velocity):
         y = Measurement(q[:n], v[:n], rho, rho_dot)
-        tm = ctrl.terms(float(t), y, z)
-        out["rho_d"].append(tm.rho_d)
-        out["rho_dot_d"].append(tm.rho_dot_d)
-        out["tip_error"].append(_wrap_angles(rho - tm.rho_d))
-        out["tip_rate_error"].append(rho_dot - tm.rho_dot_d)
-        out["rho_tilde_mu"].append(tm.rho_tilde_mu)
-        out["s_mu"].append(tm.s_mu)
-        out["tip_deflection"].append(_wrap_angles(rho - arm.rigid.F(q[:n])))
+        rho_d, rho_dot_d, e, s_mu, F = ctrl.signals(float(t), y, z)
+        out["rho_d"].append(rho_d)
+        out["rho_dot_d"].append(rho_dot_d)
+        out["tip_error"].append(_wrap_angles(rho - rho_d))
+        out["tip_rate_error"].append(rho_dot - rho_dot_d)
+        out["rho_tilde_mu"].append(e)
+        out["s_mu"].append(s_mu)
+        out["tip_deflection"].append(_wrap_angles(rho - F))
     ex = {k: np.array(v, dtype=float).reshape(len(res.t), 6) for k, v in out.items()}
     if ctrl.adaptive:
         ex["a_hat"] = np.asarray(res.z, dtype=float).reshape(len(res.t), 10)
@@ -453,6 +453,9 @@ DIAGNOSTICS = {
 }
 
 
+_NO_STATE = np.zeros(0)
+
+
 class _TrueJacobianFixedLaw:
     """τ = Ĵ_θᵀ(θ, q_e) W a − J_θᵀ(θ, q_e) K_d s_μ: the fixed-parameter law with the *flexible* arm's
     Jacobian.  A truth-side torque function ``(t, q, v) -> τ`` (it reads q_e), for diagnosis only."""
@@ -466,10 +469,9 @@ class _TrueJacobianFixedLaw:
 
         arm, n = self.arm, self.n
         rho, rho_dot = arm.tip_state(q, v)
-        tm = self.ctrl.terms(float(t), Measurement(q[:n], v[:n], rho, rho_dot), np.zeros(0))
-        rho, _ = arm.tip_state(q, v)
+        w, Ks = self.ctrl.feedforward_and_feedback(float(t), Measurement(q[:n], v[:n], rho, rho_dot), _NO_STATE)
         Jt, _ = arm.tip_jacobians(q)
-        return (P_t(rho) @ Jt).T @ (tm.W @ self.ctrl.a) - Jt.T @ (self.ctrl.gains.K_d @ tm.s_mu)
+        return (P_t(rho) @ Jt).T @ w - Jt.T @ Ks
 
 
 def run_diagnostic(kind: str, *, t_final: float = 30.0, rtol: float = 1e-6, dt_out: float = 0.01,
@@ -574,6 +576,12 @@ def static_tip_compliance(arm=None) -> dict:
 
 
 # ============================================================================ reproduce
+#: relative cost of the runs of :func:`reproduce` (wall s at rtol 1e-6, this machine), to
+#: schedule the longest first; unknown names count 1
+_COST_HINT = {"fixed_eq30_as_printed": 6.0, "fixed_true_jacobian": 5.0, "adaptive_375kg": 5.5, "pd_15000kg": 3.5,
+              "adaptive_15000kg": 2.6, "fixed_15000kg": 2.5, "adaptive_1500kg": 1.4, "fixed_rigid_arm": 0.2}
+
+
 def _worker(name: str, controller: str, mass: float, t_final: float, out_dir: str, queue=None) -> dict:
     """Run and write one case or diagnostic (in a worker process); returns its summary."""
     last = [0.0]
@@ -638,10 +646,9 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     wall0 = time.perf_counter()
     tasks = list(cases)
     if diagnostics:
-        # the slow true-Jacobian diagnostic first, so that it overlaps the paper's runs
-        slow = ("fixed_true_jacobian", "fixed_eq30_as_printed")
-        tasks = [(k, "diagnostic", 15000.0) for k in slow] + tasks + [
-            (k, "diagnostic", 15000.0) for k in DIAGNOSTICS if k not in slow]
+        tasks += [(k, "diagnostic", 15000.0) for k in DIAGNOSTICS]
+    # longest first (measured wall times), so that the two workers finish together
+    tasks.sort(key=lambda c: -_COST_HINT.get(c[0], 1.0))
     done_t = {c[0]: 0.0 for c in tasks}
     state = {"bar": None}
 
@@ -735,7 +742,8 @@ def unstable_unexpected(summary: dict) -> list[str]:
 
 # ============================================================================ CLI
 def _cli_reproduce(args) -> int:
-    s = reproduce(args.out, t_final=args.t_final, jobs=args.jobs, progress=not args.quiet)
+    s = reproduce(args.out, t_final=args.t_final, jobs=args.jobs, progress=not args.quiet,
+                  diagnostics=not args.no_diagnostics)
     print(f"flexpin reproduce: wrote {len(s['files'])} files to {args.out} in {s['wall_s']:.1f} s")
     for k, c in s["cases"].items():
         rp = c.get("rms_position") or {}
@@ -762,4 +770,7 @@ def add_cli(sub) -> None:
     p.add_argument("--t-final", type=float, default=30.0, help="end of every run (s), default 30")
     p.add_argument("--jobs", type=int, default=2, help="parallel worker processes (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-diagnostics", action="store_true",
+                   help="skip the three diagnostic runs that report.md uses to explain the deviations from "
+                        "the paper (true flexible Jacobian, eq. (30) as printed, rigid arm)")
     p.set_defaults(func=_cli_reproduce)
