@@ -13,6 +13,7 @@ from .payload import Payload, cross_op
 from .trajectory import CycloidalTrajectory, Desired, table2
 from .arm import FlexibleArm, arm_from_description, srms, srms_urdf_path
 from .interfaces import Controller, Measurement
+from .joint_pd import JointPDController
 from .simulate import Result, simulate
 from .results import load_result, save_result
 from .control import (AdaptiveController, FixedParameterController, PaperGains, PDController,
@@ -30,7 +31,7 @@ __all__ = [
     "CycloidalTrajectory", "Desired", "table2",
     "FlexibleArm", "arm_from_description", "srms", "srms_urdf_path",
     "Controller", "Measurement", "Result", "simulate", "load_result", "save_result",
-    "AdaptiveController", "FixedParameterController", "PaperGains", "PDController", "make_controller",
+    "AdaptiveController", "JointPDController", "FixedParameterController", "PaperGains", "PDController", "make_controller",
     "regressor", "ElasticPayloadModel", "RigidPayloadModel", "reproduce", "run_case", "summarize", "write_case",
     "RunInterrupted", "Scenario", "check_scenario", "load_scenario", "run",
 ]

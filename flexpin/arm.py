@@ -41,6 +41,9 @@ from .kinematics import P_t_inv, RigidKinematics, S_inv, rho_from_se3, rotation_
 from .modes import Beam, srms_beams
 from .payload import Payload
 
+#: flexpin._kernels once imported (numba costs ~0.3 s to import: not at ``import flexpin``)
+_KERNELS: list = [None]
+
 #: Default number of Gauss stations per flexible link.
 DEFAULT_QUADRATURE = 8
 
@@ -360,9 +363,12 @@ class FlexibleArm:
     @property
     def _kernels(self):
         """The compiled hot-path kernels (:mod:`flexpin._kernels`; numba is imported on first use)."""
-        from . import _kernels
+        k = _KERNELS[0]
+        if k is None:
+            from . import _kernels as k
 
-        return _kernels
+            _KERNELS[0] = k
+        return k
 
     # ---- unchecked kernels (the integrator's hot path; public methods validate then call these)
     def _mass(self, qf: np.ndarray) -> np.ndarray:

@@ -73,7 +73,8 @@ def evaluation_costs(arm, pd) -> None:
 
 
 def joint_pd_run(arm, pd, t_final, reference: bool) -> None:
-    print(f"\n{t_final:g} s of the SRMS, 15 t payload, joint PD (Kp={KP:g}, Kd={KD:g}):")
+    print(f"\n{t_final:g} s of the SRMS, 15 t payload, joint PD (Kp={KP:g}, Kd={KD:g}), "
+          "flexpin.JointPDController (exact Jacobian):")
     ref = simulate(arm, pd, t_final, rtol=1e-9) if reference else None
     if ref is not None:
         print(f"  reference rtol=1e-9: wall {ref.stats['wall_s']:.1f} s, steps {ref.stats['n_steps']}")
@@ -131,7 +132,11 @@ def main() -> None:
         return KP * (th - q[:6]) + KD * (thd - v[:6])
 
     evaluation_costs(arm, pd)
-    joint_pd_run(arm, pd, args.t_final, args.reference)
+    simulate(arm, flexpin.JointPDController(traj, KP, KD), 0.5)   # load the compiled kernels first
+    joint_pd_run(arm, flexpin.JointPDController(traj, KP, KD), args.t_final, args.reference)
+    r = simulate(arm, pd, args.t_final, rtol=1e-6)
+    print(f"  the same law as a torque callable pd(t, q, v) (Jacobian by 37 forward differences): "
+          f"wall {r.stats['wall_s']:.2f} s, steps {r.stats['n_steps']}")
     if args.quick:
         return
     paper_runs(args.reference)
