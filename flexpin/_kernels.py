@@ -16,6 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ._mu_tip_kernel import rotation_321
 from .kinematics import EULER_SINGULAR_COS
 
 
@@ -110,18 +111,6 @@ def accel(M, n, tau):
 
 
 @njit(cache=True)
-def _rotation_321(p0, p1, p2):
-    c1, s1 = math.cos(p0), math.sin(p0)
-    c2, s2 = math.cos(p1), math.sin(p1)
-    c3, s3 = math.cos(p2), math.sin(p2)
-    R = np.empty((3, 3))
-    R[0, 0], R[0, 1], R[0, 2] = c3 * c2, c3 * s2 * s1 - s3 * c1, c3 * s2 * c1 + s3 * s1
-    R[1, 0], R[1, 1], R[1, 2] = s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1
-    R[2, 0], R[2, 1], R[2, 2] = -s2, c2 * s1, c2 * c1
-    return R
-
-
-@njit(cache=True)
 def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T):
     """(J, ∂ρ̇/∂q) of the tip from Pinocchio's LOCAL frame Jacobian and velocity derivatives.
 
@@ -145,7 +134,7 @@ def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T):
         pm = rho[3:].copy()
         pp[i] += h
         pm[i] -= h
-        Rp, Rm = _rotation_321(pp[0], pp[1], pp[2]), _rotation_321(pm[0], pm[1], pm[2])
+        Rp, Rm = rotation_321(pp[0], pp[1], pp[2]), rotation_321(pm[0], pm[1], pm[2])
         wp, wm = S_inv_apply(pp, nu[3:]), S_inv_apply(pm, nu[3:])
         for r in range(3):
             D[r, i] = ((Rp[r, 0] - Rm[r, 0]) * nu[0] + (Rp[r, 1] - Rm[r, 1]) * nu[1]
