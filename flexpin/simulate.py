@@ -99,7 +99,7 @@ class _ClosedLoop:
     def measurement_of(self, t, x) -> Measurement:
         """The measurement at state x (from the last evaluation when it was at x)."""
         c = self._last
-        if c is not None and c[0] == t and (c[1] is x or np.array_equal(c[1], x)):
+        if c is not None and c[0] == t and np.array_equal(c[1], x):
             return c[6]
         q, v, _ = self.split(x)
         return self.measurement(q, v)
@@ -120,7 +120,7 @@ class _ClosedLoop:
         else:
             tau, zdot = self.ctrl.output(t, y, z)
         qdd = self.arm._kernels.accel(M, nvec, tau)
-        self._last = (t, x, M, qdd, tau, zdot, y)
+        self._last = (t, x.copy(), M, qdd, tau, zdot, y)   # a copy: callers may reuse x
         return M, qdd, tau, zdot, y
 
     def __call__(self, t, x):
@@ -148,7 +148,7 @@ class _ClosedLoop:
         q, v, z = self.split(x)
         T, Tt = arm.T, arm._Tt
         c = self._last
-        if c is not None and c[0] == t and (c[1] is x or np.array_equal(c[1], x)):
+        if c is not None and c[0] == t and np.array_equal(c[1], x):
             M, qdd, tau, zdot, y = c[2:]
         else:
             M, qdd, tau, zdot, y = self._evaluate(t, x)

@@ -136,3 +136,15 @@ def test_jacobian_reusing_the_cached_evaluation_equals_a_fresh_one(arm, adaptive
     J2, d2 = loop.jacobian_and_time_derivative(2.0, x.copy())
     assert_allclose(J1, J2, rtol=0, atol=1e-12 * np.abs(J2).max())
     assert_allclose(d1, d2, rtol=0, atol=1e-12 * max(1.0, np.abs(d2).max()))
+
+
+def test_cache_is_not_fooled_by_a_state_array_modified_in_place(arm, adaptive_loop):
+    loop = adaptive_loop
+    x = _x(arm, loop, 5)
+    x_other = _x(arm, loop, 6)
+    loop(2.0, x)
+    x[:] = x_other                 # the caller reuses its buffer
+    J1, _ = loop.jacobian_and_time_derivative(2.0, x)
+    loop._last = None
+    J2, _ = loop.jacobian_and_time_derivative(2.0, x_other.copy())
+    assert_allclose(J1, J2, rtol=0, atol=1e-12 * np.abs(J2).max())
