@@ -14,7 +14,10 @@ Output between steps uses the method's own continuous extension of order 3 (from
 :class:`Rosenbrock` runs any tableau in that form; :data:`ROS4` (L-stable, 3 f-evaluations per
 step instead of 6) is the alternative that was measured and rejected: on the paper's
 fixed-parameter run it needs 4 094 steps where RODAS4 needs 1 729 (rtol 1e-6), and is slower
-overall (``simulate(..., method="ros4")``).
+overall (``simulate(..., method="ros4")``).  :data:`RODAS5P` (order 5, 8 stages) was measured too:
+2 102 steps on that run at rtol 1e-6 and 1 462 at 4e-6 (RMS figures within 2.6e-4 of the
+reference, where RODAS4 needs 1 142 steps for 4.9e-4) — no gain for 8/6 of the work per step
+(``method="rodas5p"``).
 """
 from __future__ import annotations
 
@@ -58,7 +61,8 @@ class RosenbrockTableau:
     """Coefficients of a Rosenbrock method in Hairer & Wanner's form (see the module docstring).
 
     ``new_f[i]`` False: stage i has the same argument as stage i−1 and reuses its f.
-    ``E``: error estimate Σ E_i K_i.  ``D2, D3``: continuous extension (None: cubic Hermite).
+    ``E``: error estimate Σ E_i K_i.  ``H``: rows of the continuous extension
+    y(t₀ + s h) = (1 − s) y₀ + s [y₁ + (1 − s)(H₁·K + s (H₂·K + s (…)))] (None: cubic Hermite).
     """
 
     name: str
@@ -70,8 +74,8 @@ class RosenbrockTableau:
     M: np.ndarray
     E: np.ndarray
     new_f: tuple
-    D2: np.ndarray | None = None
-    D3: np.ndarray | None = None
+    H: np.ndarray | None = None
+    order: int = 4
 
 
 def _lower(vals, s):
@@ -85,7 +89,40 @@ def _lower(vals, s):
 
 
 RODAS4 = RosenbrockTableau("RODAS4", _GAMMA, _ALPHA, _GAMMA_I, _A, _C, _M,
-                           np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0]), (True,) * 6, _D2, _D3)
+                           np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0]), (True,) * 6, np.vstack([_D2, _D3]))
+
+_a5 = [3.0, 2.849394379747939, 0.45842242204463923, -6.954028509809101, 2.489845061869568,
+       -10.358996098473584, 2.8029986275628964, 0.5072464736228206, -0.3988312541770524,
+       -0.04721187230404641]
+_a6 = [-7.502846399306121, 2.561846144803919, -11.627539656261098, -0.18268767659942256,
+       0.030198172008377946]
+_c5 = [-14.155112264123755, -17.97296035885952, -2.859693295451294, 147.12150275711716,
+       -1.41221402718213, 71.68940251302358, 165.43517024871676, -0.4592823456491126,
+       42.90938336958603, -5.961986721573306, 24.854864614690072, -3.0009227002832186,
+       47.4931110020768, 5.5814197821558125, -0.6610691825249471, 30.91273214028599,
+       -3.1208243349937974, 77.79954646070892, 34.28646028294783, -19.097331116725623,
+       -28.087943162872662, 37.80277123390563, -3.2571969029072276, 112.26918849496327,
+       66.9347231244047, -40.06618937091002, -54.66780262877968, -9.48861652309627]
+#: Rodas5P (Steinebach 2023; coefficients as in OrdinaryDiffEq): order 5(4), 8 stages,
+#: L-stable, stiffly accurate, order-4 dense output.
+RODAS5P = RosenbrockTableau(
+    "Rodas5P", 0.21193756319429014,
+    np.array([0.0, 0.6358126895828704, 0.4095798393397535, 0.9769306725060716, 0.4288403609558664,
+              1.0, 1.0, 1.0]),
+    np.array([0.21193756319429014, -0.42387512638858027, -0.3384627126235924, 1.8046452872882734,
+              2.325825639765069, 0.0, 0.0, 0.0]),
+    _lower(_a5 + _a6 + _a6 + [1.0] + _a6 + [1.0, 1.0], 8),
+    _lower(_c5, 8),
+    np.array(_a6 + [1.0, 1.0, 1.0]),
+    np.array([0.0] * 7 + [1.0]),
+    (True,) * 8,
+    np.array([[25.948786856663858, -2.5579724845846235, 10.433815404888879, -2.3679251022685204,
+               0.524948541321073, 1.1241088310450404, 0.4272876194431874, -0.17202221070155493],
+              [-9.91568850695171, -0.9689944594115154, 3.0438037242978453, -24.495224566215796,
+               20.176138334709044, 15.98066361424651, -6.789040303419874, -6.710236069923372],
+              [11.419903575922262, 2.8879645146136994, 72.92137995996029, 80.12511834622643,
+               -52.072871366152654, -59.78993625266729, -0.15582684282751913, 4.883087185713722]]),
+    order=5)
 
 #: ROS4, the L-stable member (Hairer & Wanner, ros4.f method 5): order 4(3), 4 stages of which
 #: the 4th reuses the 3rd's argument — 3 f-evaluations per step instead of RODAS4's 6; not
@@ -198,12 +235,12 @@ class Rosenbrock:
             scale = self.atol + self.rtol * np.maximum(np.abs(y), np.abs(y_new))
             err = (tab.E @ K) / scale
             err_norm = max(float(np.sqrt(np.mean(err * err))), 1e-10) if np.all(np.isfinite(err)) else np.inf
-            fac = min(self.fac_max, max(self.fac_min, self.safety / err_norm ** 0.25)) if np.isfinite(err_norm) else self.fac_min
+            fac = min(self.fac_max, max(self.fac_min, self.safety / err_norm ** (1.0 / tab.order))) if np.isfinite(err_norm) else self.fac_min
             self.stats.n_steps += 1
             if err_norm <= 1.0:
                 self.t_old, self.y_old, self.f_old = t, y, f0
-                if tab.D2 is not None:
-                    self._d2, self._d3 = tab.D2 @ K, tab.D3 @ K
+                if tab.H is not None:
+                    self._hk = tab.H @ K
                 self.t = t + h
                 self.y = y_new
                 self.f = self._f(self.t, y_new)
@@ -223,8 +260,11 @@ class Rosenbrock:
         order 3, from the stages) or else the cubic Hermite interpolant of (y, f) at its ends."""
         h = self.t - self.t_old
         s = (t - self.t_old) / h
-        if self.tab.D2 is not None:
-            return (1.0 - s) * self.y_old + s * (self.y + (1.0 - s) * (self._d2 + s * self._d3))
+        if self.tab.H is not None:
+            inner = self._hk[-1]
+            for row in self._hk[-2::-1]:
+                inner = row + s * inner
+            return (1.0 - s) * self.y_old + s * (self.y + (1.0 - s) * inner)
         h00 = (1 + 2 * s) * (1 - s) ** 2
         h10 = s * (1 - s) ** 2
         h01 = s * s * (3 - 2 * s)

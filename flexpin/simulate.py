@@ -19,7 +19,7 @@ from scipy.integrate import Radau
 from ._checks import positive, vector
 from .arm import FlexibleArm
 from .errors import InputError
-from .integrators import RODAS4, ROS4, Rosenbrock
+from .integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
 from .interfaces import Controller, Measurement, TorqueFunction
 
 
@@ -294,16 +294,17 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     xs = [x0]
     status, message = "ok", ""
     wall0 = time.perf_counter()
-    if method in ("rodas4", "ros4"):
+    tableaus = {"rodas4": RODAS4, "rodas5p": RODAS5P, "ros4": ROS4}
+    if method in tableaus:
         solver = Rosenbrock(loop, loop.jacobian_and_time_derivative, 0.0, x0, t_final, rtol=rtol, atol=atol,
                             max_step=max_step, jac_gives_dfdt=True,
-                            tableau=RODAS4 if method == "rodas4" else ROS4)
+                            tableau=tableaus[method])
         dense_of = lambda s: s.dense  # noqa: E731
     elif method == "radau":
         solver = Radau(loop, 0.0, x0, t_final, rtol=rtol, atol=atol, jac=loop.jacobian, max_step=max_step)
         dense_of = lambda s: s.dense_output()  # noqa: E731
     else:
-        raise InputError(f"method: must be 'rodas4', 'ros4' or 'radau', got {method!r}")
+        raise InputError(f"method: must be one of {sorted(tableaus) + ['radau']}, got {method!r}")
     k = 1
     n_steps = 0
     t_good = 0.0
@@ -349,7 +350,7 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         taus.append(np.asarray(ctrl.fn(ti, qi, vi), dtype=float) if loop._plain else ctrl.output(ti, y, zi)[0])
         rhos.append(y.rho)
         rhods.append(y.rho_dot)
-    rosenbrock = method in ("rodas4", "ros4")
+    rosenbrock = method in tableaus
     nlu = solver.stats.nlu if rosenbrock else int(getattr(solver, "nlu", 0))
     stats = dict(method=method, rtol=rtol, n_steps=n_steps, nfev=loop.nfev, njev=loop.njev, nlu=nlu,
                  wall_s=wall)

@@ -7,7 +7,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 import flexpin
-from flexpin.integrators import RODAS4, ROS4, Rodas4, Rosenbrock
+from flexpin.integrators import RODAS4, RODAS5P, ROS4, Rodas4, Rosenbrock
 from flexpin.simulate import _ClosedLoop, simulate
 
 
@@ -17,7 +17,7 @@ def _run(solver):
     return solver
 
 
-@pytest.mark.parametrize("tableau", [RODAS4, ROS4], ids=lambda t: t.name)
+@pytest.mark.parametrize("tableau", [RODAS4, RODAS5P, ROS4], ids=lambda t: t.name)
 def test_stiff_linear_oscillator_matches_matrix_exponential(tableau):
     """y' = A y with an undamped 3 000 rad/s oscillator, a 35 rad/s one and a −10⁴ s⁻¹ pole —
     the spectrum of flexpin's closed loop — against expm(A t) y0."""
@@ -37,9 +37,10 @@ def test_stiff_linear_oscillator_matches_matrix_exponential(tableau):
     assert np.hypot(s.y[0], s.y[1] / w1) <= 1.0001 * np.hypot(y0[0], y0[1] / w1)
 
 
-@pytest.mark.parametrize("tableau", [RODAS4, ROS4], ids=lambda t: t.name)
-def test_order_four_on_a_nonlinear_nonautonomous_problem(tableau):
-    """Fixed steps h, h/2, h/4: the error falls by ≈ 2⁴ per halving (observed order in [3.6, 5])."""
+@pytest.mark.parametrize("tableau", [RODAS4, RODAS5P, ROS4], ids=lambda t: t.name)
+def test_observed_order_on_a_nonlinear_nonautonomous_problem(tableau):
+    """Fixed steps h, h/2, h/4: the error falls by ≈ 2^p per halving (observed order in
+    [p − 0.4, p + 1]; RODAS4 and ROS4 p = 4, Rodas5P p = 5)."""
     def f(t, y):
         return np.array([-y[0] ** 2 * np.sin(t) + y[1], -y[1] + np.cos(3 * t)])
 
@@ -53,7 +54,8 @@ def test_order_four_on_a_nonlinear_nonautonomous_problem(tableau):
         s.fac_max, s.safety = 1.0, 1e9  # hold the step fixed
         errs.append(np.abs(_run(s).y - ref).max())
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
-    assert np.all((orders > 3.6) & (orders < 5.0)), orders
+    p = tableau.order
+    assert np.all((orders > p - 0.4) & (orders < p + 1.0)), orders
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +100,7 @@ def test_rodas4_agrees_with_scipy_radau_on_the_closed_loop(closed_loop):
     np.testing.assert_allclose(a.z, b.z, rtol=1e-6, atol=1e-6 * np.abs(b.z).max())
 
 
-@pytest.mark.parametrize("tableau", [RODAS4, ROS4], ids=lambda t: t.name)
+@pytest.mark.parametrize("tableau", [RODAS4, RODAS5P, ROS4], ids=lambda t: t.name)
 def test_dense_output_is_third_order_accurate_inside_steps(tableau):
     """y' = −y + sin t: the interpolant between accepted steps against the exact solution."""
     def exact(t):
