@@ -142,3 +142,58 @@ def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T):
             D[3 + r, i] = (wp[r] - wm[r]) / (2 * h)
     drho_dot_dq = Pinv @ (dnu_dq @ T) + D @ np.ascontiguousarray(J[3:])
     return J, drho_dot_dq
+
+
+@njit(cache=True)
+def _chain(D, Jtip, drho_dot_dq, nj, with_q):
+    """∂(·)/∂q (with_q) or ∂(·)/∂q̇ of a function of y = col{θ, θ̇, ρ, ρ̇} with ∂·/∂y = D:
+    ∂y/∂q = [E; 0; J; ∂ρ̇/∂q], ∂y/∂q̇ = [0; E; 0; J]."""
+    rd = np.ascontiguousarray(D[:, 2 * nj + 6:2 * nj + 12])
+    if with_q:
+        out = np.ascontiguousarray(D[:, 2 * nj:2 * nj + 6]) @ Jtip + rd @ drho_dot_dq
+        out[:, :nj] += D[:, :nj]
+    else:
+        out = rd @ Jtip
+        out[:, :nj] += D[:, nj:2 * nj]
+    return out
+
+
+@njit(cache=True)
+def closed_loop_jacobian(M, dtau_q, dtau_v, T, Tt, K, D, dtq, dtv, dtz, dtau_dt, dzq, dzv, dzz, dzdt):
+    """(∂f/∂x, ∂f/∂t) of f = col{q̇, M⁻¹(B τ − n), ż} from the plant and controller pieces.
+
+    dtau_q, dtau_v : ∂(RNEA)/∂q_fine, ∂(RNEA)/∂v_fine at (q, q̇, q̈) (Pinocchio);
+    dtq, dtv, dtz : ∂τ/∂q, ∂τ/∂q̇, ∂τ/∂z; dzq, dzv, dzz : the same of ż; dtau_dt, dzdt : ∂/∂t.
+    ∂q̈/∂(q, q̇, z) = M⁻¹ [B ∂τ − Tᵀ ∂RNEA T − (K, D, 0)] (the ∂M/∂q q̈ part is inside ∂RNEA).
+    """
+    n = M.shape[0]
+    nj = dtq.shape[0]
+    nz = dtz.shape[1]
+    N = 2 * n + nz
+    rhs = np.zeros((n, N + 1))
+    Rq = Tt @ (dtau_q @ T)
+    Rv = Tt @ (dtau_v @ T)
+    for i in range(n):
+        for j in range(n):
+            rhs[i, j] = -(Rq[i, j] + K[i, j])
+            rhs[i, n + j] = -(Rv[i, j] + D[i, j])
+    for i in range(nj):
+        for j in range(n):
+            rhs[i, j] += dtq[i, j]
+            rhs[i, n + j] += dtv[i, j]
+        for j in range(nz):
+            rhs[i, 2 * n + j] = dtz[i, j]
+        rhs[i, N] = dtau_dt[i]
+    sol = np.linalg.solve(M, rhs)
+    J = np.zeros((N, N))
+    for i in range(n):
+        J[i, n + i] = 1.0
+    J[n:2 * n, :] = sol[:, :N]
+    dfdt = np.zeros(N)
+    dfdt[n:2 * n] = sol[:, N]
+    if nz:
+        J[2 * n:, :n] = dzq
+        J[2 * n:, n:2 * n] = dzv
+        J[2 * n:, 2 * n:] = dzz
+        dfdt[2 * n:] = dzdt
+    return J, dfdt

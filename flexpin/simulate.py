@@ -84,8 +84,6 @@ class _ClosedLoop:
         self.njev = 0
         self._plain = isinstance(controller, TorqueFunction)
         self._last = None  # (t, x, M, qdd, tau, zdot, measurement) of the last evaluation
-        n = self.n
-        self._Jbuf_eye = np.eye(n)
 
     def split(self, x):
         n = self.n
@@ -156,56 +154,29 @@ class _ClosedLoop:
         qf, vf = T @ q, T @ v
         # RNEA derivatives at (q, q̇, q̈); the pass also leaves the tip-velocity derivatives
         dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, qf, vf, T @ qdd)
+        kern = arm._kernels
         if self._plain:
             dtq, dtv, dtz = self._fd_torque(t, q, v)
-            dzq = dzv = dzz = None
+            dzq = dzv = np.zeros((0, n))
+            dzz = np.zeros((0, 0))
             dtau_dt = (np.asarray(self.ctrl.fn(t + dt, q, v), dtype=float) - tau) / dt
             dzdt = np.zeros(0)
         else:
             Jtip, drho_dot_dq = arm._tip_derivatives_after_rnea(y.rho)
             dtau_dy, dtau_dz, dzd_dy, dzd_dz = self.ctrl.jacobian(t, y, z)
-            # y = col{θ, θ̇, ρ, ρ̇}: ∂y/∂q = [E; 0; J; ∂ρ̇/∂q], ∂y/∂v = [0; E; 0; J]
-            sr, srd = slice(2 * nj, 2 * nj + 6), slice(2 * nj + 6, 2 * nj + 12)
-
-            def chain_q(D):
-                out = D[:, sr] @ Jtip + D[:, srd] @ drho_dot_dq
-                out[:, :nj] += D[:, :nj]
-                return out
-
-            def chain_v(D):
-                out = D[:, srd] @ Jtip
-                out[:, :nj] += D[:, nj:2 * nj]
-                return out
-
-            dtq, dtv, dtz = chain_q(dtau_dy), chain_v(dtau_dy), dtau_dz
-            dzq, dzv, dzz = chain_q(dzd_dy), chain_v(dzd_dy), dzd_dz
+            # chain rule through the measurement y = col{θ, θ̇, ρ, ρ̇}
+            dtq = kern._chain(dtau_dy, Jtip, drho_dot_dq, nj, True)
+            dtv = kern._chain(dtau_dy, Jtip, drho_dot_dq, nj, False)
+            dzq = kern._chain(dzd_dy, Jtip, drho_dot_dq, nj, True)
+            dzv = kern._chain(dzd_dy, Jtip, drho_dot_dq, nj, False)
+            dtz, dzz = dtau_dz, dzd_dz
             tau1, zdot1 = self.ctrl.output(t + dt, y, z)
             dtau_dt, dzdt = (tau1 - tau) / dt, (zdot1 - zdot) / dt
-        Rq = Tt @ dtau_q @ T
-        Rq += arm.stiffness
-        Rv = Tt @ dtau_v @ T
-        Rv += arm.damping
-        Rq[:nj] -= dtq
-        Rv[:nj] -= dtv
-        rhs = np.zeros((n, 2 * n + nz + 1))
-        rhs[:, :n] = -Rq
-        rhs[:, n:2 * n] = -Rv
-        if nz:
-            rhs[:nj, 2 * n:2 * n + nz] = dtz
-        rhs[:nj, -1] = dtau_dt
-        sol = np.linalg.solve(M, rhs)
-        N = 2 * n + nz
-        J = np.zeros((N, N))
-        J[:n, n:2 * n] = self._Jbuf_eye
-        J[n:2 * n, :] = sol[:, :N]
-        dfdt = np.zeros(N)
-        dfdt[n:2 * n] = sol[:, -1]
-        if nz:
-            J[2 * n:, :n] = dzq
-            J[2 * n:, n:2 * n] = dzv
-            J[2 * n:, 2 * n:] = dzz
-            dfdt[2 * n:] = dzdt
-        return J, dfdt
+        return kern.closed_loop_jacobian(M, dtau_q, dtau_v, T, Tt, arm.stiffness, arm.damping,
+                                         np.ascontiguousarray(dtq), np.ascontiguousarray(dtv),
+                                         np.ascontiguousarray(dtz, dtype=float), dtau_dt,
+                                         np.ascontiguousarray(dzq), np.ascontiguousarray(dzv),
+                                         np.ascontiguousarray(dzz, dtype=float), dzdt)
 
     def _fd_torque(self, t, q, v):
         """∂τ/∂q, ∂τ/∂v of a plain torque callable by forward differences (n + n + 1 calls;
