@@ -647,6 +647,7 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     tasks = list(cases)
     if diagnostics:
         tasks += [(k, "diagnostic", 15000.0) for k in DIAGNOSTICS]
+    listed = {c[0]: i for i, c in enumerate(tasks)}
     # longest first (measured wall times), so that the two workers finish together
     tasks.sort(key=lambda c: -_COST_HINT.get(c[0], 1.0))
     done_t = {c[0]: 0.0 for c in tasks}
@@ -708,6 +709,7 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
             state["bar"].close()
     from .results import load_result
 
+    outs.sort(key=lambda o: listed[o["name"]])   # back to the order the cases were given in
     results = {o["name"]: load_result(o["files"]["npz"]) for o in outs if not o["diagnostic"]}
     summary = summarize(results)
     if diagnostics:

@@ -189,6 +189,10 @@ def render(summary: dict) -> str:
 
     # ---------------------------------------------------------------- diagnostics
     diag = summary.get("diagnostics")
+    if not diag:
+        L.append("*The diagnostic runs that locate the sources of the deviations were skipped "
+                 "(`flexpin reproduce --no-diagnostics`); run without that flag to include them.*")
+        L.append("")
     if diag:
         L.append("## Diagnostics (not the paper's runs)")
         L.append("")

@@ -139,6 +139,18 @@ def test_cli_reproduce_parallel(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "pd_15000kg: stable" in out
     assert (tmp_path / "report.md").is_file()
+    # the workers take the longest runs first; the summary keeps the paper's order
+    js = json.loads((tmp_path / "summary.json").read_text())
+    assert list(js["cases"]) == [c[0] for c in E.PAPER_CASES]
+    lines = [ln.strip().split(":")[0] for ln in out.splitlines() if ln.startswith("  ")]
+    assert lines[:len(E.PAPER_CASES)] == [c[0] for c in E.PAPER_CASES]
+
+
+def test_reproduce_without_diagnostics(tmp_path):
+    s = E.reproduce(tmp_path, t_final=0.1, jobs=1, progress=False, diagnostics=False)
+    assert "diagnostics" not in s
+    assert not any(p.name.startswith("diag_") for p in tmp_path.iterdir())
+    assert "--no-diagnostics" in (tmp_path / "report.md").read_text()
 
 
 def test_cli_reproduce_bad_input(tmp_path, capsys):
@@ -158,3 +170,9 @@ def test_feedforward_wrench_error_vanishes_on_rigid_arm():
     assert fw is not None and fw["samples"] > 10
     assert fw["force"]["max_relative"] < 1e-9 and fw["moment"]["max_relative"] < 1e-9
     assert fw["feedback_stiffness_N_per_m"] == pytest.approx(15000.0)
+
+
+def test_cli_reproduce_no_diagnostics_flag(tmp_path, capsys):
+    assert main(["reproduce", "--out", str(tmp_path), "--t-final", "0.1", "--jobs", "1", "--quiet",
+                 "--no-diagnostics"]) == 0
+    assert not any(p.name.startswith("diag_") for p in tmp_path.iterdir())
