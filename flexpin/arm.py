@@ -279,7 +279,14 @@ class FlexibleArm:
         self._Tt = np.ascontiguousarray(T.T)
         # Pinocchio's Python crba returns the full symmetric matrix in current releases; older
         # ones filled only the upper triangle.  Check once instead of symmetrising every call.
-        Mf = pin.crba(fm, self.data, pin.neutral(fm), pin.Convention.WORLD)
+        Mf = pin.crba(fm, self.data, pin.neutral(fm))
+        # crba(…, Convention.WORLD) (Pinocchio ≥ 3.x) leaves data.oMi current, which saves the hot
+        # path a kinematics pass; older bindings take no convention argument
+        try:
+            pin.crba(fm, self.data, pin.neutral(fm), pin.Convention.WORLD)
+            self._crba_world = True
+        except (AttributeError, TypeError):
+            self._crba_world = False
         self._crba_full = bool(np.allclose(Mf, Mf.T, rtol=0, atol=0))
         self.T = np.ascontiguousarray(T)
 
@@ -388,7 +395,11 @@ class FlexibleArm:
         m, d, T = self.model, self.data, self.T
         K = self._kernels
         qf = T @ q
-        Mf = pin.crba(m, d, qf, pin.Convention.WORLD)
+        if self._crba_world:
+            Mf = pin.crba(m, d, qf, pin.Convention.WORLD)
+        else:  # Pinocchio without the convention argument: its crba may leave oMi stale
+            Mf = pin.crba(m, d, qf)
+            pin.forwardKinematics(m, d, qf)
         if not self._crba_full:
             Mf = np.triu(Mf) + np.triu(Mf, 1).T
         M, n = K.modal_terms(Mf, pin.nonLinearEffects(m, d, qf, T @ v), T, self._Tt, self.stiffness,

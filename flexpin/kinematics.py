@@ -208,6 +208,8 @@ class RigidKinematics:
         theta_dot = self._theta(theta_dot, "theta_dot")
         theta_ddot = self._theta(theta_ddot, "theta_ddot")
         rho, rho_dot, rho_ddot = self._rho_derivatives(theta, theta_dot, theta_ddot)
+        if rho[4] != rho[4]:   # NaN: the kernel's mark of the Euler singularity
+            euler_321(self.data.oMf[self.ee_id].rotation)   # raises SingularityError, explained
         _check_rho(rho)
         return rho, rho_dot, rho_ddot
 

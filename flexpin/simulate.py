@@ -117,6 +117,10 @@ class _ClosedLoop:
             tau, zdot = np.asarray(self.ctrl.fn(t, q, v), dtype=float), np.zeros(0)
         else:
             tau, zdot = self.ctrl.output(t, y, z)
+        if tau.shape != (nj,):
+            what = "torque function" if self._plain else f"controller {type(self.ctrl).__name__}"
+            raise InputError(f"torque: the {what} returned an array of shape {np.shape(tau)} at t = {t:.6g} s; "
+                             f"expected ({nj},), one torque per joint")
         qdd = self.arm._kernels.accel(M, nvec, tau)
         self._last = (t, x.copy(), M, qdd, tau, zdot, y)   # a copy: callers may reuse x
         return M, qdd, tau, zdot, y
@@ -151,10 +155,9 @@ class _ClosedLoop:
         else:
             M, qdd, tau, zdot, y = self._evaluate(t, x)
         dt = self.dt_rel * max(1.0, abs(t))
-        qf, vf = T @ q, T @ v
-        # RNEA derivatives at (q, q̇, q̈); the pass also leaves the tip-velocity derivatives
-        dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, qf, vf, T @ qdd)
         kern = arm._kernels
+        # user code first (torque functions and controllers may use Pinocchio on arm.data,
+        # which would overwrite the RNEA-derivative matrices Pinocchio returns by reference)
         if self._plain:
             dtq, dtv, dtz = self._fd_torque(t, q, v)
             dzq = dzv = np.zeros((0, n))
@@ -162,16 +165,20 @@ class _ClosedLoop:
             dtau_dt = (np.asarray(self.ctrl.fn(t + dt, q, v), dtype=float) - tau) / dt
             dzdt = np.zeros(0)
         else:
-            Jtip, drho_dot_dq = arm._tip_derivatives_after_rnea(y.rho)
             dtau_dy, dtau_dz, dzd_dy, dzd_dz = self.ctrl.jacobian(t, y, z)
+            tau1, zdot1 = self.ctrl.output(t + dt, y, z)
+            dtau_dt, dzdt = (tau1 - tau) / dt, (zdot1 - zdot) / dt
+        # RNEA derivatives at (q, q̇, q̈); the pass also leaves the tip-velocity derivatives
+        qf, vf = T @ q, T @ v
+        dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, qf, vf, T @ qdd)
+        if not self._plain:
+            Jtip, drho_dot_dq = arm._tip_derivatives_after_rnea(y.rho)
             # chain rule through the measurement y = col{θ, θ̇, ρ, ρ̇}
             dtq = kern._chain(dtau_dy, Jtip, drho_dot_dq, nj, True)
             dtv = kern._chain(dtau_dy, Jtip, drho_dot_dq, nj, False)
             dzq = kern._chain(dzd_dy, Jtip, drho_dot_dq, nj, True)
             dzv = kern._chain(dzd_dy, Jtip, drho_dot_dq, nj, False)
             dtz, dzz = dtau_dz, dzd_dz
-            tau1, zdot1 = self.ctrl.output(t + dt, y, z)
-            dtau_dt, dzdt = (tau1 - tau) / dt, (zdot1 - zdot) / dt
         return kern.closed_loop_jacobian(M, dtau_q, dtau_v, T, Tt, arm.stiffness, arm.damping,
                                          np.ascontiguousarray(dtq), np.ascontiguousarray(dtv),
                                          np.ascontiguousarray(dtz, dtype=float), dtau_dt,

@@ -81,6 +81,8 @@ class CycloidalTrajectory:
             return Desired(t, *rest)
         th, thd, thdd = self.joint(t)
         rho, rho_dot, rho_ddot = self.kinematics._rho_derivatives(th, thd, thdd)
+        if rho[4] != rho[4]:   # NaN: the kernel's mark of the Euler singularity
+            self.kinematics.rho_derivatives(th, thd, thdd)   # raises SingularityError, explained
         return Desired(t, rho, rho_dot, rho_ddot)
 
     def sample(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -148,3 +148,91 @@ def test_cache_is_not_fooled_by_a_state_array_modified_in_place(arm, adaptive_lo
     loop._last = None
     J2, _ = loop.jacobian_and_time_derivative(2.0, x_other.copy())
     assert_allclose(J1, J2, rtol=0, atol=1e-12 * np.abs(J2).max())
+
+
+# ---------------------------------------------------------------- every kind of torque law
+def _laws(arm):
+    from flexpin.experiment import _design_gains
+
+    traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
+    gains = _design_gains(None, arm.payload, traj)
+
+    def callable_pd(t, q, v):
+        th, thd, _ = traj.joint(t)
+        return 2e5 * (th - q[:6]) + 2e6 * (thd - v[:6]) - 1e3 * q[6:12] @ np.ones((6, 6))
+
+    def meddling(t, q, v):
+        # a torque law that uses Pinocchio on the arm's own data (a truth-side law may)
+        pin.computeRNEADerivatives(arm.model, arm.data, np.zeros(arm.model.nq), np.ones(arm.model.nv),
+                                   np.ones(arm.model.nv))
+        return callable_pd(t, q, v)
+
+    out = {name: flexpin.make_controller(name, arm.rigid, traj, gains, a=arm.payload.params)
+           for name in ("pd", "fixed", "adaptive")}
+    out["joint_pd"] = flexpin.JointPDController(traj, 2e5, 2e6)
+    out["callable"] = callable_pd
+    out["meddling_callable"] = meddling
+    return out
+
+
+@pytest.mark.parametrize("law", ["pd", "fixed", "adaptive", "joint_pd", "callable", "meddling_callable"])
+def test_closed_loop_jacobian_blocks_against_central_differences(arm, law):
+    """Each block of ∂f/∂x (rows q̈, ż; columns q, q̇, z) and ∂f/∂t against central differences,
+    each relative to its own size, for every kind of torque law."""
+    from flexpin.simulate import _as_controller
+
+    loop = _ClosedLoop(arm, _as_controller(_laws(arm)[law]))
+    rng = np.random.default_rng(8)
+    n, nz = arm.nq, loop.nz
+    x = np.concatenate([rng.normal(size=n) * 0.02 + np.r_[np.full(6, 0.1), np.zeros(arm.n_modes)],
+                        rng.normal(size=n) * 0.02, arm.payload.params * 0.5 if nz else np.zeros(0)])
+    t = 6.0
+    loop(t, x)
+    J, dfdt = loop.jacobian_and_time_derivative(t, x)
+    Jfd = np.zeros_like(J)
+    for i in range(x.size):
+        h = 1e-4 * max(1.0, abs(x[i]))
+        e = np.zeros(x.size)
+        e[i] = h
+        Jfd[:, i] = (loop(t, x + e) - loop(t, x - e)) / (2 * h)
+    ht = 1e-4
+    dfdt_fd = (loop(t + ht, x) - loop(t - ht, x)) / (2 * ht)
+    rows = {"qdd": slice(n, 2 * n), "zdot": slice(2 * n, 2 * n + nz)}
+    cols = {"q": slice(0, n), "v": slice(n, 2 * n), "z": slice(2 * n, 2 * n + nz)}
+    for rn, r in rows.items():
+        for cn, c in cols.items():
+            A, B = J[r, c], Jfd[r, c]
+            if B.size == 0 or not np.abs(B).max() > 0:
+                continue
+            # analytic against central differences with h = 1e-4: truncation ~1e-8 relative
+            assert np.abs(A - B).max() <= 1e-5 * np.abs(B).max(), (rn, cn, np.abs(A - B).max() / np.abs(B).max())
+    assert_allclose(J[:n, n:2 * n], np.eye(n), atol=0)
+    assert np.abs(dfdt - dfdt_fd).max() <= 1e-5 * max(np.abs(dfdt_fd).max(), 1e-12)
+
+
+def test_wrong_sized_torque_is_a_clear_error(arm):
+    from flexpin.errors import InputError
+
+    for bad in (lambda t, q, v: np.zeros(5), lambda t, q, v: np.zeros(arm.nq), lambda t, q, v: 0.0):
+        with pytest.raises(InputError, match="torque.*shape"):
+            flexpin.simulate(arm, bad, 0.1)
+
+
+def test_trajectory_through_the_euler_singularity_raises(arm):
+    traj = flexpin.CycloidalTrajectory(flexpin.srms(flexible=False).rigid, [np.pi, 0, 0, 0, 0, 0], 20.0)
+    with pytest.raises(SingularityError):
+        traj(10.0)             # θ1 = π/2 mid-way: ψ2 = π/2
+
+
+def test_hot_path_without_the_world_convention_matches(arm):
+    """The fallback for Pinocchio bindings whose crba takes no convention (an extra kinematics pass)."""
+    q, v = next(_states(arm, 1, seed=9))
+    ref = arm._state_terms(q, v)
+    arm._crba_world = False
+    try:
+        pin.forwardKinematics(arm.model, arm.data, np.zeros(arm.model.nq), np.ones(arm.model.nv))
+        alt = arm._state_terms(q, v)
+    finally:
+        arm._crba_world = True
+    for a, b in zip(alt, ref):
+        assert_allclose(a, b, rtol=0, atol=1e-14 * max(1.0, np.abs(b).max()))
