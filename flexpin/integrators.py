@@ -1,6 +1,6 @@
 """Stiff integrators for the closed loop.
 
-:func:`rodas4` — the 6-stage, order-4(3), L-stable, stiffly accurate Rosenbrock method RODAS4
+:data:`RODAS4` — the 6-stage, order-4(3), L-stable, stiffly accurate Rosenbrock method RODAS4
 of Hairer & Wanner (*Solving ODEs II*, §IV.7; coefficients as tabulated there).  A Rosenbrock
 method is *linearly* implicit: each step solves six linear systems with one matrix
 G = 1/(hγ) − J, J the exact Jacobian at the step start, and needs no Newton iteration.
@@ -270,11 +270,3 @@ class Rosenbrock:
         h01 = s * s * (3 - 2 * s)
         h11 = s * s * (s - 1)
         return h00 * self.y_old + h10 * h * self.f_old + h01 * self.y + h11 * h * self.f
-
-
-class Rodas4(Rosenbrock):
-    """:class:`Rosenbrock` with the RODAS4 tableau (flexpin's default integrator)."""
-
-    def __init__(self, fun, jac, t0: float, y0, t_bound: float, **kw):
-        kw.setdefault("tableau", RODAS4)
-        super().__init__(fun, jac, t0, y0, t_bound, **kw)

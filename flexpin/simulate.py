@@ -146,7 +146,7 @@ class _ClosedLoop:
         the controller alone at the fixed measurement.
         """
         self.njev += 1
-        arm, n, nj, nz = self.arm, self.n, self.nj, self.nz
+        arm, n, nj = self.arm, self.n, self.nj
         q, v, z = self.split(x)
         T, Tt = arm.T, arm._Tt
         c = self._last
@@ -244,9 +244,10 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         ``progress(t)`` called after every accepted step (e.g. a tqdm update).
     meta : dict, optional
         Stored in :attr:`Result.meta`.
-    method : {"rodas4", "radau"}
-        Integrator: RODAS4 (:mod:`flexpin.integrators`, linearly implicit, one exact Jacobian and
-        LU per step) or scipy's Radau IIA (simplified Newton).
+    method : {"rodas4", "rodas5p", "ros4", "radau"}
+        Integrator: RODAS4 (default; :mod:`flexpin.integrators`, linearly implicit, one exact
+        Jacobian and LU per step), the Rosenbrock alternatives Rodas5P and ROS4 (measured slower
+        on the paper's runs), or scipy's Radau IIA (simplified Newton).
 
     Returns
     -------

@@ -7,7 +7,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
 import flexpin
-from flexpin.integrators import RODAS4, RODAS5P, ROS4, Rodas4, Rosenbrock
+from flexpin.integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
 from flexpin.simulate import _ClosedLoop, simulate
 
 
