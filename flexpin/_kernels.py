@@ -16,29 +16,16 @@ import math
 import numpy as np
 from numba import njit
 
-from ._mu_tip_kernel import rotation_321
+from ._mu_tip_kernel import rho_of_placement, rotation_321
 from .kinematics import EULER_SINGULAR_COS
-
-
-@njit(cache=True)
-def euler_321_of(R):
-    """ψ = [ψ1, ψ2, ψ3] of R = Rz(ψ3) Ry(ψ2) Rx(ψ1) (no singularity check)."""
-    psi = np.empty(3)
-    psi[0] = math.atan2(R[2, 1], R[2, 2])
-    psi[1] = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
-    psi[2] = math.atan2(R[1, 0], R[0, 0])
-    return psi
 
 
 @njit(cache=True)
 def rho_of(R, p):
     """ρ = [p, ψ] of a placement (R, p); NaN angles at the Euler singularity |ψ2| = π/2."""
-    rho = np.empty(6)
-    rho[:3] = p
+    rho = rho_of_placement(p, R)
     if math.hypot(R[0, 0], R[1, 0]) < EULER_SINGULAR_COS:
         rho[3:] = np.nan
-    else:
-        rho[3:] = euler_321_of(R)
     return rho
 
 
