@@ -68,17 +68,23 @@ PAPER_CASES = tuple([(case_name(c, 15000.0), c, 15000.0) for c in ("pd", "fixed"
 
 
 # ============================================================================ one case
+def _positive(x, name: str, unit: str, symbol: str) -> float:
+    """``x`` as a finite float > 0, or an :class:`InputError` naming ``name`` and its unit."""
+    try:
+        v = float(x)
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"{name}: expected a number of {unit}, got {x!r}") from exc
+    if not (np.isfinite(v) and v > 0):
+        raise InputError(f"{name}: must be a finite number > 0 {symbol}, got {x!r}")
+    return v
+
+
 def _resolve_payload(payload, payload_mass) -> Payload | None:
     if payload is not None and not isinstance(payload, Payload):
         raise InputError(f"payload: expected a flexpin.Payload, got {type(payload).__name__}")
     if payload_mass is None:
         return payload
-    try:
-        m = float(payload_mass)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"payload_mass: expected a number of kg, got {payload_mass!r}") from exc
-    if not (np.isfinite(m) and m > 0):
-        raise InputError(f"payload_mass: must be a finite number > 0 kg, got {payload_mass!r}")
+    m = _positive(payload_mass, "payload_mass", "kg", "kg")
     return (payload or Payload.paper()).scaled(m)
 
 
@@ -177,12 +183,7 @@ def run_case(controller: str, *, payload: Payload | None = None, payload_mass: f
         raise InputError(f"a_hat0: only used by the adaptive controller, not {controller!r}")
     if trajectory is None:
         trajectory = CycloidalTrajectory.paper(arm.rigid)
-    try:
-        t_final = float(t_final)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"t_final: expected a number of seconds, got {t_final!r}") from exc
-    if not (np.isfinite(t_final) and t_final > 0):
-        raise InputError(f"t_final: must be a finite number > 0 s, got {t_final!r}")
+    t_final = _positive(t_final, "t_final", "seconds", "s")
     g = _design_gains(gains, payload, trajectory)
     ctrl = make_controller(controller, arm, trajectory, g, a_hat0=a_hat0)
     name = name or case_name(controller, payload.mass)
@@ -634,12 +635,7 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out: {out} exists and is not a folder")
-    try:
-        t_final = float(t_final)
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"--t-final: expected a number of seconds, got {t_final!r}") from exc
-    if not (np.isfinite(t_final) and t_final > 0):
-        raise InputError(f"--t-final: must be a finite number > 0 s, got {t_final!r}")
+    t_final = _positive(t_final, "--t-final", "seconds", "s")
     if not isinstance(jobs, (int, np.integer)) or jobs < 1:
         raise InputError(f"--jobs: must be an integer >= 1, got {jobs!r}")
     out.mkdir(parents=True, exist_ok=True)
