@@ -16,6 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
+from ._chain_kernel import inverse_dynamics, mass_matrix
 from ._mu_tip_kernel import rho_of_placement, rotation_321
 from .kinematics import EULER_SINGULAR_COS
 
@@ -87,6 +88,26 @@ def modal_terms(Mf, hf, T, Tt, K, D, q, v):
     M = Tt @ (Mf @ T)
     n = Tt @ hf + K @ q + D @ v
     return M, n
+
+
+@njit(cache=True)
+def chain_state_terms(cd, K, D, q, v):
+    """(M, n, ρ, ρ̇) of :meth:`flexpin.arm.FlexibleArm._state_terms` from the compiled chain
+    dynamics (:mod:`flexpin._chain_kernel`) instead of the fine Pinocchio model."""
+    h, R, p, nu = inverse_dynamics(cd, q, v, np.zeros(q.size))
+    M = mass_matrix(cd, q)
+    n = h + K @ q + D @ v
+    rho = rho_of(R, p)
+    return M, n, rho, rho_dot_of(rho, R, nu)
+
+
+@njit(cache=True)
+def chain_tip_state(cd, q, v):
+    """(ρ, ρ̇, R, p) of the end effector from the compiled chain kinematics (ρ NaN-marked at the
+    Euler singularity)."""
+    _, R, p, nu = inverse_dynamics(cd, q, v, np.zeros(q.size))
+    rho = rho_of(R, p)
+    return rho, rho_dot_of(rho, R, nu), R, p
 
 
 @njit(cache=True)

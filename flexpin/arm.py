@@ -148,6 +148,10 @@ class FlexibleArm:
         K = diag{0, K_ee}, D = diag{0, D_ee}.
     B : ndarray (nq, n_joints)
         Input matrix, Bᵀ = [1 0].
+    compiled_dynamics : bool
+        True (default): the integrator's hot path evaluates M, h and the tip state with the
+        compiled chain kernels (:mod:`flexpin._chain_kernel`) when the arm is a serial chain of
+        1-dof joints; False: with the fine Pinocchio model, which the kernels are tested against.
     """
 
     def __init__(self, urdf_model: pin.Model, ee_frame: str = "ee", flexible: dict | None = None,
@@ -164,6 +168,10 @@ class FlexibleArm:
         self.ee_frame = ee_frame
         self.payload = payload
         self.n_quadrature = int(n_quadrature)
+        #: use the compiled chain dynamics (:mod:`flexpin._chain_kernel`, the same Lagrangian as
+        #: the fine Pinocchio model) in the integrator's hot path when the arm is a serial chain;
+        #: False forces the fine Pinocchio model everywhere (the reference the kernels are tested on)
+        self.compiled_dynamics = True
         self.n_joints = urdf_model.nv
         rm = urdf_model
 
@@ -377,6 +385,20 @@ class FlexibleArm:
             _KERNELS[0] = k
         return k
 
+    @property
+    def _chain(self):
+        """The compiled chain description (:func:`flexpin._chain_kernel.chain_data`), or None when
+        the arm is not a serial chain of 1-dof joints or :attr:`compiled_dynamics` is False."""
+        if not self.compiled_dynamics:
+            return None
+        cd = self.__dict__.get("_chain_cd", False)
+        if cd is False:
+            self._kernels  # noqa: B018  (imports numba and the kernels)
+            from ._chain_kernel import chain_data
+
+            cd = self.__dict__["_chain_cd"] = chain_data(self)
+        return cd
+
     # ---- unchecked kernels (the integrator's hot path; public methods validate then call these)
     def _mass(self, qf: np.ndarray) -> np.ndarray:
         Mf = pin.crba(self.model, self.data, qf)
@@ -392,8 +414,14 @@ class FlexibleArm:
         NLE leaves the LOCAL joint velocities ``data.v`` (the tip twist): no separate
         forward-kinematics pass.
         """
-        m, d, T = self.model, self.data, self.T
         K = self._kernels
+        cd = self._chain
+        if cd is not None:
+            M, n, rho, rho_dot = K.chain_state_terms(cd, self.stiffness, self.damping, q, v)
+            if rho[4] != rho[4]:  # NaN: the kernel's mark of the Euler singularity
+                rho_from_se3(self.tip_placement(q))  # raises SingularityError with the explanation
+            return M, n, rho, rho_dot
+        m, d, T = self.model, self.data, self.T
         qf = T @ q
         if self._crba_world:
             Mf = pin.crba(m, d, qf, pin.Convention.WORLD)
@@ -532,6 +560,11 @@ class FlexibleArm:
         return self._tip_state(self._q(q), self._q(v, "v"))
 
     def _tip_state(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        cd = self._chain
+        if cd is not None:
+            rho, rho_dot, _, _ = self._kernels.chain_tip_state(cd, q, v)
+            if rho[4] == rho[4]:
+                return rho, rho_dot
         m, d = self.model, self.data
         pin.forwardKinematics(m, d, self.T @ q, self.T @ v)
         M = pin.updateFramePlacement(m, d, self.ee_id)

@@ -1,0 +1,657 @@
+"""Compiled dynamics of a serial chain with assumed-modes links (the truth model's fast path).
+
+:class:`flexpin.arm.FlexibleArm` builds its dynamics from a fine Pinocchio model — each beam a
+chain of Gauss-station point bodies on 6-dof joints — and projects it onto the modal
+coordinates (M = Tᵀ M_fine T).  That is exact and general, but a 114-dof model and its
+projection per evaluation.  This module computes the *same* Lagrangian dynamics (same
+stations, same weights, same ZYX section-rotation kinematics, same tip attachment) directly in
+the 18 coordinates q = col{θ, q_e}, in one compiled call:
+
+* :func:`inverse_dynamics` — recursive Newton–Euler in the world frame: a forward pass of
+  joint-frame, station and tip-frame velocities and accelerations, then a backward pass of
+  subtree wrenches projected on each coordinate's partial velocities (Kane's form):
+  τ_i = z_i · n_i for a revolute joint, Q_j = Σ_k F_k·∂v_k/∂q̇_j + N_k·∂ω_k/∂q̇_j + (tip wrench)·∂(tip
+  twist)/∂q̇_j for a modal coordinate.  It also returns the end-effector placement and LOCAL
+  twist.
+* :func:`mass_matrix` — M = Σ_b J_bᵀ I_b J_b over the rigid bodies and station bodies, with the
+  body Jacobians built recursively.
+
+Kinematics of a flexible link on joint frame (R_i, p_i) with constant beam rotation B (beam
+x axis along the link): station k sits at p_i + R_i B (x_k e_x + Φ_k q_e) and its section is
+rotated by R_z(ϑ_z) R_y(ϑ_y) R_x(ϑ_x), ϑ = Θ_k q_e (exactly the fine model's Translation–RZ–RY–RX
+joint chain), so its angular velocity relative to the beam is
+w = c_x ϑ̇_x + c_y ϑ̇_y + c_z ϑ̇_z with c_z = e_z, c_y = R_z e_y, c_x = R_z R_y e_x; the station is
+a point mass m_k with polar inertia J_k about its section normal c_x.  The tip frame is the
+same construction at x = L (massless unless a body is attached there), and the outboard
+joint hangs from it.
+
+The tests compare every output with the fine Pinocchio model (M, h, RNEA, tip placement and
+twist) to round-off.  Supported: serial chains of 1-dof revolute/prismatic joints (any axis);
+:func:`chain_data` returns None for anything else and the arm keeps its Pinocchio path.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+from numba import njit
+
+
+class ChainData(NamedTuple):
+    """Arrays describing the chain (built by :func:`chain_data`; read by the kernels)."""
+
+    jtype: np.ndarray      #: (nj,) 0 revolute, 1 prismatic
+    axis: np.ndarray       #: (nj, 3) joint axis in its frame
+    relR: np.ndarray       #: (nj, 3, 3) joint placement in the parent's outboard frame
+    relp: np.ndarray       #: (nj, 3)
+    bm: np.ndarray         #: (nj,) rigid body mass on joint i (residual for a flexible link)
+    bc: np.ndarray         #: (nj, 3) its centre of mass in joint frame i
+    bI: np.ndarray         #: (nj, 3, 3) its inertia about the centre of mass, joint frame i
+    flex: np.ndarray       #: (nj,) index of the flexible link carried by joint i, or -1
+    B: np.ndarray          #: (nl, 3, 3) beam frame rotation in the joint frame
+    off: np.ndarray        #: (nl,) first elastic coordinate of the link in q
+    nmod: np.ndarray       #: (nl,) number of modes
+    nst: np.ndarray        #: (nl,) number of stations
+    xs: np.ndarray         #: (nl, S) station positions along the beam
+    ms: np.ndarray         #: (nl, S) station masses
+    Js: np.ndarray         #: (nl, S) station polar inertias
+    Phi: np.ndarray        #: (nl, S, 3, NM) displacement shapes at the stations (beam frame)
+    Th: np.ndarray         #: (nl, S, 3, NM) section rotation shapes (about beam x, y, z)
+    Lt: np.ndarray         #: (nl,) beam length (tip station)
+    PhiL: np.ndarray       #: (nl, 3, NM) tip displacement shapes
+    ThL: np.ndarray        #: (nl, 3, NM) tip rotation shapes
+    tm: np.ndarray         #: (nl,) mass of a body attached to the tip frame (usually 0)
+    tc: np.ndarray         #: (nl, 3)
+    tI: np.ndarray         #: (nl, 3, 3)
+    ee: np.ndarray         #: (2,) [joint index carrying the end-effector frame, 1 if on its tip]
+    eeR: np.ndarray        #: (3, 3) end-effector placement in that (joint or tip) frame
+    eep: np.ndarray        #: (3,)
+    nq: int
+
+
+_REVOLUTE = {"JointModelRX": (0, (1.0, 0.0, 0.0)), "JointModelRY": (0, (0.0, 1.0, 0.0)),
+             "JointModelRZ": (0, (0.0, 0.0, 1.0)), "JointModelPX": (1, (1.0, 0.0, 0.0)),
+             "JointModelPY": (1, (0.0, 1.0, 0.0)), "JointModelPZ": (1, (0.0, 0.0, 1.0))}
+
+
+def _joint_kind(jm) -> tuple[int, np.ndarray] | None:
+    name = jm.shortname()
+    if name in _REVOLUTE:
+        kind, ax = _REVOLUTE[name]
+        return kind, np.array(ax)
+    if name in ("JointModelRevoluteUnaligned", "JointModelPrismaticUnaligned"):
+        ax = np.asarray(jm.extract().axis, dtype=float)
+        return (0 if "Revolute" in name else 1), ax / np.linalg.norm(ax)
+    return None
+
+
+def chain_data(arm) -> ChainData | None:
+    """Pack a :class:`~flexpin.arm.FlexibleArm` for the kernels; None when its structure is not
+    a serial chain of 1-dof revolute/prismatic joints (the Pinocchio path is used then)."""
+    rm, fm = arm.urdf_model, arm.model
+    nj = rm.njoints - 1
+    if nj < 1 or any(rm.parents[j] != j - 1 for j in range(1, rm.njoints)):
+        return None
+    kinds = [_joint_kind(rm.joints[j]) for j in range(1, rm.njoints)]
+    if any(k is None for k in kinds):
+        return None
+    fine_id = {j: fm.getJointId(rm.names[j]) for j in range(1, rm.njoints)}
+    link_of = {lk.rigid_joint: (i, lk) for i, lk in enumerate(arm.links)}
+    nl = len(arm.links)
+    S = max([len(lk.stations) for lk in arm.links], default=1)
+    NM = max([lk.beam.n_modes for lk in arm.links], default=1)
+    jtype = np.array([k[0] for k in kinds], dtype=np.int64)
+    axis = np.array([k[1] for k in kinds])
+    relR = np.zeros((nj, 3, 3))
+    relp = np.zeros((nj, 3))
+    bm = np.zeros(nj)
+    bc = np.zeros((nj, 3))
+    bI = np.zeros((nj, 3, 3))
+    flex = np.full(nj, -1, dtype=np.int64)
+    B = np.zeros((max(nl, 1), 3, 3))
+    off = np.zeros(max(nl, 1), dtype=np.int64)
+    nmod = np.zeros(max(nl, 1), dtype=np.int64)
+    nst = np.zeros(max(nl, 1), dtype=np.int64)
+    xs = np.zeros((max(nl, 1), S))
+    ms = np.zeros((max(nl, 1), S))
+    Js = np.zeros((max(nl, 1), S))
+    Phi = np.zeros((max(nl, 1), S, 3, NM))
+    Th = np.zeros((max(nl, 1), S, 3, NM))
+    Lt = np.zeros(max(nl, 1))
+    PhiL = np.zeros((max(nl, 1), 3, NM))
+    ThL = np.zeros((max(nl, 1), 3, NM))
+    tm = np.zeros(max(nl, 1))
+    tc = np.zeros((max(nl, 1), 3))
+    tI = np.zeros((max(nl, 1), 3, 3))
+
+    def put_inertia(I: pin.Inertia, m_out, c_out, I_out, i):
+        m_out[i] = I.mass
+        c_out[i] = I.lever
+        I_out[i] = I.inertia
+
+    for j in range(1, rm.njoints):
+        i = j - 1
+        jp = fm.jointPlacements[fine_id[j]]   # in the parent's outboard frame (tip frame if flexible)
+        relR[i], relp[i] = jp.rotation, jp.translation
+        put_inertia(fm.inertias[fine_id[j]], bm, bc, bI, i)
+        if j in link_of:
+            l, lk = link_of[j]
+            flex[i] = l
+            B[l] = lk.beam_placement.rotation
+            off[l] = lk.coord_slice.start
+            nmod[l] = lk.beam.n_modes
+            nst[l] = len(lk.stations)
+            for k, (first, x) in enumerate(zip(lk.node_joints, lk.stations)):
+                body = fm.inertias[first + 3]          # the station body sits on the RX joint
+                xs[l, k], ms[l, k], Js[l, k] = x, body.mass, body.inertia[0, 0]
+                if np.linalg.norm(body.lever) > 0 or abs(body.inertia[1, 1]) + abs(body.inertia[2, 2]) > 0:
+                    return None
+            P, T = lk.beam.shapes(lk.stations)
+            Phi[l, :len(lk.stations), :, :lk.beam.n_modes] = P
+            Th[l, :len(lk.stations), :, :lk.beam.n_modes] = T
+            Lt[l] = lk.beam.length
+            P, T = lk.beam.shapes([lk.beam.length])
+            PhiL[l, :, :lk.beam.n_modes] = P[0]
+            ThL[l, :, :lk.beam.n_modes] = T[0]
+            put_inertia(fm.inertias[lk.tip_joint + 3], tm, tc, tI, l)
+            tip_pl = fm.jointPlacements[lk.tip_joint]
+            expect = lk.beam_placement * pin.SE3(np.eye(3), np.array([lk.beam.length, 0.0, 0.0]))
+            if not tip_pl.isApprox(expect, 1e-12):
+                return None
+    # end-effector frame: on a joint frame or on a flexible link's tip frame
+    ef = fm.frames[arm.ee_id]
+    pj = ef.parentJoint
+    inv = {v: k for k, v in fine_id.items()}
+    if pj in inv:
+        ee = np.array([inv[pj] - 1, 0], dtype=np.int64)
+    else:
+        tips = {lk.tip_joint + 3: lk.rigid_joint for lk in arm.links}
+        if pj not in tips:
+            return None
+        ee = np.array([tips[pj] - 1, 1], dtype=np.int64)
+    return ChainData(jtype, axis, relR, relp, bm, bc, bI, flex, B, off, nmod, nst, xs, ms, Js, Phi, Th,
+                     Lt, PhiL, ThL, tm, tc, tI, ee, np.ascontiguousarray(ef.placement.rotation),
+                     np.ascontiguousarray(ef.placement.translation), int(arm.nq))
+
+
+# ============================================================================ 3-vector helpers
+# 3-vectors are tuples (stack values in numba: no allocation in the inner loops)
+@njit(cache=True, inline="always")
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True, inline="always")
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit(cache=True, inline="always")
+def _add(a, b):
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
+
+
+@njit(cache=True, inline="always")
+def _sub(a, b):
+    return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
+
+
+@njit(cache=True, inline="always")
+def _scale(s, a):
+    return (s * a[0], s * a[1], s * a[2])
+
+
+@njit(cache=True, inline="always")
+def _mv(R, a):
+    """R a for a 3×3 array R."""
+    return (R[0, 0] * a[0] + R[0, 1] * a[1] + R[0, 2] * a[2],
+            R[1, 0] * a[0] + R[1, 1] * a[1] + R[1, 2] * a[2],
+            R[2, 0] * a[0] + R[2, 1] * a[1] + R[2, 2] * a[2])
+
+
+@njit(cache=True, inline="always")
+def _mtv(R, a):
+    """Rᵀ a."""
+    return (R[0, 0] * a[0] + R[1, 0] * a[1] + R[2, 0] * a[2],
+            R[0, 1] * a[0] + R[1, 1] * a[1] + R[2, 1] * a[2],
+            R[0, 2] * a[0] + R[1, 2] * a[1] + R[2, 2] * a[2])
+
+
+@njit(cache=True, inline="always")
+def _vec(x, i):
+    return (x[i, 0], x[i, 1], x[i, 2])
+
+
+@njit(cache=True)
+def _matmul_into(C, A, B):
+    """C = A B (3×3)."""
+    for r in range(3):
+        for c in range(3):
+            C[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
+
+
+@njit(cache=True)
+def _axis_rotation(R, kind, ax, qi):
+    """R = rotation of a revolute joint about unit axis ``ax`` by qi (identity if prismatic)."""
+    if kind != 0:
+        for r in range(3):
+            for c in range(3):
+                R[r, c] = 1.0 if r == c else 0.0
+        return
+    c, s = math.cos(qi), math.sin(qi)
+    x, y, z = ax[0], ax[1], ax[2]
+    t = 1.0 - c
+    R[0, 0], R[0, 1], R[0, 2] = c + x * x * t, x * y * t - z * s, x * z * t + y * s
+    R[1, 0], R[1, 1], R[1, 2] = y * x * t + z * s, c + y * y * t, y * z * t - x * s
+    R[2, 0], R[2, 1], R[2, 2] = z * x * t - y * s, z * y * t + x * s, c + z * z * t
+
+
+@njit(cache=True, inline="always")
+def _modal(S, k, r, off, nm, q):
+    """(S_k q_e)[r] for shapes S[k] (3 × NM)."""
+    acc = 0.0
+    for j in range(nm):
+        acc += S[k, r, j] * q[off + j]
+    return acc
+
+
+@njit(cache=True, inline="always")
+def _section(tz, ty):
+    """(c_x, c_y, ∂c_x/∂ϑ_z, ∂c_x/∂ϑ_y, ∂c_y/∂ϑ_z) of the ZYX section rotation (beam frame)."""
+    cz, sz, cy, sy = math.cos(tz), math.sin(tz), math.cos(ty), math.sin(ty)
+    cx_ = (cz * cy, sz * cy, -sy)
+    cy_ = (-sz, cz, 0.0)
+    return cx_, cy_, (-sz * cy, cz * cy, 0.0), (-cz * sy, -sz * sy, -cy), (-cz, -sz, 0.0)
+
+
+@njit(cache=True, inline="always")
+def _section_motion(S3, k, off, nm, q, v, a):
+    """Relative angular velocity w and acceleration ẇ (beam frame) and c_x, c_y of a section."""
+    tx, ty, tz = _modal(S3, k, 0, off, nm, q), _modal(S3, k, 1, off, nm, q), _modal(S3, k, 2, off, nm, q)
+    dx, dy, dz = _modal(S3, k, 0, off, nm, v), _modal(S3, k, 1, off, nm, v), _modal(S3, k, 2, off, nm, v)
+    ax, ay, az = _modal(S3, k, 0, off, nm, a), _modal(S3, k, 1, off, nm, a), _modal(S3, k, 2, off, nm, a)
+    cx_, cy_, dcx_z, dcx_y, dcy_z = _section(tz, ty)
+    w = (cx_[0] * dx + cy_[0] * dy, cx_[1] * dx + cy_[1] * dy, cx_[2] * dx + dz)
+    # ẇ = ϑ̇_x ċ_x + ϑ̇_y ċ_y + c ϑ̈,  ċ_x = ϑ̇_z ∂c_x/∂ϑ_z + ϑ̇_y ∂c_x/∂ϑ_y,  ċ_y = ϑ̇_z ∂c_y/∂ϑ_z
+    wd = (dx * (dz * dcx_z[0] + dy * dcx_y[0]) + dy * dz * dcy_z[0] + cx_[0] * ax + cy_[0] * ay,
+          dx * (dz * dcx_z[1] + dy * dcx_y[1]) + dy * dz * dcy_z[1] + cx_[1] * ax + cy_[1] * ay,
+          dx * dy * dcx_y[2] + cx_[2] * ax + az)
+    return w, wd, cx_, cy_, (tx, ty, tz)
+
+
+@njit(cache=True)
+def _zyx_into(R, tx, ty, tz):
+    """R = R_z(tz) R_y(ty) R_x(tx)."""
+    cz, sz, cy, sy, cx, sx = math.cos(tz), math.sin(tz), math.cos(ty), math.sin(ty), math.cos(tx), math.sin(tx)
+    R[0, 0], R[0, 1], R[0, 2] = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx
+    R[1, 0], R[1, 1], R[1, 2] = sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx
+    R[2, 0], R[2, 1], R[2, 2] = -sy, cy * sx, cy * cx
+
+
+@njit(cache=True, inline="always")
+def _point_motion(vel, acc, w, al, d, udw, uaw):
+    """Velocity and acceleration of a point at d (world offset from a frame origin moving with
+    (vel, acc) and angular (w, al)) that moves relative to the frame with udw, uaw (world)."""
+    vp = _add(_add(vel, _cross(w, d)), udw)
+    ap = _add(_add(_add(acc, _cross(al, d)), _cross(w, _cross(w, d))),
+              _add(_scale(2.0, _cross(w, udw)), uaw))
+    return vp, ap
+
+
+@njit(cache=True, inline="always")
+def _modal3(S, k, off, nm, x):
+    """(S_k x_e) as a 3-tuple."""
+    return (_modal(S, k, 0, off, nm, x), _modal(S, k, 1, off, nm, x), _modal(S, k, 2, off, nm, x))
+
+
+@njit(cache=True, inline="always")
+def _rigid_wrench(R, m, c, Ic, acc, al, w):
+    """(F, N about the frame origin) of a rigid body (mass m, centre c and inertia Ic in frame R)."""
+    r = _mv(R, c)
+    F = _scale(m, _add(_add(acc, _cross(al, r)), _cross(w, _cross(w, r))))
+    N = _add(_mv(R, _mv(Ic, _mtv(R, al))), _cross(w, _mv(R, _mv(Ic, _mtv(R, w)))))
+    return F, _add(N, _cross(r, F))
+
+
+@njit(cache=True)
+def _set(X, i, a):
+    X[i, 0], X[i, 1], X[i, 2] = a[0], a[1], a[2]
+
+
+@njit(cache=True)
+def inverse_dynamics(cd, q, v, a):
+    """Inertial generalised force M(q) a + h(q, v) (no gravity, K or D) and the end effector.
+
+    Returns
+    -------
+    tau : (nq,)
+        Joint forces, then the modal forces.
+    R_ee, p_ee : (3, 3), (3,)
+        World placement of the end-effector frame.
+    nu_ee : (6,)
+        Its LOCAL twist [v, ω] (as Pinocchio's ``getFrameVelocity(..., LOCAL)``).
+    """
+    nj = cd.jtype.shape[0]
+    tau = np.zeros(cd.nq)
+    Rj = np.empty((nj, 3, 3))     # joint frame rotation
+    Ro = np.empty((nj, 3, 3))     # outboard frame rotation (tip frame of a flexible link)
+    Rbw = np.empty((nj, 3, 3))    # beam frame rotation
+    P = np.empty((nj, 3))         # joint origin, axis, angular and linear velocity
+    Z = np.empty((nj, 3))
+    Wj = np.empty((nj, 3))
+    Vj = np.empty((nj, 3))
+    Po = np.empty((nj, 3))        # outboard origin and velocities
+    Wo = np.empty((nj, 3))
+    Vo = np.empty((nj, 3))
+    fb = np.empty((nj, 3))        # wrench of the link's own bodies about its joint origin
+    nb = np.empty((nj, 3))
+    ft = np.zeros((nj, 3))        # wrench of a body on the tip frame, about the tip point
+    nt = np.zeros((nj, 3))
+    tcx = np.zeros((nj, 3))       # tip section axes c_x, c_y (beam frame)
+    tcy = np.zeros((nj, 3))
+    Rtmp = np.empty((3, 3))
+    Rq = np.empty((3, 3))
+    po = (0.0, 0.0, 0.0)
+    wo = (0.0, 0.0, 0.0)
+    vo = (0.0, 0.0, 0.0)
+    alo = (0.0, 0.0, 0.0)
+    aco = (0.0, 0.0, 0.0)
+    Rpar = np.eye(3)
+    zero = (0.0, 0.0, 0.0)
+    for i in range(nj):
+        # ---- joint frame i hangs from the parent's outboard frame
+        _matmul_into(Rtmp, Rpar, cd.relR[i])
+        z = _mv(Rtmp, _vec(cd.axis, i))
+        d = _mv(Rpar, _vec(cd.relp, i))
+        if cd.jtype[i] == 0:      # revolute
+            _axis_rotation(Rq, 0, cd.axis[i], q[i])
+            _matmul_into(Rj[i], Rtmp, Rq)
+            vel, acc = _point_motion(vo, aco, wo, alo, d, zero, zero)
+            w = _add(wo, _scale(v[i], z))
+            al = _add(_add(alo, _cross(wo, _scale(v[i], z))), _scale(a[i], z))
+        else:                     # prismatic: the origin slides along z
+            Rj[i] = Rtmp
+            d = _add(d, _scale(q[i], z))
+            vel, acc = _point_motion(vo, aco, wo, alo, d, _scale(v[i], z), _scale(a[i], z))
+            w, al = wo, alo
+        p = _add(po, d)
+        R = Rj[i]
+        _set(P, i, p)
+        _set(Z, i, z)
+        _set(Wj, i, w)
+        _set(Vj, i, vel)
+        # ---- the rigid body on joint i
+        f_i, n_i = _rigid_wrench(R, cd.bm[i], cd.bc[i], cd.bI[i], acc, al, w)
+        l = cd.flex[i]
+        if l < 0:
+            Ro[i] = R
+            pt, wt, vt, alt, act = p, w, vel, al, acc
+        else:
+            off, nm = cd.off[l], cd.nmod[l]
+            Rb = Rbw[i]
+            _matmul_into(Rb, R, cd.B[l])
+            Phi, Th = cd.Phi[l], cd.Th[l]
+            # ---- stations: point mass m_k, polar inertia J_k about the section normal e = R_b c_x
+            for k in range(cd.nst[l]):
+                s = _modal3(Phi, k, off, nm, q)
+                dk = _mv(Rb, (cd.xs[l, k] + s[0], s[1], s[2]))
+                _, ak = _point_motion(vel, acc, w, al, dk, _mv(Rb, _modal3(Phi, k, off, nm, v)),
+                                      _mv(Rb, _modal3(Phi, k, off, nm, a)))
+                Fk = _scale(cd.ms[l, k], ak)
+                wrel, wdrel, cxs, cys, _ = _section_motion(Th, k, off, nm, q, v, a)
+                wr = _mv(Rb, wrel)
+                wk = _add(w, wr)
+                alk = _add(_add(al, _cross(w, wr)), _mv(Rb, wdrel))
+                e = _mv(Rb, cxs)
+                Jk = cd.Js[l, k]
+                Nk = _add(_scale(Jk * _dot(e, alk), e), _scale(Jk * _dot(e, wk), _cross(wk, e)))
+                f_i = _add(f_i, Fk)
+                n_i = _add(n_i, _add(Nk, _cross(dk, Fk)))
+                # modal forces: F·R_b Φ_j + N·R_b (c_x Θ_xj + c_y Θ_yj + e_z Θ_zj)
+                Fb = _mtv(Rb, Fk)
+                Nb = _mtv(Rb, Nk)
+                nx, ny, nz = _dot(Nb, cxs), _dot(Nb, cys), Nb[2]
+                for j in range(nm):
+                    tau[off + j] += (Fb[0] * Phi[k, 0, j] + Fb[1] * Phi[k, 1, j] + Fb[2] * Phi[k, 2, j]
+                                     + nx * Th[k, 0, j] + ny * Th[k, 1, j] + nz * Th[k, 2, j])
+            # ---- tip frame
+            s = _modal3(cd.PhiL, l, off, nm, q)
+            dt_ = _mv(Rb, (cd.Lt[l] + s[0], s[1], s[2]))
+            pt = _add(p, dt_)
+            vt, act = _point_motion(vel, acc, w, al, dt_, _mv(Rb, _modal3(cd.PhiL, l, off, nm, v)),
+                                    _mv(Rb, _modal3(cd.PhiL, l, off, nm, a)))
+            wrel, wdrel, cxs, cys, th = _section_motion(cd.ThL, l, off, nm, q, v, a)
+            wr = _mv(Rb, wrel)
+            wt = _add(w, wr)
+            alt = _add(_add(al, _cross(w, wr)), _mv(Rb, wdrel))
+            _zyx_into(Rq, th[0], th[1], th[2])
+            _matmul_into(Ro[i], Rb, Rq)
+            _set(tcx, i, cxs)
+            _set(tcy, i, cys)
+            F, N = _rigid_wrench(Ro[i], cd.tm[l], cd.tc[l], cd.tI[l], act, alt, wt)
+            _set(ft, i, F)
+            _set(nt, i, N)
+        _set(fb, i, f_i)
+        _set(nb, i, n_i)
+        _set(Po, i, pt)
+        _set(Wo, i, wt)
+        _set(Vo, i, vt)
+        po, wo, vo, alo, aco = pt, wt, vt, alt, act
+        Rpar = Ro[i]
+    # ---- backward pass: subtree wrench (f, n about the joint origin) projected on the partials
+    fc = (0.0, 0.0, 0.0)
+    nc = (0.0, 0.0, 0.0)
+    pc = (0.0, 0.0, 0.0)
+    for i in range(nj - 1, -1, -1):
+        p = _vec(P, i)
+        l = cd.flex[i]
+        if l < 0:
+            f = _add(_vec(fb, i), fc)
+            n = _add(_add(_vec(nb, i), nc), _cross(_sub(pc, p), fc))
+        else:
+            off, nm = cd.off[l], cd.nmod[l]
+            pt = _vec(Po, i)
+            f_t = _add(_vec(ft, i), fc)
+            n_t = _add(_add(_vec(nt, i), nc), _cross(_sub(pc, pt), fc))
+            Rb = Rbw[i]
+            Fb = _mtv(Rb, f_t)
+            Nb = _mtv(Rb, n_t)
+            nx, ny, nz = _dot(Nb, _vec(tcx, i)), _dot(Nb, _vec(tcy, i)), Nb[2]
+            for j in range(nm):
+                tau[off + j] += (Fb[0] * cd.PhiL[l, 0, j] + Fb[1] * cd.PhiL[l, 1, j] + Fb[2] * cd.PhiL[l, 2, j]
+                                 + nx * cd.ThL[l, 0, j] + ny * cd.ThL[l, 1, j] + nz * cd.ThL[l, 2, j])
+            f = _add(_vec(fb, i), f_t)
+            n = _add(_add(_vec(nb, i), n_t), _cross(_sub(pt, p), f_t))
+        zi = _vec(Z, i)
+        tau[i] = _dot(zi, n) if cd.jtype[i] == 0 else _dot(zi, f)
+        fc, nc, pc = f, n, p
+    # ---- end effector
+    ie = cd.ee[0]
+    if cd.ee[1] == 1 or cd.flex[ie] < 0:
+        Rf, pf, wf, vf = Ro[ie], _vec(Po, ie), _vec(Wo, ie), _vec(Vo, ie)
+    else:
+        Rf, pf, wf, vf = Rj[ie], _vec(P, ie), _vec(Wj, ie), _vec(Vj, ie)
+    R_ee = np.empty((3, 3))
+    _matmul_into(R_ee, Rf, cd.eeR)
+    d = _mv(Rf, (cd.eep[0], cd.eep[1], cd.eep[2]))
+    p_ee = np.empty(3)
+    p_ee[0], p_ee[1], p_ee[2] = pf[0] + d[0], pf[1] + d[1], pf[2] + d[2]
+    v_ee = _mtv(R_ee, _add(vf, _cross(wf, d)))
+    w_ee = _mtv(R_ee, wf)
+    nu = np.empty(6)
+    nu[0], nu[1], nu[2] = v_ee
+    nu[3], nu[4], nu[5] = w_ee
+    return tau, R_ee, p_ee, nu
+
+
+# ============================================================================ mass matrix
+@njit(cache=True)
+def _acc_point(M, Jv, act, na, m):
+    """M += m Jvᵀ Jv over the active columns (upper triangle)."""
+    for ia in range(na):
+        a_ = act[ia]
+        x0, x1, x2 = Jv[0, a_], Jv[1, a_], Jv[2, a_]
+        for ib in range(ia, na):
+            b_ = act[ib]
+            M[a_, b_] += m * (x0 * Jv[0, b_] + x1 * Jv[1, b_] + x2 * Jv[2, b_])
+
+
+@njit(cache=True)
+def _acc_rigid(M, Jv, Jw, Jc, IJ, act, na, R, m, c, Ic):
+    """M += m Jv_cᵀ Jv_c + Jωᵀ I_w Jω for a rigid body (centre c, inertia Ic in frame R)."""
+    if m == 0.0 and Ic[0, 0] == 0.0 and Ic[1, 1] == 0.0 and Ic[2, 2] == 0.0:
+        return
+    r = _mv(R, c)
+    for ia in range(na):
+        a_ = act[ia]
+        wa = (Jw[0, a_], Jw[1, a_], Jw[2, a_])
+        vc = _add((Jv[0, a_], Jv[1, a_], Jv[2, a_]), _cross(wa, r))
+        Jc[0, a_], Jc[1, a_], Jc[2, a_] = vc
+        iw = _mv(R, _mv(Ic, _mtv(R, wa)))
+        IJ[0, a_], IJ[1, a_], IJ[2, a_] = iw
+    _acc_point(M, Jc, act, na, m)
+    for ia in range(na):
+        a_ = act[ia]
+        for ib in range(ia, na):
+            b_ = act[ib]
+            M[a_, b_] += Jw[0, a_] * IJ[0, b_] + Jw[1, a_] * IJ[1, b_] + Jw[2, a_] * IJ[2, b_]
+
+
+@njit(cache=True)
+def _translate_jac(Jv, Jw, src_v, d, act, na):
+    """Jv = src_v + Jω × d (column-wise over the active columns): the Jacobian of a point at
+    world offset d from the frame whose Jacobians are (src_v, Jω)."""
+    for ia in range(na):
+        a_ = act[ia]
+        wa = (Jw[0, a_], Jw[1, a_], Jw[2, a_])
+        x = _cross(wa, d)
+        Jv[0, a_] = src_v[0, a_] + x[0]
+        Jv[1, a_] = src_v[1, a_] + x[1]
+        Jv[2, a_] = src_v[2, a_] + x[2]
+
+
+@njit(cache=True)
+def mass_matrix(cd, q):
+    """M(q) = Σ_b J_bᵀ I_b J_b over the rigid bodies, the Gauss-station bodies and tip bodies."""
+    nj = cd.jtype.shape[0]
+    nq = cd.nq
+    M = np.zeros((nq, nq))
+    Jv = np.zeros((3, nq))       # outboard frame of the previous body
+    Jw = np.zeros((3, nq))
+    Jvi = np.zeros((3, nq))      # joint frame i
+    Jwi = np.zeros((3, nq))
+    Jk = np.zeros((3, nq))       # a station / body centre
+    Jc = np.zeros((3, nq))
+    IJ = np.zeros((3, nq))
+    g = np.zeros(nq)
+    act = np.empty(nq, dtype=np.int64)
+    na = 0
+    Rpar = np.eye(3)
+    R = np.empty((3, 3))
+    Rtmp = np.empty((3, 3))
+    Rq = np.empty((3, 3))
+    Rb = np.empty((3, 3))
+    Ro = np.empty((3, 3))
+    for i in range(nj):
+        _matmul_into(Rtmp, Rpar, cd.relR[i])
+        z = _mv(Rtmp, _vec(cd.axis, i))
+        d = _mv(Rpar, _vec(cd.relp, i))
+        act[na] = i
+        na += 1
+        if cd.jtype[i] == 0:
+            _axis_rotation(Rq, 0, cd.axis[i], q[i])
+            _matmul_into(R, Rtmp, Rq)
+        else:
+            R[:, :] = Rtmp
+            d = _add(d, _scale(q[i], z))
+        # joint-frame Jacobians
+        _translate_jac(Jvi, Jw, Jv, d, act, na - 1)
+        for ia in range(na - 1):
+            a_ = act[ia]
+            Jwi[0, a_], Jwi[1, a_], Jwi[2, a_] = Jw[0, a_], Jw[1, a_], Jw[2, a_]
+        if cd.jtype[i] == 0:
+            Jwi[0, i], Jwi[1, i], Jwi[2, i] = z
+            Jvi[0, i], Jvi[1, i], Jvi[2, i] = 0.0, 0.0, 0.0
+        else:
+            Jwi[0, i], Jwi[1, i], Jwi[2, i] = 0.0, 0.0, 0.0
+            Jvi[0, i], Jvi[1, i], Jvi[2, i] = z
+        _acc_rigid(M, Jvi, Jwi, Jc, IJ, act, na, R, cd.bm[i], cd.bc[i], cd.bI[i])
+        l = cd.flex[i]
+        if l < 0:
+            Jv[:, :] = Jvi
+            Jw[:, :] = Jwi
+            Rpar[:, :] = R
+            continue
+        off, nm = cd.off[l], cd.nmod[l]
+        na0 = na
+        for j in range(nm):
+            act[na] = off + j
+            Jvi[:, off + j] = 0.0
+            Jwi[:, off + j] = 0.0
+            na += 1
+        _matmul_into(Rb, R, cd.B[l])
+        Phi, Th = cd.Phi[l], cd.Th[l]
+        for k in range(cd.nst[l]):
+            s = _modal3(Phi, k, off, nm, q)
+            dk = _mv(Rb, (cd.xs[l, k] + s[0], s[1], s[2]))
+            _translate_jac(Jk, Jwi, Jvi, dk, act, na)
+            for j in range(nm):
+                col = _mv(Rb, (Phi[k, 0, j], Phi[k, 1, j], Phi[k, 2, j]))
+                Jk[0, off + j] += col[0]
+                Jk[1, off + j] += col[1]
+                Jk[2, off + j] += col[2]
+            _acc_point(M, Jk, act, na, cd.ms[l, k])
+            # polar inertia: J_k g gᵀ, g = ∂(e·ω_k)/∂q̇ = Jωᵀ e + (Θ_x − sin ϑ_y Θ_z) on the link's modes
+            ty = _modal(Th, k, 1, off, nm, q)
+            tz = _modal(Th, k, 2, off, nm, q)
+            cxs, _, _, _, _ = _section(tz, ty)
+            e = _mv(Rb, cxs)
+            for ia in range(na0):
+                a_ = act[ia]
+                g[a_] = Jwi[0, a_] * e[0] + Jwi[1, a_] * e[1] + Jwi[2, a_] * e[2]
+            sy = -cxs[2]
+            for j in range(nm):
+                g[off + j] = Th[k, 0, j] - sy * Th[k, 2, j]
+            Jm = cd.Js[l, k]
+            for ia in range(na):
+                a_ = act[ia]
+                ga = Jm * g[a_]
+                for ib in range(ia, na):
+                    b_ = act[ib]
+                    M[a_, b_] += ga * g[b_]
+        # tip frame: Jω_t = Jω_i + R_b (c_x Θ_x + c_y Θ_y + e_z Θ_z), Jv_t = Jv_i + Jω_i × d_t + R_b Φ_L
+        s = _modal3(cd.PhiL, l, off, nm, q)
+        dt_ = _mv(Rb, (cd.Lt[l] + s[0], s[1], s[2]))
+        _translate_jac(Jv, Jwi, Jvi, dt_, act, na)
+        tx = _modal(cd.ThL, l, 0, off, nm, q)
+        ty = _modal(cd.ThL, l, 1, off, nm, q)
+        tz = _modal(cd.ThL, l, 2, off, nm, q)
+        cxs, cys, _, _, _ = _section(tz, ty)
+        for ia in range(na):
+            a_ = act[ia]
+            Jw[0, a_], Jw[1, a_], Jw[2, a_] = Jwi[0, a_], Jwi[1, a_], Jwi[2, a_]
+        for j in range(nm):
+            cv = _mv(Rb, (cd.PhiL[l, 0, j], cd.PhiL[l, 1, j], cd.PhiL[l, 2, j]))
+            cw = _mv(Rb, (cxs[0] * cd.ThL[l, 0, j] + cys[0] * cd.ThL[l, 1, j],
+                          cxs[1] * cd.ThL[l, 0, j] + cys[1] * cd.ThL[l, 1, j],
+                          cxs[2] * cd.ThL[l, 0, j] + cd.ThL[l, 2, j]))
+            Jv[0, off + j] += cv[0]
+            Jv[1, off + j] += cv[1]
+            Jv[2, off + j] += cv[2]
+            Jw[0, off + j] += cw[0]
+            Jw[1, off + j] += cw[1]
+            Jw[2, off + j] += cw[2]
+        _zyx_into(Rq, tx, ty, tz)
+        _matmul_into(Ro, Rb, Rq)
+        _acc_rigid(M, Jv, Jw, Jc, IJ, act, na, Ro, cd.tm[l], cd.tc[l], cd.tI[l])
+        Rpar[:, :] = Ro
+    # the pairs were accumulated in active-column order (the modes of a link come before the
+    # joints outboard of it), so each off-diagonal sum is split between M[a, b] and M[b, a]
+    for a_ in range(nq):
+        for b_ in range(a_):
+            s = M[a_, b_] + M[b_, a_]
+            M[a_, b_] = s
+            M[b_, a_] = s
+    return M
