@@ -90,7 +90,18 @@ def _joint_kind(jm) -> tuple[int, np.ndarray] | None:
 def chain_data(arm) -> ChainData | None:
     """Pack a :class:`~flexpin.arm.FlexibleArm` for the kernels; None when its structure is not
     a serial chain of 1-dof revolute/prismatic joints (the Pinocchio path is used then)."""
-    rm, fm = arm.urdf_model, arm.model
+    return _pack(arm.urdf_model, arm.model, arm.links, arm.ee_id, int(arm.nq))
+
+
+def rigid_chain_data(model: pin.Model, ee_frame_id: int) -> ChainData | None:
+    """Pack a rigid Pinocchio model (e.g. :class:`~flexpin.kinematics.RigidKinematics`' model)
+    with its end-effector frame; None when it is not a serial chain of 1-dof joints."""
+    return _pack(model, model, [], ee_frame_id, int(model.nv))
+
+
+def _pack(rm: pin.Model, fm: pin.Model, links, ee_id: int, nq: int) -> ChainData | None:
+    """rm: the rigid (URDF) model whose joints are the chain; fm: the model the joint placements,
+    inertias and frames are read from (the fine model of a flexible arm, or rm itself)."""
     nj = rm.njoints - 1
     if nj < 1 or any(rm.parents[j] != j - 1 for j in range(1, rm.njoints)):
         return None
@@ -98,10 +109,10 @@ def chain_data(arm) -> ChainData | None:
     if any(k is None for k in kinds):
         return None
     fine_id = {j: fm.getJointId(rm.names[j]) for j in range(1, rm.njoints)}
-    link_of = {lk.rigid_joint: (i, lk) for i, lk in enumerate(arm.links)}
-    nl = len(arm.links)
-    S = max([len(lk.stations) for lk in arm.links], default=1)
-    NM = max([lk.beam.n_modes for lk in arm.links], default=1)
+    link_of = {lk.rigid_joint: (i, lk) for i, lk in enumerate(links)}
+    nl = len(links)
+    S = max([len(lk.stations) for lk in links], default=1)
+    NM = max([lk.beam.n_modes for lk in links], default=1)
     jtype = np.array([k[0] for k in kinds], dtype=np.int64)
     axis = np.array([k[1] for k in kinds])
     relR = np.zeros((nj, 3, 3))
@@ -161,19 +172,19 @@ def chain_data(arm) -> ChainData | None:
             if not tip_pl.isApprox(expect, 1e-12):
                 return None
     # end-effector frame: on a joint frame or on a flexible link's tip frame
-    ef = fm.frames[arm.ee_id]
+    ef = fm.frames[ee_id]
     pj = ef.parentJoint
     inv = {v: k for k, v in fine_id.items()}
     if pj in inv:
         ee = np.array([inv[pj] - 1, 0], dtype=np.int64)
     else:
-        tips = {lk.tip_joint + 3: lk.rigid_joint for lk in arm.links}
+        tips = {lk.tip_joint + 3: lk.rigid_joint for lk in links}
         if pj not in tips:
             return None
         ee = np.array([tips[pj] - 1, 1], dtype=np.int64)
     return ChainData(jtype, axis, relR, relp, bm, bc, bI, flex, B, off, nmod, nst, xs, ms, Js, Phi, Th,
                      Lt, PhiL, ThL, tm, tc, tI, ee, np.ascontiguousarray(ef.placement.rotation),
-                     np.ascontiguousarray(ef.placement.translation), int(arm.nq))
+                     np.ascontiguousarray(ef.placement.translation), nq)
 
 
 # ============================================================================ 3-vector helpers
@@ -332,6 +343,8 @@ def inverse_dynamics(cd, q, v, a):
         World placement of the end-effector frame.
     nu_ee : (6,)
         Its LOCAL twist [v, ω] (as Pinocchio's ``getFrameVelocity(..., LOCAL)``).
+    nu_dot_ee : (6,)
+        Its LOCAL spatial acceleration (as ``getFrameAcceleration(..., LOCAL)``).
     """
     nj = cd.jtype.shape[0]
     tau = np.zeros(cd.nq)
@@ -351,6 +364,8 @@ def inverse_dynamics(cd, q, v, a):
     nt = np.zeros((nj, 3))
     tcx = np.zeros((nj, 3))       # tip section axes c_x, c_y (beam frame)
     tcy = np.zeros((nj, 3))
+    Aj = np.empty((nj, 2, 3))     # joint frame origin acceleration and angular acceleration
+    Ao = np.empty((nj, 2, 3))     # the same of the outboard frame
     Rtmp = np.empty((3, 3))
     Rq = np.empty((3, 3))
     po = (0.0, 0.0, 0.0)
@@ -382,6 +397,8 @@ def inverse_dynamics(cd, q, v, a):
         _set(Z, i, z)
         _set(Wj, i, w)
         _set(Vj, i, vel)
+        _set(Aj[i], 0, acc)
+        _set(Aj[i], 1, al)
         # ---- the rigid body on joint i
         f_i, n_i = _rigid_wrench(R, cd.bm[i], cd.bc[i], cd.bI[i], acc, al, w)
         l = cd.flex[i]
@@ -438,6 +455,8 @@ def inverse_dynamics(cd, q, v, a):
         _set(Po, i, pt)
         _set(Wo, i, wt)
         _set(Vo, i, vt)
+        _set(Ao[i], 0, act)
+        _set(Ao[i], 1, alt)
         po, wo, vo, alo, aco = pt, wt, vt, alt, act
         Rpar = Ro[i]
     # ---- backward pass: subtree wrench (f, n about the joint origin) projected on the partials
@@ -471,8 +490,10 @@ def inverse_dynamics(cd, q, v, a):
     ie = cd.ee[0]
     if cd.ee[1] == 1 or cd.flex[ie] < 0:
         Rf, pf, wf, vf = Ro[ie], _vec(Po, ie), _vec(Wo, ie), _vec(Vo, ie)
+        af, alf = _vec(Ao[ie], 0), _vec(Ao[ie], 1)
     else:
         Rf, pf, wf, vf = Rj[ie], _vec(P, ie), _vec(Wj, ie), _vec(Vj, ie)
+        af, alf = _vec(Aj[ie], 0), _vec(Aj[ie], 1)
     R_ee = np.empty((3, 3))
     _matmul_into(R_ee, Rf, cd.eeR)
     d = _mv(Rf, (cd.eep[0], cd.eep[1], cd.eep[2]))
@@ -483,7 +504,14 @@ def inverse_dynamics(cd, q, v, a):
     nu = np.empty(6)
     nu[0], nu[1], nu[2] = v_ee
     nu[3], nu[4], nu[5] = w_ee
-    return tau, R_ee, p_ee, nu
+    # LOCAL spatial acceleration (Pinocchio's getFrameAcceleration): [Rᵀ p̈ − ω × v, Rᵀ α]
+    _, a_ee = _point_motion(vf, af, wf, alf, d, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    a_l = _sub(_mtv(R_ee, a_ee), _cross(w_ee, v_ee))
+    al_l = _mtv(R_ee, alf)
+    nu_dot = np.empty(6)
+    nu_dot[0], nu_dot[1], nu_dot[2] = a_l
+    nu_dot[3], nu_dot[4], nu_dot[5] = al_l
+    return tau, R_ee, p_ee, nu, nu_dot
 
 
 # ============================================================================ mass matrix
@@ -655,3 +683,50 @@ def mass_matrix(cd, q):
             M[a_, b_] = s
             M[b_, a_] = s
     return M
+
+
+# ============================================================================ rigid chains
+@njit(cache=True)
+def rigid_placement_and_jacobian(cd, q):
+    """(p, R, Ĵ) of the end effector of a *rigid* chain (no flexible links): world placement and
+    LOCAL Jacobian, Ĵ[:, j] = [Rᵀ (z_j × (p − p_j)); Rᵀ z_j] for a revolute joint, [Rᵀ z_j; 0] for a
+    prismatic one (as Pinocchio's ``getFrameJacobian(..., LOCAL)``)."""
+    nj = cd.jtype.shape[0]
+    Rb = np.empty((nj, 3, 3))
+    P = np.empty((nj, 3))
+    Z = np.empty((nj, 3))
+    Rpar = np.eye(3)
+    Rtmp = np.empty((3, 3))
+    Rq = np.empty((3, 3))
+    po = (0.0, 0.0, 0.0)
+    for i in range(nj):
+        _matmul_into(Rtmp, Rpar, cd.relR[i])
+        z = _mv(Rtmp, _vec(cd.axis, i))
+        d = _mv(Rpar, _vec(cd.relp, i))
+        if cd.jtype[i] == 0:
+            _axis_rotation(Rq, 0, cd.axis[i], q[i])
+            _matmul_into(Rb[i], Rtmp, Rq)
+        else:
+            Rb[i] = Rtmp
+            d = _add(d, _scale(q[i], z))
+        po = _add(po, d)
+        _set(P, i, po)
+        _set(Z, i, z)
+        Rpar = Rb[i]
+    ie = cd.ee[0]
+    R = np.empty((3, 3))
+    _matmul_into(R, Rb[ie], cd.eeR)
+    pe = _add(_vec(P, ie), _mv(Rb[ie], (cd.eep[0], cd.eep[1], cd.eep[2])))
+    p = np.empty(3)
+    p[0], p[1], p[2] = pe
+    J = np.zeros((6, cd.nq))
+    for j in range(ie + 1):
+        z = _vec(Z, j)
+        if cd.jtype[j] == 0:
+            lin = _mtv(R, _cross(z, _sub(pe, _vec(P, j))))
+            ang = _mtv(R, z)
+            J[3, j], J[4, j], J[5, j] = ang
+        else:
+            lin = _mtv(R, z)
+        J[0, j], J[1, j], J[2, j] = lin
+    return p, R, J

@@ -16,8 +16,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ._chain_kernel import inverse_dynamics, mass_matrix
-from ._mu_tip_kernel import rho_of_placement, rotation_321
+from ._chain_kernel import inverse_dynamics, mass_matrix, rigid_placement_and_jacobian
+from ._mu_tip_kernel import desired_P, rho_of_placement, rotation_321
 from .kinematics import EULER_SINGULAR_COS
 
 
@@ -94,7 +94,7 @@ def modal_terms(Mf, hf, T, Tt, K, D, q, v):
 def chain_state_terms(cd, K, D, q, v):
     """(M, n, ρ, ρ̇) of :meth:`flexpin.arm.FlexibleArm._state_terms` from the compiled chain
     dynamics (:mod:`flexpin._chain_kernel`) instead of the fine Pinocchio model."""
-    h, R, p, nu = inverse_dynamics(cd, q, v, np.zeros(q.size))
+    h, R, p, nu, _ = inverse_dynamics(cd, q, v, np.zeros(q.size))
     M = mass_matrix(cd, q)
     n = h + K @ q + D @ v
     rho = rho_of(R, p)
@@ -105,9 +105,30 @@ def chain_state_terms(cd, K, D, q, v):
 def chain_tip_state(cd, q, v):
     """(ρ, ρ̇, R, p) of the end effector from the compiled chain kinematics (ρ NaN-marked at the
     Euler singularity)."""
-    _, R, p, nu = inverse_dynamics(cd, q, v, np.zeros(q.size))
+    _, R, p, nu, _ = inverse_dynamics(cd, q, v, np.zeros(q.size))
     rho = rho_of(R, p)
     return rho, rho_dot_of(rho, R, nu), R, p
+
+
+@njit(cache=True)
+def cycloid_desired(cd, theta_start, theta_final, T, t):
+    """(ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)) of :class:`flexpin.trajectory.CycloidalTrajectory`
+    at time t through the rigid chain ``cd`` (ρ_d NaN-marked at the Euler singularity)."""
+    n = theta_start.size
+    d = theta_final - theta_start
+    if t >= T:
+        th, thd, thdd = theta_final.copy(), np.zeros(n), np.zeros(n)
+    elif t <= 0.0:
+        th, thd, thdd = theta_start.copy(), np.zeros(n), np.zeros(n)
+    else:
+        w = 2.0 * np.pi / T
+        th = theta_start + d * (t / T - np.sin(w * t) / (2.0 * np.pi))
+        thd = d * ((1.0 - np.cos(w * t)) / T)
+        thdd = d * (w * np.sin(w * t) / T)
+    _, R, p, nu, nu_dot = inverse_dynamics(cd, th, thd, thdd)
+    rho, rho_dot, rho_ddot = rho_rates_of(R, p, nu, nu_dot)
+    P_d, Pdot_d = desired_P(rho, rho_dot)
+    return rho, rho_dot, rho_ddot, P_d, Pdot_d
 
 
 @njit(cache=True)

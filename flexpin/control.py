@@ -66,6 +66,7 @@ from .interfaces import Controller, Measurement
 from .kinematics import (P_t_dot_fast, P_t_fast, P_t_inv_fast, RigidKinematics, S, S_dot, S_inv,
                          rotation_321, skew)
 from .payload import Payload, cross_op, mass_matrix_from_params
+from .trajectory import CycloidalTrajectory
 
 __all__ = [
     "regressor", "mass_times", "cross_op_right", "PaperGains", "DivergenceBounds",
@@ -515,11 +516,30 @@ class MuTipController(Controller):
         self._des_cache: dict = {}
         self._zero_ff = False       # PD: â ≡ 0, no feed-forward
         _mu_tip_kernel()            # load (or compile once, then cache on disk) the numba kernels
+        # compiled rigid kinematics of the controller's chain and, for the paper's cycloidal path,
+        # of the desired motion (one kernel call each instead of several Pinocchio calls)
+        from . import _kernels
+
+        self._kern = _kernels
+        self._chain = kin._chain
+        self._cycloid = None
+        if type(trajectory) is CycloidalTrajectory and trajectory.kinematics._chain is not None:
+            tr = trajectory
+            self._cycloid = (tr.kinematics._chain, np.array(tr.theta_start, dtype=float),
+                             np.array(tr.theta_final, dtype=float), float(tr.T))
 
     # ------------------------------------------------------------------ pieces
     def _desired(self, t: float):
         """(ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)), cached for the last few times."""
         c = self._des_cache.get(t)
+        if c is None and self._cycloid is not None:
+            c = self._kern.cycloid_desired(*self._cycloid, t)
+            if c[0][4] != c[0][4]:   # NaN: Euler singularity; the generic path below explains it
+                c = None
+            else:
+                if len(self._des_cache) > 16:
+                    self._des_cache.clear()
+                self._des_cache[t] = c
         if c is None:
             d = self.trajectory(t)
             # own writeable C-contiguous copies (the trajectory's are read-only at rest): one array
@@ -619,8 +639,12 @@ class MuTipController(Controller):
             raise InputError(f"measurement: expected theta_dot, rho, rho_dot of shape (6,) and a_hat of (10,), "
                              f"got {theta_dot.shape}, {rho.shape}, {rho_dot.shape}, {a_hat.shape}")
         rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d = self._desired(float(t))
-        M, J_hat = self._rigid_placement(np.asarray(y.theta, dtype=float))
-        return (theta_dot, rho, rho_dot, M.translation, M.rotation, J_hat, rho_d, rho_dot_d, rho_ddot_d,
+        if self._chain is not None:
+            p, R, J_hat = self._kern.rigid_placement_and_jacobian(self._chain, np.ascontiguousarray(y.theta, dtype=float))
+        else:
+            M, J_hat = self._rigid_placement(np.asarray(y.theta, dtype=float))
+            p, R = M.translation, M.rotation
+        return (theta_dot, rho, rho_dot, p, R, J_hat, rho_d, rho_dot_d, rho_ddot_d,
                 P_d, Pdot_d, self.mu, self._Lam, self._Kd, self._Gam, a_hat, self._zero_ff, self.adaptive)
 
     def _uses_kernel(self) -> bool:

@@ -199,6 +199,17 @@ class RigidKinematics:
         rho = self.F(theta)
         return P_t_inv(rho) @ Jb
 
+    @property
+    def _chain(self):
+        """The compiled description of this chain (:func:`flexpin._chain_kernel.rigid_chain_data`),
+        or None when the model is not a serial chain of 1-dof joints; numba is imported on first use."""
+        cd = self.__dict__.get("_chain_cd", False)
+        if cd is False:
+            from ._chain_kernel import rigid_chain_data
+
+            cd = self.__dict__["_chain_cd"] = rigid_chain_data(self.model, self.ee_id)
+        return cd
+
     def rho_derivatives(self, theta, theta_dot, theta_ddot):
         """ρ, ρ̇ = J_θ θ̇ and ρ̈ = J_θ θ̈ + J̇_θ θ̇, computed analytically.
 

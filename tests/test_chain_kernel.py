@@ -55,10 +55,11 @@ def _reference(arm, q, v, a):
     """Fine-model RNEA projected on q, and the ee placement and LOCAL twist (Pinocchio)."""
     T, m, d = arm.T, arm.model, arm.data
     tau = arm._Tt @ pin.rnea(m, d, T @ q, T @ v, T @ a)
-    pin.forwardKinematics(m, d, T @ q, T @ v)
+    pin.forwardKinematics(m, d, T @ q, T @ v, T @ a)
     Mf = pin.updateFramePlacement(m, d, arm.ee_id)
     nu = pin.getFrameVelocity(m, d, arm.ee_id, pin.LOCAL).vector
-    return tau, Mf.rotation, Mf.translation, nu
+    nu_dot = pin.getFrameAcceleration(m, d, arm.ee_id, pin.LOCAL).vector
+    return tau, Mf.rotation, Mf.translation, nu, nu_dot
 
 
 def _check(arm, rng, n_states, elastic_energy):
@@ -67,12 +68,13 @@ def _check(arm, rng, n_states, elastic_energy):
     for _ in range(n_states):
         q, v = random_state(arm, rng, elastic_energy=elastic_energy, rate=0.3)
         a = rng.standard_normal(arm.nq)
-        tau, R, p, nu = ck.inverse_dynamics(cd, q, v, a)
-        tau_r, R_r, p_r, nu_r = _reference(arm, q, v, a)
+        tau, R, p, nu, nu_dot = ck.inverse_dynamics(cd, q, v, a)
+        tau_r, R_r, p_r, nu_r, nu_dot_r = _reference(arm, q, v, a)
         assert rel_err(tau, tau_r) < TOL
         np.testing.assert_allclose(R, R_r, rtol=0, atol=1e-14)
         np.testing.assert_allclose(p, p_r, rtol=0, atol=1e-13 * max(1.0, np.abs(p_r).max()))
         assert rel_err(nu, nu_r) < TOL
+        assert rel_err(nu_dot, nu_dot_r) < TOL
         assert rel_err(ck.mass_matrix(cd, q), arm.mass_matrix(q)) < TOL
         # the velocity-only part is the fine model's bias h(q, v)
         assert rel_err(ck.inverse_dynamics(cd, q, v, np.zeros(arm.nq))[0], arm.bias(q, v)) < TOL

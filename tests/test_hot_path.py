@@ -191,7 +191,10 @@ def test_closed_loop_jacobian_blocks_against_central_differences(arm, law):
     J, dfdt = loop.jacobian_and_time_derivative(t, x)
     Jfd = np.zeros_like(J)
     for i in range(x.size):
-        h = 1e-4 * max(1.0, abs(x[i]))
+        # f is linear in the controller states (τ in â, ż independent of â), so a central
+        # difference is exact for any step there: a larger one keeps the reference clear of the
+        # round-off of q̈ = M⁻¹(Bτ − n), whose n carries ~1e7 N of stretch force in this state
+        h = (1e-2 if i >= 2 * n else 1e-4) * max(1.0, abs(x[i]))
         e = np.zeros(x.size)
         e[i] = h
         Jfd[:, i] = (loop(t, x + e) - loop(t, x - e)) / (2 * h)
