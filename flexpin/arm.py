@@ -418,7 +418,7 @@ class FlexibleArm:
         cd = self._chain
         if cd is not None:
             M, n, rho, rho_dot = K.chain_state_terms(cd, self.stiffness, self.damping, q, v)
-            if rho[4] != rho[4]:  # NaN: the kernel's mark of the Euler singularity
+            if rho[4] != rho[4] and np.all(np.isfinite(q)):  # NaN: the kernel's mark of the Euler singularity
                 rho_from_se3(self.tip_placement(q))  # raises SingularityError with the explanation
             return M, n, rho, rho_dot
         m, d, T = self.model, self.data, self.T

@@ -647,6 +647,21 @@ class MuTipController(Controller):
         return (theta_dot, rho, rho_dot, p, R, J_hat, rho_d, rho_dot_d, rho_ddot_d,
                 P_d, Pdot_d, self.mu, self._Lam, self._Kd, self._Gam, a_hat, self._zero_ff, self.adaptive)
 
+    def _law_data(self):
+        """The law packed for :mod:`flexpin._closed_loop_kernel` (the built-in PD, fixed and
+        adaptive laws with P_t of ρ_d on a compiled cycloidal path), else None."""
+        if (type(self) not in (PDController, FixedParameterController, AdaptiveController)
+                or not self._output_compiled() or self._chain is None or self._cycloid is None):
+            return None
+        from ._closed_loop_kernel import MU_TIP, LawData
+
+        tcd, th0, thT, T = self._cycloid
+        a_fixed = np.zeros(10) if self.adaptive else np.array(self.a_hat_of(np.zeros(0)), dtype=float)
+        zero66 = np.zeros((6, 6))
+        return LawData(MU_TIP, self._chain, tcd, th0, thT, T, float(self.mu), self._Lam, self._Kd, self._Gam,
+                       a_fixed, bool(self._zero_ff), bool(self.adaptive), self.eq30 == "as_printed",
+                       zero66, zero66)
+
     def _uses_kernel(self) -> bool:
         """True in the default configuration, which the compiled kernels implement."""
         return bool(_KERNEL) and self.P_t_of == "rho_d" and self.eq30 == "hat_on_feedforward"

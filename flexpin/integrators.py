@@ -197,7 +197,6 @@ class Rosenbrock:
     def step(self) -> None:
         """Advance by one accepted step (sets ``t``, ``y``, ``f``; ``t_old``… keep the previous end)."""
         t, y, f0 = self.t, self.y, self.f
-        n = y.size
         self.stats.njev += 1
         if self.jac_gives_dfdt:
             J, dfdt = self.jac(t, y)
@@ -207,40 +206,14 @@ class Rosenbrock:
             dt = 1e-7 * max(1.0, abs(t))
             dfdt = (self._f(t + dt, y) - f0) / dt
         reject_last = False
-        negJ = -J
-        diag = np.arange(n)
-        tab = self.tab
-        ns = len(tab.M)
-        K = np.empty((ns, n))
         while True:
             h = min(self.h, self.max_step, self.t_bound - t)
-            G = negJ.copy()
-            G[diag, diag] += 1.0 / (h * tab.gamma)
-            # LAPACK getrf/getrs directly: scipy's lu_factor/lu_solve wrappers cost 4-6x more
-            # than the factorisation of this 46 x 46 matrix
-            lu, piv, info = _getrf(G, overwrite_a=True)
-            if info > 0:
-                raise np.linalg.LinAlgError(f"Rosenbrock matrix 1/(h gamma) - J is singular (h = {h:.3g} s)")
-            self.stats.nlu += 1
-            Fi = f0
-            for i in range(ns):
-                if i > 0 and tab.new_f[i]:
-                    Fi = self._f(t + tab.alpha[i] * h, y + tab.A[i, :i] @ K[:i])
-                # (new arrays: fun's return value is never modified in place)
-                rhs = Fi + (tab.C[i, :i] / h) @ K[:i] if i else Fi.copy()
-                if tab.gamma_i[i]:
-                    rhs += (h * tab.gamma_i[i]) * dfdt
-                K[i] = _getrs(lu, piv, rhs)[0]
-            y_new = y + tab.M @ K
-            scale = self.atol + self.rtol * np.maximum(np.abs(y), np.abs(y_new))
-            err = (tab.E @ K) / scale
-            err_norm = max(float(np.sqrt(np.mean(err * err))), 1e-10) if np.all(np.isfinite(err)) else np.inf
-            fac = min(self.fac_max, max(self.fac_min, self.safety / err_norm ** (1.0 / tab.order))) if np.isfinite(err_norm) else self.fac_min
+            y_new, err_norm, hk = self._attempt(t, y, f0, J, dfdt, h)
+            fac = min(self.fac_max, max(self.fac_min, self.safety / err_norm ** (1.0 / self.tab.order))) if np.isfinite(err_norm) else self.fac_min
             self.stats.n_steps += 1
             if err_norm <= 1.0:
                 self.t_old, self.y_old, self.f_old = t, y, f0
-                if tab.H is not None:
-                    self._hk = tab.H @ K
+                self._hk = hk
                 self.t = t + h
                 self.y = y_new
                 self.f = self._f(self.t, y_new)
@@ -254,6 +227,35 @@ class Rosenbrock:
             if self.h < 1e-14 * max(1.0, abs(t)):
                 self.status = "failed"
                 raise FloatingPointError(f"step size underflow at t = {t:.6g} s (h = {self.h:.3g} s)")
+
+    def _attempt(self, t: float, y: np.ndarray, f0: np.ndarray, J: np.ndarray, dfdt: np.ndarray, h: float):
+        """One attempted step of size h: (y_new, error norm, dense-output rows H K or None)."""
+        n = y.size
+        tab = self.tab
+        ns = len(tab.M)
+        K = np.empty((ns, n))
+        G = -J
+        G[np.arange(n), np.arange(n)] += 1.0 / (h * tab.gamma)
+        # LAPACK getrf/getrs directly: scipy's lu_factor/lu_solve wrappers cost 4-6x more
+        # than the factorisation of this 46 x 46 matrix
+        lu, piv, info = _getrf(G, overwrite_a=True)
+        if info > 0:
+            raise np.linalg.LinAlgError(f"Rosenbrock matrix 1/(h gamma) - J is singular (h = {h:.3g} s)")
+        self.stats.nlu += 1
+        Fi = f0
+        for i in range(ns):
+            if i > 0 and tab.new_f[i]:
+                Fi = self._f(t + tab.alpha[i] * h, y + tab.A[i, :i] @ K[:i])
+            # (new arrays: fun's return value is never modified in place)
+            rhs = Fi + (tab.C[i, :i] / h) @ K[:i] if i else Fi.copy()
+            if tab.gamma_i[i]:
+                rhs += (h * tab.gamma_i[i]) * dfdt
+            K[i] = _getrs(lu, piv, rhs)[0]
+        y_new = y + tab.M @ K
+        scale = self.atol + self.rtol * np.maximum(np.abs(y), np.abs(y_new))
+        err = (tab.E @ K) / scale
+        err_norm = max(float(np.sqrt(np.mean(err * err))), 1e-10) if np.all(np.isfinite(err)) else np.inf
+        return y_new, err_norm, (tab.H @ K if tab.H is not None else None)
 
     def dense(self, t: float) -> np.ndarray:
         """The solution on the last step [t_old, t]: the method's continuous extension (RODAS4,
@@ -270,3 +272,64 @@ class Rosenbrock:
         h01 = s * s * (3 - 2 * s)
         h11 = s * s * (s - 1)
         return h00 * self.y_old + h10 * h * self.f_old + h01 * self.y + h11 * h * self.f
+
+
+class CompiledRosenbrock(Rosenbrock):
+    """:class:`Rosenbrock` whose step attempts run in one compiled call
+    (:func:`flexpin._closed_loop_kernel.rosenbrock_attempt`: the stages evaluate the compiled
+    closed loop of a built-in law, and the linear systems are solved in q-eliminated form).
+
+    Parameters
+    ----------
+    fun, jac, t0, y0, t_bound, rtol, atol, h0, max_step, tableau
+        As :class:`Rosenbrock` (``jac`` returns (∂f/∂y, ∂f/∂t) with first block row [0 I 0]).
+    kernel_args : tuple
+        (plant ChainData, K, D, LawData) of the closed loop.
+    on_evals : callable, optional
+        ``on_evals(n)`` after each attempt, with the number of evaluations it made.
+    on_end : callable, optional
+        ``on_end(t, y, end)`` with the compiled evaluation at the end of each accepted step
+        (:func:`flexpin._closed_loop_kernel.closed_loop_f`'s output), which the attempt makes
+        itself: that evaluation is not repeated through ``fun``.
+    """
+
+    def __init__(self, fun, jac, t0: float, y0, t_bound: float, kernel_args: tuple, rtol: float = 1e-6,
+                 atol=1e-6, h0: float | None = None, max_step: float = np.inf,
+                 tableau: RosenbrockTableau = RODAS4, on_evals=None, on_end=None):
+        from . import _closed_loop_kernel
+
+        self._kernel = _closed_loop_kernel.rosenbrock_attempt
+        self._kargs = kernel_args
+        tab = tableau
+        self._tab_args = (tab.gamma, np.ascontiguousarray(tab.alpha, dtype=float),
+                          np.ascontiguousarray(tab.gamma_i, dtype=float), np.ascontiguousarray(tab.A, dtype=float),
+                          np.ascontiguousarray(tab.C, dtype=float), np.ascontiguousarray(tab.M, dtype=float),
+                          np.ascontiguousarray(tab.E, dtype=float),
+                          np.ascontiguousarray(tab.H if tab.H is not None else np.zeros((0, tab.M.size)), dtype=float),
+                          np.array(tab.new_f, dtype=np.bool_))
+        self._on_evals = on_evals
+        self._on_end = on_end
+        self._end = None
+        super().__init__(fun, jac, t0, y0, t_bound, rtol=rtol, atol=atol, h0=h0, max_step=max_step,
+                         jac_gives_dfdt=True, tableau=tableau)
+
+    def _attempt(self, t, y, f0, J, dfdt, h):
+        ok, y_new, err_norm, hk, n_evals, end = self._kernel(*self._kargs, *self._tab_args, float(t), y, f0, J,
+                                                             dfdt, float(h), float(self.rtol), self.atol)
+        if not ok:
+            raise np.linalg.LinAlgError(f"Rosenbrock matrix 1/(h gamma) - J is singular (h = {h:.3g} s)")
+        self.stats.nlu += 1
+        self.stats.nfev += n_evals
+        if self._on_evals is not None:
+            self._on_evals(n_evals)
+        self._end = (y_new, end) if err_norm <= 1.0 else None
+        return y_new, err_norm, (hk if self.tab.H is not None else None)
+
+    def _f(self, t, y):
+        e = self._end
+        if e is not None and e[0] is y:   # the accepted end point: evaluated by the attempt
+            self._end = None
+            if self._on_end is not None:
+                self._on_end(t, y, e[1])
+            return e[1][0]
+        return super()._f(t, y)

@@ -96,6 +96,11 @@ class Controller:
             dzd_dz[:, i] = (zp - zm) / (2 * h)
         return dtau_dy, dtau_dz, dzd_dy, dzd_dz
 
+    def _law_data(self):
+        """This law packed for the compiled closed loop (:mod:`flexpin._closed_loop_kernel`), or
+        None (the default: the integrator calls :meth:`output` and :meth:`jacobian`)."""
+        return None
+
     def diverged(self, t: float, y: Measurement, z: np.ndarray) -> str | None:
         """A message if the controller's signals have blown up, else None."""
         return None

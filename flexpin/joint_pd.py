@@ -57,6 +57,21 @@ class JointPDController(Controller):
         th_d, thd_d, _ = self.trajectory.joint(float(t))
         return self.K_p @ (th_d - y.theta) + self.K_d @ (thd_d - y.theta_dot), np.zeros(0)
 
+    def _law_data(self):
+        """This law packed for :mod:`flexpin._closed_loop_kernel` when its trajectory is the
+        cycloidal path of a compilable chain, else None."""
+        from .trajectory import CycloidalTrajectory
+
+        tr = self.trajectory
+        if type(self) is not JointPDController or type(tr) is not CycloidalTrajectory or tr.kinematics._chain is None:
+            return None
+        from ._closed_loop_kernel import JOINT_PD, LawData
+
+        cd = tr.kinematics._chain
+        zero66 = np.zeros((6, 6))
+        return LawData(JOINT_PD, cd, cd, np.array(tr.theta_start, dtype=float), np.array(tr.theta_final, dtype=float),
+                       float(tr.T), 0.0, zero66, zero66, zero66, np.zeros(10), True, False, False, self.K_p, self.K_d)
+
     def jacobian(self, t: float, y: Measurement, z: np.ndarray):
         """Exact (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z), y = col{θ, θ̇, ρ, ρ̇}."""
         n = self.n

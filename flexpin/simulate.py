@@ -19,7 +19,7 @@ from scipy.integrate import Radau
 from ._checks import positive, vector
 from .arm import FlexibleArm
 from .errors import InputError
-from .integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
+from .integrators import RODAS4, RODAS5P, ROS4, CompiledRosenbrock, Rosenbrock
 from .interfaces import Controller, Measurement, TorqueFunction
 
 
@@ -84,6 +84,31 @@ class _ClosedLoop:
         self.njev = 0
         self._plain = isinstance(controller, TorqueFunction)
         self._last = None  # (t, x, M, qdd, tau, zdot, measurement) of the last evaluation
+        self._kargs = None  # (plant, K, D, law) once use_compiled() is called
+
+    def use_compiled(self, law) -> tuple:
+        """Evaluate with the compiled closed loop (:mod:`flexpin._closed_loop_kernel`) of the packed
+        law; returns its kernel arguments (plant, K, D, law)."""
+        from . import _closed_loop_kernel
+
+        self._ck = _closed_loop_kernel
+        arm = self.arm
+        self._kargs = (arm._chain, np.ascontiguousarray(arm.stiffness), np.ascontiguousarray(arm.damping), law)
+        return self._kargs
+
+    def count_evals(self, n: int) -> None:
+        """Account for n evaluations made inside a compiled step attempt."""
+        self.nfev += n
+
+    def keep_evaluation(self, t, x, end) -> None:
+        """Keep a compiled evaluation (:func:`flexpin._closed_loop_kernel.closed_loop_f` output at
+        (t, x)) as the last one, for the Jacobian and the divergence check at that point."""
+        _, M, qdd, tau, zdot, rho, rho_dot = end
+        if np.all(np.isfinite(qdd)) and np.all(np.isfinite(tau)):
+            n, nj = self.n, self.nj
+            self._last = (t, x.copy(), M, qdd, tau, zdot, Measurement(x[:nj].copy(), x[n:n + nj].copy(), rho, rho_dot))
+        else:
+            self._evaluate(t, x)   # the Python path explains an Euler singularity
 
     def split(self, x):
         n = self.n
@@ -108,7 +133,15 @@ class _ClosedLoop:
         return self.ctrl.output(t, self.measurement(q, v), z)
 
     def _evaluate(self, t, x):
-        """(M, q̈, τ, ż, y): one CRBA + NLE pass and one controller output."""
+        """(M, q̈, τ, ż, y): one plant evaluation and one controller output."""
+        if self._kargs is not None:
+            _, M, qdd, tau, zdot, rho, rho_dot = self._ck.closed_loop_f(*self._kargs, float(t), x)
+            if np.all(np.isfinite(qdd)) and np.all(np.isfinite(tau)):
+                n, nj = self.n, self.nj
+                y = Measurement(x[:nj].copy(), x[n:n + nj].copy(), rho, rho_dot)
+                self._last = (t, x.copy(), M, qdd, tau, zdot, y)
+                return M, qdd, tau, zdot, y
+            # not finite: the Python path explains an Euler singularity (or returns the same NaN)
         q, v, z = self.split(x)
         M, nvec, rho, rho_dot = self.arm._state_terms(q, v)
         nj = self.nj
@@ -156,6 +189,16 @@ class _ClosedLoop:
             M, qdd, tau, zdot, y = self._evaluate(t, x)
         dt = self.dt_rel * max(1.0, abs(t))
         kern = arm._kernels
+        if self._kargs is not None and not self._kargs[3].as_printed:
+            # compiled closed loop: Pinocchio's derivative pass, then one compiled call
+            m, d = arm.model, arm.data
+            dtau_q, dtau_v, _ = pin.computeRNEADerivatives(m, d, T @ q, T @ v, T @ qdd)
+            Mt = pin.updateFramePlacement(m, d, arm.ee_id)
+            nu = pin.getFrameVelocity(m, d, arm.ee_id, pin.LOCAL).vector
+            dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, arm.ee_id, pin.LOCAL)
+            Jb = pin.getFrameJacobian(m, d, arm.ee_id, pin.LOCAL)
+            return self._ck.jacobian(*self._kargs, float(t), x, M, tau, zdot, y.rho, y.rho_dot, dtau_q, dtau_v, T, Tt,
+                                     Mt.rotation, nu, Jb, dnu_dq, dt)
         # user code first (torque functions and controllers may use Pinocchio on arm.data,
         # which would overwrite the RNEA-derivative matrices Pinocchio returns by reference)
         if self._plain:
@@ -214,7 +257,7 @@ def _as_controller(torque) -> Controller:
 def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out: float = 0.01,
              rtol: float = 1e-6, atol: float | None = None, max_step: float = np.inf,
              elastic_bound: float | None = None, progress=None, meta: dict | None = None,
-             method: str = "rodas4") -> Result:
+             method: str = "rodas4", compiled: bool = True) -> Result:
     """Integrate the truth model under a torque law.
 
     Parameters
@@ -248,6 +291,11 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         Integrator: RODAS4 (default; :mod:`flexpin.integrators`, linearly implicit, one exact
         Jacobian and LU per step), the Rosenbrock alternatives Rodas5P and ROS4 (measured slower
         on the paper's runs), or scipy's Radau IIA (simplified Newton).
+    compiled : bool
+        True (default): with a Rosenbrock method, a built-in law (PD, fixed, adaptive,
+        :class:`~flexpin.JointPDController` on the cycloidal path) and a serial-chain arm, the
+        step attempts run compiled (:mod:`flexpin._closed_loop_kernel`, the same arithmetic as
+        the Python path); False forces the Python evaluation path.
 
     Returns
     -------
@@ -274,7 +322,13 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     status, message = "ok", ""
     wall0 = time.perf_counter()
     tableaus = {"rodas4": RODAS4, "rodas5p": RODAS5P, "ros4": ROS4}
-    if method in tableaus:
+    law = ctrl._law_data() if compiled and method in tableaus and arm._chain is not None else None
+    if law is not None:
+        solver = CompiledRosenbrock(loop, loop.jacobian_and_time_derivative, 0.0, x0, t_final, loop.use_compiled(law),
+                                    rtol=rtol, atol=atol, max_step=max_step, tableau=tableaus[method],
+                                    on_evals=loop.count_evals, on_end=loop.keep_evaluation)
+        dense_of = lambda s: s.dense  # noqa: E731
+    elif method in tableaus:
         solver = Rosenbrock(loop, loop.jacobian_and_time_derivative, 0.0, x0, t_final, rtol=rtol, atol=atol,
                             max_step=max_step, jac_gives_dfdt=True,
                             tableau=tableaus[method])
@@ -324,7 +378,15 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     T = t_out[: len(X)]
     Q, V, Z = X[:, :n], X[:, n:2 * n], X[:, 2 * n:]
     taus, rhos, rhods = [], [], []
-    for ti, qi, vi, zi in zip(T, Q, V, Z):
+    if law is not None:   # compiled, one call; rows that are not finite are redone below (explained)
+        st, sr, srd = loop._ck.sample_outputs(*loop._kargs, np.ascontiguousarray(T), np.ascontiguousarray(X))
+        good = np.isfinite(st).all(axis=1) & np.isfinite(sr).all(axis=1)
+    for i, (ti, qi, vi, zi) in enumerate(zip(T, Q, V, Z)):
+        if law is not None and good[i]:
+            taus.append(st[i])
+            rhos.append(sr[i])
+            rhods.append(srd[i])
+            continue
         y = loop.measurement(qi, vi)
         taus.append(np.asarray(ctrl.fn(ti, qi, vi), dtype=float) if loop._plain else ctrl.output(ti, y, zi)[0])
         rhos.append(y.rho)
@@ -332,7 +394,7 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     rosenbrock = method in tableaus
     nlu = solver.stats.nlu if rosenbrock else int(getattr(solver, "nlu", 0))
     stats = dict(method=method, rtol=rtol, n_steps=n_steps, nfev=loop.nfev, njev=loop.njev, nlu=nlu,
-                 wall_s=wall)
+                 wall_s=wall, compiled=law is not None)
     if rosenbrock:
         stats["n_rejected"] = solver.stats.n_rejected
     return Result(T, Q, V, Z, np.array(taus).reshape(len(T), arm.n_joints), np.array(rhos).reshape(len(T), 6),

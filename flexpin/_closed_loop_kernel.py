@@ -1,0 +1,309 @@
+"""Compiled closed loop: f(t, x) and whole Rosenbrock step attempts for the built-in laws.
+
+A 30 s paper run takes ~2 000 Rosenbrock steps of six stages each.  Evaluated from Python, every
+stage pays for a dozen calls (plant, desired motion, rigid kinematics, law, solve) and their
+argument conversion; this module does one step attempt — the Rosenbrock matrix, its
+factorisation, the six stages with their closed-loop evaluations, the error estimate and the
+dense-output rows — in a single compiled call.  The plant is :mod:`flexpin._chain_kernel`, the
+laws are the kernels the Python controllers already call (:mod:`flexpin._mu_tip_kernel` for the
+μ-tip laws, the joint PD in :func:`law_output`), so the arithmetic is the same as the Python path's;
+the tests compare the two.
+
+The Jacobian stays outside (Pinocchio's RNEA derivatives, once per step).  Its first block row is
+exactly [0 I 0] (q̇ = v), so each linear system (1/(hγ) I − J) k = r is solved by eliminating the
+q block: with c = 1/(hγ), k_q = (r_q + k_v)/c and
+
+    [c I − A_v − A_q/c   −A_z    ] [k_v]   [r_v + A_q r_q / c]
+    [−Z_v − Z_q/c        c I − Z_z] [k_z] = [r_z + Z_q r_q / c],
+
+an (n + n_z)-square system (28 instead of 46 for the adaptive law), factorised once per attempt by
+Gaussian elimination with partial pivoting.
+"""
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+from ._chain_kernel import ChainData, rigid_placement_and_jacobian
+from ._kernels import _chain, accel, chain_state_terms, closed_loop_jacobian, cycloid_desired, tip_rate_jacobians
+from ._mu_tip_kernel import mu_tip_jacobian, mu_tip_output
+
+MU_TIP, JOINT_PD = 0, 1
+
+
+class LawData(NamedTuple):
+    """A built-in torque law packed for the kernels (see the controllers' ``_law_data``)."""
+
+    kind: int              #: MU_TIP or JOINT_PD
+    rcd: ChainData         #: the controller's rigid chain (F(θ), Ĵ_θ)
+    tcd: ChainData         #: the trajectory's rigid chain (ρ_d)
+    th0: np.ndarray        #: cycloidal joint path θ(0), θ(T), T
+    thT: np.ndarray
+    T: float
+    mu: float
+    Lam: np.ndarray
+    Kd: np.ndarray
+    Gam: np.ndarray
+    a_fixed: np.ndarray    #: â of a non-adaptive law (zeros for PD)
+    zero_ff: bool
+    adaptive: bool
+    as_printed: bool
+    Kp_joint: np.ndarray   #: joint PD gains
+    Kd_joint: np.ndarray
+
+
+@njit(cache=True)
+def cycloid_joint(th0, thT, T, t):
+    """θ_d, θ̇_d of :meth:`flexpin.trajectory.CycloidalTrajectory.joint`."""
+    n = th0.size
+    if t >= T:
+        return thT.copy(), np.zeros(n)
+    if t <= 0.0:
+        return th0.copy(), np.zeros(n)
+    d = thT - th0
+    w = 2.0 * np.pi / T
+    return th0 + d * (t / T - np.sin(w * t) / (2.0 * np.pi)), d * ((1.0 - np.cos(w * t)) / T)
+
+
+@njit(cache=True)
+def law_output(law, t, theta, theta_dot, rho, rho_dot, z):
+    """(τ, ż) of the packed law at the measurement (θ, θ̇, ρ, ρ̇) and controller state z."""
+    if law.kind == JOINT_PD:
+        th_d, thd_d = cycloid_joint(law.th0, law.thT, law.T, t)
+        return law.Kp_joint @ (th_d - theta) + law.Kd_joint @ (thd_d - theta_dot), np.zeros(0)
+    rho_d, rd, rdd, P_d, Pdot_d = cycloid_desired(law.tcd, law.th0, law.thT, law.T, t)
+    p, R, Jb = rigid_placement_and_jacobian(law.rcd, theta)
+    a_hat = z.copy() if law.adaptive else law.a_fixed
+    return mu_tip_output(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam,
+                         law.Kd, law.Gam, a_hat, law.zero_ff, law.adaptive, law.as_printed)
+
+
+@njit(cache=True)
+def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt):
+    """(∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z, ∂τ/∂t, ∂ż/∂t) of the packed law (not ``as_printed``), y =
+    col{θ, θ̇, ρ, ρ̇}; ∂/∂t by a forward difference dt of :func:`law_output` (τ, ż its value at t)."""
+    n = theta.size
+    if law.kind == JOINT_PD:
+        dtau_dy = np.zeros((n, 2 * n + 12))
+        dtau_dy[:, :n] = -law.Kp_joint
+        dtau_dy[:, n:2 * n] = -law.Kd_joint
+        dtau_dz, dzd_dy, dzd_dz = np.zeros((n, 0)), np.zeros((0, 2 * n + 12)), np.zeros((0, 0))
+    else:
+        rho_d, rd, rdd, P_d, Pdot_d = cycloid_desired(law.tcd, law.th0, law.thT, law.T, t)
+        p, R, Jb = rigid_placement_and_jacobian(law.rcd, theta)
+        a_hat = z.copy() if law.adaptive else law.a_fixed
+        dtau_dy, dtau_dz, dzd_dy, dzd_dz = mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d,
+                                                           Pdot_d, law.mu, law.Lam, law.Kd, law.Gam, a_hat,
+                                                           law.zero_ff, law.adaptive)
+    tau1, zdot1 = law_output(law, t + dt, theta, theta_dot, rho, rho_dot, z)
+    return dtau_dy, dtau_dz, dzd_dy, dzd_dz, (tau1 - tau) / dt, (zdot1 - zdot) / dt
+
+
+@njit(cache=True)
+def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T, Tt, R_tip, nu_tip, Jb_tip,
+             dnu_dq, dt):
+    """(∂f/∂x, ∂f/∂t) of the compiled closed loop, the arithmetic of
+    :meth:`flexpin.simulate._ClosedLoop.jacobian_and_time_derivative`: the plant from Pinocchio's
+    RNEA derivatives on the fine model (dtau_q, dtau_v) and its tip frame (R, LOCAL twist,
+    Jacobian and velocity derivatives, after that pass), the law from :func:`law_jacobian`."""
+    n = plant.nq
+    nj = plant.jtype.shape[0]
+    theta, theta_dot = x[:nj].copy(), x[n:n + nj].copy()
+    z = x[2 * n:].copy()
+    dtau_dy, dtau_dz, dzd_dy, dzd_dz, dtau_dt, dzdt = law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau,
+                                                                   zdot, dt)
+    Jtip, drho_dot_dq = tip_rate_jacobians(rho, R_tip, nu_tip, Jb_tip, dnu_dq, T)
+    dtq = _chain(dtau_dy, Jtip, drho_dot_dq, nj, True)
+    dtv = _chain(dtau_dy, Jtip, drho_dot_dq, nj, False)
+    dzq = _chain(dzd_dy, Jtip, drho_dot_dq, nj, True)
+    dzv = _chain(dzd_dy, Jtip, drho_dot_dq, nj, False)
+    return closed_loop_jacobian(M, dtau_q, dtau_v, T, Tt, K, D, dtq, dtv, np.ascontiguousarray(dtau_dz), dtau_dt,
+                                dzq, dzv, np.ascontiguousarray(dzd_dz), dzdt)
+
+
+@njit(cache=True)
+def closed_loop_f(plant, K, D, law, t, x):
+    """f(t, x) = col{q̇, q̈, ż} and what it computed: (f, M, q̈, τ, ż, ρ, ρ̇)."""
+    n = plant.nq
+    nj = plant.jtype.shape[0]
+    q = x[:n].copy()
+    v = x[n:2 * n].copy()
+    z = x[2 * n:].copy()
+    M, nvec, rho, rho_dot = chain_state_terms(plant, K, D, q, v)
+    tau, zdot = law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, z)
+    qdd = accel(M, nvec, tau)
+    f = np.empty(x.size)
+    f[:n] = v
+    f[n:2 * n] = qdd
+    f[2 * n:] = zdot
+    return f, M, qdd, tau, zdot, rho, rho_dot
+
+
+# ============================================================================ linear algebra
+@njit(cache=True)
+def _lu_factor(A, piv):
+    """In-place LU with partial pivoting (A = P L U); False if singular."""
+    m = A.shape[0]
+    for k in range(m):
+        p = k
+        big = abs(A[k, k])
+        for i in range(k + 1, m):
+            if abs(A[i, k]) > big:
+                big = abs(A[i, k])
+                p = i
+        piv[k] = p
+        if big == 0.0 or big != big:
+            return False
+        if p != k:
+            for j in range(m):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+        inv = 1.0 / A[k, k]
+        for i in range(k + 1, m):
+            l_ = A[i, k] * inv
+            A[i, k] = l_
+            if l_ != 0.0:
+                for j in range(k + 1, m):
+                    A[i, j] -= l_ * A[k, j]
+    return True
+
+
+@njit(cache=True)
+def _lu_solve(LU, piv, b):
+    """Solve with the factors of :func:`_lu_factor` (b overwritten and returned)."""
+    m = LU.shape[0]
+    for k in range(m):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    for i in range(m):
+        s = b[i]
+        for j in range(i):
+            s -= LU[i, j] * b[j]
+        b[i] = s
+    for i in range(m - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, m):
+            s -= LU[i, j] * b[j]
+        b[i] = s / LU[i, i]
+    return b
+
+
+@njit(cache=True)
+def reduced_matrix(J, c, n):
+    """The (N − n)-square matrix of the q-eliminated system (module docstring); J's first n rows
+    must be [0 I 0]."""
+    N = J.shape[0]
+    m = N - n
+    G = np.empty((m, m))
+    for i in range(m):
+        for j in range(m):
+            G[i, j] = -J[n + i, n + j] - J[n + i, j] / c if j < n else -J[n + i, n + j]
+        G[i, i] += c
+    return G
+
+
+@njit(cache=True)
+def reduced_solve(LU, piv, J, c, n, r):
+    """k with (c I − J) k = r from the factors of :func:`reduced_matrix`."""
+    N = r.size
+    m = N - n
+    b = np.empty(m)
+    for i in range(m):
+        s = r[n + i]
+        for j in range(n):
+            s += J[n + i, j] * r[j] / c
+        b[i] = s
+    _lu_solve(LU, piv, b)
+    k = np.empty(N)
+    for i in range(m):
+        k[n + i] = b[i]
+    for i in range(n):
+        k[i] = (r[i] + b[i]) / c
+    return k
+
+
+# ============================================================================ one step attempt
+@njit(cache=True)
+def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, t, y, f0, J, dfdt,
+                       h, rtol, atol):
+    """One attempted Rosenbrock step of size h from (t, y) (the arithmetic of
+    :meth:`flexpin.integrators.Rosenbrock._attempt`).
+
+    Returns (ok, y_new, err_norm, hk, n_evals, end): ``ok`` False when the matrix is singular; hk
+    the dense-output rows H K; ``end`` the :func:`closed_loop_f` output at (t + h, y_new) when the
+    step is accepted (err_norm ≤ 1; counted in n_evals), to be the next step's first stage.
+    """
+    n = plant.nq
+    N = y.size
+    ns = Mw.size
+    c = 1.0 / (h * gamma)
+    G = reduced_matrix(J, c, n)
+    piv = np.empty(G.shape[0], dtype=np.int64)
+    Kst = np.zeros((ns, N))
+    if not _lu_factor(G, piv):
+        return False, y.copy(), np.inf, np.zeros((H.shape[0], N)), 0, closed_loop_f(plant, K, D, law, t, y)
+    n_evals = 0
+    Fi = f0
+    for i in range(ns):
+        if i > 0 and new_f[i]:
+            yi = y.copy()
+            for j in range(i):
+                a = A[i, j]
+                if a != 0.0:
+                    for r in range(N):
+                        yi[r] += a * Kst[j, r]
+            Fi = closed_loop_f(plant, K, D, law, t + alpha[i] * h, yi)[0]
+            n_evals += 1
+        rhs = Fi.copy()
+        for j in range(i):
+            cij = C[i, j] / h
+            if cij != 0.0:
+                for r in range(N):
+                    rhs[r] += cij * Kst[j, r]
+        if gamma_i[i] != 0.0:
+            g = h * gamma_i[i]
+            for r in range(N):
+                rhs[r] += g * dfdt[r]
+        Kst[i] = reduced_solve(G, piv, J, c, n, rhs)
+    y_new = y.copy()
+    acc = 0.0
+    finite = True
+    for r in range(N):
+        s = 0.0
+        e = 0.0
+        for i in range(ns):
+            s += Mw[i] * Kst[i, r]
+            e += E[i] * Kst[i, r]
+        y_new[r] += s
+        sc = atol[r] + rtol * max(abs(y[r]), abs(y_new[r]))
+        er = e / sc
+        if er != er or math.isinf(er):
+            finite = False
+        acc += er * er
+    err_norm = max(math.sqrt(acc / N), 1e-10) if finite else np.inf
+    hk = H @ Kst
+    if err_norm <= 1.0:   # accepted: evaluate the end point here (the next step's first stage)
+        end = closed_loop_f(plant, K, D, law, t + h, y_new)
+        n_evals += 1
+    else:
+        end = closed_loop_f(plant, K, D, law, t, y)   # (not used; keeps one return type)
+    return True, y_new, err_norm, hk, n_evals, end
+
+
+@njit(cache=True)
+def sample_outputs(plant, K, D, law, ts, X):
+    """(τ, ρ, ρ̇) at the output samples (rows of X at times ts)."""
+    m = ts.size
+    nj = plant.jtype.shape[0]
+    taus = np.empty((m, nj))
+    rhos = np.empty((m, 6))
+    rhods = np.empty((m, 6))
+    for i in range(m):
+        _, _, _, tau, _, rho, rho_dot = closed_loop_f(plant, K, D, law, ts[i], X[i].copy())
+        taus[i] = tau
+        rhos[i] = rho
+        rhods[i] = rho_dot
+    return taus, rhos, rhods

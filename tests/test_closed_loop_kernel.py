@@ -1,0 +1,143 @@
+"""The compiled closed loop (flexpin._closed_loop_kernel) against the Python evaluation path.
+
+The compiled path must be the same arithmetic: f(t, x) and ∂f/∂x equal to rounding, the
+q-eliminated linear solve equal to a dense solve, and whole runs equal step for step.
+"""
+import importlib
+
+import numpy as np
+import pytest
+
+import flexpin
+from flexpin import _closed_loop_kernel as CK
+from flexpin.integrators import RODAS4, CompiledRosenbrock, Rosenbrock
+
+from conftest import random_state
+
+sim = importlib.import_module("flexpin.simulate")
+
+
+@pytest.fixture(scope="module")
+def setup(arm):
+    kin = arm.rigid
+    traj = flexpin.CycloidalTrajectory.paper(kin)
+    gains = flexpin.PaperGains.design(arm.payload, traj)
+    laws = {name: flexpin.make_controller(name, kin, traj, gains, a=arm.payload.params)
+            for name in ("pd", "fixed", "adaptive")}
+    laws["joint_pd"] = flexpin.JointPDController(traj, 2e5, 2e6)
+    laws["as_printed"] = flexpin.AdaptiveController(kin, traj, gains, eq30="as_printed")
+    return kin, traj, gains, laws
+
+
+def _state(arm, nz, rng):
+    """Joints near the manoeuvre's mid-point, elastic states of 10 J per mode (conftest.random_state)."""
+    q, v = random_state(arm, rng, theta_scale=0.05, elastic_energy=10.0, rate=0.02)
+    q[:arm.n_joints] += 0.2
+    return np.concatenate([q, v, arm.payload.params * 0.5 if nz else np.zeros(0)])
+
+
+def _loops(arm, ctrl):
+    py = sim._ClosedLoop(arm, ctrl)
+    cl = sim._ClosedLoop(arm, ctrl)
+    cl.use_compiled(ctrl._law_data())
+    return py, cl
+
+
+@pytest.mark.parametrize("law", ["pd", "fixed", "adaptive", "joint_pd", "as_printed"])
+def test_f_and_jacobian_equal_the_python_path(arm, setup, law):
+    ctrl = setup[3][law]
+    assert ctrl._law_data() is not None
+    py, cl = _loops(arm, ctrl)
+    rng = np.random.default_rng(3)
+    for t in (0.0, 7.3, 20.0, 25.0):
+        x = _state(arm, py.nz, rng)
+        f_py, f_cl = py(t, x), cl(t, x)
+        np.testing.assert_allclose(f_cl, f_py, rtol=1e-11, atol=1e-11 * np.abs(f_py).max())
+        J_py, dfdt_py = py.jacobian_and_time_derivative(t, x)
+        J_cl, dfdt_cl = cl.jacobian_and_time_derivative(t, x)
+        np.testing.assert_allclose(J_cl, J_py, rtol=0, atol=1e-10 * np.abs(J_py).max())
+        np.testing.assert_allclose(dfdt_cl, dfdt_py, rtol=0, atol=1e-7 * max(np.abs(dfdt_py).max(), 1e-12))
+        # the kernel's own evaluation (what the step attempts use) returns the same f
+        out = CK.closed_loop_f(*cl._kargs, float(t), x)
+        np.testing.assert_allclose(out[0], f_py, rtol=1e-11, atol=1e-11 * np.abs(f_py).max())
+
+
+def test_q_eliminated_solve_equals_a_dense_solve(arm, setup):
+    ctrl = setup[3]["adaptive"]
+    _, cl = _loops(arm, ctrl)
+    x = _state(arm, 10, np.random.default_rng(5))
+    cl(3.0, x)
+    J, _ = cl.jacobian_and_time_derivative(3.0, x)
+    n = arm.nq
+    assert np.array_equal(J[:n, :n], np.zeros((n, n))) and np.array_equal(J[:n, n:2 * n], np.eye(n))
+    r = np.random.default_rng(6).normal(size=J.shape[0])
+    for h in (1e-5, 1e-3, 0.05):
+        c = 1.0 / (h * RODAS4.gamma)
+        G = CK.reduced_matrix(J, c, n)
+        piv = np.empty(G.shape[0], dtype=np.int64)
+        assert CK._lu_factor(G, piv)
+        k = CK.reduced_solve(G, piv, J, c, n, r.copy())
+        A = c * np.eye(J.shape[0]) - J
+        # backward stable like LAPACK's dense solve: a normwise residual at rounding level (the
+        # matrix's condition number reaches 1e16 at h = 0.05, so the two solutions themselves
+        # may differ by cond × eps)
+        k_ref = np.linalg.solve(A, r)
+        res = np.abs(A @ k - r).max() / (np.abs(A).max() * np.abs(k).max())
+        res_ref = np.abs(A @ k_ref - r).max() / (np.abs(A).max() * np.abs(k_ref).max())
+        assert res < 1e-15 and res < 10 * res_ref + 1e-18, (h, res, res_ref)
+        bound = 10 * np.linalg.cond(A) * np.finfo(float).eps
+        assert np.abs(k - k_ref).max() <= bound * np.abs(k_ref).max()
+
+
+def test_attempt_equals_the_python_attempt(arm, setup):
+    """One RODAS4 attempt: compiled (q-eliminated LU, compiled stages) = Python (LAPACK, f calls)."""
+    ctrl = setup[3]["adaptive"]
+    py, cl = _loops(arm, ctrl)
+    x = _state(arm, 10, np.random.default_rng(7))
+    t = 4.0
+    atol = np.full(x.size, 1e-6)
+    f0 = py(t, x)
+    J, dfdt = py.jacobian_and_time_derivative(t, x)
+    for h in (1e-4, 1e-3, 5e-3):
+        ref = Rosenbrock(py, py.jacobian_and_time_derivative, t, x, 30.0, rtol=1e-6, atol=atol, jac_gives_dfdt=True)
+        y_py, err_py, hk_py = ref._attempt(t, x, f0, J, dfdt, h)
+        comp = CompiledRosenbrock(cl, cl.jacobian_and_time_derivative, t, x, 30.0, cl._kargs, rtol=1e-6, atol=atol)
+        y_cl, err_cl, hk_cl = comp._attempt(t, x, f0, J, dfdt, h)
+        dy_py = y_py - x
+        # the increments agree to ~1e-10 of their size (two factorisations of the same matrix)
+        assert np.abs((y_cl - x) - dy_py).max() <= 1e-9 * np.abs(dy_py).max(), h
+        assert err_cl == pytest.approx(err_py, rel=1e-6)
+        np.testing.assert_allclose(hk_cl, hk_py, rtol=0, atol=1e-9 * np.abs(hk_py).max())
+
+
+@pytest.mark.parametrize("law", ["pd", "adaptive", "joint_pd"])
+def test_whole_runs_agree_step_for_step(arm, setup, law):
+    """2 s of the paper's manoeuvre: the same steps and evaluations, states to 1e-8."""
+    ctrl = setup[3][law]
+    a = flexpin.simulate(arm, ctrl, 2.0, compiled=True)
+    b = flexpin.simulate(arm, ctrl, 2.0, compiled=False)
+    assert a.stats["compiled"] and not b.stats["compiled"]
+    assert a.ok and b.ok
+    for k in ("n_steps", "nfev", "njev", "n_rejected"):
+        assert a.stats[k] == b.stats[k], k
+    for name in ("q", "v", "z", "tau", "tip_pose", "tip_velocity"):
+        A, B = getattr(a, name), getattr(b, name)
+        if B.size:
+            assert np.abs(A - B).max() <= 1e-8 * np.abs(B).max(), name
+
+
+def test_other_laws_keep_the_python_path(arm, setup):
+    kin, traj, gains, laws = setup
+    pd = laws["pd"]
+    fn = flexpin.simulate(arm, lambda t, q, v: -2e5 * q[:6] - 2e6 * v[:6], 0.05)
+    assert not fn.stats["compiled"]
+    rho = flexpin.PDController(kin, traj, gains, P_t_of="rho")
+    assert rho._law_data() is None
+    assert not flexpin.simulate(arm, rho, 0.05).stats["compiled"]
+    assert not flexpin.simulate(arm, pd, 0.05, method="radau").stats["compiled"]
+
+    class Subclassed(flexpin.PDController):   # may change output(): never compiled
+        pass
+
+    assert Subclassed(kin, traj, gains)._law_data() is None
+    assert flexpin.simulate(arm, pd, 0.05).stats["compiled"]
