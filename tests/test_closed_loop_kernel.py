@@ -98,12 +98,13 @@ def test_attempt_equals_the_python_attempt(arm, setup):
     atol = np.full(x.size, 1e-6)
     f0 = py(t, x)
     J, dfdt = py.jacobian_and_time_derivative(t, x)
-    for h in (1e-4, 1e-3, 5e-3):
+    for h in (1e-4, 3e-4, 1e-3):   # (larger steps blow this random state's stages up to NaN on both paths)
         ref = Rosenbrock(py, py.jacobian_and_time_derivative, t, x, 30.0, rtol=1e-6, atol=atol, jac_gives_dfdt=True)
         y_py, err_py, hk_py = ref._attempt(t, x, f0, J, dfdt, h)
         comp = CompiledRosenbrock(cl, cl.jacobian_and_time_derivative, t, x, 30.0, cl._kargs, rtol=1e-6, atol=atol)
         y_cl, err_cl, hk_cl = comp._attempt(t, x, f0, J, dfdt, h)
         dy_py = y_py - x
+        assert np.all(np.isfinite(dy_py)) and np.isfinite(err_py)
         # two factorisations of the same matrix: the increments may differ by cond(G) × eps
         cond = np.linalg.cond(np.eye(x.size) / (h * RODAS4.gamma) - J)
         assert np.abs((y_cl - x) - dy_py).max() <= 10 * cond * np.finfo(float).eps * np.abs(dy_py).max(), h
