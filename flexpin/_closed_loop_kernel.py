@@ -29,7 +29,7 @@ from numba import njit
 
 from ._chain_kernel import ChainData, rigid_placement_and_jacobian
 from ._kernels import _chain, accel, chain_state_terms, closed_loop_jacobian, cycloid_desired, tip_rate_jacobians
-from ._mu_tip_kernel import mu_tip_jacobian, mu_tip_output
+from ._mu_tip_kernel import _wrap_angle, mu_tip_jacobian, mu_tip_output, mu_tip_terms
 
 MU_TIP, JOINT_PD = 0, 1
 
@@ -307,3 +307,60 @@ def sample_outputs(plant, K, D, law, ts, X):
         rhos[i] = rho
         rhods[i] = rho_dot
     return taus, rhos, rhods
+
+
+# ============================================================================ per-step checks, signals
+@njit(cache=True)
+def tip_divergence(tcd, th0, thT, T, t, theta, theta_dot, rho, rho_dot, z, est_scale):
+    """The quantities of :meth:`flexpin.control.MuTipController.diverged`: (all finite, largest
+    |position error|, largest |attitude error| (wrapped), largest |â_m| / scale_m, its index m)."""
+    finite = True
+    for a in (theta, theta_dot, rho, rho_dot):
+        for i in range(a.size):
+            if not math.isfinite(a[i]):
+                finite = False
+    for i in range(z.size):
+        if not math.isfinite(z[i]):
+            finite = False
+    if not finite:
+        return False, 0.0, 0.0, 0.0, 0
+    rho_d = cycloid_desired(tcd, th0, thT, T, t)[0]
+    ep = max(abs(rho[0] - rho_d[0]), abs(rho[1] - rho_d[1]), abs(rho[2] - rho_d[2]))
+    ea = 0.0
+    for i in range(3, 6):
+        ea = max(ea, abs(_wrap_angle(rho[i] - rho_d[i])))
+    r_max, m = 0.0, 0
+    for i in range(z.size):
+        r = abs(z[i]) / est_scale[i]
+        if r > r_max:
+            r_max, m = r, i
+    return True, ep, ea, r_max, m
+
+
+@njit(cache=True)
+def mu_tip_signals(law, ts, TH, THD, RHO, RHOD, Z):
+    """The result-file signals of :func:`flexpin.experiment.case_signals` at every sample, for a
+    μ-tip law (not ``as_printed``): an array (7, m, 6) of ρ_d, ρ̇_d, ρ − ρ_d (angles wrapped),
+    ρ̇ − ρ̇_d, ρ̃_μ, s_μ, ρ − F(θ) (wrapped)."""
+    m = ts.size
+    out = np.empty((7, m, 6))
+    for i in range(m):
+        rho_d, rd, rdd, P_d, Pdot_d = cycloid_desired(law.tcd, law.th0, law.thT, law.T, ts[i])
+        p, R, Jb = rigid_placement_and_jacobian(law.rcd, TH[i].copy())
+        a_hat = Z[i].copy() if law.adaptive else law.a_fixed
+        rho, rho_dot = RHO[i].copy(), RHOD[i].copy()
+        terms = mu_tip_terms(THD[i].copy(), rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam,
+                             law.Kd, a_hat, law.zero_ff)
+        F, e, s_mu = terms[0], terms[2], terms[4]
+        for c in range(6):
+            out[0, i, c] = rho_d[c]
+            out[1, i, c] = rd[c]
+            te, td = rho[c] - rho_d[c], rho[c] - F[c]
+            if c >= 3:
+                te, td = _wrap_angle(te), _wrap_angle(td)
+            out[2, i, c] = te
+            out[3, i, c] = rho_dot[c] - rd[c]
+            out[4, i, c] = e[c]
+            out[5, i, c] = s_mu[c]
+            out[6, i, c] = td
+    return out

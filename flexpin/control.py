@@ -686,6 +686,23 @@ class MuTipController(Controller):
         tau, zdot, _, _ = self._terms(t, y, z, False)
         return tau, zdot
 
+    def signals_many(self, t, theta, theta_dot, rho, rho_dot, z) -> np.ndarray:
+        """:meth:`signals` at many samples (rows): an array (7, m, 6) of ρ_d, ρ̇_d, ρ − ρ_d, ρ̇ − ρ̇_d,
+        ρ̃_μ, s_μ and ρ − F(θ) (angle differences wrapped).  One compiled call for the built-in laws."""
+        law = self._law_data()
+        if law is not None and not law.as_printed:
+            from ._closed_loop_kernel import mu_tip_signals
+
+            c = np.ascontiguousarray
+            return mu_tip_signals(law, c(t, dtype=float), c(theta, dtype=float), c(theta_dot, dtype=float),
+                                  c(rho, dtype=float), c(rho_dot, dtype=float),
+                                  c(z, dtype=float) if self.adaptive else np.zeros((len(t), 0)))
+        out = np.empty((7, len(t), 6))
+        for i, (ti, th, thd, r, rd, zi) in enumerate(zip(t, theta, theta_dot, rho, rho_dot, z)):
+            rho_d, rho_dot_d, e, s_mu, F = self.signals(float(ti), Measurement(th, thd, r, rd), zi)
+            out[:, i] = (rho_d, rho_dot_d, _wrap_angles(r - rho_d), rd - rho_dot_d, e, s_mu, _wrap_angles(r - F))
+        return out
+
     def signals(self, t: float, y: Measurement, z: np.ndarray):
         """(ρ_d, ρ̇_d, ρ̃_μ, s_μ, F(θ)) at one instant: the signals written to result files.
 
@@ -788,22 +805,31 @@ class MuTipController(Controller):
 
     def diverged(self, t: float, y: Measurement, z: np.ndarray) -> str | None:
         """A message when ρ̃, â or the measurement leave the bounds of :class:`DivergenceBounds`."""
-        yv = y.as_vector()
-        if not np.all(np.isfinite(yv)) or not np.all(np.isfinite(z)):
+        z = np.asarray(z, dtype=float)
+        if self._cycloid is not None:   # compiled: one call (runs after every integrator step)
+            from ._closed_loop_kernel import tip_divergence
+
+            finite, ep, ea, r_max, m = tip_divergence(
+                *self._cycloid, float(t), np.asarray(y.theta, dtype=float), np.asarray(y.theta_dot, dtype=float),
+                np.asarray(y.rho, dtype=float), np.asarray(y.rho_dot, dtype=float),
+                z if self.adaptive else np.zeros(0), self._est_scale)
+        else:
+            finite = bool(np.all(np.isfinite(y.as_vector())) and np.all(np.isfinite(z)))
+            if finite:
+                err = _wrap_angles(np.asarray(y.rho, dtype=float) - self._desired(float(t))[0])
+                ep, ea = np.abs(err[:3]).max(), np.abs(err[3:]).max()
+                r = np.abs(z) / self._est_scale if self.adaptive else np.zeros(1)
+                m = int(np.argmax(r))
+                r_max = r[m]
+        if not finite:
             return "measurement or controller state is NaN/inf"
-        rho_d = self._desired(float(t))[0]
-        err = _wrap_angles(np.asarray(y.rho, dtype=float) - rho_d)
         b = self.bounds
-        ep = np.abs(err[:3]).max()
         if ep > b.position_error:
             return f"tip position error {ep:.3g} m exceeds {b.position_error:g} m"
-        ea = np.abs(err[3:]).max()
         if ea > b.attitude_error:
             return f"tip attitude error {ea:.3g} rad exceeds {b.attitude_error:g} rad"
         if self.adaptive:
-            r = np.abs(z) / self._est_scale
-            m = int(np.argmax(r))
-            if r[m] > b.estimate_factor:
+            if r_max > b.estimate_factor:
                 from .payload import PARAM_NAMES
                 return (f"parameter estimate {PARAM_NAMES[m]} = {z[m]:.3g} exceeds {b.estimate_factor:g} x "
                         f"its design scale {self._est_scale[m]:.3g}")

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .control import (CONTROLLERS, FixedParameterController, PaperGains, _estimate_scale, _wrap_angles,
+from .control import (CONTROLLERS, FixedParameterController, PaperGains, _estimate_scale,
                       make_controller)
 from .errors import InputError
 from .interfaces import Measurement
@@ -229,18 +229,8 @@ def case_signals(res: Result, arm, ctrl) -> dict:
     """Controller signals of a finished run at its output times (``Result.extra``)."""
     n = arm.n_joints
     keys = ("rho_d", "rho_dot_d", "tip_error", "tip_rate_error", "rho_tilde_mu", "s_mu", "tip_deflection")
-    out = {k: [] for k in keys}
-    for t, q, v, z, rho, rho_dot in zip(res.t, res.q, res.v, res.z, res.tip_pose, res.tip_velocity):
-        y = Measurement(q[:n], v[:n], rho, rho_dot)
-        rho_d, rho_dot_d, e, s_mu, F = ctrl.signals(float(t), y, z)
-        out["rho_d"].append(rho_d)
-        out["rho_dot_d"].append(rho_dot_d)
-        out["tip_error"].append(_wrap_angles(rho - rho_d))
-        out["tip_rate_error"].append(rho_dot - rho_dot_d)
-        out["rho_tilde_mu"].append(e)
-        out["s_mu"].append(s_mu)
-        out["tip_deflection"].append(_wrap_angles(rho - F))
-    ex = {k: np.array(v, dtype=float).reshape(len(res.t), 6) for k, v in out.items()}
+    sig = ctrl.signals_many(res.t, res.q[:, :n], res.v[:, :n], res.tip_pose, res.tip_velocity, res.z)
+    ex = {k: np.array(sig[i], dtype=float).reshape(len(res.t), 6) for i, k in enumerate(keys)}
     if ctrl.adaptive:
         ex["a_hat"] = np.asarray(res.z, dtype=float).reshape(len(res.t), 10)
     return ex

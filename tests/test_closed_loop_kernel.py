@@ -147,3 +147,36 @@ def test_other_laws_keep_the_python_path(arm, setup):
 
     assert Subclassed(kin, traj, gains)._law_data() is None
     assert flexpin.simulate(arm, pd, 0.05).stats["compiled"]
+
+
+@pytest.mark.parametrize("law", ["pd", "fixed", "adaptive", "as_printed"])
+def test_signals_and_divergence_checks_equal_the_python_path(arm, setup, law):
+    """signals_many (one compiled call) = signals() per sample; diverged() compiled = numpy."""
+    ctrl = setup[3][law]
+    res = flexpin.simulate(arm, ctrl, 1.0, dt_out=0.05)
+    n = arm.n_joints
+    sig = ctrl.signals_many(res.t, res.q[:, :n], res.v[:, :n], res.tip_pose, res.tip_velocity, res.z)
+    for i in (0, 7, len(res.t) - 1):
+        y = flexpin.Measurement(res.q[i, :n], res.v[i, :n], res.tip_pose[i], res.tip_velocity[i])
+        rho_d, rho_dot_d, e, s_mu, F = ctrl.signals(float(res.t[i]), y, res.z[i])
+        for k, ref in enumerate((rho_d, rho_dot_d, None, None, e, s_mu)):
+            if ref is not None:
+                np.testing.assert_allclose(sig[k, i], ref, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(sig[2, i], res.tip_pose[i] - rho_d, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sig[6, i, :3], res.tip_pose[i, :3] - F[:3], rtol=0, atol=1e-12)
+    # divergence: a displaced tip trips the same bound on both paths, with the same message
+    y = flexpin.Measurement(res.q[-1, :n], res.v[-1, :n], res.tip_pose[-1] + np.r_[2.5, 0, 0, 0, 0, 0],
+                            res.tip_velocity[-1])
+    z = res.z[-1] * (500.0 if ctrl.adaptive else 1.0)
+    msg = ctrl.diverged(1.0, y, z)
+    cyc, ctrl._cycloid = ctrl._cycloid, None
+    try:
+        assert ctrl.diverged(1.0, y, z) == msg
+        assert msg.startswith("tip position error")
+        y_ok = flexpin.Measurement(res.q[-1, :n], res.v[-1, :n], res.tip_pose[-1], res.tip_velocity[-1])
+        ref_ok = ctrl.diverged(1.0, y_ok, res.z[-1])
+    finally:
+        ctrl._cycloid = cyc
+    assert ctrl.diverged(1.0, y_ok, res.z[-1]) == ref_ok is None
+    y_nan = flexpin.Measurement(res.q[-1, :n], res.v[-1, :n] * np.nan, res.tip_pose[-1], res.tip_velocity[-1])
+    assert "NaN" in ctrl.diverged(1.0, y_nan, res.z[-1])
