@@ -28,7 +28,8 @@ import numpy as np
 from numba import njit
 
 from ._chain_kernel import ChainData, rigid_placement_and_jacobian
-from ._kernels import _chain, accel, chain_state_terms, closed_loop_jacobian, cycloid_desired, tip_rate_jacobians
+from ._kernels import (_chain, accel, chain_state_terms, closed_loop_jacobian, cycloid_desired, project,
+                       tip_rate_jacobians)
 from ._mu_tip_kernel import _wrap_angle, mu_tip_jacobian, mu_tip_output, mu_tip_terms
 
 MU_TIP, JOINT_PD = 0, 1
@@ -103,12 +104,13 @@ def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt):
 
 
 @njit(cache=True)
-def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T, Tt, R_tip, nu_tip, Jb_tip,
+def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T, T_csr, R_tip, nu_tip, Jb_tip,
              dnu_dq, dt):
     """(∂f/∂x, ∂f/∂t) of the compiled closed loop, the arithmetic of
     :meth:`flexpin.simulate._ClosedLoop.jacobian_and_time_derivative`: the plant from Pinocchio's
-    RNEA derivatives on the fine model (dtau_q, dtau_v) and its tip frame (R, LOCAL twist,
-    Jacobian and velocity derivatives, after that pass), the law from :func:`law_jacobian`."""
+    RNEA derivatives on the fine model (dtau_q, dtau_v, projected with T_csr = (ptr, col, val),
+    the rows of T) and its tip frame (R, LOCAL twist, Jacobian and velocity derivatives, after
+    that pass), the law from :func:`law_jacobian`."""
     n = plant.nq
     nj = plant.jtype.shape[0]
     theta, theta_dot = x[:nj].copy(), x[n:n + nj].copy()
@@ -120,8 +122,10 @@ def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v,
     dtv = _chain(dtau_dy, Jtip, drho_dot_dq, nj, False)
     dzq = _chain(dzd_dy, Jtip, drho_dot_dq, nj, True)
     dzv = _chain(dzd_dy, Jtip, drho_dot_dq, nj, False)
-    return closed_loop_jacobian(M, dtau_q, dtau_v, T, Tt, K, D, dtq, dtv, np.ascontiguousarray(dtau_dz), dtau_dt,
-                                dzq, dzv, np.ascontiguousarray(dzd_dz), dzdt)
+    ptr, col, val = T_csr
+    return closed_loop_jacobian(M, project(dtau_q, ptr, col, val, n), project(dtau_v, ptr, col, val, n), K, D, dtq,
+                                dtv, np.ascontiguousarray(dtau_dz), dtau_dt, dzq, dzv, np.ascontiguousarray(dzd_dz),
+                                dzdt)
 
 
 @njit(cache=True)

@@ -242,10 +242,31 @@ def _chain(D, Jtip, drho_dot_dq, nj, with_q):
 
 
 @njit(cache=True)
-def closed_loop_jacobian(M, dtau_q, dtau_v, T, Tt, K, D, dtq, dtv, dtz, dtau_dt, dzq, dzv, dzz, dzdt):
+def project(A, ptr, col, val, n):
+    """Tᵀ A T for the sparse map q_fine = T q given by rows (CSR: row r has the entries
+    val[ptr[r]:ptr[r+1]] in columns col[ptr[r]:ptr[r+1]]): each fine coordinate of the SRMS
+    depends on at most two modes, so this is ~10x less arithmetic than the dense product."""
+    nf = A.shape[0]
+    C = np.zeros((n, nf))            # Tᵀ A, row by row of A (contiguous)
+    for r in range(nf):
+        for k in range(ptr[r], ptr[r + 1]):
+            c, w = col[k], val[k]
+            for j in range(nf):
+                C[c, j] += w * A[r, j]
+    out = np.zeros((n, n))
+    for r in range(nf):
+        for k in range(ptr[r], ptr[r + 1]):
+            c, w = col[k], val[k]
+            for i in range(n):
+                out[i, c] += C[i, r] * w
+    return out
+
+
+@njit(cache=True)
+def closed_loop_jacobian(M, Rq, Rv, K, D, dtq, dtv, dtz, dtau_dt, dzq, dzv, dzz, dzdt):
     """(∂f/∂x, ∂f/∂t) of f = col{q̇, M⁻¹(B τ − n), ż} from the plant and controller pieces.
 
-    dtau_q, dtau_v : ∂(RNEA)/∂q_fine, ∂(RNEA)/∂v_fine at (q, q̇, q̈) (Pinocchio);
+    Rq, Rv : Tᵀ ∂(RNEA)/∂q_fine T, Tᵀ ∂(RNEA)/∂v_fine T at (q, q̇, q̈) (Pinocchio, :func:`project`);
     dtq, dtv, dtz : ∂τ/∂q, ∂τ/∂q̇, ∂τ/∂z; dzq, dzv, dzz : the same of ż; dtau_dt, dzdt : ∂/∂t.
     ∂q̈/∂(q, q̇, z) = M⁻¹ [B ∂τ − Tᵀ ∂RNEA T − (K, D, 0)] (the ∂M/∂q q̈ part is inside ∂RNEA).
     """
@@ -254,8 +275,6 @@ def closed_loop_jacobian(M, dtau_q, dtau_v, T, Tt, K, D, dtq, dtv, dtz, dtau_dt,
     nz = dtz.shape[1]
     N = 2 * n + nz
     rhs = np.zeros((n, N + 1))
-    Rq = Tt @ (dtau_q @ T)
-    Rv = Tt @ (dtau_v @ T)
     for i in range(n):
         for j in range(n):
             rhs[i, j] = -(Rq[i, j] + K[i, j])

@@ -297,6 +297,11 @@ class FlexibleArm:
             self._crba_world = False
         self._crba_full = bool(np.allclose(Mf, Mf.T, rtol=0, atol=0))
         self.T = np.ascontiguousarray(T)
+        # T by rows (CSR: pointers, columns, values) for the sparse projection Tᵀ A T of the
+        # fine-model derivative matrices (flexpin._kernels.project)
+        nz = T != 0.0
+        self._T_csr = (np.concatenate([[0], np.cumsum(nz.sum(axis=1))]).astype(np.int64),
+                       np.nonzero(nz)[1].astype(np.int64), np.ascontiguousarray(T[nz]))
 
         # ---- K, D, B
         K = np.zeros((self.nq, self.nq))

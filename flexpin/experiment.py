@@ -637,7 +637,7 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     # longest first (measured wall times), so that the two workers finish together
     tasks.sort(key=lambda c: -_COST_HINT.get(c[0], 1.0))
     done_t = {c[0]: 0.0 for c in tasks}
-    state = {"bar": None}
+    state = {"bar": None, "drawn": 0.0}
 
     def make_bar():
         if progress:
@@ -655,7 +655,12 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
             if bar is not None:
                 bar.n = min(round(sum(done_t.values()), 3), bar.total)
                 bar.set_postfix_str(name, refresh=False)
-                bar.refresh()
+                # redraw at most 4 times a second (and at the end): refresh() bypasses tqdm's own
+                # rate limit, and the workers report every 1 % of each run
+                now = time.monotonic()
+                if now - state["drawn"] >= 0.25 or bar.n >= bar.total:
+                    state["drawn"] = now
+                    bar.refresh()
 
     outs = []
     try:

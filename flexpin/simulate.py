@@ -197,8 +197,8 @@ class _ClosedLoop:
             nu = pin.getFrameVelocity(m, d, arm.ee_id, pin.LOCAL).vector
             dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, arm.ee_id, pin.LOCAL)
             Jb = pin.getFrameJacobian(m, d, arm.ee_id, pin.LOCAL)
-            return self._ck.jacobian(*self._kargs, float(t), x, M, tau, zdot, y.rho, y.rho_dot, dtau_q, dtau_v, T, Tt,
-                                     Mt.rotation, nu, Jb, dnu_dq, dt)
+            return self._ck.jacobian(*self._kargs, float(t), x, M, tau, zdot, y.rho, y.rho_dot, dtau_q, dtau_v, T,
+                                     arm._T_csr, Mt.rotation, nu, Jb, dnu_dq, dt)
         # user code first (torque functions and controllers may use Pinocchio on arm.data,
         # which would overwrite the RNEA-derivative matrices Pinocchio returns by reference)
         if self._plain:
@@ -222,7 +222,9 @@ class _ClosedLoop:
             dzq = kern._chain(dzd_dy, Jtip, drho_dot_dq, nj, True)
             dzv = kern._chain(dzd_dy, Jtip, drho_dot_dq, nj, False)
             dtz, dzz = dtau_dz, dzd_dz
-        return kern.closed_loop_jacobian(M, dtau_q, dtau_v, T, Tt, arm.stiffness, arm.damping,
+        ptr, col, val = arm._T_csr
+        return kern.closed_loop_jacobian(M, kern.project(dtau_q, ptr, col, val, n), kern.project(dtau_v, ptr, col, val, n),
+                                         arm.stiffness, arm.damping,
                                          np.ascontiguousarray(dtq), np.ascontiguousarray(dtv),
                                          np.ascontiguousarray(dtz, dtype=float), dtau_dt,
                                          np.ascontiguousarray(dzq), np.ascontiguousarray(dzv),
