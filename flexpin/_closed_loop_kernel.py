@@ -27,9 +27,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit
 
-from ._chain_kernel import ChainData, rigid_placement_and_jacobian
-from ._kernels import (_chain, accel, chain_state_terms, closed_loop_jacobian, cycloid_desired, project,
-                       tip_rate_jacobians)
+from ._chain_kernel import ChainData, inverse_dynamics, rigid_placement_and_jacobian
+from ._kernels import (_chain, accel, chain_state_terms, closed_loop_jacobian, cycloid_desired, project, rho_dot_of,
+                       rho_of, tip_rate_jacobians)
 from ._mu_tip_kernel import _wrap_angle, mu_tip_jacobian, mu_tip_output, mu_tip_terms
 
 MU_TIP, JOINT_PD = 0, 1
@@ -305,8 +305,15 @@ def sample_outputs(plant, K, D, law, ts, X):
     taus = np.empty((m, nj))
     rhos = np.empty((m, 6))
     rhods = np.empty((m, 6))
+    n = plant.nq
+    zero = np.zeros(n)
     for i in range(m):
-        _, _, _, tau, _, rho, rho_dot = closed_loop_f(plant, K, D, law, ts[i], X[i].copy())
+        x = X[i]
+        # the tip state from one Newton–Euler pass (no mass matrix), then the law
+        _, R, p, nu, _ = inverse_dynamics(plant, x[:n].copy(), x[n:2 * n].copy(), zero)
+        rho = rho_of(R, p)
+        rho_dot = rho_dot_of(rho, R, nu)
+        tau, _ = law_output(law, ts[i], x[:nj].copy(), x[n:n + nj].copy(), rho, rho_dot, x[2 * n:].copy())
         taus[i] = tau
         rhos[i] = rho
         rhods[i] = rho_dot
@@ -368,3 +375,94 @@ def mu_tip_signals(law, ts, TH, THD, RHO, RHOD, Z):
             out[5, i, c] = s_mu[c]
             out[6, i, c] = td
     return out
+
+
+# ============================================================================ one whole step
+#: status codes of :func:`advance`
+RUNNING, FINISHED, SINGULAR, UNDERFLOW, NOT_FINITE, ELASTIC, TIP_OR_ESTIMATE = 0, 1, 2, 3, 4, 5, 6
+
+
+@njit(cache=True)
+def _dense_into(out, hk, y_old, y_new, f_old, f_new, h, s):
+    """The continuous extension at θ = s on the last step (the method's own rows hk, or the
+    cubic Hermite interpolant of (y, f) when the tableau has none)."""
+    N = y_new.size
+    if hk.shape[0]:
+        for r in range(N):
+            inner = hk[hk.shape[0] - 1, r]
+            for i in range(hk.shape[0] - 2, -1, -1):
+                inner = hk[i, r] + s * inner
+            out[r] = (1.0 - s) * y_old[r] + s * (y_new[r] + (1.0 - s) * inner)
+    else:
+        h00 = (1 + 2 * s) * (1 - s) ** 2
+        h10 = s * (1 - s) ** 2
+        h01 = s * s * (3 - 2 * s)
+        h11 = s * s * (s - 1)
+        for r in range(N):
+            out[r] = h00 * y_old[r] + h10 * h * f_old[r] + h01 * y_new[r] + h11 * h * f_new[r]
+
+
+@njit(cache=True)
+def advance(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
+            max_step, t_bound, rtol, atol, t, y, f0, end, dtau_q, dtau_v, T, T_csr, R_tip, nu_tip, Jb_tip,
+            dnu_dq, dt, h, t_out, k, X_out, elastic_bound, tip_checks, bounds, est_scale):
+    """One accepted step of the compiled closed loop, everything :func:`flexpin.simulate.simulate`
+    does per step: the Jacobian (from Pinocchio's derivative pass at (t, y), see :func:`jacobian`),
+    the attempts of :meth:`flexpin.integrators.Rosenbrock.step` with its step-size control, the
+    divergence checks of the loop (non-finite state, elastic bound, and for the μ-tip laws the
+    tip error and estimate bounds of :meth:`~flexpin.control.MuTipController.diverged`), and the
+    dense-output samples t_out[k:] ≤ t_new written into X_out.
+
+    ``end`` is :func:`closed_loop_f`'s output at (t, y).  Returns (status, t, y, f, end, h, k,
+    n_attempts, n_rejected, n_evals, n_lu); status RUNNING or FINISHED after an accepted step
+    whose samples were written, else the reason it stopped (no samples written)."""
+    n = plant.nq
+    nj = plant.jtype.shape[0]
+    _, M, qdd, tau, zdot, rho, rho_dot = end
+    J, dfdt = jacobian(plant, K, D, law, t, y, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T, T_csr, R_tip, nu_tip,
+                       Jb_tip, dnu_dq, dt)
+    reject_last = False
+    n_att = n_rej = n_ev = n_lu = 0
+    while True:
+        hh = min(h, max_step, t_bound - t)
+        ok, y_new, err, hk, ne, new_end = rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H,
+                                                            new_f, t, y, f0, J, dfdt, hh, rtol, atol)
+        n_ev += ne
+        if not ok:
+            return SINGULAR, t, y, f0, end, hh, k, n_att, n_rej, n_ev, n_lu
+        n_lu += 1
+        n_att += 1
+        if math.isfinite(err):
+            fac = min(fac_max, max(fac_min, safety / err ** (1.0 / order)))
+        else:
+            fac = fac_min
+        if err <= 1.0:
+            t_new = t + hh
+            h_next = hh * (min(fac, 1.0) if reject_last else fac)
+            break
+        n_rej += 1
+        h = hh * (0.1 if reject_last else fac)
+        reject_last = True
+        if h < 1e-14 * max(1.0, abs(t)):
+            return UNDERFLOW, t, y, f0, end, h, k, n_att, n_rej, n_ev, n_lu
+    status = FINISHED if t_new >= t_bound - 1e-14 * max(1.0, abs(t_bound)) else RUNNING
+    # ---- the loop's divergence checks at the new state
+    for r in range(y_new.size):
+        if not math.isfinite(y_new[r]):
+            return NOT_FINITE, t_new, y_new, new_end[0], new_end, h_next, k, n_att, n_rej, n_ev, n_lu
+    for r in range(nj, n):
+        if abs(y_new[r]) > elastic_bound:
+            return ELASTIC, t_new, y_new, new_end[0], new_end, h_next, k, n_att, n_rej, n_ev, n_lu
+    if tip_checks:
+        _, _, _, _, _, rho1, rho_dot1 = new_end
+        finite, ep, ea, r_max, _ = tip_divergence(law.tcd, law.th0, law.thT, law.T, t_new, y_new[:nj].copy(),
+                                                  y_new[n:n + nj].copy(), rho1, rho_dot1,
+                                                  y_new[2 * n:].copy() if law.adaptive else np.zeros(0), est_scale)
+        if not finite or ep > bounds[0] or ea > bounds[1] or (law.adaptive and r_max > bounds[2]):
+            return TIP_OR_ESTIMATE, t_new, y_new, new_end[0], new_end, h_next, k, n_att, n_rej, n_ev, n_lu
+    # ---- dense output on [t, t_new]
+    f_new = new_end[0]
+    while k < t_out.size and t_out[k] <= t_new + 1e-12:
+        _dense_into(X_out[k], hk, y, y_new, f0, f_new, hh, (t_out[k] - t) / hh)
+        k += 1
+    return status, t_new, y_new, f_new, new_end, h_next, k, n_att, n_rej, n_ev, n_lu

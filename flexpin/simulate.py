@@ -19,7 +19,7 @@ from scipy.integrate import Radau
 from ._checks import positive, vector
 from .arm import FlexibleArm
 from .errors import InputError
-from .integrators import RODAS4, RODAS5P, ROS4, CompiledRosenbrock, Rosenbrock
+from .integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
 from .interfaces import Controller, Measurement, TorqueFunction
 
 
@@ -95,20 +95,6 @@ class _ClosedLoop:
         arm = self.arm
         self._kargs = (arm._chain, np.ascontiguousarray(arm.stiffness), np.ascontiguousarray(arm.damping), law)
         return self._kargs
-
-    def count_evals(self, n: int) -> None:
-        """Account for n evaluations made inside a compiled step attempt."""
-        self.nfev += n
-
-    def keep_evaluation(self, t, x, end) -> None:
-        """Keep a compiled evaluation (:func:`flexpin._closed_loop_kernel.closed_loop_f` output at
-        (t, x)) as the last one, for the Jacobian and the divergence check at that point."""
-        _, M, qdd, tau, zdot, rho, rho_dot = end
-        if np.all(np.isfinite(qdd)) and np.all(np.isfinite(tau)):
-            n, nj = self.n, self.nj
-            self._last = (t, x.copy(), M, qdd, tau, zdot, Measurement(x[:nj].copy(), x[n:n + nj].copy(), rho, rho_dot))
-        else:
-            self._evaluate(t, x)   # the Python path explains an Euler singularity
 
     def split(self, x):
         n = self.n
@@ -248,6 +234,88 @@ class _ClosedLoop:
         return dq, dv, np.zeros((self.nj, 0))
 
 
+def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress):
+    """The integration loop of :func:`simulate` for a compiled law.
+
+    Per step: Pinocchio's derivative pass at the current state, then one compiled call
+    (:func:`flexpin._closed_loop_kernel.advance`: Jacobian, attempts with step-size control, end-point
+    evaluation, divergence checks, dense output).  The same steps and arithmetic as the Python loop
+    with :class:`~flexpin.integrators.Rosenbrock`, without its per-step Python work.
+
+    Returns (samples X, status, message, last good time, counters).
+    """
+    ck, kargs, arm, ctrl = loop._ck, loop._kargs, loop.arm, loop.ctrl
+    law = kargs[3]
+    m, d, T, ee = arm.model, arm.data, arm.T, arm.ee_id
+    n, nj = arm.nq, arm.n_joints
+    c = np.ascontiguousarray
+    tab_args = (tab.gamma, c(tab.alpha, dtype=float), c(tab.gamma_i, dtype=float), c(tab.A, dtype=float),
+                c(tab.C, dtype=float), c(tab.M, dtype=float), c(tab.E, dtype=float),
+                c(tab.H if tab.H is not None else np.zeros((0, tab.M.size)), dtype=float),
+                np.array(tab.new_f, dtype=np.bool_), float(tab.order),
+                Rosenbrock.safety, Rosenbrock.fac_min, Rosenbrock.fac_max, float(max_step), float(t_final), float(rtol),
+                np.broadcast_to(np.asarray(atol, dtype=float), x0.shape).copy())
+    tip_checks = law.kind == ck.MU_TIP
+    if tip_checks:
+        b = ctrl.bounds
+        bounds = np.array([b.position_error, b.attitude_error, b.estimate_factor], dtype=float)
+        est_scale = c(ctrl._est_scale, dtype=float)
+    else:
+        bounds, est_scale = np.zeros(3), np.ones(1)
+    X = np.empty((len(t_out), x0.size))
+    X[0] = x0
+    t, y = 0.0, x0.copy()
+    end = ck.closed_loop_f(*kargs, 0.0, y)
+    cnt = dict(n_steps=0, nfev=1, njev=0, nlu=0, n_rejected=0)
+    if not (np.all(np.isfinite(end[2])) and np.all(np.isfinite(end[3]))):
+        loop._evaluate(0.0, y)   # the Python path explains an Euler singularity
+    h = 1e-4 * max(1.0, abs(t_final))    # Rosenbrock's default first step
+    k, t_good, status, message = 1, 0.0, "ok", ""
+    dt_rel = _ClosedLoop.dt_rel
+    while k < len(t_out):
+        dtau_q, dtau_v, _ = pin.computeRNEADerivatives(m, d, T @ y[:n], T @ y[n:2 * n], T @ end[2])
+        Mt = pin.updateFramePlacement(m, d, ee)
+        nu = pin.getFrameVelocity(m, d, ee, pin.LOCAL).vector
+        dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, ee, pin.LOCAL)
+        Jb = pin.getFrameJacobian(m, d, ee, pin.LOCAL)
+        code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = ck.advance(
+            *kargs, *tab_args, t, y, end[0], end, dtau_q, dtau_v, T, arm._T_csr, Mt.rotation, nu, Jb, dnu_dq,
+            dt_rel * max(1.0, abs(t)), h, t_out, k, X, elastic_bound, tip_checks, bounds, est_scale)
+        cnt["njev"] += 1
+        cnt["nfev"] += n_ev
+        cnt["nlu"] += n_lu
+        cnt["n_rejected"] += n_rej
+        if code == ck.SINGULAR:
+            status, message = "failed", (f"integrator failed at t = {t:.6g} s: Rosenbrock matrix 1/(h gamma) - J "
+                                         f"is singular (h = {h:.3g} s)")
+            break
+        if code == ck.UNDERFLOW:
+            status, message = "failed", (f"integrator failed at t = {t:.6g} s: step size underflow at "
+                                         f"t = {t:.6g} s (h = {h:.3g} s)")
+            break
+        cnt["n_steps"] += 1
+        t, y, end = t1, y1, end1
+        if code in (ck.NOT_FINITE, ck.ELASTIC, ck.TIP_OR_ESTIMATE):
+            if code == ck.NOT_FINITE:
+                why = "state became NaN/inf"
+            elif code == ck.ELASTIC:
+                why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
+            else:   # the controller words it (the same bounds, checked in numpy)
+                y_meas = Measurement(y[:nj].copy(), y[n:n + nj].copy(), end[5], end[6])
+                why = ctrl.diverged(t, y_meas, y[2 * n:]) or "tip error or estimate bound exceeded"
+            status, message = "diverged", f"diverged at t = {t:.4g} s: {why}"
+            break
+        if not (np.all(np.isfinite(end[2])) and np.all(np.isfinite(end[3]))):
+            loop._evaluate(t, y)   # the Python path explains an Euler singularity
+        t_good = t
+        if progress is not None:
+            progress(t)
+        if code == ck.FINISHED:
+            break
+    loop.nfev, loop.njev = cnt["nfev"], cnt["njev"]
+    return X[:k], status, message, t_good, cnt
+
+
 def _as_controller(torque) -> Controller:
     if isinstance(torque, Controller):
         return torque
@@ -326,10 +394,10 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     tableaus = {"rodas4": RODAS4, "rodas5p": RODAS5P, "ros4": ROS4}
     law = ctrl._law_data() if compiled and method in tableaus and arm._chain is not None else None
     if law is not None:
-        solver = CompiledRosenbrock(loop, loop.jacobian_and_time_derivative, 0.0, x0, t_final, loop.use_compiled(law),
-                                    rtol=rtol, atol=atol, max_step=max_step, tableau=tableaus[method],
-                                    on_evals=loop.count_evals, on_end=loop.keep_evaluation)
-        dense_of = lambda s: s.dense  # noqa: E731
+        loop.use_compiled(law)
+        X, status, message, t_good, counts = _integrate_compiled(loop, x0, t_out, t_final, rtol, atol, max_step,
+                                                             tableaus[method], elastic_bound, progress)
+        xs = list(X)
     elif method in tableaus:
         solver = Rosenbrock(loop, loop.jacobian_and_time_derivative, 0.0, x0, t_final, rtol=rtol, atol=atol,
                             max_step=max_step, jac_gives_dfdt=True,
@@ -342,8 +410,9 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         raise InputError(f"method: must be one of {sorted(tableaus) + ['radau']}, got {method!r}")
     k = 1
     n_steps = 0
-    t_good = 0.0
-    while k < len(t_out):
+    if law is None:
+        t_good = 0.0
+    while law is None and k < len(t_out):
         try:
             msg = solver.step()
         except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
@@ -394,11 +463,15 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         rhos.append(y.rho)
         rhods.append(y.rho_dot)
     rosenbrock = method in tableaus
-    nlu = solver.stats.nlu if rosenbrock else int(getattr(solver, "nlu", 0))
-    stats = dict(method=method, rtol=rtol, n_steps=n_steps, nfev=loop.nfev, njev=loop.njev, nlu=nlu,
-                 wall_s=wall, compiled=law is not None)
-    if rosenbrock:
-        stats["n_rejected"] = solver.stats.n_rejected
+    if law is not None:
+        stats = dict(method=method, rtol=rtol, n_steps=counts["n_steps"], nfev=counts["nfev"], njev=counts["njev"],
+                     nlu=counts["nlu"], wall_s=wall, compiled=True, n_rejected=counts["n_rejected"])
+    else:
+        nlu = solver.stats.nlu if rosenbrock else int(getattr(solver, "nlu", 0))
+        stats = dict(method=method, rtol=rtol, n_steps=n_steps, nfev=loop.nfev, njev=loop.njev, nlu=nlu,
+                     wall_s=wall, compiled=False)
+        if rosenbrock:
+            stats["n_rejected"] = solver.stats.n_rejected
     return Result(T, Q, V, Z, np.array(taus).reshape(len(T), arm.n_joints), np.array(rhos).reshape(len(T), 6),
                   np.array(rhods).reshape(len(T), 6), status, message,
                   float(T[-1]) if status == "ok" else float(t_good), stats, dict(meta or {}))

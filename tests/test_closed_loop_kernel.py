@@ -10,7 +10,7 @@ import pytest
 
 import flexpin
 from flexpin import _closed_loop_kernel as CK
-from flexpin.integrators import RODAS4, CompiledRosenbrock, Rosenbrock
+from flexpin.integrators import RODAS4, Rosenbrock
 
 from conftest import random_state
 
@@ -101,8 +101,11 @@ def test_attempt_equals_the_python_attempt(arm, setup):
     for h in (1e-4, 3e-4, 1e-3):   # (larger steps blow this random state's stages up to NaN on both paths)
         ref = Rosenbrock(py, py.jacobian_and_time_derivative, t, x, 30.0, rtol=1e-6, atol=atol, jac_gives_dfdt=True)
         y_py, err_py, hk_py = ref._attempt(t, x, f0, J, dfdt, h)
-        comp = CompiledRosenbrock(cl, cl.jacobian_and_time_derivative, t, x, 30.0, cl._kargs, rtol=1e-6, atol=atol)
-        y_cl, err_cl, hk_cl = comp._attempt(t, x, f0, J, dfdt, h)
+        tab = RODAS4
+        ok, y_cl, err_cl, hk_cl, _, _ = CK.rosenbrock_attempt(
+            *cl._kargs, tab.gamma, tab.alpha, tab.gamma_i, tab.A, tab.C, tab.M, tab.E, tab.H,
+            np.array(tab.new_f), t, x, f0, J, dfdt, h, 1e-6, atol)
+        assert ok
         dy_py = y_py - x
         assert np.all(np.isfinite(dy_py)) and np.isfinite(err_py)
         # two factorisations of the same matrix: the increments may differ by cond(G) × eps
@@ -180,3 +183,30 @@ def test_signals_and_divergence_checks_equal_the_python_path(arm, setup, law):
     assert ctrl.diverged(1.0, y_ok, res.z[-1]) == ref_ok is None
     y_nan = flexpin.Measurement(res.q[-1, :n], res.v[-1, :n] * np.nan, res.tip_pose[-1], res.tip_velocity[-1])
     assert "NaN" in ctrl.diverged(1.0, y_nan, res.z[-1])
+
+
+@pytest.mark.parametrize("how", ["tip_bound", "elastic_bound", "estimate_bound"])
+def test_compiled_divergence_stops_where_the_python_loop_does(arm, setup, how):
+    """A run stopped by a divergence check: the same step, time, message and samples."""
+    kin, traj, gains, _ = setup
+    kw = {}
+    if how == "elastic_bound":
+        ctrl = flexpin.make_controller("adaptive", kin, traj, gains)
+        kw["elastic_bound"] = 2e-4
+    else:
+        bounds = (flexpin.control.DivergenceBounds(position_error=5e-3) if how == "tip_bound"
+                  else flexpin.control.DivergenceBounds(estimate_factor=1e-3))
+        ctrl = flexpin.make_controller("adaptive", kin, traj, gains, bounds=bounds)
+    a = flexpin.simulate(arm, ctrl, 3.0, compiled=True, **kw)
+    b = flexpin.simulate(arm, ctrl, 3.0, compiled=False, **kw)
+    assert a.status == b.status == "diverged"
+    assert a.message == b.message and len(a.t) == len(b.t)
+    # the step sizes follow the error estimate, whose rounding differs between the two
+    # factorisations (it is a difference of large stages), and the check runs once per step: the
+    # time of divergence is defined to within a step
+    assert abs(a.t_end - b.t_end) <= 0.1 * a.t_end / a.stats["n_steps"]
+    assert {"tip_bound": "tip position error", "elastic_bound": "elastic coordinate",
+            "estimate_bound": "parameter estimate"}[how] in a.message
+    assert a.stats["n_steps"] == b.stats["n_steps"]
+    # within 1 % of the absolute tolerance the integrator works to (atol = rtol = 1e-6 m, rad)
+    assert np.abs(a.q - b.q).max() <= 1e-2 * 1e-6
