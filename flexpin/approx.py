@@ -36,8 +36,6 @@ from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
-from scipy.integrate import solve_ivp
-from scipy.linalg import cho_factor, cho_solve
 
 from ._checks import matrix, positive, vector
 from .control import _P, _P_dot, _P_inv, _regressor
@@ -72,6 +70,8 @@ def elastic_acceleration(M_ee_hat: np.ndarray, D_ee: np.ndarray, K_ee: np.ndarra
     rhs = -J_e_hat.T @ wrench - D_ee @ q_e_dot - K_ee @ q_e
     if C_e is not None:
         rhs = rhs + C_e @ q_e_dot
+    from scipy.linalg import cho_factor, cho_solve   # (imported on use: scipy.linalg costs 0.25 s)
+
     return cho_solve(cho_factor(M_ee_hat), rhs)
 
 
@@ -143,6 +143,8 @@ class RigidPayloadModel:
             return np.concatenate([thd, self.forward_dynamics(th, thd, tau), zd])
 
         t_out = np.linspace(0.0, t_final, int(round(t_final / dt_out)) + 1)
+        from scipy.integrate import solve_ivp   # (imported on use: 0.4 s)
+
         sol = solve_ivp(f, (0.0, t_final), x0, method="DOP853", t_eval=t_out, rtol=rtol, atol=atol)
         if not sol.success:
             raise RuntimeError(f"approximate-model integration failed: {sol.message}")
@@ -242,6 +244,8 @@ def analysis_closed_loop(model: ElasticPayloadModel, trajectory, gains, t_final:
     mu, Lam, Kd, Gam = gains.mu, gains.Lambda, gains.K_d, gains.Gamma
     Gam_inv = np.linalg.inv(Gam)
     J_e = model.J_e
+    from scipy.linalg import cho_factor, cho_solve   # (imported on use: scipy.linalg costs 0.25 s)
+
     Mc = cho_factor(model.M_ee_hat)
     d0 = trajectory(0.0)
     rho0 = np.array(d0.rho, float) if rho0 is None else vector(rho0, 6, "rho0")
@@ -289,6 +293,8 @@ def analysis_closed_loop(model: ElasticPayloadModel, trajectory, gains, t_final:
 
     x0 = np.concatenate([rho0, nu0, np.zeros(2 * ne), a0, np.zeros(2 * ne), [0.0, 0.0, 0.0]])
     t_out = np.linspace(0.0, t_final, int(round(t_final / dt_out)) + 1)
+    from scipy.integrate import solve_ivp   # (imported on use: 0.4 s)
+
     sol = solve_ivp(rhs, (0.0, t_final), x0, method="DOP853", t_eval=t_out, rtol=rtol, atol=atol)
     if not sol.success:
         raise RuntimeError(f"approximate-model integration failed: {sol.message}")

@@ -24,7 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg.lapack import dgetrf as _getrf, dgetrs as _getrs
 
 # RODAS4 (Hairer & Wanner), in the form  G K_i = f(t + α_i h, y + Σ a_ij K_j) + Σ (c_ij/h) K_j
 # + h γ_i ∂f/∂t,  y₁ = y + Σ m_j K_j,  error estimate K_6.
@@ -238,6 +237,8 @@ class Rosenbrock:
         G[np.arange(n), np.arange(n)] += 1.0 / (h * tab.gamma)
         # LAPACK getrf/getrs directly: scipy's lu_factor/lu_solve wrappers cost 4-6x more
         # than the factorisation of this 46 x 46 matrix
+        from scipy.linalg.lapack import dgetrf as _getrf, dgetrs as _getrs   # (0.25 s to import: on use)
+
         lu, piv, info = _getrf(G, overwrite_a=True)
         if info > 0:
             raise np.linalg.LinAlgError(f"Rosenbrock matrix 1/(h gamma) - J is singular (h = {h:.3g} s)")

@@ -20,7 +20,6 @@ from dataclasses import dataclass
 from functools import lru_cache
 
 import numpy as np
-from scipy.optimize import brentq
 
 from ._checks import positive
 from .errors import InputError
@@ -31,9 +30,16 @@ def beta_L(k: int) -> float:
     """k-th root (k = 1, 2, …) of cos(βL)·cosh(βL) = −1 (1.8751041, 4.6940911, …)."""
     if k < 1:
         raise InputError(f"mode index k must be >= 1, got {k}")
-    f = lambda b: np.cos(b) * np.cosh(b) + 1.0  # noqa: E731
-    guess = (k - 0.5) * np.pi
-    return float(brentq(f, guess - 1.0 if k == 1 else guess - 0.5, guess + 0.5, xtol=1e-15))
+    # Newton's method on f(β) = cos β cosh β + 1 from 1.875 (k = 1) or (k − ½)π, which the roots
+    # approach like e^{−(k − ½)π}; quadratic convergence, a dozen iterations at most (no scipy.optimize
+    # import at ``import flexpin``: it costs 0.5 s)
+    b = 1.875 if k == 1 else (k - 0.5) * np.pi
+    for _ in range(50):
+        step = (np.cos(b) * np.cosh(b) + 1.0) / (np.cos(b) * np.sinh(b) - np.sin(b) * np.cosh(b))
+        b -= step
+        if abs(step) <= 4e-16 * b:
+            break
+    return float(b)
 
 
 def _bending(x: np.ndarray, L: float, k: int, deriv: int) -> np.ndarray:

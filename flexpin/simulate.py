@@ -14,7 +14,6 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import pinocchio as pin
-from scipy.integrate import Radau
 
 from ._checks import positive, vector
 from .arm import FlexibleArm
@@ -404,6 +403,8 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
                             tableau=tableaus[method])
         dense_of = lambda s: s.dense  # noqa: E731
     elif method == "radau":
+        from scipy.integrate import Radau   # (imported here: scipy.integrate costs 0.4 s to import)
+
         solver = Radau(loop, 0.0, x0, t_final, rtol=rtol, atol=atol, jac=loop.jacobian, max_step=max_step)
         dense_of = lambda s: s.dense_output()  # noqa: E731
     else:

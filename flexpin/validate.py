@@ -156,10 +156,26 @@ def mat(x: Any, n: int, field: str, allow_diagonal: bool = True) -> tuple[tuple[
 
 
 # ============================================================================ the prescribed path
+def _golden_min(f, a: float, b: float, xatol: float) -> tuple[float, float]:
+    """(x*, f(x*)): golden-section search for the minimum of a unimodal f on [a, b] to ``xatol``
+    (written out: importing scipy.optimize for it costs 0.7 s at every ``flexpin run``)."""
+    g = (np.sqrt(5.0) - 1.0) / 2.0
+    c, d = b - g * (b - a), a + g * (b - a)
+    fc, fd = f(c), f(d)
+    while b - a > xatol:
+        if fc <= fd:
+            b, d, fd = d, c, fc
+            c = b - g * (b - a)
+            fc = f(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + g * (b - a)
+            fd = f(d)
+    return (float(c), float(fc)) if fc <= fd else (float(d), float(fd))
+
+
 def _local_minima(f, t: np.ndarray, values: np.ndarray) -> list[tuple[float, float]]:
     """Refined local minima (t*, f(t*)) of a sampled scalar function, endpoints included."""
-    from scipy.optimize import minimize_scalar
-
     out = []
     n = len(t)
     for k in range(n):
@@ -170,9 +186,9 @@ def _local_minima(f, t: np.ndarray, values: np.ndarray) -> list[tuple[float, flo
         a, b = t[max(k - 1, 0)], t[min(k + 1, n - 1)]
         best = (float(t[k]), float(values[k]))
         if b > a:
-            r = minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": 1e-9 * max(1.0, b)})
-            if r.fun < best[1]:
-                best = (float(r.x), float(r.fun))
+            x, fx = _golden_min(f, float(a), float(b), 1e-9 * max(1.0, b))
+            if fx < best[1]:
+                best = (x, fx)
         out.append(best)
     return out
 
@@ -182,7 +198,7 @@ def check_path(kinematics, joint_path, duration: float, where: str = "trajectory
 
     The path is sampled (at least :data:`PATH_SAMPLES_MIN` points, :data:`PATH_SAMPLES_PER_S`
     per second) and every local minimum of the two indicators below is refined by a bounded
-    scalar minimisation, so a crossing between samples is found too.
+    scalar minimisation (golden section), so a crossing between samples is found too.
 
     * Euler singularity: cos ψ2 of the tip orientation below :data:`EULER_COS_MIN`
       (|ψ2| within 0.06° of π/2), where ψ1, ψ3 and P_t⁻¹ are undefined — refused anywhere.
