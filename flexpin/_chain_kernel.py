@@ -38,6 +38,10 @@ import numpy as np
 import pinocchio as pin
 from numba import njit
 
+from ._jit_cache import ensure_fresh
+
+ensure_fresh()   # numba's cache does not see edits of called functions in other modules
+
 
 class ChainData(NamedTuple):
     """Arrays describing the chain (built by :func:`chain_data`; read by the kernels)."""
@@ -515,173 +519,200 @@ def inverse_dynamics(cd, q, v, a):
 
 
 # ============================================================================ mass matrix
+# Composite-rigid-body form.  Slot s is the s-th coordinate met along the chain (θ_1, θ_2, the
+# modes of a link on joint 2, θ_3, …), coordinate act[s].  Referred to the world origin, a slot's
+# unit motion is a constant spatial vector S = (ω, v_O) for every body it carries rigidly: a
+# revolute joint (z, p × z), a prismatic one (0, z), a mode of a flexible link the motion of
+# the link's tip frame (ω_j, v_j + p_t × ω_j).  A body enters through its mass m, first moment
+# c = m r and second moment I about the world origin, which add: for slots a ≤ b (chain order),
+#     M[a, b] = S_a · G_b,   G_b = (I ω_b + c × v_b,  m v_b + ω_b × c)
+# with (m, c, I) the sum over the bodies slot b carries rigidly.  The Gauss stations of a link move
+# rigidly with every slot up to the link's joint but not with its own modes: they are part of the
+# composite of those slots, and their coupling with the own modes is added separately,
+#     M[a, mode j] += v_a · P_j + ω_a · Q_j,  P_j = Σ m_k φ_kj,  Q_j = Σ (m_k x_k × φ_kj + J_k h_kj e_k),
+#     M[mode j, mode j'] += Σ (m_k φ_kj · φ_kj' + J_k h_kj h_kj'),
+# x_k the station's world position, φ_kj = R_b Φ_k[:, j], e_k its section normal, h_kj = ∂(e·ω)/∂q̇_j.
 @njit(cache=True)
-def _acc_point(M, Jv, act, na, m):
-    """M += m Jvᵀ Jv over the active columns (upper triangle)."""
-    for ia in range(na):
-        a_ = act[ia]
-        x0, x1, x2 = Jv[0, a_], Jv[1, a_], Jv[2, a_]
-        for ib in range(ia, na):
-            b_ = act[ib]
-            M[a_, b_] += m * (x0 * Jv[0, b_] + x1 * Jv[1, b_] + x2 * Jv[2, b_])
-
-
-@njit(cache=True)
-def _acc_rigid(M, Jv, Jw, Jc, IJ, act, na, R, m, c, Ic):
-    """M += m Jv_cᵀ Jv_c + Jωᵀ I_w Jω for a rigid body (centre c, inertia Ic in frame R)."""
-    if m == 0.0 and Ic[0, 0] == 0.0 and Ic[1, 1] == 0.0 and Ic[2, 2] == 0.0:
+def _add_body(mc, I, m, c_local, Ic_local, R, p):
+    """Add a rigid body (mass m, centre c_local and inertia Ic_local about it, in the frame (R, p))
+    to the moments (mc = [m, c], I) about the world origin."""
+    if m == 0.0 and Ic_local[0, 0] == 0.0 and Ic_local[1, 1] == 0.0 and Ic_local[2, 2] == 0.0:
         return
-    r = _mv(R, c)
-    for ia in range(na):
-        a_ = act[ia]
-        wa = (Jw[0, a_], Jw[1, a_], Jw[2, a_])
-        vc = _add((Jv[0, a_], Jv[1, a_], Jv[2, a_]), _cross(wa, r))
-        Jc[0, a_], Jc[1, a_], Jc[2, a_] = vc
-        iw = _mv(R, _mv(Ic, _mtv(R, wa)))
-        IJ[0, a_], IJ[1, a_], IJ[2, a_] = iw
-    _acc_point(M, Jc, act, na, m)
-    for ia in range(na):
-        a_ = act[ia]
-        for ib in range(ia, na):
-            b_ = act[ib]
-            M[a_, b_] += Jw[0, a_] * IJ[0, b_] + Jw[1, a_] * IJ[1, b_] + Jw[2, a_] * IJ[2, b_]
+    r = _add(p, _mv(R, c_local))
+    rr = _dot(r, r)
+    for i in range(3):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                for l in range(3):
+                    s += R[i, k] * Ic_local[k, l] * R[j, l]
+            I[i, j] += s + m * ((rr if i == j else 0.0) - r[i] * r[j])
+    mc[0] += m
+    for i in range(3):
+        mc[1 + i] += m * r[i]
 
 
 @njit(cache=True)
-def _translate_jac(Jv, Jw, src_v, d, act, na):
-    """Jv = src_v + Jω × d (column-wise over the active columns): the Jacobian of a point at
-    world offset d from the frame whose Jacobians are (src_v, Jω)."""
-    for ia in range(na):
-        a_ = act[ia]
-        wa = (Jw[0, a_], Jw[1, a_], Jw[2, a_])
-        x = _cross(wa, d)
-        Jv[0, a_] = src_v[0, a_] + x[0]
-        Jv[1, a_] = src_v[1, a_] + x[1]
-        Jv[2, a_] = src_v[2, a_] + x[2]
+def _apply(G, S, slot, mc, I):
+    """G[:, slot] = (I ω + c × v, m v + ω × c) for S[:, slot] = (ω, v)."""
+    w = (S[0, slot], S[1, slot], S[2, slot])
+    v = (S[3, slot], S[4, slot], S[5, slot])
+    c = (mc[1], mc[2], mc[3])
+    a = _add(_mv(I, w), _cross(c, v))
+    b = _add(_scale(mc[0], v), _cross(w, c))
+    G[0, slot], G[1, slot], G[2, slot] = a
+    G[3, slot], G[4, slot], G[5, slot] = b
 
 
 @njit(cache=True)
 def mass_matrix(cd, q):
-    """M(q) = Σ_b J_bᵀ I_b J_b over the rigid bodies, the Gauss-station bodies and tip bodies."""
+    """M(q) = Σ_b J_bᵀ I_b J_b over the rigid bodies, the Gauss-station bodies and tip bodies
+    (composite-rigid-body form, see the comment above)."""
     nj = cd.jtype.shape[0]
     nq = cd.nq
-    M = np.zeros((nq, nq))
-    Jv = np.zeros((3, nq))       # outboard frame of the previous body
-    Jw = np.zeros((3, nq))
-    Jvi = np.zeros((3, nq))      # joint frame i
-    Jwi = np.zeros((3, nq))
-    Jk = np.zeros((3, nq))       # a station / body centre
-    Jc = np.zeros((3, nq))
-    IJ = np.zeros((3, nq))
-    g = np.zeros(nq)
-    act = np.empty(nq, dtype=np.int64)
+    NM = cd.Phi.shape[3]
+    S = np.zeros((6, nq))            # slot motions (ω, v_O), world origin
+    G = np.zeros((6, nq))
+    act = np.empty(nq, dtype=np.int64)   # slot → coordinate
+    slot_of_joint = np.empty(nj, dtype=np.int64)
+    grp = np.zeros((nj, 4))          # moments of joint i's rigid body and its stations
+    grpI = np.zeros((nj, 3, 3))
+    tip = np.zeros((nj, 4))          # moments of a body on the tip frame
+    tipI = np.zeros((nj, 3, 3))
+    P = np.zeros((nj, NM, 3))
+    Q = np.zeros((nj, NM, 3))
+    Mee = np.zeros((nj, NM, NM))
+    phi = np.empty((NM, 3))
+    h = np.empty(NM)
     na = 0
     Rpar = np.eye(3)
+    po = (0.0, 0.0, 0.0)
     R = np.empty((3, 3))
     Rtmp = np.empty((3, 3))
     Rq = np.empty((3, 3))
     Rb = np.empty((3, 3))
     Ro = np.empty((3, 3))
+    # ---- forward: frames, slot motions, body moments
     for i in range(nj):
         _matmul_into(Rtmp, Rpar, cd.relR[i])
         z = _mv(Rtmp, _vec(cd.axis, i))
         d = _mv(Rpar, _vec(cd.relp, i))
-        act[na] = i
-        na += 1
         if cd.jtype[i] == 0:
             _axis_rotation(Rq, 0, cd.axis[i], q[i])
             _matmul_into(R, Rtmp, Rq)
         else:
             R[:, :] = Rtmp
             d = _add(d, _scale(q[i], z))
-        # joint-frame Jacobians
-        _translate_jac(Jvi, Jw, Jv, d, act, na - 1)
-        for ia in range(na - 1):
-            a_ = act[ia]
-            Jwi[0, a_], Jwi[1, a_], Jwi[2, a_] = Jw[0, a_], Jw[1, a_], Jw[2, a_]
+        p = _add(po, d)
+        slot_of_joint[i] = na
+        act[na] = i
         if cd.jtype[i] == 0:
-            Jwi[0, i], Jwi[1, i], Jwi[2, i] = z
-            Jvi[0, i], Jvi[1, i], Jvi[2, i] = 0.0, 0.0, 0.0
+            S[0, na], S[1, na], S[2, na] = z
+            pz = _cross(p, z)
+            S[3, na], S[4, na], S[5, na] = pz
         else:
-            Jwi[0, i], Jwi[1, i], Jwi[2, i] = 0.0, 0.0, 0.0
-            Jvi[0, i], Jvi[1, i], Jvi[2, i] = z
-        _acc_rigid(M, Jvi, Jwi, Jc, IJ, act, na, R, cd.bm[i], cd.bc[i], cd.bI[i])
+            S[3, na], S[4, na], S[5, na] = z
+        na += 1
+        _add_body(grp[i], grpI[i], cd.bm[i], cd.bc[i], cd.bI[i], R, p)
         l = cd.flex[i]
         if l < 0:
-            Jv[:, :] = Jvi
-            Jw[:, :] = Jwi
             Rpar[:, :] = R
+            po = p
             continue
         off, nm = cd.off[l], cd.nmod[l]
-        na0 = na
-        for j in range(nm):
-            act[na] = off + j
-            Jvi[:, off + j] = 0.0
-            Jwi[:, off + j] = 0.0
-            na += 1
+        s0 = na
         _matmul_into(Rb, R, cd.B[l])
         Phi, Th = cd.Phi[l], cd.Th[l]
         for k in range(cd.nst[l]):
+            mk, Jk = cd.ms[l, k], cd.Js[l, k]
             s = _modal3(Phi, k, off, nm, q)
-            dk = _mv(Rb, (cd.xs[l, k] + s[0], s[1], s[2]))
-            _translate_jac(Jk, Jwi, Jvi, dk, act, na)
-            for j in range(nm):
-                col = _mv(Rb, (Phi[k, 0, j], Phi[k, 1, j], Phi[k, 2, j]))
-                Jk[0, off + j] += col[0]
-                Jk[1, off + j] += col[1]
-                Jk[2, off + j] += col[2]
-            _acc_point(M, Jk, act, na, cd.ms[l, k])
-            # polar inertia: J_k g gᵀ, g = ∂(e·ω_k)/∂q̇ = Jωᵀ e + (Θ_x − sin ϑ_y Θ_z) on the link's modes
+            x = _add(p, _mv(Rb, (cd.xs[l, k] + s[0], s[1], s[2])))     # world position
             ty = _modal(Th, k, 1, off, nm, q)
             tz = _modal(Th, k, 2, off, nm, q)
             cxs, _, _, _, _ = _section(tz, ty)
             e = _mv(Rb, cxs)
-            for ia in range(na0):
-                a_ = act[ia]
-                g[a_] = Jwi[0, a_] * e[0] + Jwi[1, a_] * e[1] + Jwi[2, a_] * e[2]
             sy = -cxs[2]
+            xx = _dot(x, x)
+            grp[i, 0] += mk
+            for r in range(3):
+                grp[i, 1 + r] += mk * x[r]
+                for c in range(3):
+                    grpI[i, r, c] += mk * ((xx if r == c else 0.0) - x[r] * x[c]) + Jk * e[r] * e[c]
             for j in range(nm):
-                g[off + j] = Th[k, 0, j] - sy * Th[k, 2, j]
-            Jm = cd.Js[l, k]
-            for ia in range(na):
-                a_ = act[ia]
-                ga = Jm * g[a_]
-                for ib in range(ia, na):
-                    b_ = act[ib]
-                    M[a_, b_] += ga * g[b_]
-        # tip frame: Jω_t = Jω_i + R_b (c_x Θ_x + c_y Θ_y + e_z Θ_z), Jv_t = Jv_i + Jω_i × d_t + R_b Φ_L
+                f = _mv(Rb, (Phi[k, 0, j], Phi[k, 1, j], Phi[k, 2, j]))
+                phi[j, 0], phi[j, 1], phi[j, 2] = f
+                h[j] = Th[k, 0, j] - sy * Th[k, 2, j]
+                xf = _cross(x, f)
+                for r in range(3):
+                    P[i, j, r] += mk * f[r]
+                    Q[i, j, r] += mk * xf[r] + Jk * h[j] * e[r]
+            for j in range(nm):
+                for jj in range(j, nm):
+                    Mee[i, j, jj] += (mk * (phi[j, 0] * phi[jj, 0] + phi[j, 1] * phi[jj, 1] + phi[j, 2] * phi[jj, 2])
+                                      + Jk * h[j] * h[jj])
+        # tip frame and the slot motions of the modes (the tip's rigid motion per unit q̇_j)
         s = _modal3(cd.PhiL, l, off, nm, q)
-        dt_ = _mv(Rb, (cd.Lt[l] + s[0], s[1], s[2]))
-        _translate_jac(Jv, Jwi, Jvi, dt_, act, na)
+        pt = _add(p, _mv(Rb, (cd.Lt[l] + s[0], s[1], s[2])))
         tx = _modal(cd.ThL, l, 0, off, nm, q)
         ty = _modal(cd.ThL, l, 1, off, nm, q)
         tz = _modal(cd.ThL, l, 2, off, nm, q)
         cxs, cys, _, _, _ = _section(tz, ty)
-        for ia in range(na):
-            a_ = act[ia]
-            Jw[0, a_], Jw[1, a_], Jw[2, a_] = Jwi[0, a_], Jwi[1, a_], Jwi[2, a_]
         for j in range(nm):
             cv = _mv(Rb, (cd.PhiL[l, 0, j], cd.PhiL[l, 1, j], cd.PhiL[l, 2, j]))
             cw = _mv(Rb, (cxs[0] * cd.ThL[l, 0, j] + cys[0] * cd.ThL[l, 1, j],
                           cxs[1] * cd.ThL[l, 0, j] + cys[1] * cd.ThL[l, 1, j],
                           cxs[2] * cd.ThL[l, 0, j] + cd.ThL[l, 2, j]))
-            Jv[0, off + j] += cv[0]
-            Jv[1, off + j] += cv[1]
-            Jv[2, off + j] += cv[2]
-            Jw[0, off + j] += cw[0]
-            Jw[1, off + j] += cw[1]
-            Jw[2, off + j] += cw[2]
+            vO = _add(cv, _cross(pt, cw))
+            act[na] = off + j
+            S[0, na], S[1, na], S[2, na] = cw
+            S[3, na], S[4, na], S[5, na] = vO
+            na += 1
         _zyx_into(Rq, tx, ty, tz)
         _matmul_into(Ro, Rb, Rq)
-        _acc_rigid(M, Jv, Jw, Jc, IJ, act, na, Ro, cd.tm[l], cd.tc[l], cd.tI[l])
+        _add_body(tip[i], tipI[i], cd.tm[l], cd.tc[l], cd.tI[l], Ro, pt)
         Rpar[:, :] = Ro
-    # the pairs were accumulated in active-column order (the modes of a link come before the
-    # joints outboard of it), so each off-diagonal sum is split between M[a, b] and M[b, a]
-    for a_ in range(nq):
-        for b_ in range(a_):
-            s = M[a_, b_] + M[b_, a_]
-            M[a_, b_] = s
-            M[b_, a_] = s
+        po = pt
+    # ---- backward: composite moments, G = composite · S per slot
+    mc = np.zeros(4)
+    Ic = np.zeros((3, 3))
+    for i in range(nj - 1, -1, -1):
+        l = cd.flex[i]
+        if l >= 0:
+            mc += tip[i]
+            Ic += tipI[i]
+            s0 = slot_of_joint[i] + 1
+            for j in range(cd.nmod[l]):
+                _apply(G, S, s0 + j, mc, Ic)
+        mc += grp[i]
+        Ic += grpI[i]
+        _apply(G, S, slot_of_joint[i], mc, Ic)
+    # ---- M by slots (upper triangle), the stations' own-mode terms, scatter to coordinates
+    Mc = np.zeros((nq, nq))
+    for ia in range(nq):
+        for ib in range(ia, nq):
+            Mc[ia, ib] = (S[0, ia] * G[0, ib] + S[1, ia] * G[1, ib] + S[2, ia] * G[2, ib]
+                          + S[3, ia] * G[3, ib] + S[4, ia] * G[4, ib] + S[5, ia] * G[5, ib])
+    for i in range(nj):
+        l = cd.flex[i]
+        if l < 0:
+            continue
+        s0 = slot_of_joint[i] + 1
+        nm = cd.nmod[l]
+        for ia in range(s0):
+            for j in range(nm):
+                Mc[ia, s0 + j] += (S[3, ia] * P[i, j, 0] + S[4, ia] * P[i, j, 1] + S[5, ia] * P[i, j, 2]
+                                   + S[0, ia] * Q[i, j, 0] + S[1, ia] * Q[i, j, 1] + S[2, ia] * Q[i, j, 2])
+        for j in range(nm):
+            for jj in range(j, nm):
+                Mc[s0 + j, s0 + jj] += Mee[i, j, jj]
+    M = np.empty((nq, nq))
+    for ia in range(nq):
+        a_ = act[ia]
+        M[a_, a_] = Mc[ia, ia]
+        for ib in range(ia + 1, nq):
+            b_ = act[ib]
+            M[a_, b_] = Mc[ia, ib]
+            M[b_, a_] = Mc[ia, ib]
     return M
 
 
@@ -730,3 +761,52 @@ def rigid_placement_and_jacobian(cd, q):
             lin = _mtv(R, z)
         J[0, j], J[1, j], J[2, j] = lin
     return p, R, J
+
+
+@njit(cache=True)
+def rigid_ee_motion(cd, q, v, a):
+    """(R, p, ν, ν̇) of the end effector of a *rigid* chain (no flexible links): world placement,
+    LOCAL twist and LOCAL spatial acceleration (as Pinocchio's ``getFrameVelocity`` /
+    ``getFrameAcceleration(..., LOCAL)``) — the kinematics of :func:`inverse_dynamics` without its
+    dynamics."""
+    nj = cd.jtype.shape[0]
+    Rb = np.empty((nj, 3, 3))
+    Rpar = np.eye(3)
+    Rtmp = np.empty((3, 3))
+    Rq = np.empty((3, 3))
+    zero = (0.0, 0.0, 0.0)
+    po, wo, vo, alo, aco = zero, zero, zero, zero, zero
+    ie = cd.ee[0]
+    for i in range(ie + 1):
+        _matmul_into(Rtmp, Rpar, cd.relR[i])
+        z = _mv(Rtmp, _vec(cd.axis, i))
+        d = _mv(Rpar, _vec(cd.relp, i))
+        if cd.jtype[i] == 0:
+            _axis_rotation(Rq, 0, cd.axis[i], q[i])
+            _matmul_into(Rb[i], Rtmp, Rq)
+            vel, acc = _point_motion(vo, aco, wo, alo, d, zero, zero)
+            w = _add(wo, _scale(v[i], z))
+            al = _add(_add(alo, _cross(wo, _scale(v[i], z))), _scale(a[i], z))
+        else:
+            Rb[i] = Rtmp
+            d = _add(d, _scale(q[i], z))
+            vel, acc = _point_motion(vo, aco, wo, alo, d, _scale(v[i], z), _scale(a[i], z))
+            w, al = wo, alo
+        po, wo, vo, alo, aco = _add(po, d), w, vel, al, acc
+        Rpar = Rb[i]
+    R = np.empty((3, 3))
+    _matmul_into(R, Rb[ie], cd.eeR)
+    d = _mv(Rb[ie], (cd.eep[0], cd.eep[1], cd.eep[2]))
+    p = np.empty(3)
+    p[0], p[1], p[2] = po[0] + d[0], po[1] + d[1], po[2] + d[2]
+    v_ee, a_ee = _point_motion(vo, aco, wo, alo, d, zero, zero)
+    vl = _mtv(R, v_ee)
+    wl = _mtv(R, wo)
+    al_ = _sub(_mtv(R, a_ee), _cross(wl, vl))
+    aw = _mtv(R, alo)
+    nu = np.empty(6)
+    nu_dot = np.empty(6)
+    for c in range(3):
+        nu[c], nu[3 + c] = vl[c], wl[c]
+        nu_dot[c], nu_dot[3 + c] = al_[c], aw[c]
+    return R, p, nu, nu_dot

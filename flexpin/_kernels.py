@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ._chain_kernel import inverse_dynamics, mass_matrix, rigid_placement_and_jacobian
+from ._chain_kernel import inverse_dynamics, mass_matrix, rigid_ee_motion, rigid_placement_and_jacobian
 from ._mu_tip_kernel import desired_P, rho_of_placement, rotation_321
 from .kinematics import EULER_SINGULAR_COS
 
@@ -125,7 +125,7 @@ def cycloid_desired(cd, theta_start, theta_final, T, t):
         th = theta_start + d * (t / T - np.sin(w * t) / (2.0 * np.pi))
         thd = d * ((1.0 - np.cos(w * t)) / T)
         thdd = d * (w * np.sin(w * t) / T)
-    _, R, p, nu, nu_dot = inverse_dynamics(cd, th, thd, thdd)
+    R, p, nu, nu_dot = rigid_ee_motion(cd, th, thd, thdd)
     rho, rho_dot, rho_ddot = rho_rates_of(R, p, nu, nu_dot)
     P_d, Pdot_d = desired_P(rho, rho_dot)
     return rho, rho_dot, rho_ddot, P_d, Pdot_d

@@ -26,6 +26,10 @@ import math
 import numpy as np
 from numba import njit
 
+from ._jit_cache import ensure_fresh
+
+ensure_fresh()   # numba's cache does not see edits of called functions in other modules
+
 __all__ = ["mu_tip_output", "mu_tip_jacobian", "desired_P"]
 
 

@@ -141,3 +141,25 @@ def test_branched_tree_keeps_the_pinocchio_path(tmp_path):
     q = np.zeros(arm.nq)
     M, n, rho, _ = arm._state_terms(q, q)
     assert rel_err(M, arm.mass_matrix(q)) < TOL
+
+
+def test_rigid_ee_motion_and_jacobian_match_pinocchio(rigid_srms, rng):
+    """The rigid chain's end-effector placement, LOCAL twist, acceleration and Jacobian (the
+    kernels behind the desired motion and the μ-tip law) equal Pinocchio's."""
+    kin = rigid_srms.rigid if hasattr(rigid_srms, "rigid") else rigid_srms
+    m, d, fid = kin.model, kin.data, kin.ee_id
+    cd = ck.rigid_chain_data(m, fid)
+    for _ in range(5):
+        q, v, a = rng.uniform(-2, 2, 6), rng.standard_normal(6), rng.standard_normal(6)
+        R, p, nu, nu_dot = ck.rigid_ee_motion(cd, q, v, a)
+        pin.forwardKinematics(m, d, q, v, a)
+        Mf = pin.updateFramePlacement(m, d, fid)
+        np.testing.assert_allclose(R, Mf.rotation, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(p, Mf.translation, rtol=0, atol=1e-13)
+        assert rel_err(nu, pin.getFrameVelocity(m, d, fid, pin.LOCAL).vector) < TOL
+        assert rel_err(nu_dot, pin.getFrameAcceleration(m, d, fid, pin.LOCAL).vector) < TOL
+        p2, R2, Jb = ck.rigid_placement_and_jacobian(cd, q)
+        pin.computeJointJacobians(m, d, q)
+        pin.updateFramePlacement(m, d, fid)
+        assert rel_err(Jb, pin.getFrameJacobian(m, d, fid, pin.LOCAL)) < TOL
+        np.testing.assert_allclose(p2, p, rtol=0, atol=1e-13)

@@ -200,7 +200,9 @@ def test_compiled_divergence_stops_where_the_python_loop_does(arm, setup, how):
     a = flexpin.simulate(arm, ctrl, 3.0, compiled=True, **kw)
     b = flexpin.simulate(arm, ctrl, 3.0, compiled=False, **kw)
     assert a.status == b.status == "diverged"
-    assert a.message == b.message and len(a.t) == len(b.t)
+    # the same reason (and parameter); the printed time and value may differ in their last digit
+    reason = lambda r: r.message.split(": ", 1)[1].split(" = ")[0].split(" exceeded")[0]  # noqa: E731
+    assert reason(a) == reason(b) and len(a.t) == len(b.t)
     # the step sizes follow the error estimate, whose rounding differs between the two
     # factorisations (it is a difference of large stages), and the check runs once per step: the
     # time of divergence is defined to within a step
