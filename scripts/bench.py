@@ -16,11 +16,17 @@ Figures:
    ``flexpin run`` does them: integration wall time, whole-run wall time (signals included),
    steps, evaluations; with --reference the largest relative deviation of the summary's RMS
    figures (position and rate, every coordinate) from an rtol = 1e-9 run of the same model.
-4. ``flexpin reproduce`` wall time (2 workers), without and with the diagnostic runs.
+4. The adaptive 15 t run on the Python evaluation path (``compiled=False``), for comparison.
+5. ``flexpin run --controller adaptive`` as a user runs it (a new process: imports, loading the
+   compiled kernels from numba's cache, the run, its files).
+6. ``flexpin reproduce`` wall time (2 workers), without and with the diagnostic runs.
 """
 from __future__ import annotations
 
 import argparse
+import shutil
+import subprocess
+import sys
 import tempfile
 import time
 
@@ -97,13 +103,40 @@ def paper_runs(reference: bool) -> None:
         res = run_case(controller, payload_mass=mass, t_final=30.0)
         whole = time.perf_counter() - t0
         s = res.stats
-        line = (f"  {name:17s}: integration {s['wall_s']:5.2f} s, whole run {whole:5.2f} s, steps {s['n_steps']}, "
-                f"f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, {res.status}")
+        line = (f"  {name:17s}: integration {s['wall_s']:5.2f} s ({s['wall_s'] / s['n_steps'] * 1e6:3.0f} us/step), "
+                f"whole run {whole:5.2f} s, steps {s['n_steps']}, f-evals {s['nfev']}, Jacobians {s['njev']}, "
+                f"LUs {s['nlu']}, {res.status}")
         if reference:
             ref = run_case(controller, payload_mass=mass, t_final=30.0, rtol=1e-9)
             line += (f"; RMS figures vs rtol=1e-9 ({ref.stats['wall_s']:.0f} s, {ref.stats['n_steps']} steps): "
                      f"max relative deviation {rms_deviation(res, ref):.1e}")
         print(line, flush=True)
+
+
+def python_path_run() -> None:
+    from flexpin import experiment
+
+    sim = experiment.simulate
+    experiment.simulate = lambda *a, **k: sim(*a, **{**k, "compiled": False})
+    try:
+        res = run_case("adaptive", t_final=30.0)
+    finally:
+        experiment.simulate = sim
+    s = res.stats
+    print(f"\nThe adaptive 15 t run on the Python evaluation path (compiled=False): integration "
+          f"{s['wall_s']:.2f} s ({s['wall_s'] / s['n_steps'] * 1e6:.0f} us/step), steps {s['n_steps']}", flush=True)
+
+
+def cli_run() -> None:
+    print("\nflexpin run --controller adaptive (a new process each time):")
+    for _ in range(2):
+        with tempfile.TemporaryDirectory() as d:
+            t0 = time.perf_counter()
+            exe = shutil.which("flexpin")   # the installed command, as a user runs it
+            cmd = [exe] if exe else [sys.executable, "-c", "from flexpin.cli import main; main()"]
+            subprocess.run(cmd + ["run", "--controller", "adaptive", "--out", d, "--quiet"], check=True,
+                           stdout=subprocess.DEVNULL)
+            print(f"  whole command: {time.perf_counter() - t0:5.2f} s", flush=True)
 
 
 def reproduce_runs() -> None:
@@ -140,6 +173,8 @@ def main() -> None:
     if args.quick:
         return
     paper_runs(args.reference)
+    python_path_run()
+    cli_run()
     reproduce_runs()
 
 
