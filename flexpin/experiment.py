@@ -569,8 +569,8 @@ def static_tip_compliance(arm=None) -> dict:
 # ============================================================================ reproduce
 #: relative cost of the runs of :func:`reproduce` (wall s at rtol 1e-6, this machine), to
 #: schedule the longest first; unknown names count 1
-_COST_HINT = {"fixed_eq30_as_printed": 6.0, "fixed_true_jacobian": 5.0, "adaptive_375kg": 5.5, "pd_15000kg": 3.5,
-              "adaptive_15000kg": 2.6, "fixed_15000kg": 2.5, "adaptive_1500kg": 1.4, "fixed_rigid_arm": 0.2}
+_COST_HINT = {"fixed_eq30_as_printed": 8.7, "fixed_true_jacobian": 7.8, "adaptive_375kg": 1.6, "pd_15000kg": 1.1,
+              "adaptive_15000kg": 0.8, "fixed_15000kg": 0.7, "adaptive_1500kg": 0.5, "fixed_rigid_arm": 0.2}
 
 
 def _worker(name: str, controller: str, mass: float, t_final: float, out_dir: str, queue=None) -> dict:

@@ -394,10 +394,13 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     law = ctrl._law_data() if compiled and method in tableaus and arm._chain is not None else None
     if law is not None:
         loop.use_compiled(law)
+    if law is not None and not law.as_printed:
         X, status, message, t_good, counts = _integrate_compiled(loop, x0, t_out, t_final, rtol, atol, max_step,
                                                              tableaus[method], elastic_bound, progress)
         xs = list(X)
     elif method in tableaus:
+        # (also the eq.-30-as-printed diagnostic: compiled evaluations, but the Jacobian of that law
+        # is only available by finite differences, in Python; advance() assumes the default law's)
         solver = Rosenbrock(loop, loop.jacobian_and_time_derivative, 0.0, x0, t_final, rtol=rtol, atol=atol,
                             max_step=max_step, jac_gives_dfdt=True,
                             tableau=tableaus[method])
@@ -413,7 +416,7 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     n_steps = 0
     if law is None:
         t_good = 0.0
-    while law is None and k < len(t_out):
+    while (law is None or law.as_printed) and k < len(t_out):
         try:
             msg = solver.step()
         except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
@@ -464,13 +467,13 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         rhos.append(y.rho)
         rhods.append(y.rho_dot)
     rosenbrock = method in tableaus
-    if law is not None:
+    if law is not None and not law.as_printed:
         stats = dict(method=method, rtol=rtol, n_steps=counts["n_steps"], nfev=counts["nfev"], njev=counts["njev"],
                      nlu=counts["nlu"], wall_s=wall, compiled=True, n_rejected=counts["n_rejected"])
     else:
         nlu = solver.stats.nlu if rosenbrock else int(getattr(solver, "nlu", 0))
         stats = dict(method=method, rtol=rtol, n_steps=n_steps, nfev=loop.nfev, njev=loop.njev, nlu=nlu,
-                     wall_s=wall, compiled=False)
+                     wall_s=wall, compiled=law is not None)
         if rosenbrock:
             stats["n_rejected"] = solver.stats.n_rejected
     return Result(T, Q, V, Z, np.array(taus).reshape(len(T), arm.n_joints), np.array(rhos).reshape(len(T), 6),

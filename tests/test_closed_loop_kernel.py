@@ -115,7 +115,7 @@ def test_attempt_equals_the_python_attempt(arm, setup):
         assert np.abs(hk_cl - hk_py).max() <= 10 * cond * np.finfo(float).eps * np.abs(hk_py).max(), h
 
 
-@pytest.mark.parametrize("law", ["pd", "adaptive", "joint_pd"])
+@pytest.mark.parametrize("law", ["pd", "adaptive", "joint_pd", "as_printed"])
 def test_whole_runs_agree_step_for_step(arm, setup, law):
     """2 s of the paper's manoeuvre: the same steps and evaluations, and histories that differ by
     less than 1/20 of the integration error itself (measured against an rtol = 1e-9 run): the
