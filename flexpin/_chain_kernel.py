@@ -336,6 +336,34 @@ def _set(X, i, a):
 
 
 @njit(cache=True)
+def _joint_frame(cd, i, qi, Rpar, R_out, Rtmp, Rq):
+    """Frame of joint i hanging from its parent's outboard frame (rotation Rpar): sets R_out and
+    returns (z, d), the joint axis and the joint origin's offset from the parent's origin (world)."""
+    _matmul_into(Rtmp, Rpar, cd.relR[i])
+    z = _mv(Rtmp, _vec(cd.axis, i))
+    d = _mv(Rpar, _vec(cd.relp, i))
+    if cd.jtype[i] == 0:          # revolute
+        _axis_rotation(Rq, 0, cd.axis[i], qi)
+        _matmul_into(R_out, Rtmp, Rq)
+    else:                         # prismatic: the origin slides along z
+        R_out[:, :] = Rtmp
+        d = _add(d, _scale(qi, z))
+    return z, d
+
+
+@njit(cache=True, inline="always")
+def _joint_motion(kind, z, d, vi, ai, vo, aco, wo, alo):
+    """(v, a, ω, α) of a joint frame's origin from its parent's (vo, aco, wo, alo), for the joint
+    rate vi and acceleration ai (see :func:`_joint_frame` for z, d)."""
+    zero = (0.0, 0.0, 0.0)
+    if kind == 0:
+        vel, acc = _point_motion(vo, aco, wo, alo, d, zero, zero)
+        return vel, acc, _add(wo, _scale(vi, z)), _add(_add(alo, _cross(wo, _scale(vi, z))), _scale(ai, z))
+    vel, acc = _point_motion(vo, aco, wo, alo, d, _scale(vi, z), _scale(ai, z))
+    return vel, acc, wo, alo
+
+
+@njit(cache=True)
 def inverse_dynamics(cd, q, v, a):
     """Inertial generalised force M(q) a + h(q, v) (no gravity, K or D) and the end effector.
 
@@ -378,23 +406,10 @@ def inverse_dynamics(cd, q, v, a):
     alo = (0.0, 0.0, 0.0)
     aco = (0.0, 0.0, 0.0)
     Rpar = np.eye(3)
-    zero = (0.0, 0.0, 0.0)
     for i in range(nj):
         # ---- joint frame i hangs from the parent's outboard frame
-        _matmul_into(Rtmp, Rpar, cd.relR[i])
-        z = _mv(Rtmp, _vec(cd.axis, i))
-        d = _mv(Rpar, _vec(cd.relp, i))
-        if cd.jtype[i] == 0:      # revolute
-            _axis_rotation(Rq, 0, cd.axis[i], q[i])
-            _matmul_into(Rj[i], Rtmp, Rq)
-            vel, acc = _point_motion(vo, aco, wo, alo, d, zero, zero)
-            w = _add(wo, _scale(v[i], z))
-            al = _add(_add(alo, _cross(wo, _scale(v[i], z))), _scale(a[i], z))
-        else:                     # prismatic: the origin slides along z
-            Rj[i] = Rtmp
-            d = _add(d, _scale(q[i], z))
-            vel, acc = _point_motion(vo, aco, wo, alo, d, _scale(v[i], z), _scale(a[i], z))
-            w, al = wo, alo
+        z, d = _joint_frame(cd, i, q[i], Rpar, Rj[i], Rtmp, Rq)
+        vel, acc, w, al = _joint_motion(cd.jtype[i], z, d, v[i], a[i], vo, aco, wo, alo)
         p = _add(po, d)
         R = Rj[i]
         _set(P, i, p)
@@ -594,15 +609,7 @@ def mass_matrix(cd, q):
     Ro = np.empty((3, 3))
     # ---- forward: frames, slot motions, body moments
     for i in range(nj):
-        _matmul_into(Rtmp, Rpar, cd.relR[i])
-        z = _mv(Rtmp, _vec(cd.axis, i))
-        d = _mv(Rpar, _vec(cd.relp, i))
-        if cd.jtype[i] == 0:
-            _axis_rotation(Rq, 0, cd.axis[i], q[i])
-            _matmul_into(R, Rtmp, Rq)
-        else:
-            R[:, :] = Rtmp
-            d = _add(d, _scale(q[i], z))
+        z, d = _joint_frame(cd, i, q[i], Rpar, R, Rtmp, Rq)
         p = _add(po, d)
         slot_of_joint[i] = na
         act[na] = i
@@ -731,15 +738,7 @@ def rigid_placement_and_jacobian(cd, q):
     Rq = np.empty((3, 3))
     po = (0.0, 0.0, 0.0)
     for i in range(nj):
-        _matmul_into(Rtmp, Rpar, cd.relR[i])
-        z = _mv(Rtmp, _vec(cd.axis, i))
-        d = _mv(Rpar, _vec(cd.relp, i))
-        if cd.jtype[i] == 0:
-            _axis_rotation(Rq, 0, cd.axis[i], q[i])
-            _matmul_into(Rb[i], Rtmp, Rq)
-        else:
-            Rb[i] = Rtmp
-            d = _add(d, _scale(q[i], z))
+        z, d = _joint_frame(cd, i, q[i], Rpar, Rb[i], Rtmp, Rq)
         po = _add(po, d)
         _set(P, i, po)
         _set(Z, i, z)
@@ -778,20 +777,8 @@ def rigid_ee_motion(cd, q, v, a):
     po, wo, vo, alo, aco = zero, zero, zero, zero, zero
     ie = cd.ee[0]
     for i in range(ie + 1):
-        _matmul_into(Rtmp, Rpar, cd.relR[i])
-        z = _mv(Rtmp, _vec(cd.axis, i))
-        d = _mv(Rpar, _vec(cd.relp, i))
-        if cd.jtype[i] == 0:
-            _axis_rotation(Rq, 0, cd.axis[i], q[i])
-            _matmul_into(Rb[i], Rtmp, Rq)
-            vel, acc = _point_motion(vo, aco, wo, alo, d, zero, zero)
-            w = _add(wo, _scale(v[i], z))
-            al = _add(_add(alo, _cross(wo, _scale(v[i], z))), _scale(a[i], z))
-        else:
-            Rb[i] = Rtmp
-            d = _add(d, _scale(q[i], z))
-            vel, acc = _point_motion(vo, aco, wo, alo, d, _scale(v[i], z), _scale(a[i], z))
-            w, al = wo, alo
+        z, d = _joint_frame(cd, i, q[i], Rpar, Rb[i], Rtmp, Rq)
+        vel, acc, w, al = _joint_motion(cd.jtype[i], z, d, v[i], a[i], vo, aco, wo, alo)
         po, wo, vo, alo, aco = _add(po, d), w, vel, al, acc
         Rpar = Rb[i]
     R = np.empty((3, 3))

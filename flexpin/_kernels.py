@@ -16,7 +16,8 @@ import math
 import numpy as np
 from numba import njit
 
-from ._chain_kernel import inverse_dynamics, mass_matrix, rigid_ee_motion, rigid_placement_and_jacobian
+from ._chain_kernel import inverse_dynamics, mass_matrix, rigid_ee_motion
+from ._chain_kernel import rigid_placement_and_jacobian  # noqa: F401  (control calls it through this module)
 from ._mu_tip_kernel import desired_P, rho_of_placement, rotation_321
 from .kinematics import EULER_SINGULAR_COS
 

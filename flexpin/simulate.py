@@ -166,7 +166,7 @@ class _ClosedLoop:
         self.njev += 1
         arm, n, nj = self.arm, self.n, self.nj
         q, v, z = self.split(x)
-        T, Tt = arm.T, arm._Tt
+        T = arm.T
         c = self._last
         if c is not None and c[0] == t and np.array_equal(c[1], x):
             M, qdd, tau, zdot, y = c[2:]
