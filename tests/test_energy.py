@@ -139,3 +139,38 @@ def test_ur5_flexible_forearm_conserves_energy(ur5_flex, rng):
     assert drift < 1e-8
     # joints really moved (so the flexible/rigid coupling is exercised)
     assert np.abs(sol.y[:6, -1] - q0[:6]).max() > 0.01
+
+
+@pytest.mark.slow
+def test_compiled_plant_free_motion_conserves_energy(arm, rng):
+    """The compiled chain dynamics that the integrator evaluates (flexpin._chain_kernel, not the
+    Pinocchio path of arm.forward_dynamics): τ = 0, D = 0, 2 s from a random state with 1 J per
+    elastic coordinate and rate and 12 J of joint-rate energy; E = ½ vᵀ M v + ½ qᵀ K q with the
+    kernel's own M: |E(t) − E(0)| / E(0) < 1e-8 at 21 instants."""
+    from flexpin import _chain_kernel as ck
+
+    kern, cd, n = arm._kernels, arm._chain, arm.nq
+    assert cd is not None
+    K, D0, tau0 = arm.stiffness, np.zeros_like(arm.damping), np.zeros(arm.n_joints)
+
+    def f(t, x):
+        q, v = x[:n].copy(), x[n:].copy()
+        M, nvec, _, _ = kern.chain_state_terms(cd, K, D0, q, v)
+        return np.concatenate([v, kern.accel(M, nvec, tau0)])
+
+    def energy(x):
+        q, v = x[:n].copy(), x[n:].copy()
+        return 0.5 * v @ ck.mass_matrix(cd, q) @ v + 0.5 * q @ K @ q
+
+    q0, v0 = random_state(arm, rng, elastic_energy=1.0, rigid_energy=12.0)
+    wall = time.perf_counter()
+    sol = solve_ivp(f, (0.0, 2.0), np.concatenate([q0, v0]), method="DOP853", rtol=RTOL_FREE, atol=RTOL_FREE,
+                    t_eval=np.linspace(0.0, 2.0, 21))
+    wall = time.perf_counter() - wall
+    assert sol.success, sol.message
+    E = np.array([energy(x) for x in sol.y.T])
+    drift = np.abs(E - E[0]).max() / E[0]
+    report("SRMS free motion 2 s, compiled plant", sol, wall, drift)
+    assert 30.0 < E[0] < 50.0
+    assert drift < 1e-8
+    assert np.abs(sol.y[:6, -1] - q0[:6]).max() > 1e-3   # the joints move
