@@ -2,9 +2,11 @@
 
 A 30 s paper run takes ~2 000 Rosenbrock steps of six stages each.  Evaluated from Python, every
 stage pays for a dozen calls (plant, desired motion, rigid kinematics, law, solve) and their
-argument conversion; this module does one step attempt — the Rosenbrock matrix, its
-factorisation, the six stages with their closed-loop evaluations, the error estimate and the
-dense-output rows — in a single compiled call.  The plant is :mod:`flexpin._chain_kernel`, the
+argument conversion.  Here :func:`rosenbrock_attempt` does one step attempt — the Rosenbrock
+matrix, its factorisation, the six stages with their closed-loop evaluations, the error estimate
+and the dense-output rows — and :func:`advance` one whole accepted step around it (Jacobian
+assembly, step-size control, divergence checks, dense output), in a single compiled call that
+:func:`flexpin.simulate.simulate` makes once per step.  The plant is :mod:`flexpin._chain_kernel`, the
 laws are the kernels the Python controllers already call (:mod:`flexpin._mu_tip_kernel` for the
 μ-tip laws, the joint PD in :func:`law_output`), so the arithmetic is the same as the Python path's;
 the tests compare the two.
