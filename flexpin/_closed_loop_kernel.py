@@ -30,8 +30,8 @@ import numpy as np
 from numba import njit
 
 from ._chain_kernel import ChainData, inverse_dynamics, rigid_placement_and_jacobian
-from ._kernels import (_chain, accel, chain_state_terms, closed_loop_jacobian, cycloid_desired, project, rho_dot_of,
-                       rho_of, tip_rate_jacobians)
+from ._kernels import (_chain, accel, chain_state_terms, closed_loop_jacobian, cycloid_desired, cycloid_joint,
+                       project, rho_dot_of, rho_of, tip_rate_jacobians)
 from ._mu_tip_kernel import _wrap_angle, mu_tip_jacobian, mu_tip_output, mu_tip_terms
 
 MU_TIP, JOINT_PD = 0, 1
@@ -59,27 +59,22 @@ class LawData(NamedTuple):
 
 
 @njit(cache=True)
-def cycloid_joint(th0, thT, T, t):
-    """θ_d, θ̇_d of :meth:`flexpin.trajectory.CycloidalTrajectory.joint`."""
-    n = th0.size
-    if t >= T:
-        return thT.copy(), np.zeros(n)
-    if t <= 0.0:
-        return th0.copy(), np.zeros(n)
-    d = thT - th0
-    w = 2.0 * np.pi / T
-    return th0 + d * (t / T - np.sin(w * t) / (2.0 * np.pi)), d * ((1.0 - np.cos(w * t)) / T)
+def _mu_tip_inputs(law, t, theta, z):
+    """What a μ-tip law needs besides the measurement: the rigid end-effector placement and
+    Ĵ_θ(θ, 0), the desired motion (ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t) at t, and â."""
+    p, R, Jb = rigid_placement_and_jacobian(law.rcd, theta)
+    rho_d, rd, rdd, P_d, Pdot_d = cycloid_desired(law.tcd, law.th0, law.thT, law.T, t)
+    a_hat = z.copy() if law.adaptive else law.a_fixed
+    return p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat
 
 
 @njit(cache=True)
 def law_output(law, t, theta, theta_dot, rho, rho_dot, z):
     """(τ, ż) of the packed law at the measurement (θ, θ̇, ρ, ρ̇) and controller state z."""
     if law.kind == JOINT_PD:
-        th_d, thd_d = cycloid_joint(law.th0, law.thT, law.T, t)
+        th_d, thd_d, _ = cycloid_joint(law.th0, law.thT, law.T, t)
         return law.Kp_joint @ (th_d - theta) + law.Kd_joint @ (thd_d - theta_dot), np.zeros(0)
-    rho_d, rd, rdd, P_d, Pdot_d = cycloid_desired(law.tcd, law.th0, law.thT, law.T, t)
-    p, R, Jb = rigid_placement_and_jacobian(law.rcd, theta)
-    a_hat = z.copy() if law.adaptive else law.a_fixed
+    p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat = _mu_tip_inputs(law, t, theta, z)
     return mu_tip_output(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam,
                          law.Kd, law.Gam, a_hat, law.zero_ff, law.adaptive, law.as_printed)
 
@@ -95,9 +90,7 @@ def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt):
         dtau_dy[:, n:2 * n] = -law.Kd_joint
         dtau_dz, dzd_dy, dzd_dz = np.zeros((n, 0)), np.zeros((0, 2 * n + 12)), np.zeros((0, 0))
     else:
-        rho_d, rd, rdd, P_d, Pdot_d = cycloid_desired(law.tcd, law.th0, law.thT, law.T, t)
-        p, R, Jb = rigid_placement_and_jacobian(law.rcd, theta)
-        a_hat = z.copy() if law.adaptive else law.a_fixed
+        p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat = _mu_tip_inputs(law, t, theta, z)
         dtau_dy, dtau_dz, dzd_dy, dzd_dz = mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d,
                                                            Pdot_d, law.mu, law.Lam, law.Kd, law.Gam, a_hat,
                                                            law.zero_ff, law.adaptive)
@@ -358,9 +351,7 @@ def mu_tip_signals(law, ts, TH, THD, RHO, RHOD, Z):
     m = ts.size
     out = np.empty((7, m, 6))
     for i in range(m):
-        rho_d, rd, rdd, P_d, Pdot_d = cycloid_desired(law.tcd, law.th0, law.thT, law.T, ts[i])
-        p, R, Jb = rigid_placement_and_jacobian(law.rcd, TH[i].copy())
-        a_hat = Z[i].copy() if law.adaptive else law.a_fixed
+        p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat = _mu_tip_inputs(law, ts[i], TH[i].copy(), Z[i])
         rho, rho_dot = RHO[i].copy(), RHOD[i].copy()
         terms = mu_tip_terms(THD[i].copy(), rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam,
                              law.Kd, a_hat, law.zero_ff)

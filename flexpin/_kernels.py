@@ -112,20 +112,24 @@ def chain_tip_state(cd, q, v):
 
 
 @njit(cache=True)
+def cycloid_joint(theta_start, theta_final, T, t):
+    """θ_d, θ̇_d, θ̈_d of :meth:`flexpin.trajectory.CycloidalTrajectory.joint` (same formulas)."""
+    n = theta_start.size
+    if t >= T:
+        return theta_final.copy(), np.zeros(n), np.zeros(n)
+    if t <= 0.0:
+        return theta_start.copy(), np.zeros(n), np.zeros(n)
+    d = theta_final - theta_start
+    w = 2.0 * np.pi / T
+    return (theta_start + d * (t / T - np.sin(w * t) / (2.0 * np.pi)), d * ((1.0 - np.cos(w * t)) / T),
+            d * (w * np.sin(w * t) / T))
+
+
+@njit(cache=True)
 def cycloid_desired(cd, theta_start, theta_final, T, t):
     """(ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)) of :class:`flexpin.trajectory.CycloidalTrajectory`
     at time t through the rigid chain ``cd`` (ρ_d NaN-marked at the Euler singularity)."""
-    n = theta_start.size
-    d = theta_final - theta_start
-    if t >= T:
-        th, thd, thdd = theta_final.copy(), np.zeros(n), np.zeros(n)
-    elif t <= 0.0:
-        th, thd, thdd = theta_start.copy(), np.zeros(n), np.zeros(n)
-    else:
-        w = 2.0 * np.pi / T
-        th = theta_start + d * (t / T - np.sin(w * t) / (2.0 * np.pi))
-        thd = d * ((1.0 - np.cos(w * t)) / T)
-        thdd = d * (w * np.sin(w * t) / T)
+    th, thd, thdd = cycloid_joint(theta_start, theta_final, T, t)
     R, p, nu, nu_dot = rigid_ee_motion(cd, th, thd, thdd)
     rho, rho_dot, rho_ddot = rho_rates_of(R, p, nu, nu_dot)
     P_d, Pdot_d = desired_P(rho, rho_dot)

@@ -176,14 +176,8 @@ class _ClosedLoop:
         kern = arm._kernels
         if self._kargs is not None and not self._kargs[3].as_printed:
             # compiled closed loop: Pinocchio's derivative pass, then one compiled call
-            m, d = arm.model, arm.data
-            dtau_q, dtau_v, _ = pin.computeRNEADerivatives(m, d, T @ q, T @ v, T @ qdd)
-            Mt = pin.updateFramePlacement(m, d, arm.ee_id)
-            nu = pin.getFrameVelocity(m, d, arm.ee_id, pin.LOCAL).vector
-            dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, arm.ee_id, pin.LOCAL)
-            Jb = pin.getFrameJacobian(m, d, arm.ee_id, pin.LOCAL)
-            return self._ck.jacobian(*self._kargs, float(t), x, M, tau, zdot, y.rho, y.rho_dot, dtau_q, dtau_v, T,
-                                     arm._T_csr, Mt.rotation, nu, Jb, dnu_dq, dt)
+            return self._ck.jacobian(*self._kargs, float(t), x, M, tau, zdot, y.rho, y.rho_dot,
+                                     *_fine_derivatives(arm, q, v, qdd), dt)
         # user code first (torque functions and controllers may use Pinocchio on arm.data,
         # which would overwrite the RNEA-derivative matrices Pinocchio returns by reference)
         if self._plain:
@@ -233,6 +227,19 @@ class _ClosedLoop:
         return dq, dv, np.zeros((self.nj, 0))
 
 
+def _fine_derivatives(arm: FlexibleArm, q, v, qdd) -> tuple:
+    """Pinocchio's derivative pass on the fine model at (q, q̇, q̈) and the tip-frame quantities it
+    leaves, as the compiled Jacobian takes them: (∂RNEA/∂q_fine, ∂RNEA/∂v_fine, T, T by rows,
+    tip rotation, LOCAL tip twist, LOCAL tip Jacobian, its velocity derivatives)."""
+    m, d, T, ee = arm.model, arm.data, arm.T, arm.ee_id
+    dtau_q, dtau_v, _ = pin.computeRNEADerivatives(m, d, T @ q, T @ v, T @ qdd)
+    Mt = pin.updateFramePlacement(m, d, ee)
+    nu = pin.getFrameVelocity(m, d, ee, pin.LOCAL).vector
+    dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, ee, pin.LOCAL)
+    Jb = pin.getFrameJacobian(m, d, ee, pin.LOCAL)
+    return dtau_q, dtau_v, T, arm._T_csr, Mt.rotation, nu, Jb, dnu_dq
+
+
 def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress):
     """The integration loop of :func:`simulate` for a compiled law.
 
@@ -245,7 +252,6 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     """
     ck, kargs, arm, ctrl = loop._ck, loop._kargs, loop.arm, loop.ctrl
     law = kargs[3]
-    m, d, T, ee = arm.model, arm.data, arm.T, arm.ee_id
     n, nj = arm.nq, arm.n_joints
     c = np.ascontiguousarray
     tab_args = (tab.gamma, c(tab.alpha, dtype=float), c(tab.gamma_i, dtype=float), c(tab.A, dtype=float),
@@ -272,13 +278,8 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     k, t_good, status, message = 1, 0.0, "ok", ""
     dt_rel = _ClosedLoop.dt_rel
     while k < len(t_out):
-        dtau_q, dtau_v, _ = pin.computeRNEADerivatives(m, d, T @ y[:n], T @ y[n:2 * n], T @ end[2])
-        Mt = pin.updateFramePlacement(m, d, ee)
-        nu = pin.getFrameVelocity(m, d, ee, pin.LOCAL).vector
-        dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, ee, pin.LOCAL)
-        Jb = pin.getFrameJacobian(m, d, ee, pin.LOCAL)
         code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = ck.advance(
-            *kargs, *tab_args, t, y, end[0], end, dtau_q, dtau_v, T, arm._T_csr, Mt.rotation, nu, Jb, dnu_dq,
+            *kargs, *tab_args, t, y, end[0], end, *_fine_derivatives(arm, y[:n], y[n:2 * n], end[2]),
             dt_rel * max(1.0, abs(t)), h, t_out, k, X, elastic_bound, tip_checks, bounds, est_scale)
         cnt["njev"] += 1
         cnt["nfev"] += n_ev
