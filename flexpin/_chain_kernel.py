@@ -220,18 +220,10 @@ def _scale(s, a):
 
 @njit(cache=True, inline="always")
 def _mv(R, a):
-    """R a for a 3×3 array R."""
+    """R a for a 3×3 array R (an inertia; rotations are 9-tuples, see :func:`_rv`)."""
     return (R[0, 0] * a[0] + R[0, 1] * a[1] + R[0, 2] * a[2],
             R[1, 0] * a[0] + R[1, 1] * a[1] + R[1, 2] * a[2],
             R[2, 0] * a[0] + R[2, 1] * a[1] + R[2, 2] * a[2])
-
-
-@njit(cache=True, inline="always")
-def _mtv(R, a):
-    """Rᵀ a."""
-    return (R[0, 0] * a[0] + R[1, 0] * a[1] + R[2, 0] * a[2],
-            R[0, 1] * a[0] + R[1, 1] * a[1] + R[2, 1] * a[2],
-            R[0, 2] * a[0] + R[1, 2] * a[1] + R[2, 2] * a[2])
 
 
 @njit(cache=True, inline="always")
@@ -239,28 +231,79 @@ def _vec(x, i):
     return (x[i, 0], x[i, 1], x[i, 2])
 
 
-@njit(cache=True)
-def _matmul_into(C, A, B):
-    """C = A B (3×3)."""
+# 3×3 rotations are 9-tuples, row-major (stack values too: composing and applying them in the
+# chain loops allocates nothing and keeps them in registers)
+_I9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
+
+
+@njit(cache=True, inline="always")
+def _r9(X, i):
+    """X[i] of an (n, 3, 3) array as a 9-tuple."""
+    return (X[i, 0, 0], X[i, 0, 1], X[i, 0, 2], X[i, 1, 0], X[i, 1, 1], X[i, 1, 2], X[i, 2, 0], X[i, 2, 1],
+            X[i, 2, 2])
+
+
+@njit(cache=True, inline="always")
+def _m9(X):
+    """A 3×3 array as a 9-tuple."""
+    return (X[0, 0], X[0, 1], X[0, 2], X[1, 0], X[1, 1], X[1, 2], X[2, 0], X[2, 1], X[2, 2])
+
+
+@njit(cache=True, inline="always")
+def _rr(A, B):
+    """A B."""
+    return (A[0] * B[0] + A[1] * B[3] + A[2] * B[6], A[0] * B[1] + A[1] * B[4] + A[2] * B[7],
+            A[0] * B[2] + A[1] * B[5] + A[2] * B[8],
+            A[3] * B[0] + A[4] * B[3] + A[5] * B[6], A[3] * B[1] + A[4] * B[4] + A[5] * B[7],
+            A[3] * B[2] + A[4] * B[5] + A[5] * B[8],
+            A[6] * B[0] + A[7] * B[3] + A[8] * B[6], A[6] * B[1] + A[7] * B[4] + A[8] * B[7],
+            A[6] * B[2] + A[7] * B[5] + A[8] * B[8])
+
+
+@njit(cache=True, inline="always")
+def _rv(R, a):
+    """R a."""
+    return (R[0] * a[0] + R[1] * a[1] + R[2] * a[2], R[3] * a[0] + R[4] * a[1] + R[5] * a[2],
+            R[6] * a[0] + R[7] * a[1] + R[8] * a[2])
+
+
+@njit(cache=True, inline="always")
+def _rtv(R, a):
+    """Rᵀ a."""
+    return (R[0] * a[0] + R[3] * a[1] + R[6] * a[2], R[1] * a[0] + R[4] * a[1] + R[7] * a[2],
+            R[2] * a[0] + R[5] * a[1] + R[8] * a[2])
+
+
+@njit(cache=True, inline="always")
+def _put9(X, i, R):
+    """X[i, :] = R for an (n, 9) array."""
+    for c in range(9):
+        X[i, c] = R[c]
+
+
+@njit(cache=True, inline="always")
+def _get9(X, i):
+    return (X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5], X[i, 6], X[i, 7], X[i, 8])
+
+
+@njit(cache=True, inline="always")
+def _array33(R):
+    out = np.empty((3, 3))
     for r in range(3):
         for c in range(3):
-            C[r, c] = A[r, 0] * B[0, c] + A[r, 1] * B[1, c] + A[r, 2] * B[2, c]
+            out[r, c] = R[3 * r + c]
+    return out
 
 
-@njit(cache=True)
-def _axis_rotation(R, kind, ax, qi):
-    """R = rotation of a revolute joint about unit axis ``ax`` by qi (identity if prismatic)."""
-    if kind != 0:
-        for r in range(3):
-            for c in range(3):
-                R[r, c] = 1.0 if r == c else 0.0
-        return
+@njit(cache=True, inline="always")
+def _axis_rotation(ax, qi):
+    """Rotation about the unit axis ``ax`` by qi."""
     c, s = math.cos(qi), math.sin(qi)
     x, y, z = ax[0], ax[1], ax[2]
     t = 1.0 - c
-    R[0, 0], R[0, 1], R[0, 2] = c + x * x * t, x * y * t - z * s, x * z * t + y * s
-    R[1, 0], R[1, 1], R[1, 2] = y * x * t + z * s, c + y * y * t, y * z * t - x * s
-    R[2, 0], R[2, 1], R[2, 2] = z * x * t - y * s, z * y * t + x * s, c + z * z * t
+    return (c + x * x * t, x * y * t - z * s, x * z * t + y * s,
+            y * x * t + z * s, c + y * y * t, y * z * t - x * s,
+            z * x * t - y * s, z * y * t + x * s, c + z * z * t)
 
 
 @njit(cache=True, inline="always")
@@ -296,13 +339,13 @@ def _section_motion(S3, k, off, nm, q, v, a):
     return w, wd, cx_, cy_, (tx, ty, tz)
 
 
-@njit(cache=True)
-def _zyx_into(R, tx, ty, tz):
-    """R = R_z(tz) R_y(ty) R_x(tx)."""
+@njit(cache=True, inline="always")
+def _zyx(tx, ty, tz):
+    """R_z(tz) R_y(ty) R_x(tx)."""
     cz, sz, cy, sy, cx, sx = math.cos(tz), math.sin(tz), math.cos(ty), math.sin(ty), math.cos(tx), math.sin(tx)
-    R[0, 0], R[0, 1], R[0, 2] = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx
-    R[1, 0], R[1, 1], R[1, 2] = sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx
-    R[2, 0], R[2, 1], R[2, 2] = -sy, cy * sx, cy * cx
+    return (cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx,
+            sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx,
+            -sy, cy * sx, cy * cx)
 
 
 @njit(cache=True, inline="always")
@@ -324,31 +367,28 @@ def _modal3(S, k, off, nm, x):
 @njit(cache=True, inline="always")
 def _rigid_wrench(R, m, c, Ic, acc, al, w):
     """(F, N about the frame origin) of a rigid body (mass m, centre c and inertia Ic in frame R)."""
-    r = _mv(R, c)
+    r = _rv(R, c)
     F = _scale(m, _add(_add(acc, _cross(al, r)), _cross(w, _cross(w, r))))
-    N = _add(_mv(R, _mv(Ic, _mtv(R, al))), _cross(w, _mv(R, _mv(Ic, _mtv(R, w)))))
+    N = _add(_rv(R, _mv(Ic, _rtv(R, al))), _cross(w, _rv(R, _mv(Ic, _rtv(R, w)))))
     return F, _add(N, _cross(r, F))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _set(X, i, a):
     X[i, 0], X[i, 1], X[i, 2] = a[0], a[1], a[2]
 
 
-@njit(cache=True)
-def _joint_frame(cd, i, qi, Rpar, R_out, Rtmp, Rq):
-    """Frame of joint i hanging from its parent's outboard frame (rotation Rpar): sets R_out and
-    returns (z, d), the joint axis and the joint origin's offset from the parent's origin (world)."""
-    _matmul_into(Rtmp, Rpar, cd.relR[i])
-    z = _mv(Rtmp, _vec(cd.axis, i))
-    d = _mv(Rpar, _vec(cd.relp, i))
+@njit(cache=True, inline="always")
+def _joint_frame(cd, i, qi, Rpar):
+    """Frame of joint i hanging from its parent's outboard frame (rotation Rpar): (R, z, d), its
+    rotation, the joint axis and the joint origin's offset from the parent's origin (world)."""
+    Rt = _rr(Rpar, _r9(cd.relR, i))
+    ax = _vec(cd.axis, i)
+    z = _rv(Rt, ax)
+    d = _rv(Rpar, _vec(cd.relp, i))
     if cd.jtype[i] == 0:          # revolute
-        _axis_rotation(Rq, 0, cd.axis[i], qi)
-        _matmul_into(R_out, Rtmp, Rq)
-    else:                         # prismatic: the origin slides along z
-        R_out[:, :] = Rtmp
-        d = _add(d, _scale(qi, z))
-    return z, d
+        return _rr(Rt, _axis_rotation(ax, qi)), z, d
+    return Rt, z, _add(d, _scale(qi, z))   # prismatic: the origin slides along z
 
 
 @njit(cache=True, inline="always")
@@ -380,104 +420,89 @@ def inverse_dynamics(cd, q, v, a):
     """
     nj = cd.jtype.shape[0]
     tau = np.zeros(cd.nq)
-    Rj = np.empty((nj, 3, 3))     # joint frame rotation
-    Ro = np.empty((nj, 3, 3))     # outboard frame rotation (tip frame of a flexible link)
-    Rbw = np.empty((nj, 3, 3))    # beam frame rotation
-    P = np.empty((nj, 3))         # joint origin, axis, angular and linear velocity
+    P = np.empty((nj, 3))         # joint origin and axis
     Z = np.empty((nj, 3))
-    Wj = np.empty((nj, 3))
-    Vj = np.empty((nj, 3))
-    Po = np.empty((nj, 3))        # outboard origin and velocities
-    Wo = np.empty((nj, 3))
-    Vo = np.empty((nj, 3))
+    Po = np.empty((nj, 3))        # outboard origin (tip point of a flexible link)
+    Rbw = np.empty((nj, 9))       # beam frame rotation of a flexible link
     fb = np.empty((nj, 3))        # wrench of the link's own bodies about its joint origin
     nb = np.empty((nj, 3))
     ft = np.zeros((nj, 3))        # wrench of a body on the tip frame, about the tip point
     nt = np.zeros((nj, 3))
     tcx = np.zeros((nj, 3))       # tip section axes c_x, c_y (beam frame)
     tcy = np.zeros((nj, 3))
-    Aj = np.empty((nj, 2, 3))     # joint frame origin acceleration and angular acceleration
-    Ao = np.empty((nj, 2, 3))     # the same of the outboard frame
-    Rtmp = np.empty((3, 3))
-    Rq = np.empty((3, 3))
-    po = (0.0, 0.0, 0.0)
-    wo = (0.0, 0.0, 0.0)
-    vo = (0.0, 0.0, 0.0)
-    alo = (0.0, 0.0, 0.0)
-    aco = (0.0, 0.0, 0.0)
-    Rpar = np.eye(3)
+    zero = (0.0, 0.0, 0.0)
+    po, wo, vo, alo, aco = zero, zero, zero, zero, zero
+    Rpar = _I9
+    ie = cd.ee[0]
+    ee_outboard = cd.ee[1] == 1 or cd.flex[ie] < 0
+    Rf, pf, wf, vf, af, alf = _I9, zero, zero, zero, zero, zero    # the frame carrying the ee
     for i in range(nj):
         # ---- joint frame i hangs from the parent's outboard frame
-        z, d = _joint_frame(cd, i, q[i], Rpar, Rj[i], Rtmp, Rq)
+        R, z, d = _joint_frame(cd, i, q[i], Rpar)
         vel, acc, w, al = _joint_motion(cd.jtype[i], z, d, v[i], a[i], vo, aco, wo, alo)
         p = _add(po, d)
-        R = Rj[i]
         _set(P, i, p)
         _set(Z, i, z)
-        _set(Wj, i, w)
-        _set(Vj, i, vel)
-        _set(Aj[i], 0, acc)
-        _set(Aj[i], 1, al)
         # ---- the rigid body on joint i
         f_i, n_i = _rigid_wrench(R, cd.bm[i], cd.bc[i], cd.bI[i], acc, al, w)
         l = cd.flex[i]
         if l < 0:
-            Ro[i] = R
+            Ro = R
             pt, wt, vt, alt, act = p, w, vel, al, acc
         else:
             off, nm = cd.off[l], cd.nmod[l]
-            Rb = Rbw[i]
-            _matmul_into(Rb, R, cd.B[l])
+            Rb = _rr(R, _r9(cd.B, l))
+            _put9(Rbw, i, Rb)
             Phi, Th = cd.Phi[l], cd.Th[l]
             # ---- stations: point mass m_k, polar inertia J_k about the section normal e = R_b c_x
             for k in range(cd.nst[l]):
                 s = _modal3(Phi, k, off, nm, q)
-                dk = _mv(Rb, (cd.xs[l, k] + s[0], s[1], s[2]))
-                _, ak = _point_motion(vel, acc, w, al, dk, _mv(Rb, _modal3(Phi, k, off, nm, v)),
-                                      _mv(Rb, _modal3(Phi, k, off, nm, a)))
+                dk = _rv(Rb, (cd.xs[l, k] + s[0], s[1], s[2]))
+                _, ak = _point_motion(vel, acc, w, al, dk, _rv(Rb, _modal3(Phi, k, off, nm, v)),
+                                      _rv(Rb, _modal3(Phi, k, off, nm, a)))
                 Fk = _scale(cd.ms[l, k], ak)
                 wrel, wdrel, cxs, cys, _ = _section_motion(Th, k, off, nm, q, v, a)
-                wr = _mv(Rb, wrel)
+                wr = _rv(Rb, wrel)
                 wk = _add(w, wr)
-                alk = _add(_add(al, _cross(w, wr)), _mv(Rb, wdrel))
-                e = _mv(Rb, cxs)
+                alk = _add(_add(al, _cross(w, wr)), _rv(Rb, wdrel))
+                e = _rv(Rb, cxs)
                 Jk = cd.Js[l, k]
                 Nk = _add(_scale(Jk * _dot(e, alk), e), _scale(Jk * _dot(e, wk), _cross(wk, e)))
                 f_i = _add(f_i, Fk)
                 n_i = _add(n_i, _add(Nk, _cross(dk, Fk)))
                 # modal forces: F·R_b Φ_j + N·R_b (c_x Θ_xj + c_y Θ_yj + e_z Θ_zj)
-                Fb = _mtv(Rb, Fk)
-                Nb = _mtv(Rb, Nk)
+                Fb = _rtv(Rb, Fk)
+                Nb = _rtv(Rb, Nk)
                 nx, ny, nz = _dot(Nb, cxs), _dot(Nb, cys), Nb[2]
                 for j in range(nm):
                     tau[off + j] += (Fb[0] * Phi[k, 0, j] + Fb[1] * Phi[k, 1, j] + Fb[2] * Phi[k, 2, j]
                                      + nx * Th[k, 0, j] + ny * Th[k, 1, j] + nz * Th[k, 2, j])
             # ---- tip frame
             s = _modal3(cd.PhiL, l, off, nm, q)
-            dt_ = _mv(Rb, (cd.Lt[l] + s[0], s[1], s[2]))
+            dt_ = _rv(Rb, (cd.Lt[l] + s[0], s[1], s[2]))
             pt = _add(p, dt_)
-            vt, act = _point_motion(vel, acc, w, al, dt_, _mv(Rb, _modal3(cd.PhiL, l, off, nm, v)),
-                                    _mv(Rb, _modal3(cd.PhiL, l, off, nm, a)))
+            vt, act = _point_motion(vel, acc, w, al, dt_, _rv(Rb, _modal3(cd.PhiL, l, off, nm, v)),
+                                    _rv(Rb, _modal3(cd.PhiL, l, off, nm, a)))
             wrel, wdrel, cxs, cys, th = _section_motion(cd.ThL, l, off, nm, q, v, a)
-            wr = _mv(Rb, wrel)
+            wr = _rv(Rb, wrel)
             wt = _add(w, wr)
-            alt = _add(_add(al, _cross(w, wr)), _mv(Rb, wdrel))
-            _zyx_into(Rq, th[0], th[1], th[2])
-            _matmul_into(Ro[i], Rb, Rq)
+            alt = _add(_add(al, _cross(w, wr)), _rv(Rb, wdrel))
+            Ro = _rr(Rb, _zyx(th[0], th[1], th[2]))
             _set(tcx, i, cxs)
             _set(tcy, i, cys)
-            F, N = _rigid_wrench(Ro[i], cd.tm[l], cd.tc[l], cd.tI[l], act, alt, wt)
+            F, N = _rigid_wrench(Ro, cd.tm[l], cd.tc[l], cd.tI[l], act, alt, wt)
             _set(ft, i, F)
             _set(nt, i, N)
+        if i == ie:
+            if ee_outboard:
+                Rf, pf, wf, vf, af, alf = Ro, pt, wt, vt, act, alt
+            else:
+                Rf, pf, wf, vf, af, alf = R, p, w, vel, acc, al
         _set(fb, i, f_i)
         _set(nb, i, n_i)
         _set(Po, i, pt)
-        _set(Wo, i, wt)
-        _set(Vo, i, vt)
-        _set(Ao[i], 0, act)
-        _set(Ao[i], 1, alt)
         po, wo, vo, alo, aco = pt, wt, vt, alt, act
-        Rpar = Ro[i]
+        Rpar = Ro
     # ---- backward pass: subtree wrench (f, n about the joint origin) projected on the partials
     fc = (0.0, 0.0, 0.0)
     nc = (0.0, 0.0, 0.0)
@@ -493,9 +518,9 @@ def inverse_dynamics(cd, q, v, a):
             pt = _vec(Po, i)
             f_t = _add(_vec(ft, i), fc)
             n_t = _add(_add(_vec(nt, i), nc), _cross(_sub(pc, pt), fc))
-            Rb = Rbw[i]
-            Fb = _mtv(Rb, f_t)
-            Nb = _mtv(Rb, n_t)
+            Rb = _get9(Rbw, i)
+            Fb = _rtv(Rb, f_t)
+            Nb = _rtv(Rb, n_t)
             nx, ny, nz = _dot(Nb, _vec(tcx, i)), _dot(Nb, _vec(tcy, i)), Nb[2]
             for j in range(nm):
                 tau[off + j] += (Fb[0] * cd.PhiL[l, 0, j] + Fb[1] * cd.PhiL[l, 1, j] + Fb[2] * cd.PhiL[l, 2, j]
@@ -506,31 +531,23 @@ def inverse_dynamics(cd, q, v, a):
         tau[i] = _dot(zi, n) if cd.jtype[i] == 0 else _dot(zi, f)
         fc, nc, pc = f, n, p
     # ---- end effector
-    ie = cd.ee[0]
-    if cd.ee[1] == 1 or cd.flex[ie] < 0:
-        Rf, pf, wf, vf = Ro[ie], _vec(Po, ie), _vec(Wo, ie), _vec(Vo, ie)
-        af, alf = _vec(Ao[ie], 0), _vec(Ao[ie], 1)
-    else:
-        Rf, pf, wf, vf = Rj[ie], _vec(P, ie), _vec(Wj, ie), _vec(Vj, ie)
-        af, alf = _vec(Aj[ie], 0), _vec(Aj[ie], 1)
-    R_ee = np.empty((3, 3))
-    _matmul_into(R_ee, Rf, cd.eeR)
-    d = _mv(Rf, (cd.eep[0], cd.eep[1], cd.eep[2]))
+    R9 = _rr(Rf, _m9(cd.eeR))
+    d = _rv(Rf, (cd.eep[0], cd.eep[1], cd.eep[2]))
     p_ee = np.empty(3)
     p_ee[0], p_ee[1], p_ee[2] = pf[0] + d[0], pf[1] + d[1], pf[2] + d[2]
-    v_ee = _mtv(R_ee, _add(vf, _cross(wf, d)))
-    w_ee = _mtv(R_ee, wf)
+    v_ee = _rtv(R9, _add(vf, _cross(wf, d)))
+    w_ee = _rtv(R9, wf)
     nu = np.empty(6)
     nu[0], nu[1], nu[2] = v_ee
     nu[3], nu[4], nu[5] = w_ee
     # LOCAL spatial acceleration (Pinocchio's getFrameAcceleration): [Rᵀ p̈ − ω × v, Rᵀ α]
-    _, a_ee = _point_motion(vf, af, wf, alf, d, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
-    a_l = _sub(_mtv(R_ee, a_ee), _cross(w_ee, v_ee))
-    al_l = _mtv(R_ee, alf)
+    _, a_ee = _point_motion(vf, af, wf, alf, d, zero, zero)
+    a_l = _sub(_rtv(R9, a_ee), _cross(w_ee, v_ee))
+    al_l = _rtv(R9, alf)
     nu_dot = np.empty(6)
     nu_dot[0], nu_dot[1], nu_dot[2] = a_l
     nu_dot[3], nu_dot[4], nu_dot[5] = al_l
-    return tau, R_ee, p_ee, nu, nu_dot
+    return tau, _array33(R9), p_ee, nu, nu_dot
 
 
 # ============================================================================ mass matrix
@@ -553,14 +570,14 @@ def _add_body(mc, I, m, c_local, Ic_local, R, p):
     to the moments (mc = [m, c], I) about the world origin."""
     if m == 0.0 and Ic_local[0, 0] == 0.0 and Ic_local[1, 1] == 0.0 and Ic_local[2, 2] == 0.0:
         return
-    r = _add(p, _mv(R, c_local))
+    r = _add(p, _rv(R, c_local))
     rr = _dot(r, r)
     for i in range(3):
         for j in range(3):
             s = 0.0
             for k in range(3):
                 for l in range(3):
-                    s += R[i, k] * Ic_local[k, l] * R[j, l]
+                    s += R[3 * i + k] * Ic_local[k, l] * R[3 * j + l]
             I[i, j] += s + m * ((rr if i == j else 0.0) - r[i] * r[j])
     mc[0] += m
     for i in range(3):
@@ -600,16 +617,11 @@ def mass_matrix(cd, q):
     phi = np.empty((NM, 3))
     h = np.empty(NM)
     na = 0
-    Rpar = np.eye(3)
+    Rpar = _I9
     po = (0.0, 0.0, 0.0)
-    R = np.empty((3, 3))
-    Rtmp = np.empty((3, 3))
-    Rq = np.empty((3, 3))
-    Rb = np.empty((3, 3))
-    Ro = np.empty((3, 3))
     # ---- forward: frames, slot motions, body moments
     for i in range(nj):
-        z, d = _joint_frame(cd, i, q[i], Rpar, R, Rtmp, Rq)
+        R, z, d = _joint_frame(cd, i, q[i], Rpar)
         p = _add(po, d)
         slot_of_joint[i] = na
         act[na] = i
@@ -623,21 +635,21 @@ def mass_matrix(cd, q):
         _add_body(grp[i], grpI[i], cd.bm[i], cd.bc[i], cd.bI[i], R, p)
         l = cd.flex[i]
         if l < 0:
-            Rpar[:, :] = R
+            Rpar = R
             po = p
             continue
         off, nm = cd.off[l], cd.nmod[l]
         s0 = na
-        _matmul_into(Rb, R, cd.B[l])
+        Rb = _rr(R, _r9(cd.B, l))
         Phi, Th = cd.Phi[l], cd.Th[l]
         for k in range(cd.nst[l]):
             mk, Jk = cd.ms[l, k], cd.Js[l, k]
             s = _modal3(Phi, k, off, nm, q)
-            x = _add(p, _mv(Rb, (cd.xs[l, k] + s[0], s[1], s[2])))     # world position
+            x = _add(p, _rv(Rb, (cd.xs[l, k] + s[0], s[1], s[2])))     # world position
             ty = _modal(Th, k, 1, off, nm, q)
             tz = _modal(Th, k, 2, off, nm, q)
             cxs, _, _, _, _ = _section(tz, ty)
-            e = _mv(Rb, cxs)
+            e = _rv(Rb, cxs)
             sy = -cxs[2]
             xx = _dot(x, x)
             grp[i, 0] += mk
@@ -646,7 +658,7 @@ def mass_matrix(cd, q):
                 for c in range(3):
                     grpI[i, r, c] += mk * ((xx if r == c else 0.0) - x[r] * x[c]) + Jk * e[r] * e[c]
             for j in range(nm):
-                f = _mv(Rb, (Phi[k, 0, j], Phi[k, 1, j], Phi[k, 2, j]))
+                f = _rv(Rb, (Phi[k, 0, j], Phi[k, 1, j], Phi[k, 2, j]))
                 phi[j, 0], phi[j, 1], phi[j, 2] = f
                 h[j] = Th[k, 0, j] - sy * Th[k, 2, j]
                 xf = _cross(x, f)
@@ -659,14 +671,14 @@ def mass_matrix(cd, q):
                                       + Jk * h[j] * h[jj])
         # tip frame and the slot motions of the modes (the tip's rigid motion per unit q̇_j)
         s = _modal3(cd.PhiL, l, off, nm, q)
-        pt = _add(p, _mv(Rb, (cd.Lt[l] + s[0], s[1], s[2])))
+        pt = _add(p, _rv(Rb, (cd.Lt[l] + s[0], s[1], s[2])))
         tx = _modal(cd.ThL, l, 0, off, nm, q)
         ty = _modal(cd.ThL, l, 1, off, nm, q)
         tz = _modal(cd.ThL, l, 2, off, nm, q)
         cxs, cys, _, _, _ = _section(tz, ty)
         for j in range(nm):
-            cv = _mv(Rb, (cd.PhiL[l, 0, j], cd.PhiL[l, 1, j], cd.PhiL[l, 2, j]))
-            cw = _mv(Rb, (cxs[0] * cd.ThL[l, 0, j] + cys[0] * cd.ThL[l, 1, j],
+            cv = _rv(Rb, (cd.PhiL[l, 0, j], cd.PhiL[l, 1, j], cd.PhiL[l, 2, j]))
+            cw = _rv(Rb, (cxs[0] * cd.ThL[l, 0, j] + cys[0] * cd.ThL[l, 1, j],
                           cxs[1] * cd.ThL[l, 0, j] + cys[1] * cd.ThL[l, 1, j],
                           cxs[2] * cd.ThL[l, 0, j] + cd.ThL[l, 2, j]))
             vO = _add(cv, _cross(pt, cw))
@@ -674,10 +686,9 @@ def mass_matrix(cd, q):
             S[0, na], S[1, na], S[2, na] = cw
             S[3, na], S[4, na], S[5, na] = vO
             na += 1
-        _zyx_into(Rq, tx, ty, tz)
-        _matmul_into(Ro, Rb, Rq)
+        Ro = _rr(Rb, _zyx(tx, ty, tz))
         _add_body(tip[i], tipI[i], cd.tm[l], cd.tc[l], cd.tI[l], Ro, pt)
-        Rpar[:, :] = Ro
+        Rpar = Ro
         po = pt
     # ---- backward: composite moments, G = composite · S per slot
     mc = np.zeros(4)
@@ -730,36 +741,31 @@ def rigid_placement_and_jacobian(cd, q):
     LOCAL Jacobian, Ĵ[:, j] = [Rᵀ (z_j × (p − p_j)); Rᵀ z_j] for a revolute joint, [Rᵀ z_j; 0] for a
     prismatic one (as Pinocchio's ``getFrameJacobian(..., LOCAL)``)."""
     nj = cd.jtype.shape[0]
-    Rb = np.empty((nj, 3, 3))
     P = np.empty((nj, 3))
     Z = np.empty((nj, 3))
-    Rpar = np.eye(3)
-    Rtmp = np.empty((3, 3))
-    Rq = np.empty((3, 3))
+    Rpar = _I9
     po = (0.0, 0.0, 0.0)
-    for i in range(nj):
-        z, d = _joint_frame(cd, i, q[i], Rpar, Rb[i], Rtmp, Rq)
+    ie = cd.ee[0]
+    for i in range(ie + 1):
+        Rpar, z, d = _joint_frame(cd, i, q[i], Rpar)
         po = _add(po, d)
         _set(P, i, po)
         _set(Z, i, z)
-        Rpar = Rb[i]
-    ie = cd.ee[0]
-    R = np.empty((3, 3))
-    _matmul_into(R, Rb[ie], cd.eeR)
-    pe = _add(_vec(P, ie), _mv(Rb[ie], (cd.eep[0], cd.eep[1], cd.eep[2])))
+    R = _rr(Rpar, _m9(cd.eeR))
+    pe = _add(po, _rv(Rpar, (cd.eep[0], cd.eep[1], cd.eep[2])))
     p = np.empty(3)
     p[0], p[1], p[2] = pe
     J = np.zeros((6, cd.nq))
     for j in range(ie + 1):
         z = _vec(Z, j)
         if cd.jtype[j] == 0:
-            lin = _mtv(R, _cross(z, _sub(pe, _vec(P, j))))
-            ang = _mtv(R, z)
+            lin = _rtv(R, _cross(z, _sub(pe, _vec(P, j))))
+            ang = _rtv(R, z)
             J[3, j], J[4, j], J[5, j] = ang
         else:
-            lin = _mtv(R, z)
+            lin = _rtv(R, z)
         J[0, j], J[1, j], J[2, j] = lin
-    return p, R, J
+    return p, _array33(R), J
 
 
 @njit(cache=True)
@@ -768,29 +774,24 @@ def rigid_ee_motion(cd, q, v, a):
     LOCAL twist and LOCAL spatial acceleration (as Pinocchio's ``getFrameVelocity`` /
     ``getFrameAcceleration(..., LOCAL)``) — the kinematics of :func:`inverse_dynamics` without its
     dynamics."""
-    nj = cd.jtype.shape[0]
-    Rb = np.empty((nj, 3, 3))
-    Rpar = np.eye(3)
-    Rtmp = np.empty((3, 3))
-    Rq = np.empty((3, 3))
     zero = (0.0, 0.0, 0.0)
     po, wo, vo, alo, aco = zero, zero, zero, zero, zero
+    Rpar = _I9
     ie = cd.ee[0]
     for i in range(ie + 1):
-        z, d = _joint_frame(cd, i, q[i], Rpar, Rb[i], Rtmp, Rq)
+        Rpar, z, d = _joint_frame(cd, i, q[i], Rpar)
         vel, acc, w, al = _joint_motion(cd.jtype[i], z, d, v[i], a[i], vo, aco, wo, alo)
         po, wo, vo, alo, aco = _add(po, d), w, vel, al, acc
-        Rpar = Rb[i]
-    R = np.empty((3, 3))
-    _matmul_into(R, Rb[ie], cd.eeR)
-    d = _mv(Rb[ie], (cd.eep[0], cd.eep[1], cd.eep[2]))
+    R9 = _rr(Rpar, _m9(cd.eeR))
+    d = _rv(Rpar, (cd.eep[0], cd.eep[1], cd.eep[2]))
     p = np.empty(3)
     p[0], p[1], p[2] = po[0] + d[0], po[1] + d[1], po[2] + d[2]
     v_ee, a_ee = _point_motion(vo, aco, wo, alo, d, zero, zero)
-    vl = _mtv(R, v_ee)
-    wl = _mtv(R, wo)
-    al_ = _sub(_mtv(R, a_ee), _cross(wl, vl))
-    aw = _mtv(R, alo)
+    vl = _rtv(R9, v_ee)
+    wl = _rtv(R9, wo)
+    al_ = _sub(_rtv(R9, a_ee), _cross(wl, vl))
+    aw = _rtv(R9, alo)
+    R = _array33(R9)
     nu = np.empty(6)
     nu_dot = np.empty(6)
     for c in range(3):
