@@ -27,7 +27,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
+from numba import njit, objmode
 
 from ._chain_kernel import ChainData, inverse_dynamics, rigid_placement_and_jacobian
 from ._kernels import (_chain, accel, chain_state_terms, closed_loop_jacobian, cycloid_desired, cycloid_joint,
@@ -371,8 +371,8 @@ def mu_tip_signals(law, ts, TH, THD, RHO, RHOD, Z):
 
 
 # ============================================================================ one whole step
-#: status codes of :func:`advance`
-RUNNING, FINISHED, SINGULAR, UNDERFLOW, NOT_FINITE, ELASTIC, TIP_OR_ESTIMATE = 0, 1, 2, 3, 4, 5, 6
+#: status codes of :func:`advance` and :func:`integrate` (EULER: only from :func:`integrate`)
+RUNNING, FINISHED, SINGULAR, UNDERFLOW, NOT_FINITE, ELASTIC, TIP_OR_ESTIMATE, EULER = 0, 1, 2, 3, 4, 5, 6, 7
 
 
 @njit(cache=True)
@@ -459,3 +459,72 @@ def advance(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, orde
         _dense_into(X_out[k], hk, y, y_new, f0, f_new, hh, (t_out[k] - t) / hh)
         k += 1
     return status, t_new, y_new, f_new, new_end, h_next, k, n_att, n_rej, n_ev, n_lu
+
+
+# ============================================================================ the whole run
+#: handle → the Python derivative pass of a running :func:`integrate` (registered by
+#: :func:`flexpin.simulate.simulate` for the duration of the run)
+DERIVATIVE_PASSES: dict = {}
+
+
+@njit(cache=True, inline="always")
+def _all_finite(a):
+    for r in range(a.size):
+        if not math.isfinite(a[r]):
+            return False
+    return True
+
+
+def _derivative_pass(handle, q, v, a):
+    """Pinocchio's derivative pass at (q, q̇, q̈) of the arm registered under ``handle``: (∂RNEA/∂q_fine,
+    ∂RNEA/∂v_fine, tip rotation, LOCAL tip twist, LOCAL tip Jacobian, its velocity derivatives).
+    Called from :func:`integrate` in object mode (ordinary Python: signal handlers run here); the
+    arrays as C-contiguous float64, the types :func:`integrate` declares."""
+    return tuple(np.ascontiguousarray(x, dtype=np.float64) for x in DERIVATIVE_PASSES[handle](q, v, a))
+
+
+@njit(cache=True)
+def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
+              max_step, t_bound, rtol, atol, T, T_csr, t, y, end, h, t_out, k, X_out, elastic_bound, tip_checks,
+              bounds, est_scale, handle, t_yield, dt_rel, counts):
+    """Accepted steps of :func:`advance` from (t, y) — each after Pinocchio's derivative pass at its
+    start state, called in object mode (:func:`_derivative_pass`) — until t ≥ ``t_yield`` (status
+    RUNNING: call again to go on), the end (FINISHED), or a stop: a status of :func:`advance`, or
+    EULER when the new state's tip (or the desired path) is at the Euler singularity (the caller
+    explains it).  Without a Python round trip per step, a step costs the compiled work and the
+    derivative pass only.
+
+    ``end`` is :func:`closed_loop_f`'s output at (t, y); ``counts`` (steps, f-evaluations,
+    Jacobians, LU factorisations, rejected attempts) is updated in place, and the dense-output
+    samples are written into X_out from row k.  Returns (status, t, y, end, h, k, t_good): t_good
+    the time of the last step that passed the divergence checks.
+    """
+    n = plant.nq
+    t_good = t
+    while k < t_out.size:
+        q, v, qdd = y[:n].copy(), y[n:2 * n].copy(), end[2]
+        with objmode(dtau_q="float64[:, ::1]", dtau_v="float64[:, ::1]", R_tip="float64[:, ::1]",
+                     nu_tip="float64[::1]", Jb_tip="float64[:, ::1]", dnu_dq="float64[:, ::1]"):
+            dtau_q, dtau_v, R_tip, nu_tip, Jb_tip, dnu_dq = _derivative_pass(handle, q, v, qdd)
+        code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = advance(
+            plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
+            max_step, t_bound, rtol, atol, t, y, end[0], end, dtau_q, dtau_v, T, T_csr, R_tip, nu_tip, Jb_tip,
+            dnu_dq, dt_rel * max(1.0, abs(t)), h, t_out, k, X_out, elastic_bound, tip_checks, bounds, est_scale)
+        counts[1] += n_ev
+        counts[2] += 1
+        counts[3] += n_lu
+        counts[4] += n_rej
+        if code == SINGULAR or code == UNDERFLOW:
+            return code, t, y, end, h, k, t_good
+        counts[0] += 1
+        t, y, end = t1, y1, end1
+        if code == NOT_FINITE or code == ELASTIC or code == TIP_OR_ESTIMATE:
+            return code, t, y, end, h, k, t_good
+        if not (_all_finite(end[2]) and _all_finite(end[3])):   # q̈, τ
+            return EULER, t, y, end, h, k, t_good
+        t_good = t
+        if code == FINISHED:
+            return FINISHED, t, y, end, h, k, t_good
+        if t >= t_yield:
+            return RUNNING, t, y, end, h, k, t_good
+    return FINISHED, t, y, end, h, k, t_good

@@ -227,26 +227,38 @@ class _ClosedLoop:
         return dq, dv, np.zeros((self.nj, 0))
 
 
-def _fine_derivatives(arm: FlexibleArm, q, v, qdd) -> tuple:
+def _pinocchio_derivatives(arm: FlexibleArm, q, v, qdd) -> tuple:
     """Pinocchio's derivative pass on the fine model at (q, q̇, q̈) and the tip-frame quantities it
-    leaves, as the compiled Jacobian takes them: (∂RNEA/∂q_fine, ∂RNEA/∂v_fine, T, T by rows,
-    tip rotation, LOCAL tip twist, LOCAL tip Jacobian, its velocity derivatives)."""
+    leaves: (∂RNEA/∂q_fine, ∂RNEA/∂v_fine, tip rotation, LOCAL tip twist, LOCAL tip Jacobian, its
+    velocity derivatives)."""
     m, d, T, ee = arm.model, arm.data, arm.T, arm.ee_id
     dtau_q, dtau_v, _ = pin.computeRNEADerivatives(m, d, T @ q, T @ v, T @ qdd)
     Mt = pin.updateFramePlacement(m, d, ee)
     nu = pin.getFrameVelocity(m, d, ee, pin.LOCAL).vector
     dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, ee, pin.LOCAL)
     Jb = pin.getFrameJacobian(m, d, ee, pin.LOCAL)
-    return dtau_q, dtau_v, T, arm._T_csr, Mt.rotation, nu, Jb, dnu_dq
+    return dtau_q, dtau_v, Mt.rotation, nu, Jb, dnu_dq
+
+
+def _fine_derivatives(arm: FlexibleArm, q, v, qdd) -> tuple:
+    """:func:`_pinocchio_derivatives` as the compiled Jacobian takes them: (∂RNEA/∂q_fine,
+    ∂RNEA/∂v_fine, T, T by rows, tip rotation, LOCAL tip twist, LOCAL tip Jacobian, its velocity
+    derivatives)."""
+    dtau_q, dtau_v, R, nu, Jb, dnu_dq = _pinocchio_derivatives(arm, q, v, qdd)
+    return dtau_q, dtau_v, arm.T, arm._T_csr, R, nu, Jb, dnu_dq
 
 
 def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress):
     """The integration loop of :func:`simulate` for a compiled law.
 
-    Per step: Pinocchio's derivative pass at the current state, then one compiled call
-    (:func:`flexpin._closed_loop_kernel.advance`: Jacobian, attempts with step-size control, end-point
-    evaluation, divergence checks, dense output).  The same steps and arithmetic as the Python loop
-    with :class:`~flexpin.integrators.Rosenbrock`, without its per-step Python work.
+    The steps run in :func:`flexpin._closed_loop_kernel.integrate`: per step, Pinocchio's
+    derivative pass at the current state (called back in object mode), then
+    :func:`~flexpin._closed_loop_kernel.advance` (Jacobian, attempts with step-size control,
+    end-point evaluation, divergence checks, dense output).  The same steps and arithmetic as the
+    Python loop with :class:`~flexpin.integrators.Rosenbrock`, without its per-step Python work.
+    Python takes over for ``progress`` (every t_final/200 of simulated time), for the
+    explanation of a stop, and for an Euler singularity (the Python path raises the explained
+    :class:`~flexpin.errors.SingularityError`).
 
     Returns (samples X, status, message, last good time, counters).
     """
@@ -271,47 +283,46 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     X[0] = x0
     t, y = 0.0, x0.copy()
     end = ck.closed_loop_f(*kargs, 0.0, y)
-    cnt = dict(n_steps=0, nfev=1, njev=0, nlu=0, n_rejected=0)
     if not (np.all(np.isfinite(end[2])) and np.all(np.isfinite(end[3]))):
         loop._evaluate(0.0, y)   # the Python path explains an Euler singularity
     h = 1e-4 * max(1.0, abs(t_final))    # Rosenbrock's default first step
     k, t_good, status, message = 1, 0.0, "ok", ""
-    dt_rel = _ClosedLoop.dt_rel
-    while k < len(t_out):
-        code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = ck.advance(
-            *kargs, *tab_args, t, y, end[0], end, *_fine_derivatives(arm, y[:n], y[n:2 * n], end[2]),
-            dt_rel * max(1.0, abs(t)), h, t_out, k, X, elastic_bound, tip_checks, bounds, est_scale)
-        cnt["njev"] += 1
-        cnt["nfev"] += n_ev
-        cnt["nlu"] += n_lu
-        cnt["n_rejected"] += n_rej
-        if code == ck.SINGULAR:
-            status, message = "failed", (f"integrator failed at t = {t:.6g} s: Rosenbrock matrix 1/(h gamma) - J "
-                                         f"is singular (h = {h:.3g} s)")
-            break
-        if code == ck.UNDERFLOW:
-            status, message = "failed", (f"integrator failed at t = {t:.6g} s: step size underflow at "
-                                         f"t = {t:.6g} s (h = {h:.3g} s)")
-            break
-        cnt["n_steps"] += 1
-        t, y, end = t1, y1, end1
-        if code in (ck.NOT_FINITE, ck.ELASTIC, ck.TIP_OR_ESTIMATE):
-            if code == ck.NOT_FINITE:
-                why = "state became NaN/inf"
-            elif code == ck.ELASTIC:
-                why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
-            else:   # the controller words it (the same bounds, checked in numpy)
-                y_meas = Measurement(y[:nj].copy(), y[n:n + nj].copy(), end[5], end[6])
-                why = ctrl.diverged(t, y_meas, y[2 * n:]) or "tip error or estimate bound exceeded"
-            status, message = "diverged", f"diverged at t = {t:.4g} s: {why}"
-            break
-        if not (np.all(np.isfinite(end[2])) and np.all(np.isfinite(end[3]))):
-            loop._evaluate(t, y)   # the Python path explains an Euler singularity
-        t_good = t
-        if progress is not None:
-            progress(t)
-        if code == ck.FINISHED:
-            break
+    counts = np.zeros(5, dtype=np.int64)    # steps, f-evaluations, Jacobians, LUs, rejected attempts
+    counts[1] = 1
+    chunk = t_final / 200 if progress is not None else np.inf
+    handle = id(loop)
+    ck.DERIVATIVE_PASSES[handle] = lambda q, v, a: _pinocchio_derivatives(arm, q, v, a)
+    try:
+        while True:
+            code, t, y, end, h, k, t_good = ck.integrate(
+                *kargs, *tab_args, arm.T, arm._T_csr, t, y, end, h, t_out, k, X, elastic_bound, tip_checks,
+                bounds, est_scale, handle, t + chunk, _ClosedLoop.dt_rel, counts)
+            if code == ck.EULER:
+                loop._evaluate(t, y)   # the Python path explains an Euler singularity
+            elif code != ck.RUNNING:
+                break
+            if progress is not None:
+                progress(t)
+    finally:
+        del ck.DERIVATIVE_PASSES[handle]
+    if code == ck.SINGULAR:
+        status, message = "failed", (f"integrator failed at t = {t:.6g} s: Rosenbrock matrix 1/(h gamma) - J "
+                                     f"is singular (h = {h:.3g} s)")
+    elif code == ck.UNDERFLOW:
+        status, message = "failed", (f"integrator failed at t = {t:.6g} s: step size underflow at "
+                                     f"t = {t:.6g} s (h = {h:.3g} s)")
+    elif code in (ck.NOT_FINITE, ck.ELASTIC, ck.TIP_OR_ESTIMATE):
+        if code == ck.NOT_FINITE:
+            why = "state became NaN/inf"
+        elif code == ck.ELASTIC:
+            why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
+        else:   # the controller words it (the same bounds, checked in numpy)
+            y_meas = Measurement(y[:nj].copy(), y[n:n + nj].copy(), end[5], end[6])
+            why = ctrl.diverged(t, y_meas, y[2 * n:]) or "tip error or estimate bound exceeded"
+        status, message = "diverged", f"diverged at t = {t:.4g} s: {why}"
+    elif progress is not None:
+        progress(t)
+    cnt = dict(zip(("n_steps", "nfev", "njev", "nlu", "n_rejected"), (int(i) for i in counts)))
     loop.nfev, loop.njev = cnt["nfev"], cnt["njev"]
     return X[:k], status, message, t_good, cnt
 
@@ -354,7 +365,9 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     elastic_bound : float, optional
         |q_e| above which the run is declared diverged (default: 0.25 × shortest beam length).
     progress : callable, optional
-        ``progress(t)`` called after every accepted step (e.g. a tqdm update).
+        ``progress(t)`` called as the run advances (e.g. a tqdm update): after every accepted
+        step, or on the compiled path after the first step past every t_final/200 of simulated
+        time and at the end.
     meta : dict, optional
         Stored in :attr:`Result.meta`.
     method : {"rodas4", "rodas5p", "ros4", "radau"}
