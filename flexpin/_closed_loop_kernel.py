@@ -81,7 +81,7 @@ def law_output(law, t, theta, theta_dot, rho, rho_dot, z):
 
 @njit(cache=True)
 def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt):
-    """(∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z, ∂τ/∂t, ∂ż/∂t) of the packed law (not ``as_printed``), y =
+    """(∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z, ∂τ/∂t, ∂ż/∂t) of the packed law, y =
     col{θ, θ̇, ρ, ρ̇}; ∂/∂t by a forward difference dt of :func:`law_output` (τ, ż its value at t)."""
     n = theta.size
     if law.kind == JOINT_PD:
@@ -93,7 +93,7 @@ def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt):
         p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat = _mu_tip_inputs(law, t, theta, z)
         dtau_dy, dtau_dz, dzd_dy, dzd_dz = mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d,
                                                            Pdot_d, law.mu, law.Lam, law.Kd, law.Gam, a_hat,
-                                                           law.zero_ff, law.adaptive)
+                                                           law.zero_ff, law.adaptive, law.as_printed)
     tau1, zdot1 = law_output(law, t + dt, theta, theta_dot, rho, rho_dot, z)
     return dtau_dy, dtau_dz, dzd_dy, dzd_dz, (tau1 - tau) / dt, (zdot1 - zdot) / dt
 
@@ -346,7 +346,7 @@ def tip_divergence(tcd, th0, thT, T, t, theta, theta_dot, rho, rho_dot, z, est_s
 @njit(cache=True)
 def mu_tip_signals(law, ts, TH, THD, RHO, RHOD, Z):
     """The result-file signals of :func:`flexpin.experiment.case_signals` at every sample, for a
-    μ-tip law (not ``as_printed``): an array (7, m, 6) of ρ_d, ρ̇_d, ρ − ρ_d (angles wrapped),
+    μ-tip law: an array (7, m, 6) of ρ_d, ρ̇_d, ρ − ρ_d (angles wrapped),
     ρ̇ − ρ̇_d, ρ̃_μ, s_μ, ρ − F(θ) (wrapped)."""
     m = ts.size
     out = np.empty((7, m, 6))

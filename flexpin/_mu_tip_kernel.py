@@ -541,8 +541,11 @@ def body_jacobian_derivatives(Jb, Jt, F, Pinv_F):
 
 @_jit
 def mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
-                    mu, Lam, Kd, Gam, a_hat, zero_ff, adaptive):
+                    mu, Lam, Kd, Gam, a_hat, zero_ff, adaptive, as_printed=False):
     """Analytic (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z), y = col{θ, θ̇, ρ, ρ̇}; arguments as :func:`mu_tip_output`.
+
+    ``as_printed`` (the eq.-30 diagnostic τ = J_θᵀ W â − Ĵ_θᵀ K_d s_μ) swaps the roles of Ĵ_θ and
+    J_θ in the τ rows; ż does not depend on it.
 
     Returns
     -------
@@ -554,6 +557,8 @@ def mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddo
                          mu, Lam, Kd, a_hat, zero_ff)
     Jt = _mm(Pinv_F, Jb)                                 # J_θ(θ, 0)
     dJb, dJt = body_jacobian_derivatives(Jb, Jt, F, Pinv_F)
+    # τ = J_ffᵀ W â − J_fbᵀ K_d s_μ: (J_ff, J_fb) = (Ĵ_θ, J_θ) by eq. (30), (J_θ, Ĵ_θ) as printed
+    J_ff, J_fb, dJ_ff, dJ_fb = (Jt, Jb, dJt, dJb) if as_printed else (Jb, Jt, dJb, dJt)
     # ---- ρ̃_μ, ρ̃̇_μ, s_μ
     de = np.zeros((6, NY))
     dedot = np.zeros((6, NY))
@@ -581,22 +586,22 @@ def mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddo
     _gemm(dnu_r_dot, PL, dedot, -1.0)
     # ---- τ = Ĵ_θᵀ w − J_θᵀ K_d s, w = W â = M̂ ν̇_r + ν_r^⊗ M̂ ν_t
     dtau_dy = np.zeros((N, NY))
-    _gemm(dtau_dy, _mtm(Jt, Kd), ds, -1.0)
+    _gemm(dtau_dy, _mtm(J_fb, Kd), ds, -1.0)
     if not zero_ff:
         Mh = mass_matrix(a_hat)
         dw = _mm(Mh, dnu_r_dot)
         _gemm(dw, cross_op_right(_mv(Mh, nu_t)), dnu_r, 1.0)
         _gemm(dw, _mm(cross_op(nu_r), Mh), dnu_t, 1.0)
-        _gemm_t(dtau_dy, Jb, dw, 1.0)
+        _gemm_t(dtau_dy, J_ff, dw, 1.0)
     for k in range(N):
         for j in range(N):
             acc = 0.0
             for i in range(6):
-                acc += dJb[k, i, j] * wrench[i] - dJt[k, i, j] * Ks[i]
+                acc += dJ_ff[k, i, j] * wrench[i] - dJ_fb[k, i, j] * Ks[i]
             dtau_dy[j, _TH + k] += acc
     if not adaptive:
         return dtau_dy, np.zeros((N, 0)), np.zeros((0, NY)), np.zeros((0, 0))
-    dtau_dz = _mtm(Jb, regressor(nu_r_dot, nu_r, nu_t))
+    dtau_dz = _mtm(J_ff, regressor(nu_r_dot, nu_r, nu_t))
     # ---- ż = −Γ Wᵀ u, u = P_t(ρ_d) s.  Wᵀu = Y(u)ᵀ ν̇_r + Y(g)ᵀ ν_t, g = (ν_r^⊗)ᵀ u
     u = _mv(P_d, s_mu)
     Xr = cross_op(nu_r)

@@ -690,7 +690,7 @@ class MuTipController(Controller):
         """:meth:`signals` at many samples (rows): an array (7, m, 6) of ρ_d, ρ̇_d, ρ − ρ_d, ρ̇ − ρ̇_d,
         ρ̃_μ, s_μ and ρ − F(θ) (angle differences wrapped).  One compiled call for the built-in laws."""
         law = self._law_data()
-        if law is not None and not law.as_printed:
+        if law is not None:   # (the signals do not depend on the form of eq. 30)
             from ._closed_loop_kernel import mu_tip_signals
 
             c = np.ascontiguousarray
@@ -737,12 +737,12 @@ class MuTipController(Controller):
         Derivatives of the rigid Jacobians use the serial-chain identity
         ∂Ĵ_θ[:, j]/∂θ_k = ad(Ĵ_θ[:, j]) Ĵ_θ[:, k] for k > j (0 otherwise) and
         ∂J_θ/∂θ_k = P_t⁻¹ (∂Ĵ_θ/∂θ_k − Ṗ_t(F, J_θ[:, k]) J_θ).  Compiled in the default
-        configuration (the arithmetic of :meth:`_jacobian_numpy`); central differences of
-        :meth:`output` otherwise.
+        configuration (the arithmetic of :meth:`_jacobian_numpy`) and for eq. (30) as printed;
+        central differences of :meth:`output` otherwise (P_t of ρ).
         """
-        if not self._uses_kernel():
+        if not self._output_compiled():
             return self._jacobian_numpy(t, y, z)
-        return _KERNEL.mu_tip_jacobian(*self._kernel_args(t, y, z))
+        return _KERNEL.mu_tip_jacobian(*self._kernel_args(t, y, z), self.eq30 == "as_printed")
 
     def _jacobian_numpy(self, t: float, y: Measurement, z: np.ndarray):
         """:meth:`jacobian` in numpy (the reference implementation)."""

@@ -174,7 +174,7 @@ class _ClosedLoop:
             M, qdd, tau, zdot, y = self._evaluate(t, x)
         dt = self.dt_rel * max(1.0, abs(t))
         kern = arm._kernels
-        if self._kargs is not None and not self._kargs[3].as_printed:
+        if self._kargs is not None:
             # compiled closed loop: Pinocchio's derivative pass, then one compiled call
             return self._ck.jacobian(*self._kargs, float(t), x, M, tau, zdot, y.rho, y.rho_dot,
                                      *_fine_derivatives(arm, q, v, qdd), dt)
@@ -408,13 +408,11 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     law = ctrl._law_data() if compiled and method in tableaus and arm._chain is not None else None
     if law is not None:
         loop.use_compiled(law)
-    if law is not None and not law.as_printed:
+    if law is not None:
         X, status, message, t_good, counts = _integrate_compiled(loop, x0, t_out, t_final, rtol, atol, max_step,
                                                              tableaus[method], elastic_bound, progress)
         xs = list(X)
     elif method in tableaus:
-        # (also the eq.-30-as-printed diagnostic: compiled evaluations, but the Jacobian of that law
-        # is only available by finite differences, in Python; advance() assumes the default law's)
         solver = Rosenbrock(loop, loop.jacobian_and_time_derivative, 0.0, x0, t_final, rtol=rtol, atol=atol,
                             max_step=max_step, jac_gives_dfdt=True,
                             tableau=tableaus[method])
@@ -430,7 +428,7 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     n_steps = 0
     if law is None:
         t_good = 0.0
-    while (law is None or law.as_printed) and k < len(t_out):
+    while law is None and k < len(t_out):
         try:
             msg = solver.step()
         except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
@@ -481,7 +479,7 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         rhos.append(y.rho)
         rhods.append(y.rho_dot)
     rosenbrock = method in tableaus
-    if law is not None and not law.as_printed:
+    if law is not None:
         stats = dict(method=method, rtol=rtol, n_steps=counts["n_steps"], nfev=counts["nfev"], njev=counts["njev"],
                      nlu=counts["nlu"], wall_s=wall, compiled=True, n_rejected=counts["n_rejected"])
     else:

@@ -171,11 +171,18 @@ def test_torque_is_eq30_term_by_term(setup, name):
         assert zd.size == 0
 
 
-@pytest.mark.parametrize("name", ["pd", "fixed", "adaptive"])
+@pytest.mark.parametrize("name", ["pd", "fixed", "adaptive", "fixed_as_printed", "adaptive_as_printed"])
 def test_analytic_jacobian_matches_finite_differences(setup, name):
+    """The analytic Jacobian (compiled) against the base class's central differences of the
+    output, also for eq. (30) as printed (the diagnostic), whose τ rows swap Ĵ_θ and J_θ."""
     pl, arm, traj, g = setup
     rng = np.random.default_rng(5)
-    c = C.make_controller(name, arm, traj, g)
+    if name.endswith("_as_printed"):
+        name = name[:-len("_as_printed")]
+        cls = C.FixedParameterController if name == "fixed" else C.AdaptiveController
+        c = cls(arm, traj, g, eq30="as_printed")
+    else:
+        c = C.make_controller(name, arm, traj, g)
     for _ in range(2):
         y = _measurement(arm, rng)
         # every â_m of the order of its design scale: the base class steps by 1e-7·max(1, |z_m|),

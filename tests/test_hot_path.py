@@ -169,13 +169,16 @@ def _laws(arm):
 
     out = {name: flexpin.make_controller(name, arm.rigid, traj, gains, a=arm.payload.params)
            for name in ("pd", "fixed", "adaptive")}
+    out["fixed_as_printed"] = flexpin.FixedParameterController(arm.rigid, traj, gains, a=arm.payload.params,
+                                                               eq30="as_printed")
     out["joint_pd"] = flexpin.JointPDController(traj, 2e5, 2e6)
     out["callable"] = callable_pd
     out["meddling_callable"] = meddling
     return out
 
 
-@pytest.mark.parametrize("law", ["pd", "fixed", "adaptive", "joint_pd", "callable", "meddling_callable"])
+@pytest.mark.parametrize("law", ["pd", "fixed", "adaptive", "fixed_as_printed", "joint_pd", "callable",
+                                 "meddling_callable"])
 def test_closed_loop_jacobian_blocks_against_central_differences(arm, law):
     """Each block of ∂f/∂x (rows q̈, ż; columns q, q̇, z) and ∂f/∂t against central differences,
     each relative to its own size, for every kind of torque law."""

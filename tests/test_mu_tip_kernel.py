@@ -127,8 +127,8 @@ def test_other_configurations_keep_the_numpy_code(arm, design):
 
 
 def test_eq30_as_printed_output_is_compiled_and_equals_numpy(arm, design):
-    """The diagnostic law (eq. 30 with the paper's typography): compiled output, numpy reference;
-    its Jacobian stays the central differences of the output."""
+    """The diagnostic law (eq. 30 with the paper's typography): compiled output, numpy reference
+    (its analytic Jacobian is checked against central differences in test_control)."""
     rng = np.random.default_rng(16)
     ctrl = _controller("fixed", arm, design, eq30="as_printed")
     assert ctrl._output_compiled() and not ctrl._uses_kernel()
