@@ -798,3 +798,62 @@ def rigid_ee_motion(cd, q, v, a):
         nu[c], nu[3 + c] = vl[c], wl[c]
         nu_dot[c], nu_dot[3 + c] = al_[c], aw[c]
     return R, p, nu, nu_dot
+
+
+@njit(cache=True)
+def tip_jacobian(cd, q):
+    """(R, p, J) of the end effector of the chain (flexible links included): world placement and
+    LOCAL Jacobian in the chain's coordinates (as Pinocchio's ``getFrameJacobian(..., LOCAL)`` of
+    the fine model, times T).  J[:, c] = [Rᵀ (v_c + ω_c × p); Rᵀ ω_c] for the world-origin motion
+    (ω_c, v_c) of coordinate c: a joint's axis, or a mode of a link inboard of the end effector
+    (the rigid motion of its tip frame, which carries everything outboard)."""
+    S = np.zeros((6, cd.nq))          # world-origin motion per coordinate (ω, v)
+    zero = (0.0, 0.0, 0.0)
+    Rpar, po = _I9, zero
+    ie = cd.ee[0]
+    ee_outboard = cd.ee[1] == 1 or cd.flex[ie] < 0
+    Rf, pf = _I9, zero
+    for i in range(ie + 1):
+        R, z, d = _joint_frame(cd, i, q[i], Rpar)
+        p = _add(po, d)
+        if cd.jtype[i] == 0:
+            S[0, i], S[1, i], S[2, i] = z
+            S[3, i], S[4, i], S[5, i] = _cross(p, z)
+        else:
+            S[3, i], S[4, i], S[5, i] = z
+        l = cd.flex[i]
+        if l < 0 or (i == ie and not ee_outboard):
+            Ro, pt = R, p
+        else:
+            off, nm = cd.off[l], cd.nmod[l]
+            Rb = _rr(R, _r9(cd.B, l))
+            s = _modal3(cd.PhiL, l, off, nm, q)
+            pt = _add(p, _rv(Rb, (cd.Lt[l] + s[0], s[1], s[2])))
+            tx = _modal(cd.ThL, l, 0, off, nm, q)
+            ty = _modal(cd.ThL, l, 1, off, nm, q)
+            tz = _modal(cd.ThL, l, 2, off, nm, q)
+            cxs, cys, _, _, _ = _section(tz, ty)
+            for j in range(nm):
+                cv = _rv(Rb, (cd.PhiL[l, 0, j], cd.PhiL[l, 1, j], cd.PhiL[l, 2, j]))
+                cw = _rv(Rb, (cxs[0] * cd.ThL[l, 0, j] + cys[0] * cd.ThL[l, 1, j],
+                              cxs[1] * cd.ThL[l, 0, j] + cys[1] * cd.ThL[l, 1, j],
+                              cxs[2] * cd.ThL[l, 0, j] + cd.ThL[l, 2, j]))
+                vO = _add(cv, _cross(pt, cw))
+                S[0, off + j], S[1, off + j], S[2, off + j] = cw
+                S[3, off + j], S[4, off + j], S[5, off + j] = vO
+            Ro = _rr(Rb, _zyx(tx, ty, tz))
+        if i == ie:
+            Rf, pf = (Ro, pt) if ee_outboard else (R, p)
+        Rpar, po = Ro, pt
+    R9 = _rr(Rf, _m9(cd.eeR))
+    pe = _add(pf, _rv(Rf, (cd.eep[0], cd.eep[1], cd.eep[2])))
+    J = np.zeros((6, cd.nq))
+    for c in range(cd.nq):
+        w = (S[0, c], S[1, c], S[2, c])
+        lin = _rtv(R9, _add((S[3, c], S[4, c], S[5, c]), _cross(w, pe)))
+        ang = _rtv(R9, w)
+        J[0, c], J[1, c], J[2, c] = lin
+        J[3, c], J[4, c], J[5, c] = ang
+    p_ee = np.empty(3)
+    p_ee[0], p_ee[1], p_ee[2] = pe
+    return _array33(R9), p_ee, J

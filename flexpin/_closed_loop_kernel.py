@@ -29,18 +29,20 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, objmode
 
-from ._chain_kernel import ChainData, inverse_dynamics, rigid_placement_and_jacobian
-from ._kernels import (_chain, accel, chain_state_terms, closed_loop_jacobian, cycloid_desired, cycloid_joint,
-                       project, rho_dot_of, rho_of, tip_rate_jacobians)
-from ._mu_tip_kernel import _wrap_angle, mu_tip_jacobian, mu_tip_output, mu_tip_terms
+from ._chain_kernel import ChainData, inverse_dynamics, rigid_placement_and_jacobian, tip_jacobian
+from ._kernels import (_chain, accel, chain_state_terms, chain_tip_state, closed_loop_jacobian, cycloid_desired,
+                       cycloid_joint, project, rho_dot_of, rho_of, tip_rate_jacobians)
+from ._mu_tip_kernel import P_t_inv, _wrap_angle, mu_tip_jacobian, mu_tip_output, mu_tip_terms
 
-MU_TIP, JOINT_PD = 0, 1
+#: law kinds: the μ-tip laws (PD, fixed, adaptive), joint PD, and the fixed-parameter law with the
+#: truth model's J_θ(θ, q_e) (a truth-side diagnostic of :mod:`flexpin.experiment`: it reads q_e)
+MU_TIP, JOINT_PD, TRUE_JACOBIAN = 0, 1, 2
 
 
 class LawData(NamedTuple):
     """A built-in torque law packed for the kernels (see the controllers' ``_law_data``)."""
 
-    kind: int              #: MU_TIP or JOINT_PD
+    kind: int              #: MU_TIP, JOINT_PD or TRUE_JACOBIAN
     rcd: ChainData         #: the controller's rigid chain (F(θ), Ĵ_θ)
     tcd: ChainData         #: the trajectory's rigid chain (ρ_d)
     th0: np.ndarray        #: cycloidal joint path θ(0), θ(T), T
@@ -56,6 +58,7 @@ class LawData(NamedTuple):
     as_printed: bool
     Kp_joint: np.ndarray   #: joint PD gains
     Kd_joint: np.ndarray
+    fcd: ChainData         #: the arm's (flexible) chain, for TRUE_JACOBIAN (else any chain, unused)
 
 
 @njit(cache=True)
@@ -69,18 +72,29 @@ def _mu_tip_inputs(law, t, theta, z):
 
 
 @njit(cache=True)
-def law_output(law, t, theta, theta_dot, rho, rho_dot, z):
-    """(τ, ż) of the packed law at the measurement (θ, θ̇, ρ, ρ̇) and controller state z."""
+def law_output(law, t, theta, theta_dot, rho, rho_dot, z, q):
+    """(τ, ż) of the packed law at the measurement (θ, θ̇, ρ, ρ̇) and controller state z (q, the
+    arm's coordinates, is read by TRUE_JACOBIAN only)."""
     if law.kind == JOINT_PD:
         th_d, thd_d, _ = cycloid_joint(law.th0, law.thT, law.T, t)
         return law.Kp_joint @ (th_d - theta) + law.Kd_joint @ (thd_d - theta_dot), np.zeros(0)
     p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat = _mu_tip_inputs(law, t, theta, z)
+    if law.kind == TRUE_JACOBIAN:
+        # τ = Ĵ_θᵀ(θ, q_e) W a − J_θᵀ(θ, q_e) K_d s_μ, Ĵ_θ(θ, q_e) the joint columns of the LOCAL tip
+        # Jacobian and J_θ = P_t(ρ)⁻¹ Ĵ_θ (experiment._TrueJacobianFixedLaw)
+        terms = mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam,
+                             law.Kd, a_hat, law.zero_ff)
+        wrench, Ks = terms[9], terms[10]
+        nj = theta.size
+        Jl = np.ascontiguousarray(tip_jacobian(law.fcd, q)[2][:, :nj])
+        Jt = P_t_inv(rho) @ Jl
+        return Jl.T @ wrench - Jt.T @ Ks, np.zeros(0)
     return mu_tip_output(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam,
                          law.Kd, law.Gam, a_hat, law.zero_ff, law.adaptive, law.as_printed)
 
 
 @njit(cache=True)
-def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt):
+def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q):
     """(∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z, ∂τ/∂t, ∂ż/∂t) of the packed law, y =
     col{θ, θ̇, ρ, ρ̇}; ∂/∂t by a forward difference dt of :func:`law_output` (τ, ż its value at t)."""
     n = theta.size
@@ -94,8 +108,38 @@ def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt):
         dtau_dy, dtau_dz, dzd_dy, dzd_dz = mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d,
                                                            Pdot_d, law.mu, law.Lam, law.Kd, law.Gam, a_hat,
                                                            law.zero_ff, law.adaptive, law.as_printed)
-    tau1, zdot1 = law_output(law, t + dt, theta, theta_dot, rho, rho_dot, z)
+    tau1, zdot1 = law_output(law, t + dt, theta, theta_dot, rho, rho_dot, z, q)
     return dtau_dy, dtau_dz, dzd_dy, dzd_dz, (tau1 - tau) / dt, (zdot1 - zdot) / dt
+
+
+@njit(cache=True)
+def _truth_torque(plant, law, t, q, v):
+    """τ(t, q, q̇) of a TRUE_JACOBIAN law: the measurement from the plant's tip state, then the law."""
+    nj = plant.jtype.shape[0]
+    rho, rho_dot, _, _ = chain_tip_state(plant, q, v)
+    return law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, np.zeros(0), q)[0]
+
+
+@njit(cache=True)
+def _truth_torque_derivatives(plant, law, t, q, v, tau, dt):
+    """(∂τ/∂q, ∂τ/∂q̇, ∂τ/∂t) of a TRUE_JACOBIAN law by forward differences, the arithmetic of
+    :meth:`flexpin.simulate._ClosedLoop._fd_torque` for a torque callable (steps 1e-7·max(1, |x_i|);
+    ∂τ/∂t from τ, the law's value at (t, q, q̇), and step dt)."""
+    n = q.size
+    nj = plant.jtype.shape[0]
+    tau0 = _truth_torque(plant, law, t, q, v)
+    dq = np.empty((nj, n))
+    dv = np.empty((nj, n))
+    for i in range(n):
+        hq = 1e-7 * max(1.0, abs(q[i]))
+        qp = q.copy()
+        qp[i] += hq
+        dq[:, i] = (_truth_torque(plant, law, t, qp, v) - tau0) / hq
+        hv = 1e-7 * max(1.0, abs(v[i]))
+        vp = v.copy()
+        vp[i] += hv
+        dv[:, i] = (_truth_torque(plant, law, t, q, vp) - tau0) / hv
+    return dq, dv, (_truth_torque(plant, law, t + dt, q, v) - tau) / dt
 
 
 @njit(cache=True)
@@ -108,16 +152,21 @@ def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v,
     that pass), the law from :func:`law_jacobian`."""
     n = plant.nq
     nj = plant.jtype.shape[0]
+    ptr, col, val = T_csr
+    if law.kind == TRUE_JACOBIAN:   # a torque of the full state: forward differences, as _fd_torque
+        dtq, dtv, dtau_dt = _truth_torque_derivatives(plant, law, t, x[:n].copy(), x[n:2 * n].copy(), tau, dt)
+        return closed_loop_jacobian(M, project(dtau_q, ptr, col, val, n), project(dtau_v, ptr, col, val, n), K, D,
+                                    dtq, dtv, np.zeros((nj, 0)), dtau_dt, np.zeros((0, n)), np.zeros((0, n)),
+                                    np.zeros((0, 0)), np.zeros(0))
     theta, theta_dot = x[:nj].copy(), x[n:n + nj].copy()
     z = x[2 * n:].copy()
     dtau_dy, dtau_dz, dzd_dy, dzd_dz, dtau_dt, dzdt = law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau,
-                                                                   zdot, dt)
+                                                                   zdot, dt, x[:n].copy())
     Jtip, drho_dot_dq = tip_rate_jacobians(rho, R_tip, nu_tip, Jb_tip, dnu_dq, T)
     dtq = _chain(dtau_dy, Jtip, drho_dot_dq, nj, True)
     dtv = _chain(dtau_dy, Jtip, drho_dot_dq, nj, False)
     dzq = _chain(dzd_dy, Jtip, drho_dot_dq, nj, True)
     dzv = _chain(dzd_dy, Jtip, drho_dot_dq, nj, False)
-    ptr, col, val = T_csr
     return closed_loop_jacobian(M, project(dtau_q, ptr, col, val, n), project(dtau_v, ptr, col, val, n), K, D, dtq,
                                 dtv, np.ascontiguousarray(dtau_dz), dtau_dt, dzq, dzv, np.ascontiguousarray(dzd_dz),
                                 dzdt)
@@ -132,7 +181,7 @@ def closed_loop_f(plant, K, D, law, t, x):
     v = x[n:2 * n].copy()
     z = x[2 * n:].copy()
     M, nvec, rho, rho_dot = chain_state_terms(plant, K, D, q, v)
-    tau, zdot = law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, z)
+    tau, zdot = law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, z, q)
     qdd = accel(M, nvec, tau)
     f = np.empty(x.size)
     f[:n] = v
@@ -308,7 +357,8 @@ def sample_outputs(plant, K, D, law, ts, X):
         _, R, p, nu, _ = inverse_dynamics(plant, x[:n].copy(), x[n:2 * n].copy(), zero)
         rho = rho_of(R, p)
         rho_dot = rho_dot_of(rho, R, nu)
-        tau, _ = law_output(law, ts[i], x[:nj].copy(), x[n:n + nj].copy(), rho, rho_dot, x[2 * n:].copy())
+        tau, _ = law_output(law, ts[i], x[:nj].copy(), x[n:n + nj].copy(), rho, rho_dot, x[2 * n:].copy(),
+                            x[:n].copy())
         taus[i] = tau
         rhos[i] = rho
         rhods[i] = rho_dot

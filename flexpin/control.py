@@ -660,7 +660,7 @@ class MuTipController(Controller):
         zero66 = np.zeros((6, 6))
         return LawData(MU_TIP, self._chain, tcd, th0, thT, T, float(self.mu), self._Lam, self._Kd, self._Gam,
                        a_fixed, bool(self._zero_ff), bool(self.adaptive), self.eq30 == "as_printed",
-                       zero66, zero66)
+                       zero66, zero66, self._chain)
 
     def _uses_kernel(self) -> bool:
         """True in the default configuration, which the compiled kernels implement."""

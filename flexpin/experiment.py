@@ -464,6 +464,16 @@ class _TrueJacobianFixedLaw:
         Jt, _ = arm.tip_jacobians(q)
         return (P_t(rho) @ Jt).T @ w - Jt.T @ Ks
 
+    def _law_data(self):
+        """This law for the compiled closed loop (kind TRUE_JACOBIAN: the fixed law's packing and
+        the arm's chain for Ĵ_θ(θ, q_e)), or None when either is not compilable."""
+        law = self.ctrl._law_data()
+        if law is None or self.arm._chain is None or law.zero_ff or law.adaptive or law.as_printed:
+            return None
+        from ._closed_loop_kernel import TRUE_JACOBIAN
+
+        return law._replace(kind=TRUE_JACOBIAN, fcd=self.arm._chain)
+
 
 def run_diagnostic(kind: str, *, t_final: float = 30.0, rtol: float = 1e-6, dt_out: float = 0.01,
                    progress_callback=None) -> Result:
@@ -569,8 +579,8 @@ def static_tip_compliance(arm=None) -> dict:
 # ============================================================================ reproduce
 #: relative cost of the runs of :func:`reproduce` (wall s at rtol 1e-6, this machine), to
 #: schedule the longest first; unknown names count 1
-_COST_HINT = {"fixed_eq30_as_printed": 8.7, "fixed_true_jacobian": 7.8, "adaptive_375kg": 1.6, "pd_15000kg": 1.1,
-              "adaptive_15000kg": 0.8, "fixed_15000kg": 0.7, "adaptive_1500kg": 0.5, "fixed_rigid_arm": 0.2}
+_COST_HINT = {"fixed_eq30_as_printed": 2.6, "fixed_true_jacobian": 2.6, "adaptive_375kg": 1.6, "pd_15000kg": 1.0,
+              "adaptive_15000kg": 0.8, "fixed_15000kg": 0.7, "adaptive_1500kg": 0.5, "fixed_rigid_arm": 0.1}
 
 
 def _worker(name: str, controller: str, mass: float, t_final: float, out_dir: str, queue=None) -> dict:
@@ -593,6 +603,30 @@ def _worker(name: str, controller: str, mass: float, t_final: float, out_dir: st
     if controller == "diagnostic":
         summ["description"] = DIAGNOSTICS[name]
     return dict(name=name, files=files, summary=summ, diagnostic=controller == "diagnostic")
+
+
+def _figure_worker(key: str, npz: dict, out_dir: str) -> str:
+    """Draw figure ``key`` of :func:`flexpin.plots.paper_figures` from its runs' result files
+    (in a worker process of :func:`reproduce`); returns the PNG's path."""
+    from . import plots
+    from .results import load_result
+
+    return str(plots.paper_figure(key, {n: load_result(p) for n, p in npz.items()}, out_dir))
+
+
+def _summary_parts(outs: list, diagnostics: bool) -> tuple[dict, dict]:
+    """(the paper cases' results by name, the summary without files and timings) of the worker
+    outputs of :func:`reproduce`."""
+    from .results import load_result
+
+    results = {o["name"]: load_result(o["files"]["npz"]) for o in outs if not o["diagnostic"]}
+    summary = summarize(results)
+    if diagnostics:
+        summary["diagnostics"] = {o["name"]: o["summary"] for o in outs if o["diagnostic"]}
+        summary["static_tip_compliance_theta0"] = static_tip_compliance()
+        if "fixed_15000kg" in results:
+            summary["feedforward_wrench_error"] = feedforward_wrench_error(results["fixed_15000kg"])
+    return results, summary
 
 
 def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool = True,
@@ -662,7 +696,9 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
                     state["drawn"] = now
                     bar.refresh()
 
-    outs = []
+    from . import plots, report
+
+    outs, fig_futs = [], None
     try:
         if jobs == 1:
             class _Q:
@@ -691,27 +727,26 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
                         advance(*q.get_nowait())
                 while not q.empty():
                     advance(*q.get_nowait())
-                outs = [f.result() for f in futs]
+                outs = sorted((f.result() for f in futs), key=lambda o: listed[o["name"]])   # cases' order
+                # the figures too, one per task (matplotlib's drawing is most of their 4 s)
+                npz = {o["name"]: o["files"]["npz"] for o in outs if not o["diagnostic"]}
+                fig_futs = {key: ex.submit(_figure_worker, key, {n: npz[n] for n in plots.paper_figure_runs(key, npz)},
+                                           str(out))
+                            for key in plots._PAPER_FIGURES if plots.paper_figure_runs(key, npz)}
+                summary_parts = _summary_parts(outs, diagnostics)    # (meanwhile, in this process)
+                figs = {key: Path(f.result()) for key, f in fig_futs.items()}
             finally:
                 ex.shutdown(wait=True, cancel_futures=True)
                 mgr.shutdown()
     finally:
         if state["bar"] is not None:
             state["bar"].close()
-    from .results import load_result
-
-    outs.sort(key=lambda o: listed[o["name"]])   # back to the order the cases were given in
-    results = {o["name"]: load_result(o["files"]["npz"]) for o in outs if not o["diagnostic"]}
-    summary = summarize(results)
-    if diagnostics:
-        summary["diagnostics"] = {o["name"]: o["summary"] for o in outs if o["diagnostic"]}
-        summary["static_tip_compliance_theta0"] = static_tip_compliance()
-        if "fixed_15000kg" in results:
-            summary["feedforward_wrench_error"] = feedforward_wrench_error(results["fixed_15000kg"])
+    if fig_futs is None:   # jobs == 1: the figures in this process
+        outs.sort(key=lambda o: listed[o["name"]])   # back to the order the cases were given in
+        summary_parts = _summary_parts(outs, diagnostics)
+        figs = plots.paper_figures(summary_parts[0], out)
+    summary = summary_parts[1]
     files = [f for o in outs for f in o["files"].values()]
-    from . import plots, report
-
-    figs = plots.paper_figures(results, out)
     files += [str(p) for p in figs.values()]
     summary["figures"] = {k: Path(p).name for k, p in figs.items()}
     summary["wall_s"] = time.perf_counter() - wall0

@@ -117,3 +117,9 @@ class TorqueFunction(Controller):
 
     def __init__(self, fn):
         self.fn = fn
+
+    def _law_data(self):
+        """The packed law of a callable that has one (flexpin's own truth-side diagnostics, which
+        define ``_law_data()`` for the compiled closed loop), else None."""
+        packed = getattr(self.fn, "_law_data", None)
+        return packed() if callable(packed) else None

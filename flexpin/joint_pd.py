@@ -70,7 +70,8 @@ class JointPDController(Controller):
         cd = tr.kinematics._chain
         zero66 = np.zeros((6, 6))
         return LawData(JOINT_PD, cd, cd, np.array(tr.theta_start, dtype=float), np.array(tr.theta_final, dtype=float),
-                       float(tr.T), 0.0, zero66, zero66, zero66, np.zeros(10), True, False, False, self.K_p, self.K_d)
+                       float(tr.T), 0.0, zero66, zero66, zero66, np.zeros(10), True, False, False, self.K_p, self.K_d,
+                       cd)
 
     def jacobian(self, t: float, y: Measurement, z: np.ndarray):
         """Exact (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z), y = col{θ, θ̇, ρ, ρ̇}."""

@@ -23,7 +23,7 @@ from .payload import PARAM_NAMES
 from .results import atomic_write_bytes
 
 __all__ = ["error_figure", "comparison_figure", "estimates_figure", "sweep_figure", "save_figure",
-           "paper_figures"]
+           "paper_figure", "paper_figure_runs", "paper_figures"]
 
 _POS = (("x", "y", "z"), ("ψ1", "ψ2", "ψ3"))
 _COLORS = ("tab:blue", "tab:orange", "tab:green")
@@ -165,6 +165,38 @@ def save_figure(fig: Figure, path) -> Path:
     return atomic_write_bytes(path, buf.getvalue())
 
 
+#: The figures of :func:`paper_figures`: key → (file name, the runs it shows, how it is drawn).
+_PAPER_FIGURES = {
+    "fig4": ("fig4_pd_position_errors.png", ("pd_15000kg",),
+             lambda r: error_figure(r[0], "position", "Fig. 4: tip position tracking errors (PD law)")),
+    "fig5": ("fig5_pd_rate_errors.png", ("pd_15000kg",),
+             lambda r: error_figure(r[0], "rate", "Fig. 5: tip rate tracking errors (PD law)")),
+    "fig6": ("fig6_position_errors.png", ("fixed_15000kg", "adaptive_15000kg"),
+             lambda r: comparison_figure(r, "position", "Fig. 6: tip position tracking errors")),
+    "fig7": ("fig7_rate_errors.png", ("fixed_15000kg", "adaptive_15000kg"),
+             lambda r: comparison_figure(r, "rate", "Fig. 7: tip rate tracking errors")),
+    "fig8": ("fig8_parameter_estimates.png", ("adaptive_15000kg",),
+             lambda r: estimates_figure(r[0], "Fig. 8: payload parameter estimates (adaptive, 15 000 kg; dashed: "
+                                              "true values)")),
+    "sweep": ("fig_sweep_adaptive.png", ("adaptive_15000kg", "adaptive_1500kg", "adaptive_375kg"), sweep_figure),
+}
+
+
+def paper_figure_runs(key: str, available) -> list[str]:
+    """The runs (of ``available`` names) that figure ``key`` of :func:`paper_figures` shows; empty
+    when it has nothing to show (Figs. 4, 5 and 8 need their one run, 6, 7 and the sweep any of theirs)."""
+    _, names, _ = _PAPER_FIGURES[key]
+    have = [n for n in names if n in available]
+    return have if (len(names) > 1 and have) or len(have) == len(names) else []
+
+
+def paper_figure(key: str, results: dict, out_dir) -> Path:
+    """Draw and write figure ``key`` of :func:`paper_figures` from ``results`` (name → Result)."""
+    fname, _, draw = _PAPER_FIGURES[key]
+    runs = [results[n] for n in paper_figure_runs(key, [k for k, v in results.items() if v is not None])]
+    return save_figure(draw(runs), Path(out_dir) / fname)
+
+
 def paper_figures(results: dict, out_dir) -> dict:
     """Figs. 4–8 (+ the sweep figure) for the runs of :func:`flexpin.experiment.reproduce`.
 
@@ -180,26 +212,5 @@ def paper_figures(results: dict, out_dir) -> dict:
     dict[str, Path]
         Figure key → PNG written.
     """
-    out = Path(out_dir)
-    r = results.get
-    figs = {}
-    if r("pd_15000kg") is not None:
-        figs["fig4"] = save_figure(error_figure(r("pd_15000kg"), "position",
-                                                "Fig. 4: tip position tracking errors (PD law)"),
-                                   out / "fig4_pd_position_errors.png")
-        figs["fig5"] = save_figure(error_figure(r("pd_15000kg"), "rate", "Fig. 5: tip rate tracking errors (PD law)"),
-                                   out / "fig5_pd_rate_errors.png")
-    pair = [x for x in (r("fixed_15000kg"), r("adaptive_15000kg")) if x is not None]
-    if pair:
-        figs["fig6"] = save_figure(comparison_figure(pair, "position", "Fig. 6: tip position tracking errors"),
-                                   out / "fig6_position_errors.png")
-        figs["fig7"] = save_figure(comparison_figure(pair, "rate", "Fig. 7: tip rate tracking errors"),
-                                   out / "fig7_rate_errors.png")
-    if r("adaptive_15000kg") is not None:
-        figs["fig8"] = save_figure(estimates_figure(r("adaptive_15000kg"), "Fig. 8: payload parameter estimates "
-                                                    "(adaptive, 15 000 kg; dashed: true values)"),
-                                   out / "fig8_parameter_estimates.png")
-    sw = [r(k) for k in ("adaptive_15000kg", "adaptive_1500kg", "adaptive_375kg") if r(k) is not None]
-    if sw:
-        figs["sweep"] = save_figure(sweep_figure(sw), out / "fig_sweep_adaptive.png")
-    return figs
+    have = [k for k, v in results.items() if v is not None]
+    return {key: paper_figure(key, results, out_dir) for key in _PAPER_FIGURES if paper_figure_runs(key, have)}

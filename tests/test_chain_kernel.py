@@ -78,11 +78,20 @@ def _check(arm, rng, n_states, elastic_energy):
         assert rel_err(ck.mass_matrix(cd, q), arm.mass_matrix(q)) < TOL
         # the velocity-only part is the fine model's bias h(q, v)
         assert rel_err(ck.inverse_dynamics(cd, q, v, np.zeros(arm.nq))[0], arm.bias(q, v)) < TOL
+        # the LOCAL tip Jacobian in the chain's coordinates: the fine model's, times T
+        pin.computeJointJacobians(arm.model, arm.data, arm.T @ q)
+        pin.updateFramePlacement(arm.model, arm.data, arm.ee_id)
+        J_r = pin.getFrameJacobian(arm.model, arm.data, arm.ee_id, pin.LOCAL) @ arm.T
+        R_j, p_j, J = ck.tip_jacobian(cd, q)
+        assert rel_err(J, J_r) < TOL
+        np.testing.assert_allclose(R_j, R_r, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(p_j, p_r, rtol=0, atol=1e-13 * max(1.0, np.abs(p_r).max()))
+        np.testing.assert_allclose(J @ v, nu_r, rtol=0, atol=TOL * np.abs(nu_r).max())   # ν = J q̇
     return q
 
 
 def test_srms_with_payload_matches_the_fine_model(arm, rng):
-    """SRMS, 15 t payload: RNEA (with accelerations), M, h, tip placement and twist, 1e-12."""
+    """SRMS, 15 t payload: RNEA (with accelerations), M, h, tip placement, twist and Jacobian, 1e-12."""
     q = _check(arm, rng, 6, elastic_energy=1e4)
     # the states exercised the section-rotation trigonometry (slopes of order 1e-2 rad or more)
     assert np.abs(q[arm.n_joints:]).max() > 1e-2

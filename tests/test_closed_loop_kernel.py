@@ -10,6 +10,7 @@ import pytest
 
 import flexpin
 from flexpin import _closed_loop_kernel as CK
+from flexpin.experiment import _TrueJacobianFixedLaw
 from flexpin.integrators import RODAS4, Rosenbrock
 
 from conftest import random_state
@@ -26,6 +27,8 @@ def setup(arm):
             for name in ("pd", "fixed", "adaptive")}
     laws["joint_pd"] = flexpin.JointPDController(traj, 2e5, 2e6)
     laws["as_printed"] = flexpin.AdaptiveController(kin, traj, gains, eq30="as_printed")
+    # the truth-side diagnostic (a torque callable that reads q_e), compiled as kind TRUE_JACOBIAN
+    laws["true_jacobian"] = sim._as_controller(_TrueJacobianFixedLaw(arm, laws["fixed"]))
     return kin, traj, gains, laws
 
 
@@ -43,7 +46,7 @@ def _loops(arm, ctrl):
     return py, cl
 
 
-@pytest.mark.parametrize("law", ["pd", "fixed", "adaptive", "joint_pd", "as_printed"])
+@pytest.mark.parametrize("law", ["pd", "fixed", "adaptive", "joint_pd", "as_printed", "true_jacobian"])
 def test_f_and_jacobian_equal_the_python_path(arm, setup, law):
     ctrl = setup[3][law]
     assert ctrl._law_data() is not None
@@ -55,11 +58,34 @@ def test_f_and_jacobian_equal_the_python_path(arm, setup, law):
         np.testing.assert_allclose(f_cl, f_py, rtol=1e-11, atol=1e-11 * np.abs(f_py).max())
         J_py, dfdt_py = py.jacobian_and_time_derivative(t, x)
         J_cl, dfdt_cl = cl.jacobian_and_time_derivative(t, x)
-        np.testing.assert_allclose(J_cl, J_py, rtol=0, atol=1e-10 * np.abs(J_py).max())
-        np.testing.assert_allclose(dfdt_cl, dfdt_py, rtol=0, atol=1e-7 * max(np.abs(dfdt_py).max(), 1e-12))
+        # the truth-side law's torque derivatives (and every law's ∂/∂t) are forward differences
+        # (steps 1e-7 relative) on both paths, of evaluations that differ by rounding — for that
+        # law, Ĵ_θ(θ, q_e) from the chain kernel against Pinocchio's: they agree to the
+        # differences' own accuracy, ~1e-7 relative (ample for the Rosenbrock matrix)
+        tol_J, tol_t = (1e-6, 1e-6) if law == "true_jacobian" else (1e-10, 1e-7)
+        np.testing.assert_allclose(J_cl, J_py, rtol=0, atol=tol_J * np.abs(J_py).max())
+        np.testing.assert_allclose(dfdt_cl, dfdt_py, rtol=0, atol=tol_t * max(np.abs(dfdt_py).max(), 1e-12))
         # the kernel's own evaluation (what the step attempts use) returns the same f
         out = CK.closed_loop_f(*cl._kargs, float(t), x)
         np.testing.assert_allclose(out[0], f_py, rtol=1e-11, atol=1e-11 * np.abs(f_py).max())
+
+
+def test_true_jacobian_law_equals_the_torque_callable(arm, setup):
+    """The compiled TRUE_JACOBIAN law (Ĵ_θ(θ, q_e) from the chain's tip Jacobian) = the numpy
+    callable of experiment.py (Pinocchio's frame Jacobian), at states with real deflections."""
+    law = setup[3]["true_jacobian"]
+    packed = law._law_data()
+    assert packed.kind == CK.TRUE_JACOBIAN
+    rng = np.random.default_rng(11)
+    for t in (2.0, 11.0, 24.0):
+        q, v = random_state(arm, rng, theta_scale=0.3, elastic_energy=100.0, rate=0.02)
+        ref = law.fn(t, q, v)
+        tau = CK._truth_torque(arm._chain, packed, t, q, v)
+        np.testing.assert_allclose(tau, ref, rtol=0, atol=1e-11 * np.abs(ref).max())
+        # and q_e matters: the rigid-Jacobian law differs at the same state
+        y = sim._ClosedLoop(arm, setup[3]["fixed"]).measurement(q, v)
+        tau_fixed, _ = setup[3]["fixed"].output(t, y, np.zeros(0))
+        assert np.abs(tau - tau_fixed).max() > 1e-6 * np.abs(ref).max()
 
 
 def test_q_eliminated_solve_equals_a_dense_solve(arm, setup):
@@ -115,7 +141,7 @@ def test_attempt_equals_the_python_attempt(arm, setup):
         assert np.abs(hk_cl - hk_py).max() <= 10 * cond * np.finfo(float).eps * np.abs(hk_py).max(), h
 
 
-@pytest.mark.parametrize("law", ["pd", "adaptive", "joint_pd", "as_printed"])
+@pytest.mark.parametrize("law", ["pd", "adaptive", "joint_pd", "as_printed", "true_jacobian"])
 def test_whole_runs_agree_step_for_step(arm, setup, law):
     """2 s of the paper's manoeuvre: the same steps and evaluations, and histories that differ by
     less than 1/20 of the integration error itself (measured against an rtol = 1e-9 run): the
