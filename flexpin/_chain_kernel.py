@@ -857,3 +857,57 @@ def tip_jacobian(cd, q):
     p_ee = np.empty(3)
     p_ee[0], p_ee[1], p_ee[2] = pe
     return _array33(R9), p_ee, J
+
+
+@njit(cache=True)
+def tip_motion(cd, q, v):
+    """(R, p, ν) of the end effector: world placement and LOCAL twist [v, ω] — the forward
+    kinematics of :func:`inverse_dynamics` alone (joint and tip frames up to the end effector;
+    no stations, no wrenches), for the tip state."""
+    zero = (0.0, 0.0, 0.0)
+    po, wo, vo = zero, zero, zero
+    Rpar = _I9
+    ie = cd.ee[0]
+    ee_outboard = cd.ee[1] == 1 or cd.flex[ie] < 0
+    Rf, pf, wf, vf = _I9, zero, zero, zero
+    for i in range(ie + 1):
+        R, z, d = _joint_frame(cd, i, q[i], Rpar)
+        vel = _add(vo, _cross(wo, d))
+        if cd.jtype[i] == 0:
+            w = _add(wo, _scale(v[i], z))
+        else:
+            vel = _add(vel, _scale(v[i], z))
+            w = wo
+        p = _add(po, d)
+        l = cd.flex[i]
+        if l < 0 or (i == ie and not ee_outboard):
+            Ro, pt, wt, vt = R, p, w, vel
+        else:
+            off, nm = cd.off[l], cd.nmod[l]
+            Rb = _rr(R, _r9(cd.B, l))
+            s = _modal3(cd.PhiL, l, off, nm, q)
+            dt_ = _rv(Rb, (cd.Lt[l] + s[0], s[1], s[2]))
+            pt = _add(p, dt_)
+            vt = _add(_add(vel, _cross(w, dt_)), _rv(Rb, _modal3(cd.PhiL, l, off, nm, v)))
+            th = _modal3(cd.ThL, l, off, nm, q)
+            dth = _modal3(cd.ThL, l, off, nm, v)
+            cxs, cys, _, _, _ = _section(th[2], th[1])
+            wrel = (cxs[0] * dth[0] + cys[0] * dth[1], cxs[1] * dth[0] + cys[1] * dth[1], cxs[2] * dth[0] + dth[2])
+            wt = _add(w, _rv(Rb, wrel))
+            Ro = _rr(Rb, _zyx(th[0], th[1], th[2]))
+        if i == ie:
+            if ee_outboard:
+                Rf, pf, wf, vf = Ro, pt, wt, vt
+            else:
+                Rf, pf, wf, vf = R, p, w, vel
+        Rpar, po, wo, vo = Ro, pt, wt, vt
+    R9 = _rr(Rf, _m9(cd.eeR))
+    d = _rv(Rf, (cd.eep[0], cd.eep[1], cd.eep[2]))
+    p_ee = np.empty(3)
+    p_ee[0], p_ee[1], p_ee[2] = pf[0] + d[0], pf[1] + d[1], pf[2] + d[2]
+    v_ee = _rtv(R9, _add(vf, _cross(wf, d)))
+    w_ee = _rtv(R9, wf)
+    nu = np.empty(6)
+    nu[0], nu[1], nu[2] = v_ee
+    nu[3], nu[4], nu[5] = w_ee
+    return _array33(R9), p_ee, nu

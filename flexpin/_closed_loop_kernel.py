@@ -29,9 +29,9 @@ from typing import NamedTuple
 import numpy as np
 from numba import njit, objmode
 
-from ._chain_kernel import ChainData, inverse_dynamics, rigid_placement_and_jacobian, tip_jacobian
+from ._chain_kernel import ChainData, rigid_placement_and_jacobian, tip_jacobian
 from ._kernels import (_chain, accel, chain_state_terms, chain_tip_state, closed_loop_jacobian, cycloid_desired,
-                       cycloid_joint, project, rho_dot_of, rho_of, tip_rate_jacobians)
+                       cycloid_joint, project, tip_rate_jacobians)
 from ._mu_tip_kernel import P_t_inv, _wrap_angle, mu_tip_jacobian, mu_tip_output, mu_tip_terms
 
 #: law kinds: the μ-tip laws (PD, fixed, adaptive), joint PD, and the fixed-parameter law with the
@@ -350,13 +350,10 @@ def sample_outputs(plant, K, D, law, ts, X):
     rhos = np.empty((m, 6))
     rhods = np.empty((m, 6))
     n = plant.nq
-    zero = np.zeros(n)
     for i in range(m):
         x = X[i]
-        # the tip state from one Newton–Euler pass (no mass matrix), then the law
-        _, R, p, nu, _ = inverse_dynamics(plant, x[:n].copy(), x[n:2 * n].copy(), zero)
-        rho = rho_of(R, p)
-        rho_dot = rho_dot_of(rho, R, nu)
+        # the tip state from the chain's forward kinematics, then the law
+        rho, rho_dot, _, _ = chain_tip_state(plant, x[:n].copy(), x[n:2 * n].copy())
         tau, _ = law_output(law, ts[i], x[:nj].copy(), x[n:n + nj].copy(), rho, rho_dot, x[2 * n:].copy(),
                             x[:n].copy())
         taus[i] = tau
@@ -525,8 +522,22 @@ def _all_finite(a):
     return True
 
 
+@njit(cache=True, inline="always")
+def _fine(T_csr, x, start, n):
+    """T x[start:start + n]: the fine model's coordinates (T by rows, (ptr, col, val))."""
+    ptr, col, val = T_csr
+    out = np.empty(ptr.size - 1)
+    for r in range(ptr.size - 1):
+        acc = 0.0
+        for k in range(ptr[r], ptr[r + 1]):
+            acc += val[k] * x[start + col[k]]
+        out[r] = acc
+    return out
+
+
 def _derivative_pass(handle, q, v, a):
-    """Pinocchio's derivative pass at (q, q̇, q̈) of the arm registered under ``handle``: (∂RNEA/∂q_fine,
+    """Pinocchio's derivative pass at the fine coordinates (T q, T q̇, T q̈) of the arm registered
+    under ``handle``: (∂RNEA/∂q_fine,
     ∂RNEA/∂v_fine, tip rotation, LOCAL tip twist, LOCAL tip Jacobian, its velocity derivatives).
     Called from :func:`integrate` in object mode (ordinary Python: signal handlers run here); the
     arrays as C-contiguous float64, the types :func:`integrate` declares."""
@@ -552,10 +563,10 @@ def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, or
     n = plant.nq
     t_good = t
     while k < t_out.size:
-        q, v, qdd = y[:n].copy(), y[n:2 * n].copy(), end[2]
+        qf, vf, af = _fine(T_csr, y, 0, n), _fine(T_csr, y, n, n), _fine(T_csr, end[2], 0, n)   # T q, T q̇, T q̈
         with objmode(dtau_q="float64[:, ::1]", dtau_v="float64[:, ::1]", R_tip="float64[:, ::1]",
                      nu_tip="float64[::1]", Jb_tip="float64[:, ::1]", dnu_dq="float64[:, ::1]"):
-            dtau_q, dtau_v, R_tip, nu_tip, Jb_tip, dnu_dq = _derivative_pass(handle, q, v, qdd)
+            dtau_q, dtau_v, R_tip, nu_tip, Jb_tip, dnu_dq = _derivative_pass(handle, qf, vf, af)
         code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = advance(
             plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
             max_step, t_bound, rtol, atol, t, y, end[0], end, dtau_q, dtau_v, T, T_csr, R_tip, nu_tip, Jb_tip,

@@ -16,7 +16,7 @@ import math
 import numpy as np
 from numba import njit
 
-from ._chain_kernel import inverse_dynamics, mass_matrix, rigid_ee_motion
+from ._chain_kernel import inverse_dynamics, mass_matrix, rigid_ee_motion, tip_motion
 from ._chain_kernel import rigid_placement_and_jacobian  # noqa: F401  (control calls it through this module)
 from ._mu_tip_kernel import desired_P, rho_of_placement, rotation_321
 from .kinematics import EULER_SINGULAR_COS
@@ -106,7 +106,7 @@ def chain_state_terms(cd, K, D, q, v):
 def chain_tip_state(cd, q, v):
     """(ρ, ρ̇, R, p) of the end effector from the compiled chain kinematics (ρ NaN-marked at the
     Euler singularity)."""
-    _, R, p, nu, _ = inverse_dynamics(cd, q, v, np.zeros(q.size))
+    R, p, nu = tip_motion(cd, q, v)
     rho = rho_of(R, p)
     return rho, rho_dot_of(rho, R, nu), R, p
 

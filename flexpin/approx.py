@@ -98,7 +98,7 @@ class RigidPayloadModel:
         self.M_t = payload.M_t
         self.n = kin.n
         self._m = kin.model
-        self._d = kin.model.createData()
+        self._d = pin.Data(kin.model)
         self._ee = kin.ee_id
 
     def _kin(self, theta, theta_dot):

@@ -273,8 +273,8 @@ class FlexibleArm:
         fm.gravity = pin.Motion.Zero()
         self.rigid_model.gravity = pin.Motion.Zero()
         self.model = fm
-        self.data = fm.createData()
-        self.rigid_data = self.rigid_model.createData()
+        self.data = pin.Data(fm)   # (Model.createData() costs 15–40 ms here, Data(model) 7 ms)
+        self.rigid_data = pin.Data(self.rigid_model)
 
         # ---- the linear map q_fine = T q
         T = np.zeros((fm.nv, self.nq))
@@ -678,7 +678,7 @@ class FlexibleArm:
         Tm = np.zeros((m.nv, lk.beam.n_modes))
         for jid, x in zip(nodes + (tip,), list(xs) + [lk.beam.length]):
             Tm[m.idx_vs[jid]:m.idx_vs[jid] + 6] = _field_rows(lk.beam, x)
-        Mf = pin.crba(m, m.createData(), np.zeros(m.nq))
+        Mf = pin.crba(m, pin.Data(m), np.zeros(m.nq))
         Mf = np.triu(Mf) + np.triu(Mf, 1).T
         return Tm.T @ Mf @ Tm
 

@@ -505,7 +505,7 @@ class MuTipController(Controller):
         self.bounds = bounds or DivergenceBounds()
         self.P_t_of = P_t_of
         self._model = m
-        self._data = m.createData()   # own Data: the trajectory may share the kinematics object
+        self._data = pin.Data(m)   # own Data: the trajectory may share the kinematics object
         self._ee = kin.ee_id
         mu = gains.mu
         self.mu = mu

@@ -166,7 +166,7 @@ class RigidKinematics:
             names = [f.name for f in model.frames]
             raise InputError(f"ee_frame: no frame named {ee_frame!r} in the model; frames are {names}")
         self.model = model
-        self.data = model.createData()
+        self.data = pin.Data(model)
         self.ee_id = model.getFrameId(ee_frame)
         self.n = model.nv
         if model.nq != model.nv:

@@ -231,8 +231,14 @@ def _pinocchio_derivatives(arm: FlexibleArm, q, v, qdd) -> tuple:
     """Pinocchio's derivative pass on the fine model at (q, q̇, q̈) and the tip-frame quantities it
     leaves: (∂RNEA/∂q_fine, ∂RNEA/∂v_fine, tip rotation, LOCAL tip twist, LOCAL tip Jacobian, its
     velocity derivatives)."""
-    m, d, T, ee = arm.model, arm.data, arm.T, arm.ee_id
-    dtau_q, dtau_v, _ = pin.computeRNEADerivatives(m, d, T @ q, T @ v, T @ qdd)
+    T = arm.T
+    return _pinocchio_derivatives_fine(arm, T @ q, T @ v, T @ qdd)
+
+
+def _pinocchio_derivatives_fine(arm: FlexibleArm, qf, vf, af) -> tuple:
+    """:func:`_pinocchio_derivatives` at the fine model's coordinates (qf, vf, af) = T (q, q̇, q̈)."""
+    m, d, ee = arm.model, arm.data, arm.ee_id
+    dtau_q, dtau_v, _ = pin.computeRNEADerivatives(m, d, qf, vf, af)
     Mt = pin.updateFramePlacement(m, d, ee)
     nu = pin.getFrameVelocity(m, d, ee, pin.LOCAL).vector
     dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, ee, pin.LOCAL)
@@ -291,7 +297,7 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     counts[1] = 1
     chunk = t_final / 200 if progress is not None else np.inf
     handle = id(loop)
-    ck.DERIVATIVE_PASSES[handle] = lambda q, v, a: _pinocchio_derivatives(arm, q, v, a)
+    ck.DERIVATIVE_PASSES[handle] = lambda qf, vf, af: _pinocchio_derivatives_fine(arm, qf, vf, af)
     try:
         while True:
             code, t, y, end, h, k, t_good = ck.integrate(

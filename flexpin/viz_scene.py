@@ -124,7 +124,7 @@ class ArmDrawing:
         arm = self.arm
         q_draw = np.asarray(q_draw, dtype=float)
         if self._data is None:
-            self._data = arm.model.createData()
+            self._data = pin.Data(arm.model)
         data = self._data
         pin.framesForwardKinematics(arm.model, data, arm.T @ q_draw)
         out = {}

@@ -13,9 +13,10 @@ Figures:
    time, steps, f-evaluations, Jacobians, LU factorisations; with --reference the largest tip
    pose deviation from an rtol = 1e-9 run.
 3. The paper's runs (pd, fixed, adaptive at 15 t; adaptive at 1.5 t and 375 kg), 30 s each, as
-   ``flexpin run`` does them: integration wall time, whole-run wall time (signals included),
-   steps, evaluations; with --reference the largest relative deviation of the summary's RMS
-   figures (position and rate, every coordinate) from an rtol = 1e-9 run of the same model.
+   ``flexpin run`` does them: integration wall time, whole-run wall time (signals included; the
+   fastest of --repeat runs, and their median), steps, evaluations; with --reference the largest
+   relative deviation of the summary's RMS figures (position and rate, every coordinate) from
+   an rtol = 1e-9 run of the same model.  Then the diagnostic runs of ``flexpin reproduce``.
 4. The adaptive 15 t run on the Python evaluation path (``compiled=False``), for comparison.
 5. ``flexpin run --controller adaptive`` as a user runs it (a new process: imports, loading the
    compiled kernels from numba's cache, the run, its files).
@@ -96,21 +97,37 @@ def joint_pd_run(arm, pd, t_final, reference: bool) -> None:
         print(line, flush=True)
 
 
-def paper_runs(reference: bool) -> None:
-    print("\nThe paper's runs, 30 s each (flexpin.run_case, default rtol = 1e-6):")
+def paper_runs(reference: bool, repeat: int) -> None:
+    print(f"\nThe paper's runs, 30 s each (flexpin.run_case, default rtol = 1e-6; wall times: the fastest "
+          f"of {repeat} runs, median in brackets):")
     for name, controller, mass in PAPER_CASES:
-        t0 = time.perf_counter()
-        res = run_case(controller, payload_mass=mass, t_final=30.0)
-        whole = time.perf_counter() - t0
+        walls, integ = [], []
+        for _ in range(repeat):
+            t0 = time.perf_counter()
+            res = run_case(controller, payload_mass=mass, t_final=30.0)
+            walls.append(time.perf_counter() - t0)
+            integ.append(res.stats["wall_s"])
         s = res.stats
-        line = (f"  {name:17s}: integration {s['wall_s']:5.2f} s ({s['wall_s'] / s['n_steps'] * 1e6:3.0f} us/step), "
-                f"whole run {whole:5.2f} s, steps {s['n_steps']}, f-evals {s['nfev']}, Jacobians {s['njev']}, "
-                f"LUs {s['nlu']}, {res.status}")
+        line = (f"  {name:17s}: integration {min(integ):5.2f} s ({min(integ) / s['n_steps'] * 1e6:3.0f} us/step), "
+                f"whole run {min(walls):5.2f} s [{float(np.median(walls)):.2f}], steps {s['n_steps']}, "
+                f"f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, {res.status}")
         if reference:
             ref = run_case(controller, payload_mass=mass, t_final=30.0, rtol=1e-9)
             line += (f"; RMS figures vs rtol=1e-9 ({ref.stats['wall_s']:.0f} s, {ref.stats['n_steps']} steps): "
                      f"max relative deviation {rms_deviation(res, ref):.1e}")
         print(line, flush=True)
+
+
+def diagnostic_runs() -> None:
+    from flexpin.experiment import DIAGNOSTICS, run_diagnostic
+
+    print("\nThe diagnostic runs of flexpin reproduce (30 s, 15 t):")
+    for kind in DIAGNOSTICS:
+        t0 = time.perf_counter()
+        res = run_diagnostic(kind)
+        s = res.stats
+        print(f"  {kind:22s}: whole run {time.perf_counter() - t0:5.2f} s, steps {s['n_steps']}, "
+              f"f-evals {s['nfev']}, compiled {s['compiled']}, {res.status}", flush=True)
 
 
 def python_path_run() -> None:
@@ -155,6 +172,7 @@ def main() -> None:
     ap.add_argument("--reference", action="store_true", help="also run rtol = 1e-9 references (slow)")
     ap.add_argument("--quick", action="store_true", help="evaluation costs and the joint-PD run only")
     ap.add_argument("--t-final", type=float, default=20.0, help="length of the joint-PD run (s)")
+    ap.add_argument("--repeat", type=int, default=3, help="runs per paper case (the fastest is reported)")
     args = ap.parse_args()
 
     arm = flexpin.srms(payload=flexpin.Payload.paper())
@@ -172,7 +190,8 @@ def main() -> None:
           f"wall {r.stats['wall_s']:.2f} s, steps {r.stats['n_steps']}")
     if args.quick:
         return
-    paper_runs(args.reference)
+    paper_runs(args.reference, max(1, args.repeat))
+    diagnostic_runs()
     python_path_run()
     cli_run()
     reproduce_runs()

@@ -87,6 +87,11 @@ def _check(arm, rng, n_states, elastic_energy):
         np.testing.assert_allclose(R_j, R_r, rtol=0, atol=1e-14)
         np.testing.assert_allclose(p_j, p_r, rtol=0, atol=1e-13 * max(1.0, np.abs(p_r).max()))
         np.testing.assert_allclose(J @ v, nu_r, rtol=0, atol=TOL * np.abs(nu_r).max())   # ν = J q̇
+        # the kinematics-only tip pass (the tip state of the measurement and the output samples)
+        R_m, p_m, nu_m = ck.tip_motion(cd, q, v)
+        np.testing.assert_allclose(R_m, R_r, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(p_m, p_r, rtol=0, atol=1e-13 * max(1.0, np.abs(p_r).max()))
+        assert rel_err(nu_m, nu_r) < TOL
     return q
 
 
