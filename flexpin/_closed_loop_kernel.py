@@ -1,19 +1,21 @@
-"""Compiled closed loop: f(t, x) and whole Rosenbrock step attempts for the built-in laws.
+"""Compiled closed loop: f(t, x), whole Rosenbrock steps and whole runs for the built-in laws.
 
 A 30 s paper run takes ~2 000 Rosenbrock steps of six stages each.  Evaluated from Python, every
 stage pays for a dozen calls (plant, desired motion, rigid kinematics, law, solve) and their
 argument conversion.  Here :func:`rosenbrock_attempt` does one step attempt — the Rosenbrock
 matrix, its factorisation, the six stages with their closed-loop evaluations, the error estimate
-and the dense-output rows — and :func:`advance` one whole accepted step around it (Jacobian
-assembly, step-size control, divergence checks, dense output), in a single compiled call that
-:func:`flexpin.simulate.simulate` makes once per step.  The plant is :mod:`flexpin._chain_kernel`, the
-laws are the kernels the Python controllers already call (:mod:`flexpin._mu_tip_kernel` for the
-μ-tip laws, the joint PD in :func:`law_output`), so the arithmetic is the same as the Python path's;
-the tests compare the two.
+and the dense-output rows — :func:`advance` one whole accepted step around it (Jacobian
+assembly, step-size control, divergence checks, dense output), and :func:`integrate` the steps
+of a run, in one compiled call that :func:`flexpin.simulate.simulate` makes once (again after
+each progress report).  The plant is :mod:`flexpin._chain_kernel`, the laws are the kernels the
+Python controllers already call (:mod:`flexpin._mu_tip_kernel` for the μ-tip laws, eq. 30 as
+printed included; the joint PD and the true-Jacobian diagnostic of :mod:`flexpin.experiment` in
+:func:`law_output`), so the arithmetic is the same as the Python path's; the tests compare the two.
 
-The Jacobian stays outside (Pinocchio's RNEA derivatives, once per step).  Its first block row is
-exactly [0 I 0] (q̇ = v), so each linear system (1/(hγ) I − J) k = r is solved by eliminating the
-q block: with c = 1/(hγ), k_q = (r_q + k_v)/c and
+The plant's part of the Jacobian is Pinocchio's RNEA derivatives on the fine model, once per
+step: :func:`integrate` calls it back in numba's object mode (:func:`_derivative_pass`).  The
+Jacobian's first block row is exactly [0 I 0] (q̇ = v), so each linear system
+(1/(hγ) I − J) k = r is solved by eliminating the q block: with c = 1/(hγ), k_q = (r_q + k_v)/c and
 
     [c I − A_v − A_q/c   −A_z    ] [k_v]   [r_v + A_q r_q / c]
     [−Z_v − Z_q/c        c I − Z_z] [k_z] = [r_z + Z_q r_q / c],
