@@ -97,7 +97,8 @@ def law_output(law, t, theta, theta_dot, rho, rho_dot, z, q):
 
 @njit(cache=True)
 def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q):
-    """(∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z, ∂τ/∂t, ∂ż/∂t) of the packed law, y =
+    """(∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z, ∂τ/∂t, ∂ż/∂t) of the packed law (a measurement law: not
+    TRUE_JACOBIAN, whose torque depends on q_e, see :func:`jacobian`), y =
     col{θ, θ̇, ρ, ρ̇}; ∂/∂t by a forward difference dt of :func:`law_output` (τ, ż its value at t)."""
     n = theta.size
     if law.kind == JOINT_PD:
@@ -151,7 +152,8 @@ def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v,
     :meth:`flexpin.simulate._ClosedLoop.jacobian_and_time_derivative`: the plant from Pinocchio's
     RNEA derivatives on the fine model (dtau_q, dtau_v, projected with T_csr = (ptr, col, val),
     the rows of T) and its tip frame (R, LOCAL twist, Jacobian and velocity derivatives, after
-    that pass), the law from :func:`law_jacobian`."""
+    that pass), the law from :func:`law_jacobian` (a TRUE_JACOBIAN law, a torque of the full
+    state, by the forward differences of :func:`_truth_torque_derivatives`)."""
     n = plant.nq
     nj = plant.jtype.shape[0]
     ptr, col, val = T_csr
@@ -560,7 +562,8 @@ def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, or
     ``end`` is :func:`closed_loop_f`'s output at (t, y); ``counts`` (steps, f-evaluations,
     Jacobians, LU factorisations, rejected attempts) is updated in place, and the dense-output
     samples are written into X_out from row k.  Returns (status, t, y, end, h, k, t_good): t_good
-    the time of the last step that passed the divergence checks.
+    the time of the last step of this call that passed the divergence checks (the start time if
+    none did).
     """
     n = plant.nq
     t_good = t

@@ -119,7 +119,9 @@ class TorqueFunction(Controller):
         self.fn = fn
 
     def _law_data(self):
-        """The packed law of a callable that has one (flexpin's own truth-side diagnostics, which
-        define ``_law_data()`` for the compiled closed loop), else None."""
-        packed = getattr(self.fn, "_law_data", None)
-        return packed() if callable(packed) else None
+        """The packed law of a callable whose class defines one (flexpin's own truth-side
+        diagnostics define ``_law_data()`` for the compiled closed loop), else None.  Only the
+        class counts: a wrapper that forwards attribute lookups to a packed law (or a mock) does
+        not compute what that law computes."""
+        packed = getattr(type(self.fn), "_law_data", None)
+        return packed(self.fn) if callable(packed) else None

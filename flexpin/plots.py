@@ -192,8 +192,12 @@ def paper_figure_runs(key: str, available) -> list[str]:
 
 def paper_figure(key: str, results: dict, out_dir) -> Path:
     """Draw and write figure ``key`` of :func:`paper_figures` from ``results`` (name → Result)."""
-    fname, _, draw = _PAPER_FIGURES[key]
+    if key not in _PAPER_FIGURES:
+        raise InputError(f"figure: must be one of {sorted(_PAPER_FIGURES)}, got {key!r}")
+    fname, names, draw = _PAPER_FIGURES[key]
     runs = [results[n] for n in paper_figure_runs(key, [k for k, v in results.items() if v is not None])]
+    if not runs:
+        raise InputError(f"results: figure {key} needs the run(s) {', '.join(names)}, got {sorted(results)}")
     return save_figure(draw(runs), Path(out_dir) / fname)
 
 

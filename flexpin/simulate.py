@@ -17,7 +17,7 @@ import pinocchio as pin
 
 from ._checks import positive, vector
 from .arm import FlexibleArm
-from .errors import InputError
+from .errors import InputError, SingularityError
 from .integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
 from .interfaces import Controller, Measurement, TorqueFunction
 
@@ -254,6 +254,35 @@ def _fine_derivatives(arm: FlexibleArm, q, v, qdd) -> tuple:
     return dtau_q, dtau_v, arm.T, arm._T_csr, R, nu, Jb, dnu_dq
 
 
+def _euler_singularity(loop: _ClosedLoop, t: float, y) -> str | None:
+    """The Python path's explanation when a compiled run failed (step size collapsed) at the 3-2-1
+    Euler singularity: the compiled evaluations mark such a stage NaN and reject the step, where
+    the Python path raises :class:`~flexpin.errors.SingularityError`.  Checks the measured tip
+    at y, and the law's desired path at t, against 10× the singularity threshold; None if neither
+    is there."""
+    from .kinematics import EULER_SINGULAR_COS
+
+    try:
+        loop._evaluate(t, y)        # raises at the singularity itself (tip or desired path)
+    except SingularityError as exc:
+        return str(exc)
+    arm = loop.arm
+    R = arm.tip_placement(y[:arm.nq]).rotation
+    if np.hypot(R[0, 0], R[1, 0]) < 10 * EULER_SINGULAR_COS:
+        return ("tip orientation is at the 3-2-1 Euler singularity |psi2| = pi/2 (psi1 and psi3 undefined): "
+                "choose a trajectory that keeps |psi2| < pi/2")
+    trajectory = getattr(loop.ctrl, "trajectory", None)
+    if trajectory is not None:
+        try:
+            psi2 = float(trajectory(float(t)).rho[4])
+        except SingularityError as exc:
+            return str(exc)
+        if abs(np.cos(psi2)) < 10 * EULER_SINGULAR_COS:
+            return (f"the desired path reaches the 3-2-1 Euler singularity |psi2| = pi/2 (psi2 = {psi2:.6g} rad), "
+                    "where S(psi) and P_t are not invertible: keep |psi2| < pi/2")
+    return None
+
+
 def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress):
     """The integration loop of :func:`simulate` for a compiled law.
 
@@ -262,9 +291,10 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     :func:`~flexpin._closed_loop_kernel.advance` (Jacobian, attempts with step-size control,
     end-point evaluation, divergence checks, dense output).  The same steps and arithmetic as the
     Python loop with :class:`~flexpin.integrators.Rosenbrock`, without its per-step Python work.
-    Python takes over for ``progress`` (every t_final/200 of simulated time), for the
-    explanation of a stop, and for an Euler singularity (the Python path raises the explained
-    :class:`~flexpin.errors.SingularityError`).
+    Python takes over for ``progress`` (every t_final/200 of simulated time) and for the
+    explanation of a stop: an accepted state at the Euler singularity is re-evaluated on the
+    Python path, which raises the explained :class:`~flexpin.errors.SingularityError`; a run whose
+    step size collapsed there is reported as failed with that explanation.
 
     Returns (samples X, status, message, last good time, counters).
     """
@@ -311,7 +341,10 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
                 progress(t)
     finally:
         del ck.DERIVATIVE_PASSES[handle]
-    if code == ck.SINGULAR:
+    euler = _euler_singularity(loop, t, y) if code in (ck.SINGULAR, ck.UNDERFLOW) else None
+    if euler is not None:   # the stages crossed it (NaN, rejected) until h collapsed: say why
+        status, message = "failed", f"integrator failed at t = {t:.6g} s: {euler}"
+    elif code == ck.SINGULAR:
         status, message = "failed", (f"integrator failed at t = {t:.6g} s: Rosenbrock matrix 1/(h gamma) - J "
                                      f"is singular (h = {h:.3g} s)")
     elif code == ck.UNDERFLOW:
@@ -331,6 +364,12 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     cnt = dict(zip(("n_steps", "nfev", "njev", "nlu", "n_rejected"), (int(i) for i in counts)))
     loop.nfev, loop.njev = cnt["nfev"], cnt["njev"]
     return X[:k], status, message, t_good, cnt
+
+
+def _ck_kind(name: str) -> int:
+    from . import _closed_loop_kernel
+
+    return getattr(_closed_loop_kernel, name)
 
 
 def _as_controller(torque) -> Controller:
@@ -381,10 +420,11 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         Jacobian and LU per step), the Rosenbrock alternatives Rodas5P and ROS4 (measured slower
         on the paper's runs), or scipy's Radau IIA (simplified Newton).
     compiled : bool
-        True (default): with a Rosenbrock method, a built-in law (PD, fixed, adaptive,
-        :class:`~flexpin.JointPDController` on the cycloidal path) and a serial-chain arm, the
-        step attempts run compiled (:mod:`flexpin._closed_loop_kernel`, the same arithmetic as
-        the Python path); False forces the Python evaluation path.
+        True (default): with a Rosenbrock method, a built-in law (PD, fixed, adaptive — eq. 30 as
+        printed too —, :class:`~flexpin.JointPDController` on the cycloidal path, and the
+        true-Jacobian diagnostic of :mod:`flexpin.experiment`) and a serial-chain arm, the step
+        loop runs compiled (:mod:`flexpin._closed_loop_kernel`, the same arithmetic as the Python
+        path); False forces the Python evaluation path.
 
     Returns
     -------
@@ -412,6 +452,8 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     wall0 = time.perf_counter()
     tableaus = {"rodas4": RODAS4, "rodas5p": RODAS5P, "ros4": ROS4}
     law = ctrl._law_data() if compiled and method in tableaus and arm._chain is not None else None
+    if law is not None and law.fcd is not arm._chain and law.kind == _ck_kind("TRUE_JACOBIAN"):
+        law = None   # a truth-side law packed for another arm: the Python path (and its shape checks)
     if law is not None:
         loop.use_compiled(law)
     if law is not None:

@@ -88,6 +88,28 @@ def test_true_jacobian_law_equals_the_torque_callable(arm, setup):
         assert np.abs(tau - tau_fixed).max() > 1e-6 * np.abs(ref).max()
 
 
+@pytest.mark.parametrize("law", ["fixed", "true_jacobian"])
+def test_euler_singularity_is_explained_on_both_paths(setup, law):
+    """A run into the 3-2-1 Euler singularity (θ1 → π/2 on the rigid SRMS): the Python path raises
+    SingularityError in a stage and reports it; the compiled stages come back NaN and the step
+    size collapses — the compiled path must give the same explanation, not "step size underflow"."""
+    rigid = flexpin.srms(flexible=False, payload=flexpin.Payload.paper())
+    kin, traj, gains, laws = setup
+    q0, v0 = np.zeros(rigid.nq), np.zeros(rigid.nq)
+    if law == "fixed":     # the desired path crosses it at t = 10 s (θ1 = π/2 mid-way)
+        through = flexpin.CycloidalTrajectory(kin, [np.pi, 0, 0, 0, 0, 0], 20.0)
+        ctrl, t_final, t_max = flexpin.FixedParameterController(kin, through, gains, a=rigid.payload.params), 12.0, 10.0
+    else:                  # the tip itself, thrown through it (the truth-side law follows it)
+        ctrl = sim._as_controller(_TrueJacobianFixedLaw(rigid, laws["fixed"]))
+        q0[0], v0[0] = np.pi / 2 - 0.02, 0.5
+        t_final, t_max = 0.2, 0.1
+    for compiled in (True, False):
+        r = flexpin.simulate(rigid, ctrl, t_final, q0=q0, v0=v0, compiled=compiled)
+        assert r.stats["compiled"] == compiled
+        assert r.status == "failed" and "Euler singularity" in r.message, (compiled, r.message)
+        assert r.t_end < t_max
+
+
 def test_q_eliminated_solve_equals_a_dense_solve(arm, setup):
     ctrl = setup[3]["adaptive"]
     _, cl = _loops(arm, ctrl)
