@@ -258,8 +258,8 @@ def _euler_singularity(loop: _ClosedLoop, t: float, y) -> str | None:
     """The Python path's explanation when a compiled run failed (step size collapsed) at the 3-2-1
     Euler singularity: the compiled evaluations mark such a stage NaN and reject the step, where
     the Python path raises :class:`~flexpin.errors.SingularityError`.  Checks the measured tip
-    at y, and the law's desired path at t, against 10× the singularity threshold; None if neither
-    is there."""
+    at y, and for a μ-tip law its desired path at t, against 10× the singularity threshold; None
+    if neither is there."""
     from .kinematics import EULER_SINGULAR_COS
 
     try:
@@ -272,7 +272,7 @@ def _euler_singularity(loop: _ClosedLoop, t: float, y) -> str | None:
         return ("tip orientation is at the 3-2-1 Euler singularity |psi2| = pi/2 (psi1 and psi3 undefined): "
                 "choose a trajectory that keeps |psi2| < pi/2")
     trajectory = getattr(loop.ctrl, "trajectory", None)
-    if trajectory is not None:
+    if trajectory is not None and loop._kargs[3].kind == _ck_kind("MU_TIP"):   # (the laws that use ρ_d)
         try:
             psi2 = float(trajectory(float(t)).rho[4])
         except SingularityError as exc:
