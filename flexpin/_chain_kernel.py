@@ -550,6 +550,27 @@ def inverse_dynamics(cd, q, v, a):
     return tau, _array33(R9), p_ee, nu, nu_dot
 
 
+@njit(cache=True, inline="always")
+def _tip_frame(cd, l, off, nm, q, p, Rb):
+    """(origin, rotation, section axes c_x, c_y) of flexible link l's tip frame, for its joint
+    origin p and beam rotation Rb (world)."""
+    s = _modal3(cd.PhiL, l, off, nm, q)
+    th = _modal3(cd.ThL, l, off, nm, q)
+    cxs, cys, _, _, _ = _section(th[2], th[1])
+    return _add(p, _rv(Rb, (cd.Lt[l] + s[0], s[1], s[2]))), _rr(Rb, _zyx(th[0], th[1], th[2])), cxs, cys
+
+
+@njit(cache=True, inline="always")
+def _mode_motion(cd, l, j, Rb, cxs, cys, pt):
+    """(ω_j, v_j): the world-origin motion of link l's tip frame (origin pt) per unit rate of its
+    mode j — the motion of everything the tip carries."""
+    cv = _rv(Rb, (cd.PhiL[l, 0, j], cd.PhiL[l, 1, j], cd.PhiL[l, 2, j]))
+    cw = _rv(Rb, (cxs[0] * cd.ThL[l, 0, j] + cys[0] * cd.ThL[l, 1, j],
+                  cxs[1] * cd.ThL[l, 0, j] + cys[1] * cd.ThL[l, 1, j],
+                  cxs[2] * cd.ThL[l, 0, j] + cd.ThL[l, 2, j]))
+    return cw, _add(cv, _cross(pt, cw))
+
+
 # ============================================================================ mass matrix
 # Composite-rigid-body form.  Slot s is the s-th coordinate met along the chain (θ_1, θ_2, the
 # modes of a link on joint 2, θ_3, …), coordinate act[s].  Referred to the world origin, a slot's
@@ -670,23 +691,13 @@ def mass_matrix(cd, q):
                     Mee[i, j, jj] += (mk * (phi[j, 0] * phi[jj, 0] + phi[j, 1] * phi[jj, 1] + phi[j, 2] * phi[jj, 2])
                                       + Jk * h[j] * h[jj])
         # tip frame and the slot motions of the modes (the tip's rigid motion per unit q̇_j)
-        s = _modal3(cd.PhiL, l, off, nm, q)
-        pt = _add(p, _rv(Rb, (cd.Lt[l] + s[0], s[1], s[2])))
-        tx = _modal(cd.ThL, l, 0, off, nm, q)
-        ty = _modal(cd.ThL, l, 1, off, nm, q)
-        tz = _modal(cd.ThL, l, 2, off, nm, q)
-        cxs, cys, _, _, _ = _section(tz, ty)
+        pt, Ro, cxs, cys = _tip_frame(cd, l, off, nm, q, p, Rb)
         for j in range(nm):
-            cv = _rv(Rb, (cd.PhiL[l, 0, j], cd.PhiL[l, 1, j], cd.PhiL[l, 2, j]))
-            cw = _rv(Rb, (cxs[0] * cd.ThL[l, 0, j] + cys[0] * cd.ThL[l, 1, j],
-                          cxs[1] * cd.ThL[l, 0, j] + cys[1] * cd.ThL[l, 1, j],
-                          cxs[2] * cd.ThL[l, 0, j] + cd.ThL[l, 2, j]))
-            vO = _add(cv, _cross(pt, cw))
+            cw, vO = _mode_motion(cd, l, j, Rb, cxs, cys, pt)
             act[na] = off + j
             S[0, na], S[1, na], S[2, na] = cw
             S[3, na], S[4, na], S[5, na] = vO
             na += 1
-        Ro = _rr(Rb, _zyx(tx, ty, tz))
         _add_body(tip[i], tipI[i], cd.tm[l], cd.tc[l], cd.tI[l], Ro, pt)
         Rpar = Ro
         po = pt
@@ -827,21 +838,11 @@ def tip_jacobian(cd, q):
         else:
             off, nm = cd.off[l], cd.nmod[l]
             Rb = _rr(R, _r9(cd.B, l))
-            s = _modal3(cd.PhiL, l, off, nm, q)
-            pt = _add(p, _rv(Rb, (cd.Lt[l] + s[0], s[1], s[2])))
-            tx = _modal(cd.ThL, l, 0, off, nm, q)
-            ty = _modal(cd.ThL, l, 1, off, nm, q)
-            tz = _modal(cd.ThL, l, 2, off, nm, q)
-            cxs, cys, _, _, _ = _section(tz, ty)
+            pt, Ro, cxs, cys = _tip_frame(cd, l, off, nm, q, p, Rb)
             for j in range(nm):
-                cv = _rv(Rb, (cd.PhiL[l, 0, j], cd.PhiL[l, 1, j], cd.PhiL[l, 2, j]))
-                cw = _rv(Rb, (cxs[0] * cd.ThL[l, 0, j] + cys[0] * cd.ThL[l, 1, j],
-                              cxs[1] * cd.ThL[l, 0, j] + cys[1] * cd.ThL[l, 1, j],
-                              cxs[2] * cd.ThL[l, 0, j] + cd.ThL[l, 2, j]))
-                vO = _add(cv, _cross(pt, cw))
+                cw, vO = _mode_motion(cd, l, j, Rb, cxs, cys, pt)
                 S[0, off + j], S[1, off + j], S[2, off + j] = cw
                 S[3, off + j], S[4, off + j], S[5, off + j] = vO
-            Ro = _rr(Rb, _zyx(tx, ty, tz))
         if i == ie:
             Rf, pf = (Ro, pt) if ee_outboard else (R, p)
         Rpar, po = Ro, pt
