@@ -36,7 +36,7 @@ from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
-from numba import njit
+from ._jit import njit
 
 from ._jit_cache import ensure_fresh
 

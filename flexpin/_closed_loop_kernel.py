@@ -13,7 +13,7 @@ printed included; the joint PD and the true-Jacobian diagnostic of :mod:`flexpin
 :func:`law_output`), so the arithmetic is the same as the Python path's; the tests compare the two.
 
 The plant's part of the Jacobian is Pinocchio's RNEA derivatives on the fine model, once per
-step: :func:`integrate` calls it back in numba's object mode (:func:`_derivative_pass`).  The
+step: :func:`integrate` calls it back through a C function pointer (a ctypes callback).  The
 Jacobian's first block row is exactly [0 I 0] (q̇ = v), so each linear system
 (1/(hγ) I − J) k = r is solved by eliminating the q block: with c = 1/(hγ), k_q = (r_q + k_v)/c and
 
@@ -29,11 +29,11 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, objmode
 
 from ._chain_kernel import ChainData, rigid_placement_and_jacobian, tip_jacobian
+from ._jit import intrinsic, njit
 from ._kernels import (_chain, accel, chain_state_terms, chain_tip_state, closed_loop_jacobian, cycloid_desired,
-                       cycloid_joint, project, tip_rate_jacobians)
+                       cycloid_joint, mat_mul, mat_t_vec, mat_vec, project, tip_rate_jacobians)
 from ._mu_tip_kernel import P_t_inv, _wrap_angle, mu_tip_jacobian, mu_tip_output, mu_tip_terms
 
 #: law kinds: the μ-tip laws (PD, fixed, adaptive), joint PD, and the fixed-parameter law with the
@@ -79,7 +79,7 @@ def law_output(law, t, theta, theta_dot, rho, rho_dot, z, q):
     arm's coordinates, is read by TRUE_JACOBIAN only)."""
     if law.kind == JOINT_PD:
         th_d, thd_d, _ = cycloid_joint(law.th0, law.thT, law.T, t)
-        return law.Kp_joint @ (th_d - theta) + law.Kd_joint @ (thd_d - theta_dot), np.zeros(0)
+        return mat_vec(law.Kp_joint, th_d - theta) + mat_vec(law.Kd_joint, thd_d - theta_dot), np.zeros(0)
     p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat = _mu_tip_inputs(law, t, theta, z)
     if law.kind == TRUE_JACOBIAN:
         # τ = Ĵ_θᵀ(θ, q_e) W a − J_θᵀ(θ, q_e) K_d s_μ, Ĵ_θ(θ, q_e) the joint columns of the LOCAL tip
@@ -89,8 +89,8 @@ def law_output(law, t, theta, theta_dot, rho, rho_dot, z, q):
         wrench, Ks = terms[9], terms[10]
         nj = theta.size
         Jl = np.ascontiguousarray(tip_jacobian(law.fcd, q)[2][:, :nj])
-        Jt = P_t_inv(rho) @ Jl
-        return Jl.T @ wrench - Jt.T @ Ks, np.zeros(0)
+        Jt = mat_mul(P_t_inv(rho), Jl)
+        return mat_t_vec(Jl, wrench) - mat_t_vec(Jt, Ks), np.zeros(0)
     return mu_tip_output(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam,
                          law.Kd, law.Gam, a_hat, law.zero_ff, law.adaptive, law.as_printed)
 
@@ -119,7 +119,7 @@ def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q):
 def _truth_torque(plant, law, t, q, v):
     """τ(t, q, q̇) of a TRUE_JACOBIAN law: the measurement from the plant's tip state, then the law."""
     nj = plant.jtype.shape[0]
-    rho, rho_dot, _, _ = chain_tip_state(plant, q, v)
+    rho, rho_dot = chain_tip_state(plant, q, v)[:2]
     return law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, np.zeros(0), q)[0]
 
 
@@ -336,7 +336,7 @@ def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, 
             finite = False
         acc += er * er
     err_norm = max(math.sqrt(acc / N), 1e-10) if finite else np.inf
-    hk = H @ Kst
+    hk = mat_mul(H, Kst)
     if err_norm <= 1.0:   # accepted: evaluate the end point here (the next step's first stage)
         end = closed_loop_f(plant, K, D, law, t + h, y_new)
         n_evals += 1
@@ -357,7 +357,7 @@ def sample_outputs(plant, K, D, law, ts, X):
     for i in range(m):
         x = X[i]
         # the tip state from the chain's forward kinematics, then the law
-        rho, rho_dot, _, _ = chain_tip_state(plant, x[:n].copy(), x[n:2 * n].copy())
+        rho, rho_dot = chain_tip_state(plant, x[:n].copy(), x[n:2 * n].copy())[:2]
         tau, _ = law_output(law, ts[i], x[:nj].copy(), x[n:n + nj].copy(), rho, rho_dot, x[2 * n:].copy(),
                             x[:n].copy())
         taus[i] = tau
@@ -422,8 +422,9 @@ def mu_tip_signals(law, ts, TH, THD, RHO, RHOD, Z):
 
 
 # ============================================================================ one whole step
-#: status codes of :func:`advance` and :func:`integrate` (EULER: only from :func:`integrate`)
-RUNNING, FINISHED, SINGULAR, UNDERFLOW, NOT_FINITE, ELASTIC, TIP_OR_ESTIMATE, EULER = 0, 1, 2, 3, 4, 5, 6, 7
+#: status codes of :func:`advance` and :func:`integrate` (EULER, CALLBACK: only from :func:`integrate`;
+#: CALLBACK: the derivative pass raised, the caller re-raises its exception)
+RUNNING, FINISHED, SINGULAR, UNDERFLOW, NOT_FINITE, ELASTIC, TIP_OR_ESTIMATE, EULER, CALLBACK = 0, 1, 2, 3, 4, 5, 6, 7, 8
 
 
 @njit(cache=True)
@@ -498,7 +499,7 @@ def advance(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, orde
         if abs(y_new[r]) > elastic_bound:
             return ELASTIC, t_new, y_new, new_end[0], new_end, h_next, k, n_att, n_rej, n_ev, n_lu
     if tip_checks:
-        _, _, _, _, _, rho1, rho_dot1 = new_end
+        rho1, rho_dot1 = new_end[5], new_end[6]
         finite, ep, ea, r_max, _ = tip_divergence(law.tcd, law.th0, law.thT, law.T, t_new, y_new[:nj].copy(),
                                                   y_new[n:n + nj].copy(), rho1, rho_dot1,
                                                   y_new[2 * n:].copy() if law.adaptive else np.zeros(0), est_scale)
@@ -513,9 +514,23 @@ def advance(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, orde
 
 
 # ============================================================================ the whole run
-#: handle → the Python derivative pass of a running :func:`integrate` (registered by
-#: :func:`flexpin.simulate.simulate` for the duration of the run)
-DERIVATIVE_PASSES: dict = {}
+@intrinsic
+def _call_address(typingctx, address, handle):
+    """``int64 f(int64 handle)`` called through its address: the derivative pass, a ctypes
+    callback (:data:`flexpin.simulate.DERIVATIVE_CALLBACK`).  A plain C call, so the same code
+    runs compiled just in time and ahead of time (:mod:`flexpin._aot`), where object mode is not
+    available."""
+    from llvmlite import ir
+    from numba import types
+
+    sig = types.int64(types.int64, types.int64)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.IntType(64), [ir.IntType(64)])
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        return builder.call(fn, [args[1]])
+
+    return sig, codegen
 
 
 @njit(cache=True, inline="always")
@@ -539,25 +554,23 @@ def _fine(T_csr, x, start, n):
     return out
 
 
-def _derivative_pass(handle, q, v, a):
-    """Pinocchio's derivative pass at the fine coordinates (T q, T q̇, T q̈) of the arm registered
-    under ``handle``: (∂RNEA/∂q_fine,
-    ∂RNEA/∂v_fine, tip rotation, LOCAL tip twist, LOCAL tip Jacobian, its velocity derivatives).
-    Called from :func:`integrate` in object mode (ordinary Python: signal handlers run here); the
-    arrays as C-contiguous float64, the types :func:`integrate` declares."""
-    return tuple(np.ascontiguousarray(x, dtype=np.float64) for x in DERIVATIVE_PASSES[handle](q, v, a))
-
-
 @njit(cache=True)
 def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
               max_step, t_bound, rtol, atol, T, T_csr, t, y, end, h, t_out, k, X_out, elastic_bound, tip_checks,
-              bounds, est_scale, handle, t_yield, dt_rel, counts):
+              bounds, est_scale, callback, handle, io, t_yield, dt_rel, counts):
     """Accepted steps of :func:`advance` from (t, y) — each after Pinocchio's derivative pass at its
-    start state, called in object mode (:func:`_derivative_pass`) — until t ≥ ``t_yield`` (status
-    RUNNING: call again to go on), the end (FINISHED), or a stop: a status of :func:`advance`, or
-    EULER when the new state's tip (or the desired path) is at the Euler singularity (the caller
-    explains it).  Without a Python round trip per step, a step costs the compiled work and the
-    derivative pass only.
+    start state — until t ≥ ``t_yield`` (status RUNNING: call again to go on), the end
+    (FINISHED), or a stop: a status of :func:`advance`, EULER when the new state's tip (or the
+    desired path) is at the Euler singularity (the caller explains it), or CALLBACK when the
+    derivative pass raised (the caller re-raises).  Without a Python round trip per step, a step
+    costs the compiled work and the derivative pass only.
+
+    The derivative pass is called through ``callback`` (the address of an ``int64 f(int64)``, 0
+    for success) with ``handle``; ``io`` = (fine_in, dtau_q, dtau_v, R_tip, nu_tip, Jb_tip,
+    dnu_dq, done) are the arrays it shares with the caller: this kernel writes the fine
+    coordinates (T q, T q̇, T q̈) into the rows of fine_in, the callback writes Pinocchio's results
+    into the others and, last, 1 into done[0] (:func:`flexpin.simulate._derivative_pass`; a
+    callback whose exception escaped it returns no defined value, hence the flag).
 
     ``end`` is :func:`closed_loop_f`'s output at (t, y); ``counts`` (steps, f-evaluations,
     Jacobians, LU factorisations, rejected attempts) is updated in place, and the dense-output
@@ -565,13 +578,16 @@ def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, or
     the time of the last step of this call that passed the divergence checks (the start time if
     none did).
     """
+    fine_in, dtau_q, dtau_v, R_tip, nu_tip, Jb_tip, dnu_dq, done = io
     n = plant.nq
     t_good = t
     while k < t_out.size:
-        qf, vf, af = _fine(T_csr, y, 0, n), _fine(T_csr, y, n, n), _fine(T_csr, end[2], 0, n)   # T q, T q̇, T q̈
-        with objmode(dtau_q="float64[:, ::1]", dtau_v="float64[:, ::1]", R_tip="float64[:, ::1]",
-                     nu_tip="float64[::1]", Jb_tip="float64[:, ::1]", dnu_dq="float64[:, ::1]"):
-            dtau_q, dtau_v, R_tip, nu_tip, Jb_tip, dnu_dq = _derivative_pass(handle, qf, vf, af)
+        fine_in[0] = _fine(T_csr, y, 0, n)        # T q
+        fine_in[1] = _fine(T_csr, y, n, n)        # T q̇
+        fine_in[2] = _fine(T_csr, end[2], 0, n)   # T q̈
+        done[0] = 0
+        if _call_address(callback, handle) != 0 or done[0] != 1:   # (done: set last by the callback)
+            return CALLBACK, t, y, end, h, k, t_good
         code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = advance(
             plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
             max_step, t_bound, rtol, atol, t, y, end[0], end, dtau_q, dtau_v, T, T_csr, R_tip, nu_tip, Jb_tip,

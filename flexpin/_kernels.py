@@ -14,12 +14,54 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from ._jit import njit
 
 from ._chain_kernel import inverse_dynamics, mass_matrix, rigid_ee_motion, tip_motion
 from ._chain_kernel import rigid_placement_and_jacobian  # noqa: F401  (control calls it through this module)
 from ._mu_tip_kernel import desired_P, rho_of_placement, rotation_321
 from .kinematics import EULER_SINGULAR_COS
+
+
+# ---- small dense products in loops, not numpy's ``@``: numba's ``@`` calls BLAS through
+# scipy.linalg.cython_blas, whose import (0.19 s) the ahead-of-time kernels (flexpin._aot) then
+# pay at every start; at these sizes (≤ 6 × 200) the loops cost no more.
+@njit(cache=True)
+def mat_mul(A, B):
+    """A B (2-D arrays, any layout)."""
+    m, kk = A.shape
+    nn = B.shape[1]
+    C = np.zeros((m, nn))
+    for i in range(m):
+        for p in range(kk):
+            a = A[i, p]
+            for j in range(nn):
+                C[i, j] += a * B[p, j]
+    return C
+
+
+@njit(cache=True)
+def mat_vec(A, x):
+    """A x."""
+    m, kk = A.shape
+    y = np.zeros(m)
+    for i in range(m):
+        acc = 0.0
+        for p in range(kk):
+            acc += A[i, p] * x[p]
+        y[i] = acc
+    return y
+
+
+@njit(cache=True)
+def mat_t_vec(A, x):
+    """Aᵀ x."""
+    m, kk = A.shape
+    y = np.zeros(kk)
+    for p in range(m):
+        xp = x[p]
+        for i in range(kk):
+            y[i] += A[p, i] * xp
+    return y
 
 
 @njit(cache=True)
@@ -86,8 +128,8 @@ def rho_rates_of(R, p, nu, nu_dot):
 @njit(cache=True)
 def modal_terms(Mf, hf, T, Tt, K, D, q, v):
     """M = Tᵀ M_fine T and n = Tᵀ h_fine + D q̇ + K q (so that M q̈ = B τ − n)."""
-    M = Tt @ (Mf @ T)
-    n = Tt @ hf + K @ q + D @ v
+    M = mat_mul(Tt, mat_mul(Mf, T))
+    n = mat_vec(Tt, hf) + mat_vec(K, q) + mat_vec(D, v)
     return M, n
 
 
@@ -97,7 +139,7 @@ def chain_state_terms(cd, K, D, q, v):
     dynamics (:mod:`flexpin._chain_kernel`) instead of the fine Pinocchio model."""
     h, R, p, nu, _ = inverse_dynamics(cd, q, v, np.zeros(q.size))
     M = mass_matrix(cd, q)
-    n = h + K @ q + D @ v
+    n = h + mat_vec(K, q) + mat_vec(D, v)
     rho = rho_of(R, p)
     return M, n, rho, rho_dot_of(rho, R, nu)
 
@@ -214,7 +256,7 @@ def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T):
     Pinv[3, 3], Pinv[3, 4], Pinv[3, 5] = 1.0, s1 * t2, c1 * t2
     Pinv[4, 4], Pinv[4, 5] = c1, -s1
     Pinv[5, 4], Pinv[5, 5] = s1 / c2, c1 / c2
-    J = Pinv @ (Jb @ T)
+    J = mat_mul(Pinv, mat_mul(Jb, T))
     D = np.zeros((6, 3))
     h = 1e-6
     for i in range(3):
@@ -228,7 +270,7 @@ def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T):
             D[r, i] = ((Rp[r, 0] - Rm[r, 0]) * nu[0] + (Rp[r, 1] - Rm[r, 1]) * nu[1]
                        + (Rp[r, 2] - Rm[r, 2]) * nu[2]) / (2 * h)
             D[3 + r, i] = (wp[r] - wm[r]) / (2 * h)
-    drho_dot_dq = Pinv @ (dnu_dq @ T) + D @ np.ascontiguousarray(J[3:])
+    drho_dot_dq = mat_mul(Pinv, mat_mul(dnu_dq, T)) + mat_mul(D, J[3:])
     return J, drho_dot_dq
 
 
@@ -238,10 +280,10 @@ def _chain(D, Jtip, drho_dot_dq, nj, with_q):
     ∂y/∂q = [E; 0; J; ∂ρ̇/∂q], ∂y/∂q̇ = [0; E; 0; J]."""
     rd = np.ascontiguousarray(D[:, 2 * nj + 6:2 * nj + 12])
     if with_q:
-        out = np.ascontiguousarray(D[:, 2 * nj:2 * nj + 6]) @ Jtip + rd @ drho_dot_dq
+        out = mat_mul(D[:, 2 * nj:2 * nj + 6], Jtip) + mat_mul(rd, drho_dot_dq)
         out[:, :nj] += D[:, :nj]
     else:
-        out = rd @ Jtip
+        out = mat_mul(rd, Jtip)
         out[:, :nj] += D[:, nj:2 * nj]
     return out
 

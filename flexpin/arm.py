@@ -385,9 +385,9 @@ class FlexibleArm:
         """The compiled hot-path kernels (:mod:`flexpin._kernels`; numba is imported on first use)."""
         k = _KERNELS[0]
         if k is None:
-            from . import _kernels as k
+            from ._aot import kernels
 
-            _KERNELS[0] = k
+            k = _KERNELS[0] = kernels("_kernels")
         return k
 
     @property

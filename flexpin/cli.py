@@ -30,6 +30,49 @@ def _table2(args) -> int:
     return EXIT_OK
 
 
+def _compile(args) -> int:
+    from . import _aot
+
+    def log(msg: str) -> None:
+        print(f"flexpin compile: {msg}", file=sys.stderr)
+
+    if not _aot.enabled():
+        print("flexpin compile: FLEXPIN_AOT=0 is set: the ahead-of-time kernels are off", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    path = _aot.module_path()
+    if path.is_file() and not args.force:
+        print(f"flexpin compile: up to date: {path}")
+        return EXIT_OK
+    log("recording the paper's runs, then compiling their kernels ahead of time (a few minutes the first time)")
+    try:
+        path = _aot.build(log=log)
+    except RuntimeError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_UNSTABLE
+    print(path)
+    return EXIT_OK
+
+
+#: commands after which a missing ahead-of-time module is built (once; see flexpin._aot)
+_BUILDS_AOT = ("run", "reproduce")
+
+
+def _after_command(args) -> None:
+    if getattr(args, "command", None) not in _BUILDS_AOT or getattr(args, "_stub", False):
+        return
+    from . import _aot
+
+    if not _aot.enabled() or _aot.module_path().is_file():
+        return
+    print("flexpin: compiling the kernels ahead of time, once, so that later commands start without "
+          "numba's ~1 s (about 30 s; FLEXPIN_AOT=0 skips this, `flexpin compile` does it on its own)",
+          file=sys.stderr)
+    try:
+        _aot.ensure_built(log=lambda m: print(f"flexpin: {m}", file=sys.stderr))
+    except KeyboardInterrupt:   # the command's own work is done and written: keep its exit code
+        print("flexpin: ahead-of-time build interrupted (tried again after the next run)", file=sys.stderr)
+
+
 def _not_implemented(name: str, module: str):
     def run(args) -> int:
         print(f"flexpin {name}: not implemented yet (flexpin.{module} is not part of this build)", file=sys.stderr)
@@ -45,6 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
     t2 = sub.add_parser("table2", help="print the paper's Table 2 beside the model's values")
     t2.add_argument("--json", action="store_true", help="machine-readable output")
     t2.set_defaults(func=_table2)
+    cp = sub.add_parser("compile", help="compile the kernels ahead of time (fast start-up of later commands)")
+    cp.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    cp.set_defaults(func=_compile)
     # subcommands owned by other modules: each module's add_cli(sub) registers its own
     import importlib
 
@@ -71,7 +117,10 @@ def main(argv: list[str] | None = None) -> int:
     if extra and not getattr(args, "_stub", False):
         parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        if code in (EXIT_OK, EXIT_UNSTABLE):
+            _after_command(args)
+        return code
     except FlexpinError as exc:
         print(f"flexpin: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT

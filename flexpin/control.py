@@ -238,11 +238,14 @@ def _mu_tip_kernel():
     """
     global _KERNEL
     if _KERNEL is None:
-        try:
-            from . import _mu_tip_kernel as k
-        except ImportError:     # numba missing: the numpy reference path is used throughout
-            k = False
-        _KERNEL = k
+        import importlib.util
+
+        if importlib.util.find_spec("numba") is None:   # the numpy reference path is used throughout
+            _KERNEL = False
+        else:
+            from ._aot import kernels
+
+            _KERNEL = kernels("_mu_tip_kernel")
     return _KERNEL or None
 
 
@@ -265,14 +268,32 @@ def _square(x, n: int, name: str) -> np.ndarray:
 
 
 def nu_d_history(trajectory, t) -> tuple[np.ndarray, np.ndarray]:
-    """ν_d = P_t(ρ_d) ρ̇_d and ν̇_d = Ṗ_t(ρ_d, ρ̇_d) ρ̇_d + P_t(ρ_d) ρ̈_d at the times ``t``."""
+    """ν_d = P_t(ρ_d) ρ̇_d and ν̇_d = Ṗ_t(ρ_d, ρ̇_d) ρ̇_d + P_t(ρ_d) ρ̈_d at the times ``t``.
+
+    For the paper's cycloidal path the result is kept on the trajectory, keyed by its end points,
+    duration and ``t`` (a scenario designs the gains twice: once to check them, once to run; each
+    design samples the path 240 times, ~30 ms)."""
+    t = np.atleast_1d(np.asarray(t, dtype=float))
+    key = cache = None
+    if type(trajectory) is CycloidalTrajectory:
+        key = (trajectory.theta_start.tobytes(), trajectory.theta_final.tobytes(), float(trajectory.T),
+               id(trajectory.kinematics), t.tobytes())
+        cache = trajectory.__dict__.setdefault("_nu_d_cache", {})
+        hit = cache.get(key)
+        if hit is not None and hit[2] is trajectory.kinematics:
+            return hit[0].copy(), hit[1].copy()
     nus, nuds = [], []
-    for ti in np.atleast_1d(t):
+    for ti in t:
         d = trajectory(float(ti))
         P = _P(d.rho)
         nus.append(P @ d.rho_dot)
         nuds.append(_P_dot(d.rho, d.rho_dot) @ d.rho_dot + P @ d.rho_ddot)
-    return np.array(nus), np.array(nuds)
+    out = np.array(nus), np.array(nuds)
+    if cache is not None:
+        if len(cache) > 8:
+            cache.clear()
+        cache[key] = (out[0].copy(), out[1].copy(), trajectory.kinematics)
+    return out
 
 
 @functools.lru_cache(maxsize=8)
@@ -518,9 +539,9 @@ class MuTipController(Controller):
         _mu_tip_kernel()            # load (or compile once, then cache on disk) the numba kernels
         # compiled rigid kinematics of the controller's chain and, for the paper's cycloidal path,
         # of the desired motion (one kernel call each instead of several Pinocchio calls)
-        from . import _kernels
+        from ._aot import kernels
 
-        self._kern = _kernels
+        self._kern = kernels("_kernels")
         self._chain = kin._chain
         self._cycloid = None
         if type(trajectory) is CycloidalTrajectory and trajectory.kinematics._chain is not None:
@@ -691,10 +712,10 @@ class MuTipController(Controller):
         ρ̃_μ, s_μ and ρ − F(θ) (angle differences wrapped).  One compiled call for the built-in laws."""
         law = self._law_data()
         if law is not None:   # (the signals do not depend on the form of eq. 30)
-            from ._closed_loop_kernel import mu_tip_signals
+            from ._aot import kernels
 
             c = np.ascontiguousarray
-            return mu_tip_signals(law, c(t, dtype=float), c(theta, dtype=float), c(theta_dot, dtype=float),
+            return kernels("_closed_loop_kernel").mu_tip_signals(law, c(t, dtype=float), c(theta, dtype=float), c(theta_dot, dtype=float),
                                   c(rho, dtype=float), c(rho_dot, dtype=float),
                                   c(z, dtype=float) if self.adaptive else np.zeros((len(t), 0)))
         out = np.empty((7, len(t), 6))
@@ -807,9 +828,9 @@ class MuTipController(Controller):
         """A message when ρ̃, â or the measurement leave the bounds of :class:`DivergenceBounds`."""
         z = np.asarray(z, dtype=float)
         if self._cycloid is not None:   # compiled: one call (runs after every integrator step)
-            from ._closed_loop_kernel import tip_divergence
+            from ._aot import kernels
 
-            finite, ep, ea, r_max, m = tip_divergence(
+            finite, ep, ea, r_max, m = kernels("_closed_loop_kernel").tip_divergence(
                 *self._cycloid, float(t), np.asarray(y.theta, dtype=float), np.asarray(y.theta_dot, dtype=float),
                 np.asarray(y.rho, dtype=float), np.asarray(y.rho_dot, dtype=float),
                 z if self.adaptive else np.zeros(0), self._est_scale)

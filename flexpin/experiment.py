@@ -204,7 +204,8 @@ def run_case(controller: str, *, payload: Payload | None = None, payload_mass: f
                       "payloads, J. Robotic Systems 13(4), 1996")
     t0 = time.perf_counter()
     try:
-        res = simulate(arm, ctrl, t_final, dt_out=dt_out, rtol=rtol, progress=on_step, meta=meta)
+        res = simulate(arm, ctrl, t_final, dt_out=dt_out, rtol=rtol, meta=meta,
+                       progress=on_step if (cb is not None or progress_callback is not None) else None)
     finally:
         if bar is not None:
             bar.close()

@@ -231,10 +231,10 @@ class RigidKinematics:
         M = pin.updateFramePlacement(m, d, self.ee_id)
         nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
         nu_dot = pin.getFrameAcceleration(m, d, self.ee_id, pin.LOCAL).vector
-        from ._kernels import rho_rates_of
+        from ._aot import kernels
 
         # ρ = F(θ), ρ̇ = P_t⁻¹ ν, ρ̈ = P_t⁻¹ (ν̇ − Ṗ_t ρ̇)  (compiled; _rho_derivatives_numpy is the same in numpy)
-        return rho_rates_of(M.rotation, M.translation, nu, nu_dot)
+        return kernels("_kernels").rho_rates_of(M.rotation, M.translation, nu, nu_dot)
 
     def _rho_derivatives_numpy(self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray):
         """Reference numpy implementation of :meth:`_rho_derivatives` (for the tests)."""

@@ -87,7 +87,9 @@ def save_result(result: Result, path) -> Path:
     arrays.update({f"extra_{k}": np.asarray(v) for k, v in result.extra.items()})
     arrays["header_json"] = np.array(json.dumps(header, default=_jsonable))
     buf = io.BytesIO()
-    np.savez_compressed(buf, **arrays)
+    # uncompressed: the samples are float64 noise to zlib (measured, a 30 s paper run: 2.8 MB
+    # against 2.5 MB compressed, written in 3.5 ms against 99 ms)
+    np.savez(buf, **arrays)
     return atomic_write_bytes(path, buf.getvalue())
 
 

@@ -9,6 +9,8 @@ scipy's Radau IIA is available as ``method="radau"``.
 """
 from __future__ import annotations
 
+import ctypes
+import sys
 import time
 from dataclasses import dataclass, field
 
@@ -88,9 +90,9 @@ class _ClosedLoop:
     def use_compiled(self, law) -> tuple:
         """Evaluate with the compiled closed loop (:mod:`flexpin._closed_loop_kernel`) of the packed
         law; returns its kernel arguments (plant, K, D, law)."""
-        from . import _closed_loop_kernel
+        from ._aot import kernels
 
-        self._ck = _closed_loop_kernel
+        self._ck = kernels("_closed_loop_kernel")
         arm = self.arm
         self._kargs = (arm._chain, np.ascontiguousarray(arm.stiffness), np.ascontiguousarray(arm.damping), law)
         return self._kargs
@@ -246,6 +248,75 @@ def _pinocchio_derivatives_fine(arm: FlexibleArm, qf, vf, af) -> tuple:
     return dtau_q, dtau_v, Mt.rotation, nu, Jb, dnu_dq
 
 
+class _DerivativeIO:
+    """What a running compiled integration shares with its derivative pass: the arm, the arrays
+    of :func:`flexpin._closed_loop_kernel.integrate`'s ``io`` and the exception of a failed pass."""
+
+    def __init__(self, arm: FlexibleArm, x0, qdd0):
+        nf = arm.T.shape[0]
+        n = arm.nq
+        fine_in = np.empty((3, nf))
+        fine_in[0], fine_in[1], fine_in[2] = arm.T @ x0[:n], arm.T @ x0[n:2 * n], arm.T @ qdd0
+        out = _pinocchio_derivatives_fine(arm, fine_in[0], fine_in[1], fine_in[2])   # (the shapes)
+        self.arm = arm
+        self.io = (fine_in, *(np.ascontiguousarray(a, dtype=np.float64).copy() for a in out),
+                   np.zeros(1, dtype=np.int64))
+        self.error: BaseException | None = None
+
+
+#: handle → the :class:`_DerivativeIO` of a running compiled integration
+_DERIVATIVE_PASSES: dict = {}
+
+
+def _derivative_pass(handle: int) -> int:
+    """Pinocchio's derivative pass for the compiled integration registered under ``handle``,
+    called from the kernel through :data:`DERIVATIVE_CALLBACK`: reads T (q, q̇, q̈) from the rows
+    of ``io[0]``, writes (∂RNEA/∂q_fine, ∂RNEA/∂v_fine, tip rotation, LOCAL tip twist, LOCAL tip
+    Jacobian, its velocity derivatives) into ``io[1:7]`` and then 1 into ``io[7]``.  Ordinary
+    Python (signal handlers run here); an exception is kept for the caller, which re-raises it."""
+    ent = _DERIVATIVE_PASSES[handle]
+    try:
+        io = ent.io
+        fine_in = io[0]
+        res = _pinocchio_derivatives_fine(ent.arm, fine_in[0], fine_in[1], fine_in[2])
+        for dst, src in zip(io[1:7], res):
+            dst[...] = src
+        io[7][0] = 1
+    except BaseException as exc:   # (KeyboardInterrupt, RunInterrupted included: re-raised by the caller)
+        ent.error = exc
+    return 0
+
+
+#: the C entry (``int64 f(int64 handle)``) of :func:`_derivative_pass`, called by the kernel
+DERIVATIVE_CALLBACK = ctypes.CFUNCTYPE(ctypes.c_int64, ctypes.c_int64)(_derivative_pass)
+_CALLBACK_ADDRESS = ctypes.cast(DERIVATIVE_CALLBACK, ctypes.c_void_p).value
+
+
+class _CallbackErrors:
+    """Keeps an exception that escaped :func:`_derivative_pass` before its ``try`` (a signal
+    handler can raise on the function's first instruction): ctypes reports such an exception to
+    :func:`sys.unraisablehook` and returns to the kernel, which sees ``done`` unset."""
+
+    def __init__(self, ent: _DerivativeIO):
+        self.ent = ent
+
+    def __enter__(self):
+        self.prev = sys.unraisablehook
+
+        def hook(u, ent=self.ent, prev=self.prev):
+            if u.object is _derivative_pass and ent.error is None:
+                ent.error = u.exc_value
+            elif u.object is not _derivative_pass:
+                prev(u)
+
+        sys.unraisablehook = hook
+        return self
+
+    def __exit__(self, *exc):
+        sys.unraisablehook = self.prev
+        return False
+
+
 def _fine_derivatives(arm: FlexibleArm, q, v, qdd) -> tuple:
     """:func:`_pinocchio_derivatives` as the compiled Jacobian takes them: (∂RNEA/∂q_fine,
     ∂RNEA/∂v_fine, T, T by rows, tip rotation, LOCAL tip twist, LOCAL tip Jacobian, its velocity
@@ -287,7 +358,8 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     """The integration loop of :func:`simulate` for a compiled law.
 
     The steps run in :func:`flexpin._closed_loop_kernel.integrate`: per step, Pinocchio's
-    derivative pass at the current state (called back in object mode), then
+    derivative pass at the current state (:func:`_derivative_pass`, called back through a C
+    function pointer), then
     :func:`~flexpin._closed_loop_kernel.advance` (Jacobian, attempts with step-size control,
     end-point evaluation, divergence checks, dense output).  The same steps and arithmetic as the
     Python loop with :class:`~flexpin.integrators.Rosenbrock`, without its per-step Python work.
@@ -327,20 +399,24 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     counts[1] = 1
     chunk = t_final / 200 if progress is not None else np.inf
     handle = id(loop)
-    ck.DERIVATIVE_PASSES[handle] = lambda qf, vf, af: _pinocchio_derivatives_fine(arm, qf, vf, af)
+    ent = _DERIVATIVE_PASSES[handle] = _DerivativeIO(arm, y, end[2])
     try:
-        while True:
-            code, t, y, end, h, k, t_good = ck.integrate(
-                *kargs, *tab_args, arm.T, arm._T_csr, t, y, end, h, t_out, k, X, elastic_bound, tip_checks,
-                bounds, est_scale, handle, t + chunk, _ClosedLoop.dt_rel, counts)
-            if code == ck.EULER:
-                loop._evaluate(t, y)   # the Python path explains an Euler singularity
-            elif code != ck.RUNNING:
-                break
-            if progress is not None:
-                progress(t)
+        with _CallbackErrors(ent):
+            while True:
+                code, t, y, end, h, k, t_good = ck.integrate(
+                    *kargs, *tab_args, arm.T, arm._T_csr, t, y, end, h, t_out, k, X, elastic_bound, tip_checks,
+                    bounds, est_scale, _CALLBACK_ADDRESS, handle, ent.io, t + chunk, _ClosedLoop.dt_rel, counts)
+                if code == ck.CALLBACK:
+                    raise ent.error if ent.error is not None else RuntimeError(
+                        "flexpin: the derivative pass of the compiled integration failed without an exception")
+                if code == ck.EULER:
+                    loop._evaluate(t, y)   # the Python path explains an Euler singularity
+                elif code != ck.RUNNING:
+                    break
+                if progress is not None:
+                    progress(t)
     finally:
-        del ck.DERIVATIVE_PASSES[handle]
+        del _DERIVATIVE_PASSES[handle]
     euler = _euler_singularity(loop, t, y) if code in (ck.SINGULAR, ck.UNDERFLOW) else None
     if euler is not None:   # the stages crossed it (NaN, rejected) until h collapsed: say why
         status, message = "failed", f"integrator failed at t = {t:.6g} s: {euler}"

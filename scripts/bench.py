@@ -18,13 +18,15 @@ Figures:
    relative deviation of the summary's RMS figures (position and rate, every coordinate) from
    an rtol = 1e-9 run of the same model.  Then the diagnostic runs of ``flexpin reproduce``.
 4. The adaptive 15 t run on the Python evaluation path (``compiled=False``), for comparison.
-5. ``flexpin run --controller adaptive`` as a user runs it (a new process: imports, loading the
-   compiled kernels from numba's cache, the run, its files).
+5. ``flexpin run --controller pd|fixed|adaptive`` and ``flexpin reproduce`` as a user runs them
+   (a new process: imports, the kernels, the run, its files), with the ahead-of-time kernels
+   (built first when missing) and with numba's just-in-time kernels from its cache.
 6. ``flexpin reproduce`` wall time (2 workers), without and with the diagnostic runs.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import subprocess
 import sys
@@ -144,16 +146,42 @@ def python_path_run() -> None:
           f"{s['wall_s']:.2f} s ({s['wall_s'] / s['n_steps'] * 1e6:.0f} us/step), steps {s['n_steps']}", flush=True)
 
 
-def cli_run() -> None:
-    print("\nflexpin run --controller adaptive (a new process each time):")
-    for _ in range(2):
+def _command(args: list[str], env: dict | None = None) -> float:
+    exe = shutil.which("flexpin")   # the installed command, as a user runs it
+    cmd = [exe] if exe else [sys.executable, "-c", "import sys; from flexpin.cli import main; sys.exit(main())"]
+    t0 = time.perf_counter()
+    subprocess.run(cmd + args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                   env=None if env is None else dict(os.environ, **env))
+    return time.perf_counter() - t0
+
+
+def cli_run(repeat: int) -> None:
+    """The commands as a user runs them, each in a new process: with the ahead-of-time kernels
+    (``flexpin compile``, built here first when missing) and with numba's just-in-time ones."""
+    from flexpin import _aot
+
+    if _aot.enabled() and not _aot.module_path().is_file():
+        print("
+(building the ahead-of-time kernels first: flexpin compile)", flush=True)
+        _command(["compile"])
+    have = _aot.enabled() and _aot.module_path().is_file()
+    print(f"
+flexpin run, a new process each time (fastest of {repeat} [median]):")
+    for ctl in ("pd", "fixed", "adaptive"):
+        for label, env in ((("ahead-of-time kernels", {}),) if have else ()) + (("numba JIT (FLEXPIN_AOT=0)",
+                                                                               {"FLEXPIN_AOT": "0"}),):
+            w = []
+            for _ in range(repeat):
+                with tempfile.TemporaryDirectory() as d:
+                    w.append(_command(["run", "--controller", ctl, "--out", d, "--quiet"], env))
+            print(f"  --controller {ctl:8s} {label:27s}: {min(w):5.2f} s [{np.median(w):.2f}]", flush=True)
+    print("
+flexpin reproduce --out DIR as a command (2 workers):")
+    for label, env in ((("ahead-of-time kernels", {}),) if have else ()) + (("numba JIT (FLEXPIN_AOT=0)",
+                                                                           {"FLEXPIN_AOT": "0"}),):
         with tempfile.TemporaryDirectory() as d:
-            t0 = time.perf_counter()
-            exe = shutil.which("flexpin")   # the installed command, as a user runs it
-            cmd = [exe] if exe else [sys.executable, "-c", "from flexpin.cli import main; main()"]
-            subprocess.run(cmd + ["run", "--controller", "adaptive", "--out", d, "--quiet"], check=True,
-                           stdout=subprocess.DEVNULL)
-            print(f"  whole command: {time.perf_counter() - t0:5.2f} s", flush=True)
+            w = _command(["reproduce", "--out", d], env)
+        print(f"  {label:27s}: {w:5.1f} s", flush=True)
 
 
 def reproduce_runs() -> None:
@@ -193,7 +221,7 @@ def main() -> None:
     paper_runs(args.reference, max(1, args.repeat))
     diagnostic_runs()
     python_path_run()
-    cli_run()
+    cli_run(max(1, args.repeat))
     reproduce_runs()
 
 

@@ -1,0 +1,255 @@
+"""The ahead-of-time kernels (flexpin._aot), the deferred numba decorators (flexpin._jit) and the
+derivative-pass callback of the compiled integration: same numbers as numba's just-in-time
+kernels, no numba in a process that has the module, other argument types still served."""
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import subprocess
+import sys
+from collections import namedtuple
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose, assert_array_equal
+
+import flexpin
+from flexpin import _aot
+
+from conftest import random_state
+
+numba = pytest.importorskip("numba")
+
+
+# ---------------------------------------------------------------------------- type keys
+_P = namedtuple("_P", "a b")
+_Q = namedtuple("_Q", "a b")
+
+
+def _values():
+    a = np.arange(12.0).reshape(3, 4)
+    ro = np.ones(3)
+    ro.flags.writeable = False
+    return [1.0, 2.5, 3, -7, True, False, np.float64(1.0), np.int64(2), np.float32(1.0), np.bool_(True),
+            np.ones(3), np.ones(3, dtype=np.int64), np.ones(3, dtype=np.float32), np.ones(3, dtype=np.bool_),
+            a, a.T, a[:, ::2], a[0], a[:, 0], ro, np.ones((1, 3)), np.ones((3, 1)), np.zeros(0),
+            np.ones((2, 2, 2)), (1.0, 2.0), (1.0, np.ones(2)), (np.ones(2), np.ones(2)), (np.ones(2), np.ones((2, 2))),
+            _P(1.0, np.ones(2)), _Q(1.0, np.ones(2)), _P(np.ones(2), np.ones(2)), (), ((1.0,), (np.ones(1), 2))]
+
+
+def test_equal_type_keys_mean_equal_numba_types():
+    """type_key decides whether a compiled variant may take an argument: equal keys must mean
+    the same numba type (or the compiled unboxing would read the wrong memory)."""
+    vals = _values()
+    keys = [_aot.type_key(v) for v in vals]
+    types = [numba.typeof(v) for v in vals]
+    for i in range(len(vals)):
+        for j in range(len(vals)):
+            if keys[i] == keys[j]:
+                assert types[i] == types[j], (vals[i], vals[j])
+    # and the distinctions numba makes are all seen
+    assert len(set(map(str, types))) <= len(set(map(repr, keys)))
+
+
+def test_unsupported_values_match_nothing():
+    assert _aot.type_key(object()) != _aot.type_key(object())
+    assert _aot.type_key("text") != _aot.type_key("text")
+    assert _aot.type_key(1 << 70) != _aot.type_key(1 << 70)
+
+
+# ---------------------------------------------------------------------------- deferred numba
+def _python(code: str, **env) -> subprocess.CompletedProcess:
+    e = dict(os.environ, **env)
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=e, timeout=900)
+
+
+def test_kernel_modules_import_without_numba_and_compile_on_first_call():
+    r = _python(
+        "import sys, numpy as np\n"
+        "import flexpin, flexpin._chain_kernel, flexpin._kernels, flexpin._mu_tip_kernel, flexpin._closed_loop_kernel as ck\n"
+        "assert 'numba' not in sys.modules, 'numba imported'\n"
+        "import flexpin._kernels as K\n"
+        "R = np.eye(3); p = np.arange(3.0)\n"
+        "rho = K.rho_of(R, p)\n"
+        "assert 'numba' in sys.modules\n"
+        "from numba.core.registry import CPUDispatcher\n"
+        "assert isinstance(ck.integrate, CPUDispatcher) and isinstance(ck.chain_state_terms, CPUDispatcher)\n"
+        "assert isinstance(K.rho_of, CPUDispatcher)\n"
+        "print(rho.tolist())\n")
+    assert r.returncode == 0, r.stderr
+    assert_allclose(json.loads(r.stdout.strip()), [0, 1, 2, 0, 0, 0], atol=0)
+
+
+# ---------------------------------------------------------------------------- the callback
+def test_an_exception_in_the_derivative_pass_reaches_the_caller(monkeypatch):
+    S = importlib.import_module("flexpin.simulate")
+
+    arm = flexpin.srms(payload=flexpin.Payload.paper())
+    traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
+    calls = [0]
+    real = S._pinocchio_derivatives_fine
+
+    def failing(*a):
+        calls[0] += 1
+        if calls[0] > 5:
+            raise KeyboardInterrupt("stop")
+        return real(*a)
+
+    monkeypatch.setattr(S, "_pinocchio_derivatives_fine", failing)
+    with pytest.raises(KeyboardInterrupt, match="stop"):
+        S.simulate(arm, flexpin.JointPDController(traj, 2e5, 2e6), 1.0)
+    assert calls[0] == 6
+    assert not S._DERIVATIVE_PASSES
+
+
+def test_an_exception_that_escaped_the_callback_is_kept():
+    """ctypes hands an exception raised before the callback's ``try`` (a signal handler on its
+    first instruction) to sys.unraisablehook: the run keeps it for re-raising."""
+    from types import SimpleNamespace
+
+    S = importlib.import_module("flexpin.simulate")
+
+    ent = SimpleNamespace(error=None)
+    seen = []
+
+    def keep(u):
+        seen.append(u)
+
+    prev = sys.unraisablehook
+    sys.unraisablehook = keep
+    try:
+        with S._CallbackErrors(ent):
+            sys.unraisablehook(SimpleNamespace(object=S._derivative_pass, exc_value=KeyboardInterrupt("x")))
+            sys.unraisablehook(SimpleNamespace(object=print, exc_value=ValueError("other")))
+        assert sys.unraisablehook is keep
+    finally:
+        sys.unraisablehook = prev
+    assert isinstance(ent.error, KeyboardInterrupt)
+    assert len(seen) == 1 and isinstance(seen[0].exc_value, ValueError)   # others: the previous hook
+
+
+# ---------------------------------------------------------------------------- the module itself
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    """The ahead-of-time module built into a temporary folder (about 30 s of compilation, plus
+    the just-in-time kernels of its recording run when numba's cache is cold)."""
+    folder = tmp_path_factory.mktemp("aot")
+    old = os.environ.get("FLEXPIN_AOT")
+    os.environ["FLEXPIN_AOT"] = "1"
+    try:
+        path = _aot.build(folder)
+    finally:
+        os.environ["FLEXPIN_AOT"] = old if old is not None else "0"
+        _aot.reset()
+    return folder, path
+
+
+def test_build_writes_the_module_and_its_manifest(built):
+    folder, path = built
+    assert path.is_file() and path.parent == folder and path.name.startswith(_aot.PREFIX)
+    man = path.with_suffix("").with_suffix(".manifest")
+    assert man.is_file()
+    names = {f.name for f in folder.iterdir()}
+    assert names == {path.name, man.name}   # no temporary files left
+    import pickle
+
+    manifest = pickle.loads(man.read_bytes())
+    for entry in [("_closed_loop_kernel", "integrate"), ("_closed_loop_kernel", "closed_loop_f"),
+                  ("_closed_loop_kernel", "sample_outputs"), ("_kernels", "rho_rates_of")]:
+        assert entry in manifest
+
+
+def test_the_module_computes_what_numba_computes(built, monkeypatch):
+    """One closed-loop evaluation through the ahead-of-time module equals numba's to the last
+    bit; an argument of another type is served by numba's dispatcher."""
+    folder, _ = built
+    from flexpin.simulate import _as_controller, _ClosedLoop
+
+    arm = flexpin.srms(payload=flexpin.Payload.paper())
+    traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
+    gains = flexpin.PaperGains.design(arm.payload, traj)
+    ctrl = flexpin.make_controller("adaptive", arm.rigid, traj, gains, a=arm.payload.params)
+    loop = _ClosedLoop(arm, _as_controller(ctrl))
+    kargs = loop.use_compiled(ctrl._law_data())
+    rng = np.random.default_rng(3)
+    q, v = random_state(arm, rng, theta_scale=0.05, elastic_energy=10.0, rate=0.02)
+    q[:arm.n_joints] += 0.2
+    x = np.concatenate([q, v, arm.payload.params * 0.5])
+    import flexpin._closed_loop_kernel as ck
+
+    jit = ck.closed_loop_f(*kargs, 0.7, x)
+    monkeypatch.setenv("FLEXPIN_AOT", "1")
+    _aot.reset(folder)
+    try:
+        km = _aot.kernels("_closed_loop_kernel")
+        entry = km.closed_loop_f
+        assert isinstance(entry, _aot._Entry) and entry._variants
+        assert _aot.args_key((*kargs, 0.7, x)) in entry._variants
+        aot = entry(*kargs, 0.7, x)
+        for a, b in zip(aot, jit):
+            assert_array_equal(a, b)
+        other = entry(*kargs, 0.7, x.astype(np.float32).astype(np.float64)[::1].copy())   # same type: AOT
+        assert_allclose(other[0], jit[0], rtol=1e-5, atol=1e-9)
+        x_ro = x.copy()
+        x_ro.flags.writeable = False   # another numba type: served just in time
+        assert _aot.args_key((*kargs, 0.7, x_ro)) not in entry._variants
+        for a, b in zip(entry(*kargs, 0.7, x_ro), jit):
+            assert_array_equal(a, b)
+    finally:
+        _aot.reset()
+
+
+def test_a_command_with_the_module_runs_without_numba(built, tmp_path):
+    """``flexpin run`` in a new process with the module: no numba at all, and the result file
+    equal to a run on numba's just-in-time kernels."""
+    folder, _ = built
+    code = ("import sys, flexpin.cli as C\n"
+            "rc = C.main(['run', '--controller', 'adaptive', '--t-final', '3', '--out', sys.argv[1], '--quiet'])\n"
+            "print('numba' in sys.modules, rc)\n")
+    env = dict(os.environ, FLEXPIN_AOT="1", FLEXPIN_AOT_DIR=str(folder))
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "aot")], capture_output=True, text=True,
+                       env=env, timeout=900)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-2:] == ["False", "0"], r.stdout + r.stderr
+    env0 = dict(os.environ, FLEXPIN_AOT="0")
+    r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "jit")], capture_output=True, text=True,
+                       env=env0, timeout=900)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split()[-2:] == ["True", "0"]
+    a = np.load(tmp_path / "aot" / "adaptive_15000kg.npz")
+    b = np.load(tmp_path / "jit" / "adaptive_15000kg.npz")
+    for k in ("t", "q", "v", "z", "tau", "tip_pose"):
+        assert_array_equal(a[k], b[k])
+
+
+def test_a_stale_or_damaged_module_is_not_loaded(built, tmp_path, monkeypatch):
+    folder, path = built
+    monkeypatch.setenv("FLEXPIN_AOT", "1")
+    # another key (an edited kernel, another numba or CPU): not looked at
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / (path.name.replace(_aot.module_key(), "0" * 20))).write_bytes(path.read_bytes())
+    _aot.reset(other)
+    try:
+        assert _aot.loaded_module() is None
+        # a damaged file under the right name: a warning, and numba's kernels do the work
+        bad = tmp_path / "bad"
+        bad.mkdir()
+        (bad / path.name).write_bytes(b"not an extension module")
+        man = path.with_suffix("").with_suffix(".manifest")
+        (bad / man.name).write_bytes(man.read_bytes())
+        _aot.reset(bad)
+        with pytest.warns(UserWarning, match="flexpin compile"):
+            assert _aot.loaded_module() is None
+    finally:
+        _aot.reset()
+
+
+def test_disabled_means_neither_used_nor_built(monkeypatch, tmp_path):
+    monkeypatch.setenv("FLEXPIN_AOT", "0")
+    monkeypatch.setenv("FLEXPIN_AOT_DIR", str(tmp_path))
+    assert not _aot.enabled()
+    assert _aot.ensure_built() is None
+    assert list(Path(tmp_path).iterdir()) == []
