@@ -114,12 +114,17 @@ def _cpu_id() -> str:
 
 
 def _numba_version() -> str:
-    try:
-        from importlib.metadata import version
-
-        return version("numba")
-    except Exception:   # noqa: BLE001  (not installed as a distribution)
-        return "unknown"
+    """numba's installed version, from the name of its ``.dist-info`` folder (importlib.metadata
+    costs 10 ms to import), with the package file's size and time as a fallback."""
+    spec = importlib.util.find_spec("numba")
+    if spec is None or not spec.origin:
+        return "none"
+    pkg = Path(spec.origin).parent
+    names = sorted(p.name for p in pkg.parent.glob("numba-*.dist-info"))
+    if names:
+        return names[-1]
+    st = (pkg / "_version.py").stat() if (pkg / "_version.py").is_file() else Path(spec.origin).stat()
+    return f"{st.st_size}-{st.st_mtime_ns}"
 
 
 def cache_dir() -> Path:
@@ -308,7 +313,11 @@ def build(folder: Path | None = None, *, log: Callable[[str], None] | None = Non
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        from numba.pycc import CC
+        try:
+            from numba.pycc import CC
+        except ImportError as exc:
+            raise RuntimeError(f"flexpin: numba {_numba_version()} has no ahead-of-time compiler (numba.pycc: "
+                               f"{exc}); the just-in-time kernels keep working") from exc
 
         name = f"{PREFIX}{key}"
         cc = CC(name)

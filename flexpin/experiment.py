@@ -100,23 +100,56 @@ def _design_gains(gains: dict | None, payload: Payload, trajectory) -> PaperGain
     return PaperGains.design(design, trajectory, **g)
 
 
+def _tqdm():
+    """tqdm's class: the notebook-aware one in Jupyter, else the terminal one (``tqdm.auto``
+    imports asyncio: 80 ms against 40 ms)."""
+    import sys
+
+    if "ipykernel" in sys.modules:
+        from tqdm.auto import tqdm
+    else:
+        from tqdm import tqdm
+    return tqdm
+
+
+class _DelayedBar:
+    """A tqdm bar of simulated time, shown once the run has lasted :attr:`DELAY` s of wall time:
+    a run that ends sooner (a 30 s paper run takes ~0.7 s) shows none and does not import tqdm
+    (40–80 ms: a tenth of such a run).  Called with the simulated time t."""
+
+    DELAY = 1.0
+
+    def __init__(self, t_final: float, name: str):
+        self.t_final, self.name = t_final, name
+        self.start = time.perf_counter()
+        self.bar = None
+        self.shown = 0.0
+
+    def __call__(self, t) -> None:
+        t = min(float(t), self.t_final)
+        if self.bar is None:
+            if time.perf_counter() - self.start < self.DELAY or t >= self.t_final:
+                return
+            tqdm = _tqdm()
+            self.bar = tqdm(total=round(self.t_final, 3), desc=self.name, unit="s", leave=True,
+                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s "
+                                       "[{elapsed}<{remaining}]")
+            self.bar.start_t = self.bar.last_print_t = self.start - time.perf_counter() + self.bar._time()
+        if t - self.shown >= 0.01 * self.t_final or t >= self.t_final:
+            self.bar.n = round(t, 3)      # set, not accumulate: no rounding drift past the total
+            self.bar.refresh()
+            self.shown = t
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
 def _progress_bar(enabled: bool, t_final: float, name: str):
     if not enabled:
         return None, None
-    from tqdm.auto import tqdm
-
-    bar = tqdm(total=round(t_final, 3), desc=name, unit="s", leave=True,
-               bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]")
-    state = {"t": 0.0}
-
-    def cb(t):
-        t = min(float(t), t_final)
-        if t - state["t"] >= 0.01 * t_final or t >= t_final:
-            bar.n = round(t, 3)      # set, not accumulate: no rounding drift past the total
-            bar.refresh()
-            state["t"] = t
-
-    return bar, cb
+    bar = _DelayedBar(t_final, name)
+    return bar, bar
 
 
 def run_case(controller: str, *, payload: Payload | None = None, payload_mass: float | None = None,
@@ -676,8 +709,7 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
 
     def make_bar():
         if progress:
-            from tqdm.auto import tqdm
-
+            tqdm = _tqdm()
             state["bar"] = tqdm(total=round(len(tasks) * t_final, 3), desc="reproduce", unit="s",
                                 bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim-s "
                                            "[{elapsed}<{remaining}]{postfix}")

@@ -363,7 +363,7 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     :func:`~flexpin._closed_loop_kernel.advance` (Jacobian, attempts with step-size control,
     end-point evaluation, divergence checks, dense output).  The same steps and arithmetic as the
     Python loop with :class:`~flexpin.integrators.Rosenbrock`, without its per-step Python work.
-    Python takes over for ``progress`` (every t_final/200 of simulated time) and for the
+    Python takes over for ``progress`` (every t_final/100 of simulated time) and for the
     explanation of a stop: an accepted state at the Euler singularity is re-evaluated on the
     Python path, which raises the explained :class:`~flexpin.errors.SingularityError`; a run whose
     step size collapsed there is reported as failed with that explanation.
@@ -397,7 +397,7 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     k, t_good, status, message = 1, 0.0, "ok", ""
     counts = np.zeros(5, dtype=np.int64)    # steps, f-evaluations, Jacobians, LUs, rejected attempts
     counts[1] = 1
-    chunk = t_final / 200 if progress is not None else np.inf
+    chunk = t_final / 100 if progress is not None else np.inf   # (a return to Python costs ~0.1 ms)
     handle = id(loop)
     ent = _DERIVATIVE_PASSES[handle] = _DerivativeIO(arm, y, end[2])
     try:
