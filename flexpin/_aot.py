@@ -1,10 +1,11 @@
 """Ahead-of-time compiled kernels: a ``flexpin`` command without numba's start-up.
 
-Loading numba's just-in-time kernels from its on-disk cache costs a new process ~1.2 s before
+Loading numba's just-in-time kernels from its on-disk cache costs a new process ~0.8 s before
 the first step (measured: importing numba 0.2 s, its initialisation on the first compiled call
-0.3 s, unpacking each cached entry point 0.07 s; a 30 s paper run then takes ~0.7 s).  This module
-compiles the same kernels, with the argument types of the paper's runs, into one C extension
-(numba's ``pycc``) that imports in milliseconds and does not initialise numba.
+0.3 s, unpacking each cached entry point 0.07 s; ``flexpin run --controller adaptive`` takes
+1.8 s, its 30 s run ~0.6 s of it).  This module compiles the same kernels, with the argument types
+of the paper's runs, into one C extension (numba's ``pycc``) that imports in milliseconds and
+does not initialise numba (the same command: 1.0 s).
 
 * :func:`build` runs a short version of ``flexpin reproduce`` in this process with every call
   through :func:`kernels` recorded (function, argument types), then compiles those entry points
@@ -44,87 +45,128 @@ PREFIX = "flexpin_aot_"
 
 
 # ============================================================================ argument types
-#: id -> (tuple, its key) of the large tuples seen last (a tuple cannot change; the reference
-#: kept here keeps its id from being reused; an array in it could only change its writeable flag)
-_TUPLE_KEYS: dict = {}
+class _Unsupported:
+    """The key of a value the ahead-of-time kernels never take: equal to nothing, itself included."""
+
+    __slots__ = ()
+
+    def __eq__(self, other):
+        return False
+
+    def __hash__(self):
+        return id(self)
+
+
+_PLAIN_KINDS = frozenset("biufc")
 
 
 def type_key(x: Any):
-    """A hashable description of ``x`` that fixes the numba type of it (dtype, dimensions,
-    layout, writeable and aligned flags of an array; tuple structure and class; scalar kind), or
-    an object that matches nothing for a value the ahead-of-time kernels never take."""
+    """A hashable description of ``x`` that fixes its numba type: an array's dtype, dimensions,
+    layout, writeable and aligned flags; a tuple's class and elements; a scalar's kind.  Any
+    value outside those (structured dtypes, array subclasses, objects, huge ints) gets an
+    :class:`_Unsupported` key that matches nothing, so numba's dispatcher serves it.
+
+    Computed at every call, not cached: an array's shape, dtype and strides can be changed in
+    place, and the compiled wrappers read memory as the recorded type says (a stale key would
+    crash the process, not raise)."""
     t = type(x)
     if t is np.ndarray:
+        dt = x.dtype
+        if dt.kind not in _PLAIN_KINDS or dt.fields is not None or dt.subdtype is not None:
+            return _Unsupported()
         f = x.flags
-        return (x.dtype.str, x.ndim, "C" if f.c_contiguous else ("F" if f.f_contiguous else "A"),
+        return (dt.str, x.ndim, "C" if f.c_contiguous else ("F" if f.f_contiguous else "A"),
                 f.writeable, f.aligned)
     if t is float:
         return "f8"
     if t is bool:
         return "?"
     if t is int:
-        return "i8" if -(1 << 63) <= x < (1 << 63) else object()
+        return "i8" if -(1 << 63) <= x < (1 << 63) else _Unsupported()
     if isinstance(x, np.generic):
-        return ("s", x.dtype.str)
+        dt = x.dtype
+        return ("s", dt.str) if dt.kind in _PLAIN_KINDS and type(x) is dt.type else _Unsupported()
     if isinstance(x, tuple):
-        hit = _TUPLE_KEYS.get(id(x))
-        if hit is not None and hit[0] is x:
-            return hit[1]
-        k = (t.__module__, t.__qualname__, tuple(type_key(e) for e in x))
-        if len(x) > 4:   # (the packed chains and laws: passed at every call, 200 elements deep)
-            if len(_TUPLE_KEYS) >= 64:
-                _TUPLE_KEYS.clear()
-            _TUPLE_KEYS[id(x)] = (x, k)
-        return k
-    return object()   # (equal to nothing, not even to the key of the same value)
+        return (t, tuple(type_key(e) for e in x))   # (the class itself: namedtuples of the same name differ)
+    return _Unsupported()
 
 
 def args_key(args: tuple):
     return tuple(type_key(a) for a in args)
 
 
+def _supported(key) -> bool:
+    if isinstance(key, _Unsupported):
+        return False
+    if isinstance(key, tuple):
+        return all(_supported(k) for k in key)
+    return True
+
+
 # ============================================================================ location
+#: flexpin modules whose source is compiled into the kernels besides the kernel modules
+#: (kinematics: EULER_SINGULAR_COS), and the two that decide how they are built and called
+KEYED_MODULES = ("kinematics", "_jit", "_aot")
+
+
 def module_key() -> str:
-    """The kernel sources, numba's version, Python's and the CPU (its instruction-set flags: the
-    module is compiled for this CPU) hashed."""
+    """A hash of everything the compiled module depends on: the kernel sources (and
+    :data:`KEYED_MODULES`), numba's, llvmlite's, numpy's and Python's versions, and the CPU
+    (its model and instruction-set flags, and numba's CPU overrides)."""
     h = hashlib.sha256()
     h.update(sources_digest(PACKAGE_DIR).encode())
-    h.update(_numba_version().encode())
+    for m in KEYED_MODULES:
+        f = PACKAGE_DIR / f"{m}.py"
+        h.update(f.read_bytes() if f.is_file() else b"")
+    h.update(_version_of("numba").encode())
+    h.update(_version_of("llvmlite").encode())
+    h.update(np.__version__.encode())
     h.update(sys.version.encode())
     h.update(_cpu_id().encode())
     return h.hexdigest()[:20]
 
 
 def _cpu_id() -> str:
-    """platform.machine() and, on Linux, the CPU's feature flags (llvmlite's host-CPU query costs
-    a 50 ms import of LLVM: not at every start)."""
+    """platform.machine(), on Linux the first CPU's model and feature flags, and numba's
+    NUMBA_CPU_NAME / NUMBA_CPU_FEATURES (llvmlite's host-CPU query costs a 50 ms import of LLVM:
+    not at every start)."""
     import platform
 
-    ident = platform.machine()
+    ident = platform.machine() + "|" + platform.processor()
+    ident += "|" + os.environ.get("NUMBA_CPU_NAME", "") + "|" + os.environ.get("NUMBA_CPU_FEATURES", "")
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as f:
             for line in f:
-                if line.startswith(("flags", "Features", "model name")):
+                if line.startswith(("flags", "Features", "model name", "CPU part")):
                     ident += "|" + line.strip()
                 if line.strip() == "":
                     break   # (the first CPU's block is enough)
     except OSError:
-        ident += "|" + platform.processor()
+        pass
     return ident
 
 
-def _numba_version() -> str:
-    """numba's installed version, from the name of its ``.dist-info`` folder (importlib.metadata
-    costs 10 ms to import), with the package file's size and time as a fallback."""
-    spec = importlib.util.find_spec("numba")
+def _version_of(package: str) -> str:
+    """An installed package's version file, hashed with its ``.dist-info`` names
+    (importlib.metadata costs 10 ms to import): changes with any reinstall of another version."""
+    spec = importlib.util.find_spec(package)
     if spec is None or not spec.origin:
         return "none"
     pkg = Path(spec.origin).parent
-    names = sorted(p.name for p in pkg.parent.glob("numba-*.dist-info"))
-    if names:
-        return names[-1]
-    st = (pkg / "_version.py").stat() if (pkg / "_version.py").is_file() else Path(spec.origin).stat()
-    return f"{st.st_size}-{st.st_mtime_ns}"
+    parts = [p.name for p in sorted(pkg.parent.glob(f"{package}-*.dist-info"))]
+    v = pkg / "_version.py"
+    parts.append(hashlib.sha256(v.read_bytes()).hexdigest() if v.is_file() else str(Path(spec.origin).stat().st_mtime_ns))
+    return "|".join(parts)
+
+
+def _numba_release() -> str:
+    names = sorted(p.name for p in _package_parent("numba").glob("numba-*.dist-info")) if _package_parent("numba") else []
+    return names[-1][len("numba-"):-len(".dist-info")] if names else "(unknown version)"
+
+
+def _package_parent(package: str) -> Path | None:
+    spec = importlib.util.find_spec(package)
+    return Path(spec.origin).parent.parent if spec is not None and spec.origin else None
 
 
 def cache_dir() -> Path:
@@ -140,6 +182,14 @@ def module_path(key: str | None = None, folder: Path | None = None) -> Path:
     return Path(folder or cache_dir()) / f"{PREFIX}{key}{importlib.machinery.EXTENSION_SUFFIXES[0]}"
 
 
+def _manifest_path(path: Path) -> Path:
+    return path.with_name(path.name.split(".", 1)[0] + ".manifest")
+
+
+def _failed_path(path: Path) -> Path:
+    return path.with_name(path.name.split(".", 1)[0] + ".failed")
+
+
 def enabled() -> bool:
     return os.environ.get("FLEXPIN_AOT", "1").strip().lower() not in ("0", "no", "off", "false")
 
@@ -151,6 +201,21 @@ class _State:
     manifest: dict = {}    # (kernel module, function) -> {args_key: export name}
     recording: dict | None = None   # during build(): (kernel module, function) -> {args_key: numba types}
     folder: Path | None = None      # load from here instead of cache_dir() (tests)
+    error: str | None = None        # why the module found there did not load
+
+
+def _open(path: Path):
+    """(module, manifest) of the files at ``path``; raises when missing, damaged or mismatched
+    (every export the manifest names must be in the module: the names hash the types)."""
+    manifest = pickle.loads(_manifest_path(path).read_bytes())
+    name = path.name.split(".", 1)[0]
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    missing = [e for v in manifest.values() for e in v.values() if not hasattr(mod, e)]
+    if missing:
+        raise ImportError(f"{path.name} lacks {missing[0]} (the manifest is of another build)")
+    return mod, manifest
 
 
 def _load() -> None:
@@ -161,17 +226,13 @@ def _load() -> None:
         return
     try:
         path = module_path(folder=_State.folder)
-        man = path.with_suffix("").with_suffix(".manifest")
-        if not (path.is_file() and man.is_file()):
+        if not (path.is_file() and _manifest_path(path).is_file()):
             return
-        manifest = pickle.loads(man.read_bytes())
-        name = path.name.split(".", 1)[0]
-        spec = importlib.util.spec_from_file_location(name, path)
-        mod = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(mod)
+        mod, manifest = _open(path)
     except Exception as exc:   # noqa: BLE001  (a damaged file: the just-in-time kernels do the work)
-        warnings.warn(f"flexpin: ignoring the ahead-of-time kernels ({exc}); run `flexpin compile` to rebuild",
-                      stacklevel=3)
+        _State.error = f"{type(exc).__name__}: {exc}"
+        warnings.warn(f"flexpin: ignoring the ahead-of-time kernels ({_State.error}); `flexpin compile` "
+                      "rebuilds them", stacklevel=2)
         return
     _State.module, _State.manifest = mod, manifest
 
@@ -182,9 +243,15 @@ def loaded_module():
     return _State.module
 
 
+def ready() -> bool:
+    """True when this build's module is in place and loads."""
+    _load()
+    return _State.module is not None
+
+
 def reset(folder: Path | None = None) -> None:
     """Forget the loaded module (the next call loads again, from ``folder`` if given)."""
-    _State.loaded, _State.module, _State.manifest, _State.folder = False, None, {}, folder
+    _State.loaded, _State.module, _State.manifest, _State.folder, _State.error = False, None, {}, folder, None
     _forget_entries()
 
 
@@ -203,7 +270,9 @@ class _Entry:
         if rec is not None:
             from numba import typeof
 
-            rec.setdefault((self._km._name, self._name), {})[args_key(args)] = tuple(typeof(a) for a in args)
+            key = args_key(args)
+            if _supported(key):
+                rec.setdefault((self._km._name, self._name), {})[key] = tuple(typeof(a) for a in args)
         else:
             f = self._variants.get(args_key(args))
             if f is not None:
@@ -272,9 +341,61 @@ def _workload(folder: Path) -> None:
         scenario.run(sc, out=folder / "run")
 
 
+class BuildError(RuntimeError):
+    """The module could not be built (the just-in-time kernels keep working)."""
+
+
+def _preflight(folder: Path):
+    """numba's pycc, a C compiler and a writable ``folder``, checked before the recording run;
+    returns pycc's CC class."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        try:
+            from numba.pycc import CC
+            from numba.pycc.platform import Toolchain
+
+            Toolchain()   # (raises without a working C compiler)
+        except Exception as exc:   # noqa: BLE001  (ImportError, distutils/setuptools missing, no compiler)
+            raise BuildError(f"numba {_numba_release()} cannot compile ahead of time here "
+                             f"({type(exc).__name__}: {str(exc).strip().splitlines()[0] if str(exc).strip() else ''}); "
+                             "it needs numba.pycc, setuptools and a C compiler") from exc
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.NamedTemporaryFile(dir=folder, prefix=f"{PREFIX}probe_"):
+            pass
+    except OSError as exc:
+        raise BuildError(f"cannot write the module into {folder} ({exc.strerror or exc}); "
+                         "set FLEXPIN_AOT_DIR to a writable folder") from exc
+    return CC
+
+
+class _HostTarget:
+    """During the build: pycc compiles for the host CPU's own features (numba's just-in-time
+    target, NUMBA_CPU_NAME / NUMBA_CPU_FEATURES included), not for the default features of its
+    model name, which a virtual machine may have masked."""
+
+    def __enter__(self):
+        from numba.core import codegen
+
+        self.cls = codegen.AOTCPUCodegen
+        self.orig = self.cls._customize_tm_features
+        self.cls._customize_tm_features = lambda cg: cg._get_host_cpu_features()
+        return self
+
+    def __exit__(self, *exc):
+        self.cls._customize_tm_features = self.orig
+        return False
+
+
+def _export_name(mod_name: str, fn: str, argtypes) -> str:
+    """The export's name: the function and a hash of its argument types (a manifest paired
+    with a module of another build then fails the check in :func:`_open`, not at a call)."""
+    return f"{mod_name.strip('_')}__{fn}__{hashlib.sha256(repr(argtypes).encode()).hexdigest()[:16]}"
+
+
 def build(folder: Path | None = None, *, log: Callable[[str], None] | None = None) -> Path:
     """Compile the ahead-of-time module (see the module docstring) into ``folder`` (default:
-    beside numba's cache) and remove older ones there.
+    :func:`cache_dir`).  In flexpin's own cache folder, modules of other keys are removed.
 
     Returns
     -------
@@ -283,13 +404,13 @@ def build(folder: Path | None = None, *, log: Callable[[str], None] | None = Non
 
     Raises
     ------
-    RuntimeError
-        When numba's ``pycc`` cannot compile (no C compiler, no Python headers): the
+    BuildError
+        No pycc, setuptools or C compiler, an unwritable folder, a failed compilation: the
         just-in-time kernels keep working.
     """
     log = log or (lambda s: None)
     folder = Path(folder or cache_dir())
-    folder.mkdir(parents=True, exist_ok=True)
+    CC = _preflight(folder)
     key = module_key()
     target = module_path(key, folder)
     t0 = time.perf_counter()
@@ -308,84 +429,127 @@ def build(folder: Path | None = None, *, log: Callable[[str], None] | None = Non
     t1 = time.perf_counter()
     log(f"recorded {sum(len(v) for v in recorded.values())} entry points of {len(recorded)} kernels "
         f"in {t1 - t0:.1f} s")
-
-    import llvmlite.binding as llb
-
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        try:
-            from numba.pycc import CC
-        except ImportError as exc:
-            raise RuntimeError(f"flexpin: numba {_numba_version()} has no ahead-of-time compiler (numba.pycc: "
-                               f"{exc}); the just-in-time kernels keep working") from exc
-
-        name = f"{PREFIX}{key}"
-        cc = CC(name)
-        cc.target_cpu = llb.get_host_cpu_name()
-        manifest: dict = {}
-        for (mod_name, fn), sigs in sorted(recorded.items()):
-            disp = getattr(importlib.import_module(f"flexpin.{mod_name}"), fn)
-            for i, (akey, argtypes) in enumerate(sigs.items()):
-                cres = disp.overloads.get(argtypes)
-                if cres is None:
-                    disp.compile(argtypes)
-                    cres = disp.overloads[argtypes]
-                export = f"{mod_name.strip('_')}__{fn}__{i}"
-                cc.export(export, cres.signature.return_type(*argtypes))(disp.py_func)
-                manifest.setdefault((mod_name, fn), {})[akey] = export
-        with tempfile.TemporaryDirectory(prefix="flexpin_aot_build_", dir=folder) as tmp:
-            cc.output_dir = tmp
-            try:
+    manifest: dict = {}
+    try:
+        with warnings.catch_warnings(), _HostTarget():
+            warnings.simplefilter("ignore")
+            cc = CC(f"{PREFIX}{key}")
+            cc.target_cpu = "host"
+            for (mod_name, fn), sigs in sorted(recorded.items()):
+                disp = getattr(importlib.import_module(f"flexpin.{mod_name}"), fn)
+                extra = set(disp.targetoptions) - {"cache", "nopython", "boundscheck"}
+                if extra:   # pycc compiles an export with its defaults: only plain @njit(cache=True) kernels
+                    raise BuildError(f"{mod_name}.{fn} has numba options {sorted(extra)} that pycc would drop")
+                for akey, argtypes in sigs.items():
+                    cres = disp.overloads.get(argtypes)
+                    if cres is None:
+                        disp.compile(argtypes)
+                        cres = disp.overloads[argtypes]
+                    export = _export_name(mod_name, fn, argtypes)
+                    cc.export(export, cres.signature.return_type(*argtypes))(disp.py_func)
+                    manifest.setdefault((mod_name, fn), {})[akey] = export
+            with tempfile.TemporaryDirectory(prefix=f"{PREFIX}build_", dir=folder) as tmp:
+                cc.output_dir = tmp
                 cc.compile()
-            except Exception as exc:   # noqa: BLE001
-                raise RuntimeError(f"flexpin: the ahead-of-time build failed ({type(exc).__name__}: {exc}); "
-                                   "the just-in-time kernels keep working") from exc
-            built = Path(tmp) / Path(cc.output_file).name
-            man_tmp = Path(tmp) / "manifest"
-            man_tmp.write_bytes(pickle.dumps(manifest))
-            os.replace(man_tmp, target.with_suffix("").with_suffix(".manifest"))
-            os.replace(built, target)   # (last: the loader needs both files)
-    for f in folder.glob(f"{PREFIX}*"):
-        if not f.name.startswith(f"{PREFIX}{key}") and f.is_file():
-            try:
-                f.unlink()
-            except OSError:
-                pass
+                built = Path(tmp) / Path(cc.output_file).name
+                man_tmp = Path(tmp) / "manifest"
+                man_tmp.write_bytes(pickle.dumps(manifest))
+                os.replace(man_tmp, _manifest_path(target))
+                os.replace(built, target)   # (last: the loader needs both files)
+    except BuildError:
+        raise
+    except Exception as exc:   # noqa: BLE001  (compiler errors, a full disk, ...)
+        raise BuildError(f"the ahead-of-time build failed ({type(exc).__name__}: "
+                         f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''})") from exc
+    _failed_path(target).unlink(missing_ok=True)
+    if folder == PACKAGE_DIR / "__pycache__":   # (a shared FLEXPIN_AOT_DIR keeps other keys' modules)
+        for f in folder.glob(f"{PREFIX}*"):
+            if f.is_file() and not f.name.startswith((f"{PREFIX}{key}", f"{PREFIX}building")):
+                f.unlink(missing_ok=True)
     log(f"compiled {sum(len(v) for v in manifest.values())} entry points ahead of time in "
         f"{time.perf_counter() - t1:.1f} s -> {target}")
     return target
 
 
-def ensure_built(log: Callable[[str], None] | None = None) -> Path | None:
-    """Build the module once, when missing (after a command's job: see :mod:`flexpin.cli`);
-    None when disabled, already there, or the build failed (said through ``log``)."""
-    if not enabled() or module_path().is_file():
-        return None
-    lock = cache_dir() / f"{PREFIX}building.lock"
+class _Terminated(BaseException):
+    """SIGTERM during a build (raised by the handler :func:`locked_build` installs)."""
+
+
+def locked_build(log: Callable[[str], None] | None = None, *, announce: str | None = None) -> Path | None:
+    """:func:`build` under a lock file in :func:`cache_dir` (one build at a time across
+    processes); None when another process holds the lock.  A failure is recorded beside the
+    module (``.failed``) so that :func:`ensure_built` does not retry it after every command
+    (``flexpin compile`` calls this directly: it retries).  SIGTERM during the build raises
+    :class:`_Terminated` after cleaning up.
+
+    Raises
+    ------
+    BuildError
+    """
+    import signal
+
+    log = log or (lambda s: None)
+    folder = cache_dir()
+    target = module_path(folder=folder)
+    lock = folder / f"{PREFIX}building.lock"
     try:
-        cache_dir().mkdir(exist_ok=True)
-        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
-    except FileExistsError:
-        if time.time() - lock.stat().st_mtime < 900:
-            return None   # another process is building it
-        lock.unlink(missing_ok=True)
-        return ensure_built(log)
-    except OSError:
-        return None   # read-only install
-    os.close(fd)
+        folder.mkdir(parents=True, exist_ok=True)
+        for d in folder.glob(f"{PREFIX}build_*"):   # left by a build that was killed
+            if d.is_dir() and time.time() - d.stat().st_mtime > 3600:
+                shutil.rmtree(d, ignore_errors=True)
+        try:
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        except FileExistsError:
+            if time.time() - lock.stat().st_mtime < 900:
+                log(f"another process is building the ahead-of-time kernels ({lock})")
+                return None
+            os.replace(lock, folder / f"{PREFIX}building.stale")   # (one process wins the takeover)
+            fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY)
+        os.close(fd)
+    except OSError as exc:
+        raise BuildError(f"cannot write into {folder} ({exc.strerror or exc}); set FLEXPIN_AOT_DIR "
+                         "to a writable folder") from exc
+
+    def on_term(signum, frame):
+        raise _Terminated()
+
+    prev = signal.signal(signal.SIGTERM, on_term) if _main_thread() else None
     try:
-        return build(log=log)
-    except RuntimeError as exc:
-        (log or print)(str(exc))
-        return None
+        if announce:
+            log(announce)
+        return build(folder, log=log)
+    except BuildError as exc:
+        try:
+            _failed_path(target).write_text(str(exc) + "\n")
+        except OSError:
+            pass
+        raise
     finally:
+        if prev is not None:
+            signal.signal(signal.SIGTERM, prev)
         lock.unlink(missing_ok=True)
 
 
-def remove_built(folder: Path | None = None) -> None:
-    """Delete every ahead-of-time module in ``folder`` (default: beside numba's cache)."""
-    for f in Path(folder or cache_dir()).glob(f"{PREFIX}*"):
-        if f.is_dir():
-            shutil.rmtree(f, ignore_errors=True)
-        else:
-            f.unlink(missing_ok=True)
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
+
+
+def ensure_built(log: Callable[[str], None] | None = None) -> Path | None:
+    """Build the module once when it is missing or does not load (after a command's job: see
+    :mod:`flexpin.cli`); None when disabled, in place, being built elsewhere, or when an earlier
+    build of this key failed (``flexpin compile`` retries).
+
+    Raises
+    ------
+    BuildError
+    """
+    if not enabled() or ready():
+        return None
+    target = module_path()
+    if _failed_path(target).is_file():
+        return None
+    return locked_build(log, announce="compiling the kernels ahead of time, once, so that later commands "
+                                      "start without numba's ~0.8 s (about 40 s; FLEXPIN_AOT=0 skips this, "
+                                      "`flexpin compile` does it on its own)")

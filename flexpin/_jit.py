@@ -47,6 +47,8 @@ class Deferred:
         return self.real()(*args, **kwargs)
 
     def __getattr__(self, name: str) -> Any:
+        if name.startswith("__") or name in ("py_func", "_kind", "_options", "_real"):
+            raise AttributeError(name)   # (copy, pickle, inspect: not a reason to import numba)
         return getattr(self.real(), name)
 
     def __repr__(self) -> str:

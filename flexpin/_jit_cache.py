@@ -20,10 +20,14 @@ STAMP = "flexpin_kernels.sha256"
 _checked: set = set()
 
 
+#: hashed with them: kinematics (EULER_SINGULAR_COS is compiled into the kernels as a constant)
+DIGESTED_MODULES = KERNEL_MODULES + ("kinematics",)
+
+
 def sources_digest(package_dir: Path) -> str:
-    """SHA-256 of the kernel modules' sources."""
+    """SHA-256 of the kernel modules' sources (and of :data:`DIGESTED_MODULES`)."""
     h = hashlib.sha256()
-    for m in KERNEL_MODULES:
+    for m in DIGESTED_MODULES:
         f = package_dir / f"{m}.py"
         h.update(m.encode())
         h.update(f.read_bytes() if f.is_file() else b"")

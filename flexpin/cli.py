@@ -39,15 +39,22 @@ def _compile(args) -> int:
     if not _aot.enabled():
         print("flexpin compile: FLEXPIN_AOT=0 is set: the ahead-of-time kernels are off", file=sys.stderr)
         return EXIT_BAD_INPUT
-    path = _aot.module_path()
-    if path.is_file() and not args.force:
-        print(f"flexpin compile: up to date: {path}")
+    if _aot.ready() and not args.force:
+        print(f"flexpin compile: up to date: {_aot.module_path()}")
         return EXIT_OK
-    log("recording the paper's runs, then compiling their kernels ahead of time (a few minutes the first time)")
+    if _aot._State.error:
+        log(f"the module in place does not load ({_aot._State.error}): rebuilding")
     try:
-        path = _aot.build(log=log)
-    except RuntimeError as exc:
-        print(str(exc), file=sys.stderr)
+        path = _aot.locked_build(log, announce="recording the paper's runs, then compiling their "
+                                                           "kernels ahead of time (about 40 s; the first use "
+                                                           "of numba adds 2-3 min)")
+    except _aot.BuildError as exc:
+        log(str(exc))
+        return EXIT_UNSTABLE
+    except _aot._Terminated:
+        log("terminated")
+        return 143
+    if path is None:
         return EXIT_UNSTABLE
     print(path)
     return EXIT_OK
@@ -57,20 +64,29 @@ def _compile(args) -> int:
 _BUILDS_AOT = ("run", "reproduce")
 
 
-def _after_command(args) -> None:
-    if getattr(args, "command", None) not in _BUILDS_AOT or getattr(args, "_stub", False):
-        return
+def _after_command(args, code: int) -> int:
+    """Build the ahead-of-time module after a ``run`` or ``reproduce`` when it is missing; the
+    command's exit code, or 130/143 when the build was interrupted."""
+    if getattr(args, "command", None) not in _BUILDS_AOT or getattr(args, "_stub", False) or getattr(args, "view", False):
+        return code
     from . import _aot
 
-    if not _aot.enabled() or _aot.module_path().is_file():
-        return
-    print("flexpin: compiling the kernels ahead of time, once, so that later commands start without "
-          "numba's ~1 s (about 30 s; FLEXPIN_AOT=0 skips this, `flexpin compile` does it on its own)",
-          file=sys.stderr)
+    def log(msg: str) -> None:
+        print(f"flexpin: {msg}", file=sys.stderr)
+
     try:
-        _aot.ensure_built(log=lambda m: print(f"flexpin: {m}", file=sys.stderr))
-    except KeyboardInterrupt:   # the command's own work is done and written: keep its exit code
-        print("flexpin: ahead-of-time build interrupted (tried again after the next run)", file=sys.stderr)
+        _aot.ensure_built(log)
+    except _aot.BuildError as exc:
+        log(f"{exc} (not retried after later commands; `flexpin compile` retries)")
+    except KeyboardInterrupt:   # the command's own work is done and written
+        log("ahead-of-time build interrupted (it is tried again after the next run)")
+        return 130
+    except _aot._Terminated:
+        log("ahead-of-time build terminated (it is tried again after the next run)")
+        return 143
+    except Exception as exc:   # noqa: BLE001  (the command succeeded: never a traceback for this extra)
+        log(f"ahead-of-time build failed ({type(exc).__name__}: {exc})")
+    return code
 
 
 def _not_implemented(name: str, module: str):
@@ -119,7 +135,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         code = int(args.func(args) or 0)
         if code in (EXIT_OK, EXIT_UNSTABLE):
-            _after_command(args)
+            code = _after_command(args, code)
         return code
     except FlexpinError as exc:
         print(f"flexpin: error: {exc}", file=sys.stderr)

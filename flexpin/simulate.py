@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import sys
+import threading
 import time
 from dataclasses import dataclass, field
 
@@ -292,28 +293,61 @@ DERIVATIVE_CALLBACK = ctypes.CFUNCTYPE(ctypes.c_int64, ctypes.c_int64)(_derivati
 _CALLBACK_ADDRESS = ctypes.cast(DERIVATIVE_CALLBACK, ctypes.c_void_p).value
 
 
+def _escaped_from_callback(u) -> bool:
+    """Whether an unraisable-exception report is of :func:`_derivative_pass` (ctypes names the
+    function in ``object`` up to Python 3.12, in the message from 3.13: the traceback decides)."""
+    if u.object is _derivative_pass:
+        return True
+    tb = getattr(u, "exc_traceback", None)
+    while tb is not None:
+        if tb.tb_frame.f_code is _derivative_pass.__code__:
+            return True
+        tb = tb.tb_next
+    return False
+
+
+_HOOK_LOCK = threading.Lock()
+_HOOK_STATE = {"users": 0, "previous": None}
+_ACTIVE = threading.local()   # .ent: the _DerivativeIO of the run in this thread
+
+
+def _unraisable_hook(u) -> None:
+    ent = getattr(_ACTIVE, "ent", None)
+    if ent is not None and _escaped_from_callback(u):
+        if ent.error is None:
+            ent.error = u.exc_value
+        return
+    (_HOOK_STATE["previous"] or sys.__unraisablehook__)(u)
+
+
 class _CallbackErrors:
     """Keeps an exception that escaped :func:`_derivative_pass` before its ``try`` (a signal
     handler can raise on the function's first instruction): ctypes reports such an exception to
-    :func:`sys.unraisablehook` and returns to the kernel, which sees ``done`` unset."""
+    :func:`sys.unraisablehook` and returns to the kernel, which sees ``done`` unset.  The hook is
+    installed while any run is active (runs in several threads each get their own exception);
+    other reports go to the hook that was there before."""
 
     def __init__(self, ent: _DerivativeIO):
         self.ent = ent
 
     def __enter__(self):
-        self.prev = sys.unraisablehook
-
-        def hook(u, ent=self.ent, prev=self.prev):
-            if u.object is _derivative_pass and ent.error is None:
-                ent.error = u.exc_value
-            elif u.object is not _derivative_pass:
-                prev(u)
-
-        sys.unraisablehook = hook
+        with _HOOK_LOCK:
+            if _HOOK_STATE["users"] == 0:
+                _HOOK_STATE["previous"] = sys.unraisablehook
+                sys.unraisablehook = _unraisable_hook
+            _HOOK_STATE["users"] += 1
+        self.outer = getattr(_ACTIVE, "ent", None)
+        _ACTIVE.ent = self.ent
         return self
 
     def __exit__(self, *exc):
-        sys.unraisablehook = self.prev
+        _ACTIVE.ent = self.outer
+        with _HOOK_LOCK:
+            _HOOK_STATE["users"] -= 1
+            if _HOOK_STATE["users"] == 0:
+                if sys.unraisablehook is _unraisable_hook:
+                    sys.unraisablehook = _HOOK_STATE["previous"]
+                _HOOK_STATE["previous"] = None
         return False
 
 
@@ -487,7 +521,7 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         |q_e| above which the run is declared diverged (default: 0.25 × shortest beam length).
     progress : callable, optional
         ``progress(t)`` called as the run advances (e.g. a tqdm update): after every accepted
-        step, or on the compiled path after the first step past every t_final/200 of simulated
+        step, or on the compiled path after the first step past every t_final/100 of simulated
         time and at the end.
     meta : dict, optional
         Stored in :attr:`Result.meta`.

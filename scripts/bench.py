@@ -161,24 +161,21 @@ def cli_run(repeat: int) -> None:
     from flexpin import _aot
 
     if _aot.enabled() and not _aot.module_path().is_file():
-        print("
-(building the ahead-of-time kernels first: flexpin compile)", flush=True)
+        print("\n(building the ahead-of-time kernels first: flexpin compile)", flush=True)
         _command(["compile"])
-    have = _aot.enabled() and _aot.module_path().is_file()
-    print(f"
-flexpin run, a new process each time (fastest of {repeat} [median]):")
+    modes = [("numba JIT (FLEXPIN_AOT=0)", {"FLEXPIN_AOT": "0"})]
+    if _aot.enabled() and _aot.module_path().is_file():
+        modes.insert(0, ("ahead-of-time kernels", {}))
+    print(f"\nflexpin run, a new process each time (fastest of {repeat} [median]):")
     for ctl in ("pd", "fixed", "adaptive"):
-        for label, env in ((("ahead-of-time kernels", {}),) if have else ()) + (("numba JIT (FLEXPIN_AOT=0)",
-                                                                               {"FLEXPIN_AOT": "0"}),):
+        for label, env in modes:
             w = []
             for _ in range(repeat):
                 with tempfile.TemporaryDirectory() as d:
                     w.append(_command(["run", "--controller", ctl, "--out", d, "--quiet"], env))
             print(f"  --controller {ctl:8s} {label:27s}: {min(w):5.2f} s [{np.median(w):.2f}]", flush=True)
-    print("
-flexpin reproduce --out DIR as a command (2 workers):")
-    for label, env in ((("ahead-of-time kernels", {}),) if have else ()) + (("numba JIT (FLEXPIN_AOT=0)",
-                                                                           {"FLEXPIN_AOT": "0"}),):
+    print("\nflexpin reproduce --out DIR as a command (2 workers):")
+    for label, env in modes:
         with tempfile.TemporaryDirectory() as d:
             w = _command(["reproduce", "--out", d], env)
         print(f"  {label:27s}: {w:5.1f} s", flush=True)

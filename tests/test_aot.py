@@ -10,6 +10,7 @@ import subprocess
 import sys
 from collections import namedtuple
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -26,6 +27,7 @@ numba = pytest.importorskip("numba")
 # ---------------------------------------------------------------------------- type keys
 _P = namedtuple("_P", "a b")
 _Q = namedtuple("_Q", "a b")
+_P2 = namedtuple("_P", "a b")   # another class of the same name
 
 
 def _values():
@@ -36,13 +38,23 @@ def _values():
             np.ones(3), np.ones(3, dtype=np.int64), np.ones(3, dtype=np.float32), np.ones(3, dtype=np.bool_),
             a, a.T, a[:, ::2], a[0], a[:, 0], ro, np.ones((1, 3)), np.ones((3, 1)), np.zeros(0),
             np.ones((2, 2, 2)), (1.0, 2.0), (1.0, np.ones(2)), (np.ones(2), np.ones(2)), (np.ones(2), np.ones((2, 2))),
-            _P(1.0, np.ones(2)), _Q(1.0, np.ones(2)), _P(np.ones(2), np.ones(2)), (), ((1.0,), (np.ones(1), 2))]
+            _P(1.0, np.ones(2)), _Q(1.0, np.ones(2)), _P2(1.0, np.ones(2)), _P(np.ones(2), np.ones(2)), (),
+            ((1.0,), (np.ones(1), 2)), np.zeros(2, dtype="f8,f8"), np.zeros(2, dtype="i8,i8"),
+            np.zeros(2, dtype=np.dtype("f8,f8", align=True)), np.zeros(3, dtype=">f8"), np.zeros(3, dtype="<f8")]
+
+
+def _typeable(v) -> bool:
+    try:
+        numba.typeof(v)
+    except Exception:   # (numba refuses e.g. a big-endian array: nothing to compare)
+        return False
+    return True
 
 
 def test_equal_type_keys_mean_equal_numba_types():
     """type_key decides whether a compiled variant may take an argument: equal keys must mean
     the same numba type (or the compiled unboxing would read the wrong memory)."""
-    vals = _values()
+    vals = [v for v in _values() if _typeable(v)]
     keys = [_aot.type_key(v) for v in vals]
     types = [numba.typeof(v) for v in vals]
     for i in range(len(vals)):
@@ -54,9 +66,34 @@ def test_equal_type_keys_mean_equal_numba_types():
 
 
 def test_unsupported_values_match_nothing():
-    assert _aot.type_key(object()) != _aot.type_key(object())
-    assert _aot.type_key("text") != _aot.type_key("text")
-    assert _aot.type_key(1 << 70) != _aot.type_key(1 << 70)
+    class Sub(np.ndarray):
+        pass
+
+    for v in (object(), "text", 1 << 70, np.zeros(2, dtype="f8,f8"), np.ones(2).view(Sub), np.datetime64(1, "s")):
+        k = _aot.type_key(v)
+        assert k != k and k != _aot.type_key(v)
+        assert not _aot._supported(_aot.args_key((1.0, v)))
+    assert _aot._supported(_aot.args_key((1.0, np.ones(2), (np.ones(3), 2))))
+
+
+def test_the_key_is_recomputed_after_an_in_place_change():
+    """An array in a (cached) tuple can change shape and dtype in place: the key must follow."""
+    a = np.ones(4)
+    t = (a, 1.0)
+    k1 = _aot.type_key(t)
+    a.shape = (2, 2)
+    assert _aot.type_key(t) != k1
+    a.dtype = np.int64
+    assert _aot.type_key(t)[1][0][0] == np.dtype(np.int64).str
+
+
+def test_a_deferred_kernel_copies_without_recursion():
+    import copy
+
+    from flexpin import _jit
+
+    d = _jit.Deferred(lambda x: x, "njit", {})
+    assert copy.copy(d).py_func is d.py_func
 
 
 # ---------------------------------------------------------------------------- deferred numba
@@ -102,6 +139,22 @@ def test_an_exception_in_the_derivative_pass_reaches_the_caller(monkeypatch):
         S.simulate(arm, flexpin.JointPDController(traj, 2e5, 2e6), 1.0)
     assert calls[0] == 6
     assert not S._DERIVATIVE_PASSES
+
+
+def test_an_escaped_exception_is_recognised_by_its_traceback():
+    """Python 3.13's ctypes reports object=None and names the function only in the message."""
+    from types import SimpleNamespace
+
+    S = importlib.import_module("flexpin.simulate")
+    try:
+        S._derivative_pass(-12345)   # (no such run: raises before the function's try)
+    except KeyError as exc:
+        err = exc
+    ent = SimpleNamespace(error=None)
+    with S._CallbackErrors(ent):
+        sys.unraisablehook(SimpleNamespace(object=None, exc_value=err, exc_traceback=err.__traceback__,
+                                           err_msg="Exception ignored on calling ctypes callback function"))
+    assert ent.error is err
 
 
 def test_an_exception_that_escaped_the_callback_is_kept():
@@ -245,6 +298,43 @@ def test_a_stale_or_damaged_module_is_not_loaded(built, tmp_path, monkeypatch):
             assert _aot.loaded_module() is None
     finally:
         _aot.reset()
+
+
+def test_a_failed_build_is_recorded_and_not_retried_after_every_command(monkeypatch, tmp_path):
+    monkeypatch.setenv("FLEXPIN_AOT", "1")
+    monkeypatch.setenv("FLEXPIN_AOT_DIR", str(tmp_path / "aot"))
+    calls = []
+
+    def no_compiler(folder):
+        calls.append(folder)
+        raise _aot.BuildError("numba cannot compile ahead of time here (no C compiler)")
+
+    monkeypatch.setattr(_aot, "_preflight", no_compiler)
+    _aot.reset()
+    try:
+        with pytest.raises(_aot.BuildError, match="no C compiler"):
+            _aot.ensure_built()
+        failed = _aot._failed_path(_aot.module_path())
+        assert failed.is_file() and "no C compiler" in failed.read_text()
+        assert not (tmp_path / "aot" / f"{_aot.PREFIX}building.lock").exists()
+        assert _aot.ensure_built() is None and len(calls) == 1   # not tried again
+        with pytest.raises(_aot.BuildError):
+            _aot.locked_build()                                  # flexpin compile retries
+        assert len(calls) == 2
+    finally:
+        _aot.reset()
+
+
+def test_after_a_command_a_build_problem_is_one_line_and_keeps_the_exit_code(monkeypatch, capsys):
+    from flexpin import cli
+
+    def boom(log=None):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(_aot, "ensure_built", boom)
+    args = SimpleNamespace(command="run", view=False)
+    assert cli._after_command(args, 0) == 0
+    assert "ahead-of-time build failed (OSError: disk full)" in capsys.readouterr().err
 
 
 def test_disabled_means_neither_used_nor_built(monkeypatch, tmp_path):

@@ -46,3 +46,15 @@ def test_checked_once_per_process(tmp_path):
     (pkg / "_kernels.py").write_text("# edited\n")
     assert not jc.ensure_fresh(pkg)   # the same process: files it may have loaded stay
     assert all(f.exists() for f in files)
+
+
+def test_edit_of_kinematics_clears_the_cache_too(tmp_path):
+    """kinematics.EULER_SINGULAR_COS is compiled into the kernels as a constant."""
+    pkg = _package(tmp_path)
+    (pkg / "kinematics.py").write_text("EULER_SINGULAR_COS = 1e-6\n")
+    jc.ensure_fresh(pkg)
+    files, _ = _cache_files(pkg)
+    (pkg / "kinematics.py").write_text("EULER_SINGULAR_COS = 1e-3\n")
+    jc._checked.discard(pkg)
+    assert jc.ensure_fresh(pkg)
+    assert not any(f.exists() for f in files)
