@@ -38,6 +38,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from . import _jit
 from ._jit_cache import sources_digest
 
 PACKAGE_DIR = Path(__file__).parent
@@ -258,7 +259,9 @@ def reset(folder: Path | None = None) -> None:
 # ============================================================================ call sites
 class _Entry:
     """One kernel entry point: the ahead-of-time function for recorded argument types, numba's
-    dispatcher for any other."""
+    dispatcher for any other, and for every call once numba is in use in this process (a
+    Python-path controller, another arm): numba then checks the types in C, where the key of
+    the packed chain and law costs 20–70 µs in Python."""
 
     __slots__ = ("_km", "_name", "_variants")
 
@@ -273,7 +276,7 @@ class _Entry:
             key = args_key(args)
             if _supported(key):
                 rec.setdefault((self._km._name, self._name), {})[key] = tuple(typeof(a) for a in args)
-        else:
+        elif not _jit._REAL[0]:   # (once numba is in use here, its own dispatch is as fast and checks in C)
             f = self._variants.get(args_key(args))
             if f is not None:
                 return f(*args)

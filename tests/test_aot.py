@@ -240,13 +240,11 @@ def test_the_module_computes_what_numba_computes(built, monkeypatch):
         entry = km.closed_loop_f
         assert isinstance(entry, _aot._Entry) and entry._variants
         assert _aot.args_key((*kargs, 0.7, x)) in entry._variants
-        aot = entry(*kargs, 0.7, x)
+        aot = entry._variants[_aot.args_key((*kargs, 0.7, x))](*kargs, 0.7, x)
         for a, b in zip(aot, jit):
             assert_array_equal(a, b)
-        other = entry(*kargs, 0.7, x.astype(np.float32).astype(np.float64)[::1].copy())   # same type: AOT
-        assert_allclose(other[0], jit[0], rtol=1e-5, atol=1e-9)
         x_ro = x.copy()
-        x_ro.flags.writeable = False   # another numba type: served just in time
+        x_ro.flags.writeable = False   # another numba type: not a recorded variant, served just in time
         assert _aot.args_key((*kargs, 0.7, x_ro)) not in entry._variants
         for a, b in zip(entry(*kargs, 0.7, x_ro), jit):
             assert_array_equal(a, b)
@@ -261,11 +259,28 @@ def test_a_command_with_the_module_runs_without_numba(built, tmp_path):
     code = ("import sys, flexpin.cli as C\n"
             "rc = C.main(['run', '--controller', 'adaptive', '--t-final', '3', '--out', sys.argv[1], '--quiet'])\n"
             "print('numba' in sys.modules, rc)\n")
+    fallback = ("import sys, numpy as np, pinocchio as pin, flexpin\n"
+                "from flexpin._aot import kernels, loaded_module\n"
+                "kin = flexpin.srms(flexible=False).rigid\n"
+                "th = np.full(6, 0.1)\n"
+                "pin.forwardKinematics(kin.model, kin.data, th, th, th)\n"
+                "M = pin.updateFramePlacement(kin.model, kin.data, kin.ee_id)\n"
+                "nu = pin.getFrameVelocity(kin.model, kin.data, kin.ee_id, pin.LOCAL).vector\n"
+                "nud = pin.getFrameAcceleration(kin.model, kin.data, kin.ee_id, pin.LOCAL).vector\n"
+                "K = kernels('_kernels')\n"
+                "a = K.rho_rates_of(M.rotation, M.translation, nu, nud)\n"   # the recorded types: compiled ahead
+                "print(loaded_module() is not None, 'numba' in sys.modules)\n"
+                "Rr = np.array(M.rotation); Rr.flags.writeable = False\n"   # another numba type: numba serves it
+                "b = K.rho_rates_of(Rr, M.translation, nu, nud)\n"
+                "print('numba' in sys.modules, all(np.array_equal(x, y) for x, y in zip(a, b)))\n")
     env = dict(os.environ, FLEXPIN_AOT="1", FLEXPIN_AOT_DIR=str(folder))
     r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "aot")], capture_output=True, text=True,
                        env=env, timeout=900)
     assert r.returncode == 0, r.stderr
     assert r.stdout.split()[-2:] == ["False", "0"], r.stdout + r.stderr
+    r = subprocess.run([sys.executable, "-c", fallback], capture_output=True, text=True, env=env, timeout=900)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["True", "False", "True", "True"], r.stdout + r.stderr
     env0 = dict(os.environ, FLEXPIN_AOT="0")
     r = subprocess.run([sys.executable, "-c", code, str(tmp_path / "jit")], capture_output=True, text=True,
                        env=env0, timeout=900)
