@@ -403,6 +403,23 @@ def _joint_motion(kind, z, d, vi, ai, vo, aco, wo, alo):
     return vel, acc, wo, alo
 
 
+@njit(cache=True, inline="always")
+def _ee_motion(cd, Rf, pf, wf, vf):
+    """The end effector's rotation R, offset d from its frame's origin (world), position and
+    LOCAL twist ν = [Rᵀ(v + ω × d), Rᵀω] from its frame's (Rf, pf, ωf, vf): the one arithmetic
+    of :func:`inverse_dynamics` and :func:`tip_motion` (equal bit for bit)."""
+    R9 = _rr(Rf, _m9(cd.eeR))
+    d = _rv(Rf, (cd.eep[0], cd.eep[1], cd.eep[2]))
+    p_ee = np.empty(3)
+    p_ee[0], p_ee[1], p_ee[2] = pf[0] + d[0], pf[1] + d[1], pf[2] + d[2]
+    v_ee = _rtv(R9, _add(vf, _cross(wf, d)))
+    w_ee = _rtv(R9, wf)
+    nu = np.empty(6)
+    nu[0], nu[1], nu[2] = v_ee
+    nu[3], nu[4], nu[5] = w_ee
+    return R9, d, p_ee, v_ee, w_ee, nu
+
+
 @njit(cache=True)
 def inverse_dynamics(cd, q, v, a):
     """Inertial generalised force M(q) a + h(q, v) (no gravity, K or D) and the end effector.
@@ -531,15 +548,7 @@ def inverse_dynamics(cd, q, v, a):
         tau[i] = _dot(zi, n) if cd.jtype[i] == 0 else _dot(zi, f)
         fc, nc, pc = f, n, p
     # ---- end effector
-    R9 = _rr(Rf, _m9(cd.eeR))
-    d = _rv(Rf, (cd.eep[0], cd.eep[1], cd.eep[2]))
-    p_ee = np.empty(3)
-    p_ee[0], p_ee[1], p_ee[2] = pf[0] + d[0], pf[1] + d[1], pf[2] + d[2]
-    v_ee = _rtv(R9, _add(vf, _cross(wf, d)))
-    w_ee = _rtv(R9, wf)
-    nu = np.empty(6)
-    nu[0], nu[1], nu[2] = v_ee
-    nu[3], nu[4], nu[5] = w_ee
+    R9, d, p_ee, v_ee, w_ee, nu = _ee_motion(cd, Rf, pf, wf, vf)
     # LOCAL spatial acceleration (Pinocchio's getFrameAcceleration): [Rᵀ p̈ − ω × v, Rᵀ α]
     _, a_ee = _point_motion(vf, af, wf, alf, d, zero, zero)
     a_l = _sub(_rtv(R9, a_ee), _cross(w_ee, v_ee))
@@ -902,13 +911,5 @@ def tip_motion(cd, q, v):
             else:
                 Rf, pf, wf, vf = R, p, w, vel
         Rpar, po, wo, vo = Ro, pt, wt, vt
-    R9 = _rr(Rf, _m9(cd.eeR))
-    d = _rv(Rf, (cd.eep[0], cd.eep[1], cd.eep[2]))
-    p_ee = np.empty(3)
-    p_ee[0], p_ee[1], p_ee[2] = pf[0] + d[0], pf[1] + d[1], pf[2] + d[2]
-    v_ee = _rtv(R9, _add(vf, _cross(wf, d)))
-    w_ee = _rtv(R9, wf)
-    nu = np.empty(6)
-    nu[0], nu[1], nu[2] = v_ee
-    nu[3], nu[4], nu[5] = w_ee
+    R9, d, p_ee, v_ee, w_ee, nu = _ee_motion(cd, Rf, pf, wf, vf)
     return _array33(R9), p_ee, nu
