@@ -22,6 +22,7 @@ does not initialise numba (the same command: 1.0 s).
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import importlib
 import importlib.machinery
@@ -110,10 +111,12 @@ def _supported(key) -> bool:
 KEYED_MODULES = ("kinematics", "_jit", "_aot")
 
 
+@functools.lru_cache(maxsize=1)
 def module_key() -> str:
     """A hash of everything the compiled module depends on: the kernel sources (and
     :data:`KEYED_MODULES`), numba's, llvmlite's, numpy's and Python's versions, and the CPU
-    (its model and instruction-set flags, and numba's CPU overrides)."""
+    (its model and instruction-set flags, and numba's CPU overrides); computed once per process
+    (a command asks for it three times)."""
     h = hashlib.sha256()
     h.update(sources_digest(PACKAGE_DIR).encode())
     for m in KEYED_MODULES:
@@ -147,27 +150,29 @@ def _cpu_id() -> str:
     return ident
 
 
+def _dist_infos(package: str) -> tuple[Path | None, list[str]]:
+    """(the installed package's folder, the names of the ``.dist-info`` folders beside it)."""
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.origin:
+        return None, []
+    pkg = Path(spec.origin).parent
+    return pkg, [p.name for p in sorted(pkg.parent.glob(f"{package}-*.dist-info"))]
+
+
 def _version_of(package: str) -> str:
     """An installed package's version file, hashed with its ``.dist-info`` names
     (importlib.metadata costs 10 ms to import): changes with any reinstall of another version."""
-    spec = importlib.util.find_spec(package)
-    if spec is None or not spec.origin:
+    pkg, parts = _dist_infos(package)
+    if pkg is None:
         return "none"
-    pkg = Path(spec.origin).parent
-    parts = [p.name for p in sorted(pkg.parent.glob(f"{package}-*.dist-info"))]
     v = pkg / "_version.py"
-    parts.append(hashlib.sha256(v.read_bytes()).hexdigest() if v.is_file() else str(Path(spec.origin).stat().st_mtime_ns))
+    parts.append(hashlib.sha256(v.read_bytes()).hexdigest() if v.is_file() else str((pkg / "__init__.py").stat().st_mtime_ns))
     return "|".join(parts)
 
 
 def _numba_release() -> str:
-    names = sorted(p.name for p in _package_parent("numba").glob("numba-*.dist-info")) if _package_parent("numba") else []
+    names = _dist_infos("numba")[1]
     return names[-1][len("numba-"):-len(".dist-info")] if names else "(unknown version)"
-
-
-def _package_parent(package: str) -> Path | None:
-    spec = importlib.util.find_spec(package)
-    return Path(spec.origin).parent.parent if spec is not None and spec.origin else None
 
 
 def cache_dir() -> Path:
