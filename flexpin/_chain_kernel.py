@@ -75,6 +75,32 @@ class ChainData(NamedTuple):
     nq: int
 
 
+class RigidChain(NamedTuple):
+    """The fields of a :class:`ChainData` that the rigid-chain kernels read
+    (:func:`rigid_placement_and_jacobian`, :func:`rigid_ee_motion`), built by :func:`rigid_view`.
+
+    A compiled function that takes a NamedTuple of arrays counts a reference to each of them on
+    entry and exit (numba's reference counting: two atomic operations per array and call).  The
+    packed laws hand their rigid chains to those kernels several times per closed-loop
+    evaluation: 7 arrays instead of ChainData's 26."""
+
+    jtype: np.ndarray
+    axis: np.ndarray
+    relR: np.ndarray
+    relp: np.ndarray
+    ee: np.ndarray
+    eeR: np.ndarray
+    eep: np.ndarray
+    nq: int
+
+
+def rigid_view(cd: ChainData) -> RigidChain:
+    """The :class:`RigidChain` of a chain without flexible links (the same arrays, not copies)."""
+    if cd.flex.size and int(cd.flex.max()) >= 0:
+        raise ValueError("rigid_view: the chain has flexible links")
+    return RigidChain(cd.jtype, cd.axis, cd.relR, cd.relp, cd.ee, cd.eeR, cd.eep, cd.nq)
+
+
 _REVOLUTE = {"JointModelRX": (0, (1.0, 0.0, 0.0)), "JointModelRY": (0, (0.0, 1.0, 0.0)),
              "JointModelRZ": (0, (0.0, 0.0, 1.0)), "JointModelPX": (1, (1.0, 0.0, 0.0)),
              "JointModelPY": (1, (0.0, 1.0, 0.0)), "JointModelPZ": (1, (0.0, 0.0, 1.0))}
@@ -594,7 +620,7 @@ def _mode_motion(cd, l, j, Rb, cxs, cys, pt):
 #     M[a, mode j] += v_a · P_j + ω_a · Q_j,  P_j = Σ m_k φ_kj,  Q_j = Σ (m_k x_k × φ_kj + J_k h_kj e_k),
 #     M[mode j, mode j'] += Σ (m_k φ_kj · φ_kj' + J_k h_kj h_kj'),
 # x_k the station's world position, φ_kj = R_b Φ_k[:, j], e_k its section normal, h_kj = ∂(e·ω)/∂q̇_j.
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _add_body(mc, I, m, c_local, Ic_local, R, p):
     """Add a rigid body (mass m, centre c_local and inertia Ic_local about it, in the frame (R, p))
     to the moments (mc = [m, c], I) about the world origin."""
@@ -614,7 +640,7 @@ def _add_body(mc, I, m, c_local, Ic_local, R, p):
         mc[1 + i] += m * r[i]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _apply(G, S, slot, mc, I):
     """G[:, slot] = (I ω + c × v, m v + ω × c) for S[:, slot] = (ω, v)."""
     w = (S[0, slot], S[1, slot], S[2, slot])

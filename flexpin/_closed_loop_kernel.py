@@ -30,7 +30,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ._chain_kernel import ChainData, rigid_placement_and_jacobian, tip_jacobian
+from ._chain_kernel import ChainData, RigidChain, rigid_placement_and_jacobian, tip_jacobian
 from ._jit import intrinsic, njit
 from ._kernels import (_chain, accel, chain_state_terms, chain_tip_state, closed_loop_jacobian, cycloid_desired,
                        cycloid_joint, mat_mul, mat_t_vec, mat_vec, project, tip_rate_jacobians)
@@ -45,8 +45,8 @@ class LawData(NamedTuple):
     """A built-in torque law packed for the kernels (see the controllers' ``_law_data``)."""
 
     kind: int              #: MU_TIP, JOINT_PD or TRUE_JACOBIAN
-    rcd: ChainData         #: the controller's rigid chain (F(θ), Ĵ_θ)
-    tcd: ChainData         #: the trajectory's rigid chain (ρ_d)
+    rcd: RigidChain        #: the controller's rigid chain (F(θ), Ĵ_θ)
+    tcd: RigidChain        #: the trajectory's rigid chain (ρ_d)
     th0: np.ndarray        #: cycloidal joint path θ(0), θ(T), T
     thT: np.ndarray
     T: float
@@ -63,7 +63,7 @@ class LawData(NamedTuple):
     fcd: ChainData         #: the arm's (flexible) chain, for TRUE_JACOBIAN (else any chain, unused)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _mu_tip_inputs(law, t, theta, z):
     """What a μ-tip law needs besides the measurement: the rigid end-effector placement and
     Ĵ_θ(θ, 0), the desired motion (ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t) at t, and â."""
@@ -73,7 +73,7 @@ def _mu_tip_inputs(law, t, theta, z):
     return p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def law_output(law, t, theta, theta_dot, rho, rho_dot, z, q):
     """(τ, ż) of the packed law at the measurement (θ, θ̇, ρ, ρ̇) and controller state z (q, the
     arm's coordinates, is read by TRUE_JACOBIAN only)."""
@@ -179,6 +179,16 @@ def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v,
 @njit(cache=True)
 def closed_loop_f(plant, K, D, law, t, x):
     """f(t, x) = col{q̇, q̈, ż} and what it computed: (f, M, q̈, τ, ż, ρ, ρ̇)."""
+    return _closed_loop_f(plant, K, D, law, t, x)
+
+
+@njit(cache=True, inline="always")
+def _closed_loop_f(plant, K, D, law, t, x):
+    """:func:`closed_loop_f`, inlined into its callers in this module (as are the law's and the
+    plant's wrappers it calls: :func:`law_output`, :func:`_mu_tip_inputs`,
+    :func:`~flexpin._kernels.chain_state_terms`).  A compiled call counts a reference to every
+    array of its NamedTuple arguments on entry and exit — the packed plant and law hold about a
+    hundred — and those atomic operations were 14 % of an evaluation (21.5 → 18.5 µs inlined)."""
     n = plant.nq
     nj = plant.jtype.shape[0]
     q = x[:n].copy()
@@ -296,7 +306,7 @@ def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, 
     piv = np.empty(G.shape[0], dtype=np.int64)
     Kst = np.zeros((ns, N))
     if not _lu_factor(G, piv):
-        return False, y.copy(), np.inf, np.zeros((H.shape[0], N)), 0, closed_loop_f(plant, K, D, law, t, y)
+        return False, y.copy(), np.inf, np.zeros((H.shape[0], N)), 0, _closed_loop_f(plant, K, D, law, t, y)
     n_evals = 0
     Fi = f0
     for i in range(ns):
@@ -307,7 +317,7 @@ def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, 
                 if a != 0.0:
                     for r in range(N):
                         yi[r] += a * Kst[j, r]
-            Fi = closed_loop_f(plant, K, D, law, t + alpha[i] * h, yi)[0]
+            Fi = _closed_loop_f(plant, K, D, law, t + alpha[i] * h, yi)[0]
             n_evals += 1
         rhs = Fi.copy()
         for j in range(i):
@@ -338,10 +348,10 @@ def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, 
     err_norm = max(math.sqrt(acc / N), 1e-10) if finite else np.inf
     hk = mat_mul(H, Kst)
     if err_norm <= 1.0:   # accepted: evaluate the end point here (the next step's first stage)
-        end = closed_loop_f(plant, K, D, law, t + h, y_new)
+        end = _closed_loop_f(plant, K, D, law, t + h, y_new)
         n_evals += 1
     else:
-        end = closed_loop_f(plant, K, D, law, t, y)   # (not used; keeps one return type)
+        end = _closed_loop_f(plant, K, D, law, t, y)   # (not used; keeps one return type)
     return True, y_new, err_norm, hk, n_evals, end
 
 

@@ -39,7 +39,7 @@ def mat_mul(A, B):
     return C
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mat_vec(A, x):
     """A x."""
     m, kk = A.shape
@@ -52,7 +52,7 @@ def mat_vec(A, x):
     return y
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def mat_t_vec(A, x):
     """Aᵀ x."""
     m, kk = A.shape
@@ -133,7 +133,7 @@ def modal_terms(Mf, hf, T, Tt, K, D, q, v):
     return M, n
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def chain_state_terms(cd, K, D, q, v):
     """(M, n, ρ, ρ̇) of :meth:`flexpin.arm.FlexibleArm._state_terms` from the compiled chain
     dynamics (:mod:`flexpin._chain_kernel`) instead of the fine Pinocchio model."""
@@ -178,7 +178,7 @@ def cycloid_desired(cd, theta_start, theta_final, T, t):
     return rho, rho_dot, rho_ddot, P_d, Pdot_d
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cholesky(M):
     """Lower Cholesky factor L of a symmetric positive-definite M (M = L Lᵀ); NaN if M is not
     positive definite.  Written out: for the 18 × 18 mass matrix it costs a fifth of LAPACK's
@@ -203,7 +203,7 @@ def cholesky(M):
     return L
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def cholesky_solve(L, B):
     """X with L Lᵀ X = B (B: (n,) or (n, m); a new array).  Row operations over all right-hand
     sides at once (contiguous in memory)."""
@@ -232,7 +232,7 @@ def cholesky_solve(L, B):
     return X
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def accel(M, n, tau):
     """q̈ = M⁻¹ (B τ − n), B = [E; 0] (Cholesky: M is symmetric positive definite)."""
     rhs = -n

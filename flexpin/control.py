@@ -267,6 +267,15 @@ def _square(x, n: int, name: str) -> np.ndarray:
     return a
 
 
+def _path_key(trajectory):
+    """What fixes the paper's cycloidal path (its end points, duration and rigid kinematics), or
+    None for any other trajectory (not cached)."""
+    if type(trajectory) is not CycloidalTrajectory:
+        return None
+    return (trajectory.theta_start.tobytes(), trajectory.theta_final.tobytes(), float(trajectory.T),
+            id(trajectory.kinematics))
+
+
 def nu_d_history(trajectory, t) -> tuple[np.ndarray, np.ndarray]:
     """ν_d = P_t(ρ_d) ρ̇_d and ν̇_d = Ṗ_t(ρ_d, ρ̇_d) ρ̇_d + P_t(ρ_d) ρ̈_d at the times ``t``.
 
@@ -275,9 +284,9 @@ def nu_d_history(trajectory, t) -> tuple[np.ndarray, np.ndarray]:
     design samples the path 240 times, ~30 ms)."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
     key = cache = None
-    if type(trajectory) is CycloidalTrajectory:
-        key = (trajectory.theta_start.tobytes(), trajectory.theta_final.tobytes(), float(trajectory.T),
-               id(trajectory.kinematics), t.tobytes())
+    path_key = _path_key(trajectory)
+    if path_key is not None:
+        key = (path_key, t.tobytes())
         cache = trajectory.__dict__.setdefault("_nu_d_cache", {})
         hit = cache.get(key)
         if hit is not None and hit[2] is trajectory.kinematics:
@@ -309,9 +318,19 @@ def gamma_integral(trajectory, K_d_bar: np.ndarray, n_nodes: int = 240) -> np.nd
     """∫₀ᵀ Wᵀ(ν̇_d, ν_d, ν_d) K̄_d⁻¹ W(ν̇_d, ν_d, ν_d) dt (10×10) by Gauss–Legendre quadrature.
 
     The integrand is smooth on [0, T] (cycloidal joint motion), so ``n_nodes`` Gauss nodes
-    converge spectrally (tested against twice as many).
+    converge spectrally (tested against twice as many).  Kept on the paper's cycloidal path,
+    like :func:`nu_d_history` (a scenario designs the gains twice, ~20 ms each).
     """
     T = positive(getattr(trajectory, "T", None), "trajectory.T")
+    K_d_bar = np.asarray(K_d_bar, dtype=float)
+    path_key = _path_key(trajectory)
+    cache = key = None
+    if path_key is not None:
+        key = (path_key, K_d_bar.tobytes(), K_d_bar.shape, int(n_nodes))
+        cache = trajectory.__dict__.setdefault("_gamma_cache", {})
+        hit = cache.get(key)
+        if hit is not None and hit[1] is trajectory.kinematics:
+            return hit[0].copy()
     x, w = _gauss_legendre(int(n_nodes))
     t = 0.5 * T * (x + 1.0)
     w = 0.5 * T * w
@@ -321,6 +340,10 @@ def gamma_integral(trajectory, K_d_bar: np.ndarray, n_nodes: int = 240) -> np.nd
     for wi, n, nd in zip(w, nu, nud):
         W = _regressor(nd, n, n)
         G += wi * (W.T @ Kinv @ W)
+    if cache is not None:
+        if len(cache) > 8:
+            cache.clear()
+        cache[key] = (G.copy(), trajectory.kinematics)
     return G
 
 
@@ -674,12 +697,14 @@ class MuTipController(Controller):
         if (type(self) not in (PDController, FixedParameterController, AdaptiveController)
                 or not self._output_compiled() or self._chain is None or self._cycloid is None):
             return None
+        from ._chain_kernel import rigid_view
         from ._closed_loop_kernel import MU_TIP, LawData
 
         tcd, th0, thT, T = self._cycloid
         a_fixed = np.zeros(10) if self.adaptive else np.array(self.a_hat_of(np.zeros(0)), dtype=float)
         zero66 = np.zeros((6, 6))
-        return LawData(MU_TIP, self._chain, tcd, th0, thT, T, float(self.mu), self._Lam, self._Kd, self._Gam,
+        return LawData(MU_TIP, rigid_view(self._chain), rigid_view(tcd), th0, thT, T, float(self.mu), self._Lam,
+                       self._Kd, self._Gam,
                        a_fixed, bool(self._zero_ff), bool(self.adaptive), self.eq30 == "as_printed",
                        zero66, zero66, self._chain)
 

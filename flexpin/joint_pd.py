@@ -65,11 +65,12 @@ class JointPDController(Controller):
         tr = self.trajectory
         if type(self) is not JointPDController or type(tr) is not CycloidalTrajectory or tr.kinematics._chain is None:
             return None
+        from ._chain_kernel import rigid_view
         from ._closed_loop_kernel import JOINT_PD, LawData
 
         cd = tr.kinematics._chain
         zero66 = np.zeros((6, 6))
-        return LawData(JOINT_PD, cd, cd, np.array(tr.theta_start, dtype=float), np.array(tr.theta_final, dtype=float),
+        return LawData(JOINT_PD, rigid_view(cd), rigid_view(cd), np.array(tr.theta_start, dtype=float), np.array(tr.theta_final, dtype=float),
                        float(tr.T), 0.0, zero66, zero66, zero66, np.zeros(10), True, False, False, self.K_p, self.K_d,
                        cd)
 

@@ -177,3 +177,20 @@ def test_rigid_ee_motion_and_jacobian_match_pinocchio(rigid_srms, rng):
         pin.updateFramePlacement(m, d, fid)
         assert rel_err(Jb, pin.getFrameJacobian(m, d, fid, pin.LOCAL)) < TOL
         np.testing.assert_allclose(p2, p, rtol=0, atol=1e-13)
+
+
+def test_rigid_view_serves_the_rigid_kernels_like_the_full_chain(rigid_srms, arm, rng):
+    """The packed laws hand the rigid kernels a RigidChain (7 arrays instead of 26): the same
+    arrays, and the same results to the last bit; a flexible chain has no rigid view."""
+    kin = rigid_srms.rigid if hasattr(rigid_srms, "rigid") else rigid_srms
+    cd = ck.rigid_chain_data(kin.model, kin.ee_id)
+    rv = ck.rigid_view(cd)
+    assert all(getattr(rv, f) is getattr(cd, f) for f in ck.RigidChain._fields)
+    for _ in range(3):
+        q, v, a = rng.uniform(-2, 2, 6), rng.standard_normal(6), rng.standard_normal(6)
+        for x, y in zip(ck.rigid_ee_motion(rv, q, v, a), ck.rigid_ee_motion(cd, q, v, a)):
+            np.testing.assert_array_equal(x, y)
+        for x, y in zip(ck.rigid_placement_and_jacobian(rv, q), ck.rigid_placement_and_jacobian(cd, q)):
+            np.testing.assert_array_equal(x, y)
+    with pytest.raises(ValueError, match="flexible links"):
+        ck.rigid_view(arm._chain)

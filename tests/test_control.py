@@ -102,6 +102,23 @@ def test_paper_gains(setup):
     np.testing.assert_allclose(np.diag(g.Gamma), 10.0 / np.diag(G2), rtol=1e-9)
 
 
+def test_gamma_integral_is_kept_per_path_and_weight(setup):
+    """The paper path's Γ integral is computed once per (path, K̄_d, nodes): a second design
+    returns the same matrix (a copy), another weight or node count its own."""
+    _, _, traj, g = setup
+    Kbar = np.diag(np.diag(g.K_d))
+    G1 = C.gamma_integral(traj, Kbar)
+    G1[0, 0] = -1.0                      # the caller's copy: the kept one is unharmed
+    G2 = C.gamma_integral(traj, Kbar)
+    fresh = C.gamma_integral(traj, Kbar.copy(), n_nodes=241)
+    np.testing.assert_allclose(G2, fresh, rtol=1e-9, atol=1e-12 * np.abs(G2).max())
+    assert G2[0, 0] > 0
+    G3 = C.gamma_integral(traj, 2.0 * Kbar)
+    np.testing.assert_allclose(G3, 0.5 * G2, rtol=1e-12, atol=1e-15 * np.abs(G2).max())
+    traj.__dict__.pop("_gamma_cache", None)
+    np.testing.assert_array_equal(C.gamma_integral(traj, Kbar), G2)
+
+
 def test_gamma_integral_against_trapezoid(setup):
     """Independent quadrature: dense trapezoid of Wᵀ K̄⁻¹ W with ν_d, ν̇_d from finite differences."""
     _, arm, traj, g = setup
