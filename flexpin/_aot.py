@@ -287,10 +287,26 @@ class _Entry:
                 return f(*args)
         return getattr(self._km._jit(), self._name)(*args)
 
+    def bound(self, *args):
+        """The function that serves arguments of the types of ``args``: for a caller that then
+        makes many calls with arguments of exactly those types (the kernel's own outputs, say)
+        without paying for the key at every call."""
+        if _State.recording is None and not _jit._REAL[0]:
+            f = self._variants.get(args_key(args))
+            if f is not None:
+                return f
+        return self if _State.recording is not None else self.jit
+
     @property
     def jit(self):
         """numba's dispatcher of this entry point."""
         return getattr(self._km._jit(), self._name)
+
+
+def bound(fn, *args):
+    """``fn.bound(*args)`` for an entry point of :func:`kernels`, ``fn`` itself for numba's
+    dispatcher (which checks the types in C)."""
+    return fn.bound(*args) if isinstance(fn, _Entry) else fn
 
 
 class KernelModule:

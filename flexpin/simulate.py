@@ -10,6 +10,7 @@ scipy's Radau IIA is available as ``method="radau"``.
 from __future__ import annotations
 
 import ctypes
+import gc
 import sys
 import threading
 import time
@@ -18,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pinocchio as pin
 
+from . import _aot
 from ._checks import positive, vector
 from .arm import FlexibleArm
 from .errors import InputError, SingularityError
@@ -260,8 +262,17 @@ class _DerivativeIO:
         fine_in[0], fine_in[1], fine_in[2] = arm.T @ x0[:n], arm.T @ x0[n:2 * n], arm.T @ qdd0
         out = _pinocchio_derivatives_fine(arm, fine_in[0], fine_in[1], fine_in[2])   # (the shapes)
         self.arm = arm
-        self.io = (fine_in, *(np.ascontiguousarray(a, dtype=np.float64).copy() for a in out),
-                   np.zeros(1, dtype=np.int64))
+        # ∂RNEA/∂q and ∂RNEA/∂q̇ are views of arm.data's own matrices, which every pass rewrites in
+        # place: shared as they are (no 2 × 114² copy per step) when they are plain C arrays
+        dq, dv = out[0], out[1]
+        self.shared = None
+        if all(type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable
+               and a.flags.aligned for a in (dq, dv)):
+            self.shared = (dq.ctypes.data, dv.ctypes.data)
+        copies = [np.ascontiguousarray(a, dtype=np.float64).copy() for a in out]
+        if self.shared is not None:
+            copies[0], copies[1] = dq, dv
+        self.io = (fine_in, *copies, np.zeros(1, dtype=np.int64))
         self.error: BaseException | None = None
 
 
@@ -280,7 +291,13 @@ def _derivative_pass(handle: int) -> int:
         io = ent.io
         fine_in = io[0]
         res = _pinocchio_derivatives_fine(ent.arm, fine_in[0], fine_in[1], fine_in[2])
-        for dst, src in zip(io[1:7], res):
+        first = 1
+        if ent.shared is not None:   # (written in place by Pinocchio: io[1], io[2] are these matrices)
+            if (res[0].ctypes.data, res[1].ctypes.data) != ent.shared:
+                raise RuntimeError("flexpin: Pinocchio moved its RNEA-derivative matrices during a compiled "
+                                   "integration (another pass on the arm's data?)")
+            first = 3
+        for dst, src in zip(io[first:7], res[first - 1:]):
             dst[...] = src
         io[7][0] = 1
     except BaseException as exc:   # (KeyboardInterrupt, RunInterrupted included: re-raised by the caller)
@@ -434,12 +451,17 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     chunk = t_final / 100 if progress is not None else np.inf   # (a return to Python costs ~0.1 ms)
     handle = id(loop)
     ent = _DERIVATIVE_PASSES[handle] = _DerivativeIO(arm, y, end[2])
+    run = None
+    gc_was = gc.isenabled()
+    gc.disable()   # (the steps make no reference cycles; collections cost 2–3 % of a PD run, measured)
     try:
         with _CallbackErrors(ent):
             while True:
-                code, t, y, end, h, k, t_good = ck.integrate(
-                    *kargs, *tab_args, arm.T, arm._T_csr, t, y, end, h, t_out, k, X, elastic_bound, tip_checks,
-                    bounds, est_scale, _CALLBACK_ADDRESS, handle, ent.io, t + chunk, _ClosedLoop.dt_rel, counts)
+                args = (*kargs, *tab_args, arm.T, arm._T_csr, t, y, end, h, t_out, k, X, elastic_bound, tip_checks,
+                        bounds, est_scale, _CALLBACK_ADDRESS, handle, ent.io, t + chunk, _ClosedLoop.dt_rel, counts)
+                if run is None:   # (the same types at every call: the kernel's outputs come back in)
+                    run = _aot.bound(ck.integrate, *args)
+                code, t, y, end, h, k, t_good = run(*args)
                 if code == ck.CALLBACK:
                     raise ent.error if ent.error is not None else RuntimeError(
                         "flexpin: the derivative pass of the compiled integration failed without an exception")
@@ -451,6 +473,8 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
                     progress(t)
     finally:
         del _DERIVATIVE_PASSES[handle]
+        if gc_was:
+            gc.enable()
     euler = _euler_singularity(loop, t, y) if code in (ck.SINGULAR, ck.UNDERFLOW) else None
     if euler is not None:   # the stages crossed it (NaN, rejected) until h collapsed: say why
         status, message = "failed", f"integrator failed at t = {t:.6g} s: {euler}"

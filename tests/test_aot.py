@@ -141,6 +141,31 @@ def test_an_exception_in_the_derivative_pass_reaches_the_caller(monkeypatch):
     assert not S._DERIVATIVE_PASSES
 
 
+def test_the_derivative_matrices_are_shared_not_copied(monkeypatch):
+    """∂RNEA/∂q and ∂RNEA/∂q̇ reach the kernel as Pinocchio's own matrices (rewritten in place at
+    every pass); a pass whose matrices moved stops the run with an explanation, not garbage."""
+    S = importlib.import_module("flexpin.simulate")
+
+    arm = flexpin.srms(payload=flexpin.Payload.paper())
+    traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
+    x0 = np.zeros(2 * arm.nq)
+    ent = S._DerivativeIO(arm, x0, np.zeros(arm.nq))
+    assert ent.shared is not None
+    assert ent.io[1].ctypes.data == ent.shared[0] and ent.io[2].ctypes.data == ent.shared[1]
+    real = S._pinocchio_derivatives_fine
+    calls = [0]
+
+    def moved(*a):
+        calls[0] += 1
+        out = real(*a)
+        return (out[0].copy(), out[1].copy(), *out[2:]) if calls[0] > 3 else out
+
+    monkeypatch.setattr(S, "_pinocchio_derivatives_fine", moved)
+    with pytest.raises(RuntimeError, match="moved its RNEA-derivative matrices"):
+        S.simulate(arm, flexpin.JointPDController(traj, 2e5, 2e6), 1.0)
+    assert not S._DERIVATIVE_PASSES
+
+
 def test_an_escaped_exception_is_recognised_by_its_traceback():
     """Python 3.13's ctypes reports object=None and names the function only in the message."""
     from types import SimpleNamespace
@@ -246,6 +271,14 @@ def test_the_module_computes_what_numba_computes(built, monkeypatch):
         x_ro = x.copy()
         x_ro.flags.writeable = False   # another numba type: not a recorded variant, served just in time
         assert _aot.args_key((*kargs, 0.7, x_ro)) not in entry._variants
+        # bound(): the function for these argument types, without the key at every call — the
+        # compiled variant while numba is not in use in the process, numba's dispatcher once it is
+        monkeypatch.setattr(_aot._jit, "_REAL", [False])
+        assert _aot.bound(entry, *kargs, 0.7, x) is entry._variants[_aot.args_key((*kargs, 0.7, x))]
+        assert _aot.bound(entry, *kargs, 0.7, x_ro) is entry.jit
+        monkeypatch.setattr(_aot._jit, "_REAL", [True])
+        assert _aot.bound(entry, *kargs, 0.7, x) is entry.jit
+        assert _aot.bound(ck.closed_loop_f, *kargs, 0.7, x) is ck.closed_loop_f   # numba's own: itself
         for a, b in zip(entry(*kargs, 0.7, x_ro), jit):
             assert_array_equal(a, b)
     finally:
