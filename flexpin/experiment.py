@@ -300,8 +300,8 @@ def write_case(result: Result, out_dir, name: str) -> dict:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(["t_s"] + [f"e_{c}_{u.replace('/', 'per')}" for c, u in zip(COORDS, POS_UNITS)]
                + [f"e_{c}_dot_{u.replace('/', 'per')}" for c, u in zip(COORDS, RATE_UNITS)])
-    for t, a, b in zip(result.t, e, ed):
-        w.writerow([f"{t:.6g}"] + [f"{x:.9g}" for x in a] + [f"{x:.9g}" for x in b])
+    row = "%.6g" + ",%.9g" * (e.shape[1] + ed.shape[1]) + "\n"   # (what the writer writes, at half the cost)
+    buf.write("".join(row % tuple(r) for r in np.column_stack([np.asarray(result.t, dtype=float), e, ed]).tolist()))
     csvp = atomic_write_text(out_dir / f"{name}_errors.csv", buf.getvalue())
     return {"npz": str(npz), "csv": str(csvp)}
 
