@@ -453,7 +453,6 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     ent = _DERIVATIVE_PASSES[handle] = _DerivativeIO(arm, y, end[2])
     run = None
     gc_was = gc.isenabled()
-    gc.disable()   # (the steps make no reference cycles; collections cost 2–3 % of a PD run, measured)
     try:
         with _CallbackErrors(ent):
             while True:
@@ -461,7 +460,12 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
                         bounds, est_scale, _CALLBACK_ADDRESS, handle, ent.io, t + chunk, _ClosedLoop.dt_rel, counts)
                 if run is None:   # (the same types at every call: the kernel's outputs come back in)
                     run = _aot.bound(ck.integrate, *args)
-                code, t, y, end, h, k, t_good = run(*args)
+                gc.disable()   # (during the steps only: they make no cycles; collections were 2–3 % of a PD run)
+                try:
+                    code, t, y, end, h, k, t_good = run(*args)
+                finally:
+                    if gc_was:
+                        gc.enable()
                 if code == ck.CALLBACK:
                     raise ent.error if ent.error is not None else RuntimeError(
                         "flexpin: the derivative pass of the compiled integration failed without an exception")
@@ -473,8 +477,6 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
                     progress(t)
     finally:
         del _DERIVATIVE_PASSES[handle]
-        if gc_was:
-            gc.enable()
     euler = _euler_singularity(loop, t, y) if code in (ck.SINGULAR, ck.UNDERFLOW) else None
     if euler is not None:   # the stages crossed it (NaN, rejected) until h collapsed: say why
         status, message = "failed", f"integrator failed at t = {t:.6g} s: {euler}"

@@ -3,6 +3,7 @@ derivative-pass callback of the compiled integration: same numbers as numba's ju
 kernels, no numba in a process that has the module, other argument types still served."""
 from __future__ import annotations
 
+import gc
 import importlib
 import json
 import os
@@ -164,6 +165,23 @@ def test_the_derivative_matrices_are_shared_not_copied(monkeypatch):
     with pytest.raises(RuntimeError, match="moved its RNEA-derivative matrices"):
         S.simulate(arm, flexpin.JointPDController(traj, 2e5, 2e6), 1.0)
     assert not S._DERIVATIVE_PASSES
+    assert gc.isenabled()   # (off during the compiled steps only)
+
+
+def test_the_collector_is_off_only_inside_the_compiled_steps():
+    S = importlib.import_module("flexpin.simulate")
+    arm = flexpin.srms(payload=flexpin.Payload.paper())
+    traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
+    seen = []
+    res = S.simulate(arm, flexpin.JointPDController(traj, 2e5, 2e6), 1.0, progress=lambda t: seen.append(gc.isenabled()))
+    assert res.stats["compiled"] and res.status == "ok"
+    assert seen and all(seen) and gc.isenabled()
+    gc.disable()
+    try:   # a caller's choice is kept
+        S.simulate(arm, flexpin.JointPDController(traj, 2e5, 2e6), 0.2)
+        assert not gc.isenabled()
+    finally:
+        gc.enable()
 
 
 def test_an_escaped_exception_is_recognised_by_its_traceback():
