@@ -4,6 +4,7 @@ only assembles them.  Exit codes: 0 ok, 1 a run was unstable/diverged, 2 bad inp
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import sys
 
@@ -145,5 +146,19 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def console() -> int:
+    """The ``flexpin`` console script: :func:`main` in a process that exits after it.
+
+    The objects of the imports (~26 000: numpy, Pinocchio, flexpin) and, at the end, those of
+    the command are moved out of the garbage collector's reach (``gc.freeze``): its passes
+    over them are wasted in a process that exits after the command (the exit of a
+    ``flexpin run`` took 35 ms, 14 ms frozen).  atexit handlers and ``weakref.finalize``
+    callbacks still run."""
+    gc.freeze()
+    code = main()
+    gc.freeze()
+    return code
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(console())

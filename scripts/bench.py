@@ -148,7 +148,7 @@ def python_path_run() -> None:
 
 def _command(args: list[str], env: dict | None = None) -> float:
     exe = shutil.which("flexpin")   # the installed command, as a user runs it
-    cmd = [exe] if exe else [sys.executable, "-c", "import sys; from flexpin.cli import main; sys.exit(main())"]
+    cmd = [exe] if exe else [sys.executable, "-c", "import sys; from flexpin.cli import console; sys.exit(console())"]
     t0 = time.perf_counter()
     subprocess.run(cmd + args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                    env=None if env is None else dict(os.environ, **env))

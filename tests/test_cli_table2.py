@@ -46,3 +46,20 @@ def test_no_subcommand_is_a_usage_error(capsys):
         main([])
     assert e.value.code == 2
     assert "usage" in capsys.readouterr().err
+
+
+def test_the_console_script_is_main_in_a_frozen_heap():
+    """The installed ``flexpin`` runs flexpin.cli:console: main's output and exit code, with the
+    imports' objects frozen out of the collector (see console)."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    pyproject = (Path(__file__).parents[1] / "pyproject.toml").read_text()   # (no tomllib on Python 3.10)
+    assert re.search(r'^flexpin = "flexpin\.cli:console"$', pyproject, re.M)
+    code = ("import gc, sys; sys.argv = ['flexpin', 'table2', '--json']; from flexpin.cli import console; "
+            "rc = console(); print(gc.get_freeze_count() > 10000, file=sys.stderr); sys.exit(rc)")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == EXIT_OK, p.stderr
+    assert set(json.loads(p.stdout)) == set(TABLE2_PAPER)
+    assert p.stderr.strip().endswith("True")
