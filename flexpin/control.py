@@ -267,13 +267,22 @@ def _square(x, n: int, name: str) -> np.ndarray:
     return a
 
 
-def _path_key(trajectory):
-    """What fixes the paper's cycloidal path (its end points, duration and rigid kinematics), or
-    None for any other trajectory (not cached)."""
+def _kept_on_path(trajectory, store: str, key, compute):
+    """``compute()`` (an array or a tuple of arrays), kept in ``trajectory.__dict__[store]`` under
+    ``key`` when the trajectory is the paper's cycloidal path (keyed also by its end points,
+    duration and rigid kinematics; at most 9 entries); the caller gets copies."""
     if type(trajectory) is not CycloidalTrajectory:
-        return None
-    return (trajectory.theta_start.tobytes(), trajectory.theta_final.tobytes(), float(trajectory.T),
-            id(trajectory.kinematics))
+        return compute()
+    full = (trajectory.theta_start.tobytes(), trajectory.theta_final.tobytes(), float(trajectory.T),
+            id(trajectory.kinematics), key)
+    cache = trajectory.__dict__.setdefault(store, {})
+    hit = cache.get(full)
+    if hit is None or hit[1] is not trajectory.kinematics:
+        if len(cache) > 8:
+            cache.clear()
+        hit = cache[full] = (compute(), trajectory.kinematics)
+    value = hit[0]
+    return tuple(a.copy() for a in value) if isinstance(value, tuple) else value.copy()
 
 
 def nu_d_history(trajectory, t) -> tuple[np.ndarray, np.ndarray]:
@@ -283,26 +292,17 @@ def nu_d_history(trajectory, t) -> tuple[np.ndarray, np.ndarray]:
     duration and ``t`` (a scenario designs the gains twice: once to check them, once to run; each
     design samples the path 240 times, ~30 ms)."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
-    key = cache = None
-    path_key = _path_key(trajectory)
-    if path_key is not None:
-        key = (path_key, t.tobytes())
-        cache = trajectory.__dict__.setdefault("_nu_d_cache", {})
-        hit = cache.get(key)
-        if hit is not None and hit[2] is trajectory.kinematics:
-            return hit[0].copy(), hit[1].copy()
-    nus, nuds = [], []
-    for ti in t:
-        d = trajectory(float(ti))
-        P = _P(d.rho)
-        nus.append(P @ d.rho_dot)
-        nuds.append(_P_dot(d.rho, d.rho_dot) @ d.rho_dot + P @ d.rho_ddot)
-    out = np.array(nus), np.array(nuds)
-    if cache is not None:
-        if len(cache) > 8:
-            cache.clear()
-        cache[key] = (out[0].copy(), out[1].copy(), trajectory.kinematics)
-    return out
+
+    def compute():
+        nus, nuds = [], []
+        for ti in t:
+            d = trajectory(float(ti))
+            P = _P(d.rho)
+            nus.append(P @ d.rho_dot)
+            nuds.append(_P_dot(d.rho, d.rho_dot) @ d.rho_dot + P @ d.rho_ddot)
+        return np.array(nus), np.array(nuds)
+
+    return _kept_on_path(trajectory, "_nu_d_cache", t.tobytes(), compute)
 
 
 @functools.lru_cache(maxsize=8)
@@ -323,28 +323,20 @@ def gamma_integral(trajectory, K_d_bar: np.ndarray, n_nodes: int = 240) -> np.nd
     """
     T = positive(getattr(trajectory, "T", None), "trajectory.T")
     K_d_bar = np.asarray(K_d_bar, dtype=float)
-    path_key = _path_key(trajectory)
-    cache = key = None
-    if path_key is not None:
-        key = (path_key, K_d_bar.tobytes(), K_d_bar.shape, int(n_nodes))
-        cache = trajectory.__dict__.setdefault("_gamma_cache", {})
-        hit = cache.get(key)
-        if hit is not None and hit[1] is trajectory.kinematics:
-            return hit[0].copy()
-    x, w = _gauss_legendre(int(n_nodes))
-    t = 0.5 * T * (x + 1.0)
-    w = 0.5 * T * w
-    nu, nud = nu_d_history(trajectory, t)
-    Kinv = np.linalg.inv(K_d_bar)
-    G = np.zeros((10, 10))
-    for wi, n, nd in zip(w, nu, nud):
-        W = _regressor(nd, n, n)
-        G += wi * (W.T @ Kinv @ W)
-    if cache is not None:
-        if len(cache) > 8:
-            cache.clear()
-        cache[key] = (G.copy(), trajectory.kinematics)
-    return G
+
+    def compute():
+        x, w = _gauss_legendre(int(n_nodes))
+        t = 0.5 * T * (x + 1.0)
+        w = 0.5 * T * w
+        nu, nud = nu_d_history(trajectory, t)
+        Kinv = np.linalg.inv(K_d_bar)
+        G = np.zeros((10, 10))
+        for wi, n, nd in zip(w, nu, nud):
+            W = _regressor(nd, n, n)
+            G += wi * (W.T @ Kinv @ W)
+        return G
+
+    return _kept_on_path(trajectory, "_gamma_cache", (K_d_bar.tobytes(), K_d_bar.shape, int(n_nodes)), compute)
 
 
 @dataclass(frozen=True)
