@@ -93,9 +93,7 @@ class _ClosedLoop:
     def use_compiled(self, law) -> tuple:
         """Evaluate with the compiled closed loop (:mod:`flexpin._closed_loop_kernel`) of the packed
         law; returns its kernel arguments (plant, K, D, law)."""
-        from ._aot import kernels
-
-        self._ck = kernels("_closed_loop_kernel")
+        self._ck = _aot.kernels("_closed_loop_kernel")
         arm = self.arm
         self._kargs = (arm._chain, np.ascontiguousarray(arm.stiffness), np.ascontiguousarray(arm.damping), law)
         return self._kargs
