@@ -11,7 +11,8 @@ does not initialise numba (the same command: 1.0 s).
   through :func:`kernels` recorded (function, argument types), then compiles those entry points
   into ``flexpin_aot_<key>`` beside numba's cache (``flexpin/__pycache__``).  The key hashes the
   kernel sources, numba's version and the CPU, so an edit of a kernel, another numba or another
-  machine never loads a stale module.
+  machine never loads a stale module.  Its arrays' reference counts are not atomic
+  (:class:`_PlainRefcounts`: its kernels run under the GIL; ~10 % of a step).
 * :func:`kernels` gives the Python call sites a kernel module whose entry points call the
   ahead-of-time version when the arguments have the recorded types (:func:`type_key`, checked
   at every call: the compiled wrappers would crash, not raise, on others) and numba's
@@ -411,6 +412,53 @@ class _HostTarget:
         return False
 
 
+class _PlainRefcounts:
+    """During the build: the module's reference counts of its arrays (numba's ``NRT_incref`` /
+    ``NRT_decref``, which pycc compiles into the module) are a plain load, add and store instead
+    of an atomic read-modify-write.
+
+    Why it is safe: every entry point of this module holds the GIL while it runs (pycc compiles
+    the exports with its own default flags, ``release_gil`` False, whatever the kernels'
+    options), so no two threads ever run its code at once; the C runtime that releases an array
+    handed to Python also runs under the GIL.
+    Numba's just-in-time kernels keep their atomic counts.  Why: a step of the paper's PD run
+    makes ~3 900 increments and ~5 000 decrements (counted with perf probes), and the atomic
+    ones cost ~10 % of its time (measured: 0.62 → 0.56 s for the 30 s run, identical results).
+    Numba's own switch for this (``nrtdynmod._disable_atomicity``) returns the count before the
+    decrement, so ``NRT_decref`` would never free: not used."""
+
+    def __enter__(self):
+        from numba.core.registry import cpu_target
+        from numba.core.runtime import nrtdynmod, rtsys
+
+        rtsys.initialize(cpu_target.target_context)   # (the just-in-time runtime first: atomic)
+        self.mod = nrtdynmod
+        self.orig = nrtdynmod._define_atomic_inc_dec
+        nrtdynmod._define_atomic_inc_dec = plain_inc_dec
+        return self
+
+    def __exit__(self, *exc):
+        self.mod._define_atomic_inc_dec = self.orig
+        return False
+
+
+def plain_inc_dec(module, op: str, ordering: str = "monotonic"):
+    """``nrt_atomic_<op>`` (op "add" or "sub") for ``module``: ``*p = *p ± 1``, returning the new
+    count — the signature and result of numba's ``nrtdynmod._define_atomic_inc_dec``, without the
+    atomicity (``ordering`` is accepted and unused), see :class:`_PlainRefcounts`."""
+    from llvmlite import ir
+    from numba.core.runtime import nrtdynmod
+
+    word = nrtdynmod._word_type
+    fn = ir.Function(module, ir.FunctionType(word, [word.as_pointer()]), name=f"nrt_atomic_{op}")
+    [ptr] = fn.args
+    b = ir.IRBuilder(fn.append_basic_block())
+    new = getattr(b, op)(b.load(ptr), ir.Constant(word, 1))
+    b.store(new, ptr)
+    b.ret(new)
+    return fn
+
+
 def _export_name(mod_name: str, fn: str, argtypes) -> str:
     """The export's name: the function and a hash of its argument types (a manifest paired
     with a module of another build then fails the check in :func:`_open`, not at a call)."""
@@ -455,7 +503,7 @@ def build(folder: Path | None = None, *, log: Callable[[str], None] | None = Non
         f"in {t1 - t0:.1f} s")
     manifest: dict = {}
     try:
-        with warnings.catch_warnings(), _HostTarget():
+        with warnings.catch_warnings(), _HostTarget(), _PlainRefcounts():
             warnings.simplefilter("ignore")
             cc = CC(f"{PREFIX}{key}")
             cc.target_cpu = "host"

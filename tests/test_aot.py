@@ -226,6 +226,61 @@ def test_an_exception_that_escaped_the_callback_is_kept():
     assert len(seen) == 1 and isinstance(seen[0].exc_value, ValueError)   # others: the previous hook
 
 
+# ---------------------------------------------------------------------------- plain reference counts
+def _counters(define):
+    """(increment, decrement) of ``define`` (numba's ``_define_atomic_inc_dec`` or
+    :func:`flexpin._aot.plain_inc_dec`) compiled by LLVM, as ctypes functions of an int64*."""
+    import ctypes
+
+    import llvmlite.binding as llvm
+    from llvmlite import ir
+
+    llvm.initialize_native_target()
+    llvm.initialize_native_asmprinter()
+    mod = ir.Module(name="counts")
+    mod.triple = llvm.get_process_triple()
+    define(mod, "add", "monotonic")
+    define(mod, "sub", "monotonic")
+    target = llvm.Target.from_default_triple().create_target_machine()
+    engine = llvm.create_mcjit_compiler(llvm.parse_assembly(str(mod)), target)
+    engine.finalize_object()
+    proto = ctypes.CFUNCTYPE(ctypes.c_int64, ctypes.POINTER(ctypes.c_int64))
+    fns = [proto(engine.get_function_address(f"nrt_atomic_{op}")) for op in ("add", "sub")]
+    return engine, fns
+
+
+def test_plain_reference_counts_count_as_numbas_atomic_ones():
+    """The module's non-atomic NRT counters (``_PlainRefcounts``) store and return the new count,
+    as numba's atomic ones do — NRT_decref frees an array when the returned count is 0 (numba's
+    own non-atomic switch returns the old count, which would never free)."""
+    from numba.core.runtime import nrtdynmod
+    import ctypes
+
+    keep = []
+    results = {}
+    for name, define in (("atomic", nrtdynmod._define_atomic_inc_dec), ("plain", _aot.plain_inc_dec)):
+        engine, (inc, dec) = _counters(define)
+        keep.append(engine)
+        c = ctypes.c_int64(1)
+        seen = [inc(ctypes.byref(c)), c.value, inc(ctypes.byref(c)), dec(ctypes.byref(c)), dec(ctypes.byref(c)),
+                c.value, dec(ctypes.byref(c)), c.value]
+        results[name] = seen
+    assert results["atomic"] == [2, 2, 3, 2, 1, 1, 0, 0]
+    assert results["plain"] == results["atomic"]
+
+
+def test_the_build_uses_plain_counts_only_while_it_compiles():
+    from numba.core.runtime import nrtdynmod
+
+    orig = nrtdynmod._define_atomic_inc_dec
+    with _aot._PlainRefcounts():
+        assert nrtdynmod._define_atomic_inc_dec is _aot.plain_inc_dec
+    assert nrtdynmod._define_atomic_inc_dec is orig
+    with pytest.raises(ZeroDivisionError), _aot._PlainRefcounts():
+        1 / 0
+    assert nrtdynmod._define_atomic_inc_dec is orig
+
+
 # ---------------------------------------------------------------------------- the module itself
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
@@ -299,6 +354,42 @@ def test_the_module_computes_what_numba_computes(built, monkeypatch):
         assert _aot.bound(ck.closed_loop_f, *kargs, 0.7, x) is ck.closed_loop_f   # numba's own: itself
         for a, b in zip(entry(*kargs, 0.7, x_ro), jit):
             assert_array_equal(a, b)
+    finally:
+        _aot.reset()
+
+
+@pytest.mark.skipif(not Path("/proc/self/statm").exists(), reason="reads the resident size from /proc")
+def test_the_module_frees_what_it_allocates(built, monkeypatch):
+    """With its plain reference counts the module still frees every array: 20 000 closed-loop
+    evaluations (each ~95 arrays inside, 7 returned, ~20 kB) leave the process's resident memory
+    within 30 MB of where it was (a count that never reached zero would keep ~400 MB)."""
+    folder, _ = built
+    from flexpin.simulate import _as_controller, _ClosedLoop
+
+    arm = flexpin.srms(payload=flexpin.Payload.paper())
+    traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
+    gains = flexpin.PaperGains.design(arm.payload, traj)
+    ctrl = flexpin.make_controller("adaptive", arm.rigid, traj, gains, a=arm.payload.params)
+    loop = _ClosedLoop(arm, _as_controller(ctrl))
+    kargs = loop.use_compiled(ctrl._law_data())
+    x = np.concatenate([np.zeros(2 * arm.nq), arm.payload.params * 0.5])
+    monkeypatch.setenv("FLEXPIN_AOT", "1")
+    _aot.reset(folder)
+    try:
+        entry = _aot.kernels("_closed_loop_kernel").closed_loop_f
+        f = entry._variants[_aot.args_key((*kargs, 0.7, x))]
+
+        def rss() -> int:
+            return int(Path("/proc/self/statm").read_text().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+        for _ in range(2000):
+            f(*kargs, 0.7, x)
+        before = rss()
+        for _ in range(20000):
+            out = f(*kargs, 0.7, x)
+        grown = rss() - before
+        assert np.all(np.isfinite(out[0]))
+        assert grown < 30e6, grown
     finally:
         _aot.reset()
 
