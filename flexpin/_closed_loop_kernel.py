@@ -166,7 +166,7 @@ def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v,
     z = x[2 * n:].copy()
     dtau_dy, dtau_dz, dzd_dy, dzd_dz, dtau_dt, dzdt = law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau,
                                                                    zdot, dt, x[:n].copy())
-    Jtip, drho_dot_dq = tip_rate_jacobians(rho, R_tip, nu_tip, Jb_tip, dnu_dq, T)
+    Jtip, drho_dot_dq = tip_rate_jacobians(rho, R_tip, nu_tip, Jb_tip, dnu_dq, T_csr, n)
     dtq = _chain(dtau_dy, Jtip, drho_dot_dq, nj, True)
     dtv = _chain(dtau_dy, Jtip, drho_dot_dq, nj, False)
     dzq = _chain(dzd_dy, Jtip, drho_dot_dq, nj, True)
@@ -290,13 +290,15 @@ def reduced_solve(LU, piv, J, c, n, r):
 # ============================================================================ one step attempt
 @njit(cache=True)
 def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, t, y, f0, J, dfdt,
-                       h, rtol, atol):
+                       h, rtol, atol, start):
     """One attempted Rosenbrock step of size h from (t, y) (the arithmetic of
-    :meth:`flexpin.integrators.Rosenbrock._attempt`).
+    :meth:`flexpin.integrators.Rosenbrock._attempt`); ``start`` is :func:`closed_loop_f`'s output
+    at (t, y) (f0 its first item).
 
     Returns (ok, y_new, err_norm, hk, n_evals, end): ``ok`` False when the matrix is singular; hk
     the dense-output rows H K; ``end`` the :func:`closed_loop_f` output at (t + h, y_new) when the
-    step is accepted (err_norm ≤ 1; counted in n_evals), to be the next step's first stage.
+    step is accepted (err_norm ≤ 1; counted in n_evals), to be the next step's first stage, and
+    ``start`` itself otherwise (no evaluation).
     """
     n = plant.nq
     N = y.size
@@ -306,7 +308,7 @@ def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, 
     piv = np.empty(G.shape[0], dtype=np.int64)
     Kst = np.zeros((ns, N))
     if not _lu_factor(G, piv):
-        return False, y.copy(), np.inf, np.zeros((H.shape[0], N)), 0, _closed_loop_f(plant, K, D, law, t, y)
+        return False, y.copy(), np.inf, np.zeros((H.shape[0], N)), 0, start
     n_evals = 0
     Fi = f0
     for i in range(ns):
@@ -347,12 +349,10 @@ def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, 
         acc += er * er
     err_norm = max(math.sqrt(acc / N), 1e-10) if finite else np.inf
     hk = mat_mul(H, Kst)
-    if err_norm <= 1.0:   # accepted: evaluate the end point here (the next step's first stage)
-        end = _closed_loop_f(plant, K, D, law, t + h, y_new)
-        n_evals += 1
-    else:
-        end = _closed_loop_f(plant, K, D, law, t, y)   # (not used; keeps one return type)
-    return True, y_new, err_norm, hk, n_evals, end
+    if err_norm > 1.0:   # rejected: no end point
+        return True, y_new, err_norm, hk, n_evals, start
+    end = _closed_loop_f(plant, K, D, law, t + h, y_new)   # the next step's first stage
+    return True, y_new, err_norm, hk, n_evals + 1, end
 
 
 @njit(cache=True)
@@ -481,7 +481,7 @@ def advance(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, orde
     while True:
         hh = min(h, max_step, t_bound - t)
         ok, y_new, err, hk, ne, new_end = rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H,
-                                                            new_f, t, y, f0, J, dfdt, hh, rtol, atol)
+                                                            new_f, t, y, f0, J, dfdt, hh, rtol, atol, end)
         n_ev += ne
         if not ok:
             return SINGULAR, t, y, f0, end, hh, k, n_att, n_rej, n_ev, n_lu

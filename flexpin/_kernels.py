@@ -240,13 +240,30 @@ def accel(M, n, tau):
     return cholesky_solve(cholesky(M), rhs)
 
 
+@njit(cache=True, inline="always")
+def times_T(A, T_csr, n):
+    """A T for the sparse map q_fine = T q given by rows (``T_csr`` = (ptr, col, val), n columns;
+    see :func:`project`): the products of :func:`mat_mul` (A, T dense) that are not × 0, summed
+    in the same order (row r of T ascending), so the same numbers for finite A."""
+    ptr, col, val = T_csr
+    m = A.shape[0]
+    C = np.zeros((m, n))
+    for i in range(m):
+        for r in range(ptr.size - 1):
+            a = A[i, r]
+            for k in range(ptr[r], ptr[r + 1]):
+                C[i, col[k]] += a * val[k]
+    return C
+
+
 @njit(cache=True)
-def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T):
+def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T_csr, n):
     """(J, ∂ρ̇/∂q) of the tip from Pinocchio's LOCAL frame Jacobian and velocity derivatives.
 
     J = P_t⁻¹ Ĵ T and ∂ρ̇/∂q = P_t⁻¹ (∂ν/∂q) T + ∂(P_t⁻¹(ρ) ν)/∂ψ · J[3:], the ψ-derivative by
     central differences (step 1e-6) of the closed forms R(ψ), S(ψ)⁻¹ — the arithmetic of
-    :meth:`flexpin.arm.FlexibleArm._tip_derivatives_after_rnea_numpy`.
+    :meth:`flexpin.arm.FlexibleArm._tip_derivatives_after_rnea_numpy`.  T (fine × n) by its rows
+    ``T_csr`` (:func:`times_T`: 6 × 186 products for the SRMS instead of 6 × 114 × 18).
     """
     Pinv = np.zeros((6, 6))
     Pinv[:3, :3] = R
@@ -256,7 +273,7 @@ def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T):
     Pinv[3, 3], Pinv[3, 4], Pinv[3, 5] = 1.0, s1 * t2, c1 * t2
     Pinv[4, 4], Pinv[4, 5] = c1, -s1
     Pinv[5, 4], Pinv[5, 5] = s1 / c2, c1 / c2
-    J = mat_mul(Pinv, mat_mul(Jb, T))
+    J = mat_mul(Pinv, times_T(Jb, T_csr, n))
     D = np.zeros((6, 3))
     h = 1e-6
     for i in range(3):
@@ -270,7 +287,7 @@ def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T):
             D[r, i] = ((Rp[r, 0] - Rm[r, 0]) * nu[0] + (Rp[r, 1] - Rm[r, 1]) * nu[1]
                        + (Rp[r, 2] - Rm[r, 2]) * nu[2]) / (2 * h)
             D[3 + r, i] = (wp[r] - wm[r]) / (2 * h)
-    drho_dot_dq = mat_mul(Pinv, mat_mul(dnu_dq, T)) + mat_mul(D, J[3:])
+    drho_dot_dq = mat_mul(Pinv, times_T(dnu_dq, T_csr, n)) + mat_mul(D, J[3:])
     return J, drho_dot_dq
 
 

@@ -456,7 +456,7 @@ class FlexibleArm:
             nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
         dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, self.ee_id, pin.LOCAL)
         Jb = pin.getFrameJacobian(m, d, self.ee_id, pin.LOCAL)
-        return self._kernels.tip_rate_jacobians(rho, Mt.rotation, nu, Jb, dnu_dq, self.T)
+        return self._kernels.tip_rate_jacobians(rho, Mt.rotation, nu, Jb, dnu_dq, self._T_csr, self.nq)
 
     def _tip_derivatives_after_rnea_numpy(self, rho: np.ndarray, nu: np.ndarray | None = None):
         """Reference numpy implementation of :meth:`_tip_derivatives_after_rnea` (for the tests)."""

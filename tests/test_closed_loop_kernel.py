@@ -7,6 +7,7 @@ import importlib
 
 import numpy as np
 import pytest
+from numpy.testing import assert_array_equal
 
 import flexpin
 from flexpin import _closed_loop_kernel as CK
@@ -150,9 +151,10 @@ def test_attempt_equals_the_python_attempt(arm, setup):
         ref = Rosenbrock(py, py.jacobian_and_time_derivative, t, x, 30.0, rtol=1e-6, atol=atol, jac_gives_dfdt=True)
         y_py, err_py, hk_py = ref._attempt(t, x, f0, J, dfdt, h)
         tab = RODAS4
-        ok, y_cl, err_cl, hk_cl, _, _ = CK.rosenbrock_attempt(
+        start = CK.closed_loop_f(*cl._kargs, t, x)
+        ok, y_cl, err_cl, hk_cl, ne, end = CK.rosenbrock_attempt(
             *cl._kargs, tab.gamma, tab.alpha, tab.gamma_i, tab.A, tab.C, tab.M, tab.E, tab.H,
-            np.array(tab.new_f), t, x, f0, J, dfdt, h, 1e-6, atol)
+            np.array(tab.new_f), t, x, f0, J, dfdt, h, 1e-6, atol, start)
         assert ok
         dy_py = y_py - x
         assert np.all(np.isfinite(dy_py)) and np.isfinite(err_py)
@@ -160,6 +162,21 @@ def test_attempt_equals_the_python_attempt(arm, setup):
         cond = np.linalg.cond(np.eye(x.size) / (h * RODAS4.gamma) - J)
         assert np.abs((y_cl - x) - dy_py).max() <= 10 * cond * np.finfo(float).eps * np.abs(dy_py).max(), h
         assert err_cl == pytest.approx(err_py, rel=1e-6)
+        if err_cl <= 1.0:   # accepted: the end point evaluated (the next step's first stage)
+            assert ne == sum(tab.new_f[1:]) + 1
+            for a, b in zip(end, CK.closed_loop_f(*cl._kargs, t + h, y_cl)):
+                assert_array_equal(a, b)
+        else:               # rejected: the start handed back, nothing evaluated for it
+            assert ne == sum(tab.new_f[1:])
+            for a, b in zip(end, start):
+                assert_array_equal(a, b)
+    # a step far too long for this state: rejected, the start handed back, no end point evaluated
+    ok, _, err, _, ne, end = CK.rosenbrock_attempt(
+        *cl._kargs, tab.gamma, tab.alpha, tab.gamma_i, tab.A, tab.C, tab.M, tab.E, tab.H,
+        np.array(tab.new_f), t, x, f0, J, dfdt, 0.5, 1e-6, atol, start)
+    assert ok and not err <= 1.0 and ne == sum(tab.new_f[1:])
+    for a, b in zip(end, start):
+        assert_array_equal(a, b)
         assert np.abs(hk_cl - hk_py).max() <= 10 * cond * np.finfo(float).eps * np.abs(hk_py).max(), h
 
 
