@@ -270,6 +270,7 @@ def test_plain_reference_counts_count_as_numbas_atomic_ones():
 
 
 def test_the_build_uses_plain_counts_only_while_it_compiles():
+    """The patch of numba's runtime generator lasts the compile only, an exception included."""
     from numba.core.runtime import nrtdynmod
 
     orig = nrtdynmod._define_atomic_inc_dec
@@ -362,7 +363,8 @@ def test_the_module_computes_what_numba_computes(built, monkeypatch):
 def test_the_module_frees_what_it_allocates(built, monkeypatch):
     """With its plain reference counts the module still frees every array: 20 000 closed-loop
     evaluations (each ~95 arrays inside, 7 returned, ~20 kB) leave the process's resident memory
-    within 30 MB of where it was (a count that never reached zero would keep ~400 MB)."""
+    within 30 MB of where it was (built with numba's old-count variant instead, it grew by
+    720 MB: measured)."""
     folder, _ = built
     from flexpin.simulate import _as_controller, _ClosedLoop
 
