@@ -313,18 +313,22 @@ def test_build_writes_the_module_and_its_manifest(built):
         assert entry in manifest
 
 
-def test_the_module_computes_what_numba_computes(built, monkeypatch):
-    """One closed-loop evaluation through the ahead-of-time module equals numba's to the last
-    bit; an argument of another type is served by numba's dispatcher."""
-    folder, _ = built
+def _adaptive_kargs():
+    """(arm, packed arguments of the compiled closed loop) of the paper's adaptive run."""
     from flexpin.simulate import _as_controller, _ClosedLoop
 
     arm = flexpin.srms(payload=flexpin.Payload.paper())
     traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
     gains = flexpin.PaperGains.design(arm.payload, traj)
     ctrl = flexpin.make_controller("adaptive", arm.rigid, traj, gains, a=arm.payload.params)
-    loop = _ClosedLoop(arm, _as_controller(ctrl))
-    kargs = loop.use_compiled(ctrl._law_data())
+    return arm, _ClosedLoop(arm, _as_controller(ctrl)).use_compiled(ctrl._law_data())
+
+
+def test_the_module_computes_what_numba_computes(built, monkeypatch):
+    """One closed-loop evaluation through the ahead-of-time module equals numba's to the last
+    bit; an argument of another type is served by numba's dispatcher."""
+    folder, _ = built
+    arm, kargs = _adaptive_kargs()
     rng = np.random.default_rng(3)
     q, v = random_state(arm, rng, theta_scale=0.05, elastic_energy=10.0, rate=0.02)
     q[:arm.n_joints] += 0.2
@@ -366,14 +370,7 @@ def test_the_module_frees_what_it_allocates(built, monkeypatch):
     within 30 MB of where it was (built with numba's old-count variant instead, it grew by
     720 MB: measured)."""
     folder, _ = built
-    from flexpin.simulate import _as_controller, _ClosedLoop
-
-    arm = flexpin.srms(payload=flexpin.Payload.paper())
-    traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
-    gains = flexpin.PaperGains.design(arm.payload, traj)
-    ctrl = flexpin.make_controller("adaptive", arm.rigid, traj, gains, a=arm.payload.params)
-    loop = _ClosedLoop(arm, _as_controller(ctrl))
-    kargs = loop.use_compiled(ctrl._law_data())
+    arm, kargs = _adaptive_kargs()
     x = np.concatenate([np.zeros(2 * arm.nq), arm.payload.params * 0.5])
     monkeypatch.setenv("FLEXPIN_AOT", "1")
     _aot.reset(folder)
