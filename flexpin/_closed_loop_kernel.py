@@ -146,7 +146,7 @@ def _truth_torque_derivatives(plant, law, t, q, v, tau, dt):
 
 
 @njit(cache=True)
-def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T, T_csr, R_tip, nu_tip, Jb_tip,
+def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip,
              dnu_dq, dt):
     """(∂f/∂x, ∂f/∂t) of the compiled closed loop, the arithmetic of
     :meth:`flexpin.simulate._ClosedLoop.jacobian_and_time_derivative`: the plant from Pinocchio's
@@ -459,7 +459,7 @@ def _dense_into(out, hk, y_old, y_new, f_old, f_new, h, s):
 
 @njit(cache=True)
 def advance(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
-            max_step, t_bound, rtol, atol, t, y, f0, end, dtau_q, dtau_v, T, T_csr, R_tip, nu_tip, Jb_tip,
+            max_step, t_bound, rtol, atol, t, y, f0, end, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip,
             dnu_dq, dt, h, t_out, k, X_out, elastic_bound, tip_checks, bounds, est_scale):
     """One accepted step of the compiled closed loop, everything :func:`flexpin.simulate.simulate`
     does per step: the Jacobian (from Pinocchio's derivative pass at (t, y), see :func:`jacobian`),
@@ -474,7 +474,7 @@ def advance(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, orde
     n = plant.nq
     nj = plant.jtype.shape[0]
     _, M, qdd, tau, zdot, rho, rho_dot = end
-    J, dfdt = jacobian(plant, K, D, law, t, y, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T, T_csr, R_tip, nu_tip,
+    J, dfdt = jacobian(plant, K, D, law, t, y, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip,
                        Jb_tip, dnu_dq, dt)
     reject_last = False
     n_att = n_rej = n_ev = n_lu = 0
@@ -566,7 +566,7 @@ def _fine(T_csr, x, start, n):
 
 @njit(cache=True)
 def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
-              max_step, t_bound, rtol, atol, T, T_csr, t, y, end, h, t_out, k, X_out, elastic_bound, tip_checks,
+              max_step, t_bound, rtol, atol, T_csr, t, y, end, h, t_out, k, X_out, elastic_bound, tip_checks,
               bounds, est_scale, callback, handle, io, t_yield, dt_rel, counts):
     """Accepted steps of :func:`advance` from (t, y) — each after Pinocchio's derivative pass at its
     start state — until t ≥ ``t_yield`` (status RUNNING: call again to go on), the end
@@ -600,7 +600,7 @@ def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, or
             return CALLBACK, t, y, end, h, k, t_good
         code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = advance(
             plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
-            max_step, t_bound, rtol, atol, t, y, end[0], end, dtau_q, dtau_v, T, T_csr, R_tip, nu_tip, Jb_tip,
+            max_step, t_bound, rtol, atol, t, y, end[0], end, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip,
             dnu_dq, dt_rel * max(1.0, abs(t)), h, t_out, k, X_out, elastic_bound, tip_checks, bounds, est_scale)
         counts[1] += n_ev
         counts[2] += 1

@@ -69,8 +69,9 @@ class JointPDController(Controller):
         from ._closed_loop_kernel import JOINT_PD, LawData
 
         cd = tr.kinematics._chain
+        rigid = rigid_view(cd)
         zero66 = np.zeros((6, 6))
-        return LawData(JOINT_PD, rigid_view(cd), rigid_view(cd), np.array(tr.theta_start, dtype=float), np.array(tr.theta_final, dtype=float),
+        return LawData(JOINT_PD, rigid, rigid, np.array(tr.theta_start, dtype=float), np.array(tr.theta_final, dtype=float),
                        float(tr.T), 0.0, zero66, zero66, zero66, np.zeros(10), True, False, False, self.K_p, self.K_d,
                        cd)
 

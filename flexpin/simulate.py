@@ -368,10 +368,10 @@ class _CallbackErrors:
 
 def _fine_derivatives(arm: FlexibleArm, q, v, qdd) -> tuple:
     """:func:`_pinocchio_derivatives` as the compiled Jacobian takes them: (∂RNEA/∂q_fine,
-    ∂RNEA/∂v_fine, T, T by rows, tip rotation, LOCAL tip twist, LOCAL tip Jacobian, its velocity
+    ∂RNEA/∂v_fine, T by rows, tip rotation, LOCAL tip twist, LOCAL tip Jacobian, its velocity
     derivatives)."""
     dtau_q, dtau_v, R, nu, Jb, dnu_dq = _pinocchio_derivatives(arm, q, v, qdd)
-    return dtau_q, dtau_v, arm.T, arm._T_csr, R, nu, Jb, dnu_dq
+    return dtau_q, dtau_v, arm._T_csr, R, nu, Jb, dnu_dq
 
 
 def _euler_singularity(loop: _ClosedLoop, t: float, y) -> str | None:
@@ -454,7 +454,7 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     try:
         with _CallbackErrors(ent):
             while True:
-                args = (*kargs, *tab_args, arm.T, arm._T_csr, t, y, end, h, t_out, k, X, elastic_bound, tip_checks,
+                args = (*kargs, *tab_args, arm._T_csr, t, y, end, h, t_out, k, X, elastic_bound, tip_checks,
                         bounds, est_scale, _CALLBACK_ADDRESS, handle, ent.io, t + chunk, _ClosedLoop.dt_rel, counts)
                 if run is None:   # (the same types at every call: the kernel's outputs come back in)
                     run = _aot.bound(ck.integrate, *args)
