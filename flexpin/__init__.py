@@ -5,22 +5,21 @@ The public API::
     import flexpin
     arm = flexpin.srms(payload=flexpin.Payload.paper())
     result = flexpin.simulate(arm, torque, t_final=20.0)
+
+The package is layered, each subpackage importing only those below it (enforced by the
+import-linter contract in ``pyproject.toml``)::
+
+    cli  →  scenario  →  experiment  →  viz | analysis  →  sim  →  control  →  model  →  _kernels
 """
+from .control import (AdaptiveController, Controller, CycloidalTrajectory, Desired, ElasticPayloadModel,
+                      FixedParameterController, JointPDController, Measurement, PaperGains, PDController,
+                      RigidPayloadModel, make_controller, regressor, table2)
 from .errors import FlexpinError, InputError, SimulationDiverged, SingularityError
-from .kinematics import P_t, P_t_dot, P_t_inv, RigidKinematics, S, euler_321, rotation_321, skew
-from .modes import Beam, beta_L, srms_beams
-from .payload import Payload, cross_op
-from .trajectory import CycloidalTrajectory, Desired, table2
-from .arm import FlexibleArm, arm_from_description, srms, srms_urdf_path
-from .interfaces import Controller, Measurement
-from .joint_pd import JointPDController
-from .simulate import Result, simulate
-from .results import load_result, save_result
-from .control import (AdaptiveController, FixedParameterController, PaperGains, PDController,
-                      make_controller, regressor)
-from .approx import ElasticPayloadModel, RigidPayloadModel
 from .experiment import reproduce, run_case, summarize, write_case
+from .model import (Beam, FlexibleArm, P_t, P_t_dot, P_t_inv, Payload, RigidKinematics, S, arm_from_description,
+                    beta_L, cross_op, euler_321, rotation_321, skew, srms, srms_beams, srms_urdf_path)
 from .scenario import RunInterrupted, Scenario, check_scenario, load_scenario, run
+from .sim import Result, load_result, save_result, simulate
 
 __version__ = "0.1.0"
 
@@ -31,7 +30,7 @@ __all__ = [
     "CycloidalTrajectory", "Desired", "table2",
     "FlexibleArm", "arm_from_description", "srms", "srms_urdf_path",
     "Controller", "Measurement", "Result", "simulate", "load_result", "save_result",
-    "AdaptiveController", "JointPDController", "FixedParameterController", "PaperGains", "PDController", "make_controller",
-    "regressor", "ElasticPayloadModel", "RigidPayloadModel", "reproduce", "run_case", "summarize", "write_case",
-    "RunInterrupted", "Scenario", "check_scenario", "load_scenario", "run",
+    "AdaptiveController", "JointPDController", "FixedParameterController", "PaperGains", "PDController",
+    "make_controller", "regressor", "ElasticPayloadModel", "RigidPayloadModel", "reproduce", "run_case",
+    "summarize", "write_case", "RunInterrupted", "Scenario", "check_scenario", "load_scenario", "run",
 ]

@@ -1,22 +1,32 @@
-"""The ``flexpin`` command.  Each subcommand lives in the module that does the work; this file
-only assembles them.  Exit codes: 0 ok, 1 a run was unstable/diverged, 2 bad input.
+"""The ``flexpin`` command: one subcommand per job, each implemented in the layer that does it.
+
+Exit codes (:mod:`flexpin.errors`): 0 ok, 1 a run was unstable/diverged, 2 bad input.
 """
 from __future__ import annotations
 
 import argparse
 import gc
 import json
+import shutil
 import sys
+import tempfile
+import time
 
-from .errors import FlexpinError
+from ._kernels._cache import clear_cache
+from .control.trajectory import TABLE2_PAPER, CycloidalTrajectory, table2
+from .errors import EXIT_BAD_INPUT, EXIT_OK, EXIT_UNSTABLE, FlexpinError
+from .experiment import add_cli as add_experiment_cli
+from .experiment.reproduce import reproduce
+from .model.presets import srms
+from .scenario import add_cli as add_scenario_cli
+from .viz import add_cli as add_viz_cli
 
-EXIT_OK, EXIT_UNSTABLE, EXIT_BAD_INPUT = 0, 1, 2
+__all__ = ["main", "console", "build_parser", "EXIT_OK", "EXIT_UNSTABLE", "EXIT_BAD_INPUT"]
+
+_RAW = argparse.RawDescriptionHelpFormatter
 
 
 def _table2(args) -> int:
-    from .arm import srms
-    from .trajectory import TABLE2_PAPER, CycloidalTrajectory, table2
-
     arm = srms(flexible=False)
     vals = table2(CycloidalTrajectory.paper(arm.rigid))
     if args.json:
@@ -32,112 +42,71 @@ def _table2(args) -> int:
 
 
 def _compile(args) -> int:
-    from . import _aot
-
-    def log(msg: str) -> None:
-        print(f"flexpin compile: {msg}", file=sys.stderr)
-
-    if not _aot.enabled():
-        print("flexpin compile: FLEXPIN_AOT=0 is set: the ahead-of-time kernels are off", file=sys.stderr)
-        return EXIT_BAD_INPUT
-    if _aot.ready() and not args.force:
-        print(f"flexpin compile: up to date: {_aot.module_path()}")
-        return EXIT_OK
-    if _aot._State.error:
-        log(f"the module in place does not load ({_aot._State.error}): rebuilding")
+    """Compile the kernels now (numba's on-disk cache) by running a 0.3 s version of the paper's
+    runs, so that the first real command does not wait for them."""
+    if args.force:
+        removed = clear_cache()
+        print(f"flexpin compile: cleared {removed} cached kernel files", file=sys.stderr)
+    t0 = time.perf_counter()
+    tmp = tempfile.mkdtemp(prefix="flexpin-compile-")
     try:
-        path = _aot.locked_build(log, announce="recording the paper's runs, then compiling their "
-                                                           "kernels ahead of time (about 40 s; the first use "
-                                                           "of numba adds 2-3 min)")
-    except _aot.BuildError as exc:
-        log(str(exc))
-        return EXIT_UNSTABLE
-    except _aot._Terminated:
-        log("terminated")
-        return 143
-    if path is None:
-        return EXIT_UNSTABLE
-    print(path)
+        reproduce(tmp, t_final=0.3, jobs=1, progress=False, diagnostics=True)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    print(f"flexpin compile: kernels compiled and cached in {time.perf_counter() - t0:.1f} s")
     return EXIT_OK
-
-
-#: commands after which a missing ahead-of-time module is built (once; see flexpin._aot)
-_BUILDS_AOT = ("run", "reproduce")
-
-
-def _after_command(args, code: int) -> int:
-    """Build the ahead-of-time module after a ``run`` or ``reproduce`` when it is missing; the
-    command's exit code, or 130/143 when the build was interrupted."""
-    if getattr(args, "command", None) not in _BUILDS_AOT or getattr(args, "_stub", False) or getattr(args, "view", False):
-        return code
-    from . import _aot
-
-    def log(msg: str) -> None:
-        print(f"flexpin: {msg}", file=sys.stderr)
-
-    try:
-        _aot.ensure_built(log)
-    except _aot.BuildError as exc:
-        log(f"{exc} (not retried after later commands; `flexpin compile` retries)")
-    except KeyboardInterrupt:   # the command's own work is done and written
-        log("ahead-of-time build interrupted (it is tried again after the next run)")
-        return 130
-    except _aot._Terminated:
-        log("ahead-of-time build terminated (it is tried again after the next run)")
-        return 143
-    except Exception as exc:   # noqa: BLE001  (the command succeeded: never a traceback for this extra)
-        log(f"ahead-of-time build failed ({type(exc).__name__}: {exc})")
-    return code
-
-
-def _not_implemented(name: str, module: str):
-    def run(args) -> int:
-        print(f"flexpin {name}: not implemented yet (flexpin.{module} is not part of this build)", file=sys.stderr)
-        return EXIT_BAD_INPUT
-
-    return run
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every subcommand registered."""
-    p = argparse.ArgumentParser(prog="flexpin", description=__doc__.split("\n")[0])
-    sub = p.add_subparsers(dest="command", required=True)
-    t2 = sub.add_parser("table2", help="print the paper's Table 2 beside the model's values")
+    p = argparse.ArgumentParser(
+        prog="flexpin",
+        description="Simulate and control flexible-link manipulators carrying large, uncertain payloads "
+                    "(Damaren 1996, the Space Shuttle arm with a 15 t payload).",
+        epilog="examples:\n"
+               "  flexpin reproduce --out results                     # the paper's section 4, figures, report\n"
+               "  flexpin run --controller adaptive --out out         # one run\n"
+               "  flexpin view out/adaptive_15000kg.npz --html r.html # its 3-D replay\n"
+               "\nexit codes: 0 ok, 1 a run was unstable/diverged, 2 bad input; "
+               "`flexpin COMMAND --help` for each command.",
+        formatter_class=_RAW)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    t2 = sub.add_parser("table2", help="print the paper's Table 2 beside the model's values",
+                        description="The maximum absolute values of the paper's prescribed trajectory (Table 2) "
+                                    "beside those of flexpin's SRMS model.",
+                        epilog="example:\n  flexpin table2 --json", formatter_class=_RAW)
     t2.add_argument("--json", action="store_true", help="machine-readable output")
     t2.set_defaults(func=_table2)
-    cp = sub.add_parser("compile", help="compile the kernels ahead of time (fast start-up of later commands)")
-    cp.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    cp = sub.add_parser("compile", help="compile the numba kernels now (later commands start without waiting)",
+                        description="Compiles flexpin's kernels into numba's on-disk cache by running a short "
+                                    "version of the paper's runs. Any command compiles what it needs on first "
+                                    "use anyway; this only moves the wait.",
+                        epilog="example:\n  flexpin compile --force", formatter_class=_RAW)
+    cp.add_argument("--force", action="store_true", help="clear the cached kernels first and compile them again")
     cp.set_defaults(func=_compile)
-    # subcommands owned by other modules: each module's add_cli(sub) registers its own
-    import importlib
-
-    planned = {"experiment": ("reproduce",), "scenario": ("run", "check"), "viz": ("view",)}
-    for mod, commands in planned.items():
-        try:
-            m = importlib.import_module(f"flexpin.{mod}")
-        except ImportError as exc:  # a module not written yet must not break the others
-            if f"flexpin.{mod}" not in str(exc):
-                raise
-            for name in commands:
-                sp = sub.add_parser(name, help="not implemented yet")
-                sp.set_defaults(func=_not_implemented(name, mod), _stub=True)
-            continue
-        if hasattr(m, "add_cli"):
-            m.add_cli(sub)
+    add_experiment_cli(sub)
+    add_scenario_cli(sub)
+    add_viz_cli(sub)
     return p
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``flexpin`` console script."""
+    """Run one ``flexpin`` subcommand.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments (default: ``sys.argv[1:]``).
+
+    Returns
+    -------
+    int
+        The exit code: 0 ok, 1 unstable/diverged run, 2 bad input, 130/143 interrupted.
+    """
     parser = build_parser()
-    args, extra = parser.parse_known_args(argv)
-    if extra and not getattr(args, "_stub", False):
-        parser.error(f"unrecognized arguments: {' '.join(extra)}")
+    args = parser.parse_args(argv)
     try:
-        code = int(args.func(args) or 0)
-        if code in (EXIT_OK, EXIT_UNSTABLE):
-            code = _after_command(args, code)
-        return code
+        return int(args.func(args) or 0)
     except FlexpinError as exc:
         print(f"flexpin: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -149,11 +118,19 @@ def main(argv: list[str] | None = None) -> int:
 def console() -> int:
     """The ``flexpin`` console script: :func:`main` in a process that exits after it.
 
+    Returns
+    -------
+    int
+        :func:`main`'s exit code.
+
+    Notes
+    -----
     The objects of the imports (~26 000: numpy, Pinocchio, flexpin) and, at the end, those of
     the command are moved out of the garbage collector's reach (``gc.freeze``): its passes
     over them are wasted in a process that exits after the command (the exit of a
     ``flexpin run`` took 35 ms, 14 ms frozen).  atexit handlers and ``weakref.finalize``
-    callbacks still run."""
+    callbacks still run.
+    """
     gc.freeze()
     code = main()
     gc.freeze()

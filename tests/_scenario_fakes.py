@@ -1,4 +1,4 @@
-"""Stand-ins for flexpin.experiment.run_case/write_case used by the scenario/fault tests.
+"""Stand-ins for flexpin.experiment.cases.run_case/write_case used by the scenario/fault tests.
 
 The fakes return a small but complete Result so that the plumbing (validation, files, exit
 codes, signals) is tested without simulating; tests that need the real controllers skip when
@@ -6,14 +6,13 @@ flexpin.experiment is missing.
 """
 from __future__ import annotations
 
-import importlib
-import sys
-import types
-
 import numpy as np
 
-from flexpin.results import atomic_write_text, save_result
-from flexpin.simulate import Result
+import flexpin.experiment.cases
+import flexpin.scenario.prepare
+
+from flexpin.sim.files import atomic_write_text
+from flexpin.sim.result import Result, save_result
 
 
 def fake_result(arm, t_end: float = 1.0, status: str = "ok", message: str = "", dt: float = 0.1,
@@ -58,22 +57,13 @@ def install(monkeypatch, gains_check: bool = False) -> FakeExperiment:
     """
     fake = FakeExperiment()
     if not gains_check:
-        import flexpin.scenario
-
-        monkeypatch.setattr(flexpin.scenario, "_check_gains", lambda *a, **k: None)
-    try:
-        mod = importlib.import_module("flexpin.experiment")
-    except ImportError:
-        mod = types.ModuleType("flexpin.experiment")
-        monkeypatch.setitem(sys.modules, "flexpin.experiment", mod)
-    monkeypatch.setattr(mod, "run_case", fake.run_case, raising=False)
-    monkeypatch.setattr(mod, "write_case", fake.write_case, raising=False)
+        monkeypatch.setattr(flexpin.scenario.prepare, "_check_gains", lambda *a, **k: None)
+    # flexpin.scenario.run calls run_case/write_case through the module flexpin.experiment.cases
+    monkeypatch.setattr(flexpin.experiment.cases, "run_case", fake.run_case)
+    monkeypatch.setattr(flexpin.experiment.cases, "write_case", fake.write_case)
     return fake
 
 
 def has_experiment() -> bool:
-    try:
-        mod = importlib.import_module("flexpin.experiment")
-    except ImportError:
-        return False
-    return hasattr(mod, "run_case") and hasattr(mod, "write_case")
+    """True (kept for the tests that asked before flexpin.experiment existed)."""
+    return True

@@ -5,17 +5,11 @@ every fixture here is session-scoped and must be treated as read-only by the tes
 """
 from __future__ import annotations
 
-import os
+import numpy as np
+import pinocchio as pin
+import pytest
 
-# The tests check the just-in-time kernels; the ahead-of-time module (flexpin._aot) is neither
-# used nor built by them (nor by the commands they start), except in test_aot.py's own checks.
-os.environ["FLEXPIN_AOT"] = "0"
-
-import numpy as np  # noqa: E402
-import pinocchio as pin  # noqa: E402
-import pytest  # noqa: E402
-
-import flexpin  # noqa: E402
+import flexpin
 
 #: The paper's manoeuvre end point (SPEC §6): every joint at 0.4 rad.
 THETA_PAPER = np.full(6, 0.4)

@@ -1,0 +1,94 @@
+"""The array layouts the kernels read: a packed chain, its rigid view and a packed law.
+
+The kernels take plain NamedTuples of arrays (numba reads their fields by name).  This module
+fixes the fields; the layers above fill them: :mod:`flexpin.model.packing` packs a
+:class:`~flexpin.model.arm.FlexibleArm` or a rigid Pinocchio model into a :class:`ChainData`, and
+the built-in controllers of :mod:`flexpin.control` pack themselves into a :class:`LawData`.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+#: cos ψ2 (here: hypot(R00, R10)) below which the 3-2-1 angles are declared singular; compiled
+#: into the kernels as a constant, and used by :mod:`flexpin.model.kinematics` for the same test
+EULER_SINGULAR_COS = 1e-6
+
+
+class ChainData(NamedTuple):
+    """Arrays describing the chain (built by :func:`chain_data`; read by the kernels)."""
+
+    jtype: np.ndarray      #: (nj,) 0 revolute, 1 prismatic
+    axis: np.ndarray       #: (nj, 3) joint axis in its frame
+    relR: np.ndarray       #: (nj, 3, 3) joint placement in the parent's outboard frame
+    relp: np.ndarray       #: (nj, 3)
+    bm: np.ndarray         #: (nj,) rigid body mass on joint i (residual for a flexible link)
+    bc: np.ndarray         #: (nj, 3) its centre of mass in joint frame i
+    bI: np.ndarray         #: (nj, 3, 3) its inertia about the centre of mass, joint frame i
+    flex: np.ndarray       #: (nj,) index of the flexible link carried by joint i, or -1
+    B: np.ndarray          #: (nl, 3, 3) beam frame rotation in the joint frame
+    off: np.ndarray        #: (nl,) first elastic coordinate of the link in q
+    nmod: np.ndarray       #: (nl,) number of modes
+    nst: np.ndarray        #: (nl,) number of stations
+    xs: np.ndarray         #: (nl, S) station positions along the beam
+    ms: np.ndarray         #: (nl, S) station masses
+    Js: np.ndarray         #: (nl, S) station polar inertias
+    Phi: np.ndarray        #: (nl, S, 3, NM) displacement shapes at the stations (beam frame)
+    Th: np.ndarray         #: (nl, S, 3, NM) section rotation shapes (about beam x, y, z)
+    Lt: np.ndarray         #: (nl,) beam length (tip station)
+    PhiL: np.ndarray       #: (nl, 3, NM) tip displacement shapes
+    ThL: np.ndarray        #: (nl, 3, NM) tip rotation shapes
+    tm: np.ndarray         #: (nl,) mass of a body attached to the tip frame (usually 0)
+    tc: np.ndarray         #: (nl, 3)
+    tI: np.ndarray         #: (nl, 3, 3)
+    ee: np.ndarray         #: (2,) [joint index carrying the end-effector frame, 1 if on its tip]
+    eeR: np.ndarray        #: (3, 3) end-effector placement in that (joint or tip) frame
+    eep: np.ndarray        #: (3,)
+    nq: int
+
+
+class RigidChain(NamedTuple):
+    """The fields of a :class:`ChainData` that the rigid-chain kernels read
+    (:func:`rigid_placement_and_jacobian`, :func:`rigid_ee_motion`), built by :func:`rigid_view`.
+
+    A compiled function that takes a NamedTuple of arrays counts a reference to each of them on
+    entry and exit (numba's reference counting: two atomic operations per array and call).  The
+    packed laws hand their rigid chains to those kernels several times per closed-loop
+    evaluation: 7 arrays instead of ChainData's 26."""
+
+    jtype: np.ndarray
+    axis: np.ndarray
+    relR: np.ndarray
+    relp: np.ndarray
+    ee: np.ndarray
+    eeR: np.ndarray
+    eep: np.ndarray
+    nq: int
+
+
+#: law kinds: the μ-tip laws (PD, fixed, adaptive), joint PD, and the fixed-parameter law with the
+#: truth model's J_θ(θ, q_e) (a truth-side diagnostic of :mod:`flexpin.experiment`: it reads q_e)
+MU_TIP, JOINT_PD, TRUE_JACOBIAN = 0, 1, 2
+
+
+class LawData(NamedTuple):
+    """A built-in torque law packed for the kernels (see the controllers' ``_law_data``)."""
+
+    kind: int              #: MU_TIP, JOINT_PD or TRUE_JACOBIAN
+    rcd: RigidChain        #: the controller's rigid chain (F(θ), Ĵ_θ)
+    tcd: RigidChain        #: the trajectory's rigid chain (ρ_d)
+    th0: np.ndarray        #: cycloidal joint path θ(0), θ(T), T
+    thT: np.ndarray
+    T: float
+    mu: float
+    Lam: np.ndarray
+    Kd: np.ndarray
+    Gam: np.ndarray
+    a_fixed: np.ndarray    #: â of a non-adaptive law (zeros for PD)
+    zero_ff: bool
+    adaptive: bool
+    as_printed: bool
+    Kp_joint: np.ndarray   #: joint PD gains
+    Kd_joint: np.ndarray
+    fcd: ChainData         #: the arm's (flexible) chain, for TRUE_JACOBIAN (else any chain, unused)

@@ -1,0 +1,621 @@
+"""Numba kernels of the μ-tip controllers' hot path (:class:`flexpin.control.MuTipController`).
+
+:meth:`MuTipController.output` and :meth:`MuTipController.jacobian` are called ~10⁴ times per
+closed-loop run; written with numpy they spend almost all their time in the overhead of dozens
+of 6×6 operations.  This module does the same arithmetic in ``@njit(cache=True)`` functions,
+term by term as :meth:`MuTipController._terms` / ``_jacobian_numpy`` (the reference numpy code,
+which the tests compare against), for the default configuration only: P_t(ρ) → P_t(ρ_d) in
+ν_r, ν̇_r and the adaptation law (``P_t_of="rho_d"``), and the hat on the feed-forward Jacobian
+(``eq30="hat_on_feedforward"``).  See :mod:`flexpin.control` for the equations.
+
+The Pinocchio calls stay in Python: the kernels take the end-effector placement (p, R) and
+the rigid body (LOCAL) Jacobian Ĵ_θ(θ, 0) of the 6-dof chain, plus the desired trajectory
+(ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)).  Measurement vector y = col{θ, θ̇, ρ, ρ̇} (24).
+
+This module imports numba; :mod:`flexpin.control` imports it lazily (first controller built),
+so that ``import flexpin`` does not pay for numba.  Compiled code is cached on disk
+(``__pycache__``) and reused by later processes: compiling takes ~8 s once (cold cache),
+loading it ~30 ms.  The entry points see a single argument type signature — every array
+C-contiguous and writeable except R (Pinocchio's, Fortran-ordered) — so nothing recompiles
+mid-run.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+__all__ = ["mu_tip_output", "mu_tip_jacobian", "desired_P"]
+
+
+def _jit(fn=None, **kw):
+    """``njit(cache=True, error_model="numpy")``: compiled once, cached on disk; a float division
+    by zero gives ±inf/nan as in numpy instead of raising (and compiling the exception path)."""
+    if fn is None:
+        return lambda f: _jit(f, **kw)
+    return njit(cache=True, error_model="numpy", **kw)(fn)
+
+
+#: number of joints (the law needs a square, invertible J_θ) and size of y = col{θ, θ̇, ρ, ρ̇}
+N = 6
+NY = 4 * N
+_TH, _THD, _R, _RD = 0, N, 2 * N, 2 * N + 6    # column offsets of θ, θ̇, ρ, ρ̇ in ∂/∂y
+
+
+# ============================================================================ small linear algebra
+# In-place accumulations (C += α A B, …) rather than array expressions: fewer temporaries and
+# less code to compile.
+@_jit
+def _gemm(C, A, B, alpha):
+    """C += α A B."""
+    m, k = A.shape
+    n = B.shape[1]
+    for i in range(m):
+        for l in range(k):
+            a = alpha * A[i, l]
+            for j in range(n):
+                C[i, j] += a * B[l, j]
+
+
+@_jit
+def _gemm_t(C, A, B, alpha):
+    """C += α Aᵀ B."""
+    k, m = A.shape
+    n = B.shape[1]
+    for l in range(k):
+        for i in range(m):
+            a = alpha * A[l, i]
+            for j in range(n):
+                C[i, j] += a * B[l, j]
+
+
+@_jit
+def _gemv(y, A, x, alpha):
+    """y += α A x."""
+    m, k = A.shape
+    for i in range(m):
+        acc = 0.0
+        for l in range(k):
+            acc += A[i, l] * x[l]
+        y[i] += alpha * acc
+
+
+@_jit
+def _gemv_t(y, A, x, alpha):
+    """y += α Aᵀ x."""
+    k, m = A.shape
+    for i in range(m):
+        acc = 0.0
+        for l in range(k):
+            acc += A[l, i] * x[l]
+        y[i] += alpha * acc
+
+
+@_jit
+def _mm(A, B):
+    """A B."""
+    C = np.zeros((A.shape[0], B.shape[1]))
+    _gemm(C, A, B, 1.0)
+    return C
+
+
+@_jit
+def _mtm(A, B):
+    """Aᵀ B."""
+    C = np.zeros((A.shape[1], B.shape[1]))
+    _gemm_t(C, A, B, 1.0)
+    return C
+
+
+@_jit
+def _mv(A, x):
+    """A x."""
+    y = np.zeros(A.shape[0])
+    _gemv(y, A, x, 1.0)
+    return y
+
+
+@_jit
+def _mtv(A, x):
+    """Aᵀ x."""
+    y = np.zeros(A.shape[1])
+    _gemv_t(y, A, x, 1.0)
+    return y
+
+
+@_jit(inline="always")   # inlined: no specialisation per literal offset
+def _skew_into(X, r, c, w, sign):
+    """X[r:r+3, c:c+3] += sign · w^×."""
+    X[r, c + 1] -= sign * w[2]
+    X[r, c + 2] += sign * w[1]
+    X[r + 1, c] += sign * w[2]
+    X[r + 1, c + 2] -= sign * w[0]
+    X[r + 2, c] -= sign * w[1]
+    X[r + 2, c + 1] += sign * w[0]
+
+
+@_jit(inline="always")
+def _set_block(X, r, c, B):
+    """X[r:r+m, c:c+n] = B (explicit loops: no slice-assignment machinery to compile)."""
+    m, n = B.shape
+    for i in range(m):
+        for j in range(n):
+            X[r + i, c + j] = B[i, j]
+
+
+# ============================================================================ ρ-kinematics
+@_jit
+def rho_of_placement(p, R):
+    """F = ρ of the placement (p, R): p and the 3-2-1 angles of R (no singularity check)."""
+    F = np.empty(6)
+    F[0], F[1], F[2] = p[0], p[1], p[2]
+    F[3] = math.atan2(R[2, 1], R[2, 2])
+    F[4] = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
+    F[5] = math.atan2(R[1, 0], R[0, 0])
+    return F
+
+
+@_jit
+def rotation_321(psi0, psi1, psi2):
+    """R = Rz(ψ3) Ry(ψ2) Rx(ψ1) (end-effector components → F0); C_{N+1,0} = Rᵀ."""
+    c1, s1 = math.cos(psi0), math.sin(psi0)
+    c2, s2 = math.cos(psi1), math.sin(psi1)
+    c3, s3 = math.cos(psi2), math.sin(psi2)
+    R = np.empty((3, 3))
+    R[0, 0], R[0, 1], R[0, 2] = c3 * c2, c3 * s2 * s1 - s3 * c1, c3 * s2 * c1 + s3 * s1
+    R[1, 0], R[1, 1], R[1, 2] = s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1
+    R[2, 0], R[2, 1], R[2, 2] = -s2, c2 * s1, c2 * c1
+    return R
+
+
+@_jit
+def P_t(rho):
+    """P_t(ρ) = diag{C_{N+1,0}, S(ψ)} (eq. 3)."""
+    R = rotation_321(rho[3], rho[4], rho[5])
+    c1, s1 = math.cos(rho[3]), math.sin(rho[3])
+    c2, s2 = math.cos(rho[4]), math.sin(rho[4])
+    P = np.zeros((6, 6))
+    for i in range(3):
+        for j in range(3):
+            P[i, j] = R[j, i]
+    P[3, 3], P[3, 5] = 1.0, -s2
+    P[4, 4], P[4, 5] = c1, s1 * c2
+    P[5, 4], P[5, 5] = -s1, c1 * c2
+    return P
+
+
+@_jit
+def P_t_inv(rho):
+    """P_t(ρ)⁻¹ = diag{R, S⁻¹(ψ)} in closed form."""
+    R = rotation_321(rho[3], rho[4], rho[5])
+    c1, s1 = math.cos(rho[3]), math.sin(rho[3])
+    c2, s2 = math.cos(rho[4]), math.sin(rho[4])
+    t2 = s2 / c2
+    Pi = np.zeros((6, 6))
+    _set_block(Pi, 0, 0, R)
+    Pi[3, 3], Pi[3, 4], Pi[3, 5] = 1.0, s1 * t2, c1 * t2
+    Pi[4, 4], Pi[4, 5] = c1, -s1
+    Pi[5, 4], Pi[5, 5] = s1 / c2, c1 / c2
+    return Pi
+
+
+@_jit
+def P_t_dot(rho, rho_dot):
+    """Ṗ_t(ρ, ρ̇) = diag{−ω_t^× C, Ṡ(ψ, ψ̇)}, ω_t = S(ψ) ψ̇ (linear in ρ̇)."""
+    R = rotation_321(rho[3], rho[4], rho[5])
+    c1, s1 = math.cos(rho[3]), math.sin(rho[3])
+    c2, s2 = math.cos(rho[4]), math.sin(rho[4])
+    d0, d1, d2 = rho_dot[3], rho_dot[4], rho_dot[5]
+    # ω_t = S(ψ) ψ̇
+    w0 = d0 - s2 * d2
+    w1 = c1 * d1 + s1 * c2 * d2
+    w2 = -s1 * d1 + c1 * c2 * d2
+    Pd = np.zeros((6, 6))
+    for j in range(3):
+        C0j, C1j, C2j = R[j, 0], R[j, 1], R[j, 2]       # column j of C = Rᵀ
+        Pd[0, j] = -(-w2 * C1j + w1 * C2j)
+        Pd[1, j] = -(w2 * C0j - w0 * C2j)
+        Pd[2, j] = -(-w1 * C0j + w0 * C1j)
+    Pd[3, 5] = -c2 * d1
+    Pd[4, 4], Pd[4, 5] = -s1 * d0, c1 * c2 * d0 - s1 * s2 * d1
+    Pd[5, 4], Pd[5, 5] = -c1 * d0, -s1 * c2 * d0 - c1 * s2 * d1
+    return Pd
+
+
+@_jit
+def dPx_drho(rho, x):
+    """∂(P_t(ρ) x)/∂ρ (6×6; only the ψ columns are non-zero)."""
+    R = rotation_321(rho[3], rho[4], rho[5])
+    c1, s1 = math.cos(rho[3]), math.sin(rho[3])
+    c2, s2 = math.cos(rho[4]), math.sin(rho[4])
+    # d(C x_v) = (C x_v)^× S dψ
+    y0 = R[0, 0] * x[0] + R[1, 0] * x[1] + R[2, 0] * x[2]
+    y1 = R[0, 1] * x[0] + R[1, 1] * x[1] + R[2, 1] * x[2]
+    y2 = R[0, 2] * x[0] + R[1, 2] * x[1] + R[2, 2] * x[2]
+    Sm = np.zeros((3, 3))
+    Sm[0, 0], Sm[0, 2] = 1.0, -s2
+    Sm[1, 1], Sm[1, 2] = c1, s1 * c2
+    Sm[2, 1], Sm[2, 2] = -s1, c1 * c2
+    D = np.zeros((6, 6))
+    for j in range(3):
+        D[0, 3 + j] = -y2 * Sm[1, j] + y1 * Sm[2, j]
+        D[1, 3 + j] = y2 * Sm[0, j] - y0 * Sm[2, j]
+        D[2, 3 + j] = -y1 * Sm[0, j] + y0 * Sm[1, j]
+    x1, x2 = x[4], x[5]
+    D[4, 3], D[5, 3] = -s1 * x1 + c1 * c2 * x2, -c1 * x1 - s1 * c2 * x2
+    D[3, 4], D[4, 4], D[5, 4] = -c2 * x2, -s1 * s2 * x2, -c1 * s2 * x2
+    return D
+
+
+@_jit
+def _wrap_angle(x):
+    """x wrapped into (−π, π] exactly as ``-np.remainder(-x + π, 2π) + π``."""
+    a, b = -x + np.pi, 2.0 * np.pi
+    r = np.fmod(a, b)
+    if r != 0.0:
+        if r < 0.0:          # numpy's remainder takes the sign of the divisor b > 0
+            r += b
+    else:
+        r = 0.0
+    return -r + np.pi
+
+
+# ============================================================================ payload algebra
+@_jit
+def M_apply(a, nu):
+    """M_t(a) ν = col{m v − c × ω, c × v + J ω} (eq. 5)."""
+    m, c0, c1, c2, J11, J22, J33, J12, J13, J23 = a[0], a[1], a[2], a[3], a[4], a[5], a[6], a[7], a[8], a[9]
+    v0, v1, v2, w0, w1, w2 = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
+    r = np.empty(6)
+    r[0] = m * v0 - (c1 * w2 - c2 * w1)
+    r[1] = m * v1 - (c2 * w0 - c0 * w2)
+    r[2] = m * v2 - (c0 * w1 - c1 * w0)
+    r[3] = c1 * v2 - c2 * v1 + J11 * w0 + J12 * w1 + J13 * w2
+    r[4] = c2 * v0 - c0 * v2 + J12 * w0 + J22 * w1 + J23 * w2
+    r[5] = c0 * v1 - c1 * v0 + J13 * w0 + J23 * w1 + J33 * w2
+    return r
+
+
+@_jit
+def cross_apply(nu, x):
+    """ν^⊗ x = col{ω × f, v × f + ω × n} for x = col{f, n} (eq. 4)."""
+    v0, v1, v2, w0, w1, w2 = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
+    f0, f1, f2, n0, n1, n2 = x[0], x[1], x[2], x[3], x[4], x[5]
+    r = np.empty(6)
+    r[0], r[1], r[2] = w1 * f2 - w2 * f1, w2 * f0 - w0 * f2, w0 * f1 - w1 * f0
+    r[3] = v1 * f2 - v2 * f1 + w1 * n2 - w2 * n1
+    r[4] = v2 * f0 - v0 * f2 + w2 * n0 - w0 * n2
+    r[5] = v0 * f1 - v1 * f0 + w0 * n1 - w1 * n0
+    return r
+
+
+@_jit
+def crossT_apply(nu, u):
+    """(ν^⊗)ᵀ u = col{u₂ × v + u₁ × ω, u₂ × ω}."""
+    v0, v1, v2, w0, w1, w2 = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
+    a0, a1, a2, b0, b1, b2 = u[0], u[1], u[2], u[3], u[4], u[5]
+    r = np.empty(6)
+    r[0] = b1 * v2 - b2 * v1 + a1 * w2 - a2 * w1
+    r[1] = b2 * v0 - b0 * v2 + a2 * w0 - a0 * w2
+    r[2] = b0 * v1 - b1 * v0 + a0 * w1 - a1 * w0
+    r[3], r[4], r[5] = b1 * w2 - b2 * w1, b2 * w0 - b0 * w2, b0 * w1 - b1 * w0
+    return r
+
+
+@_jit
+def Yt_apply(nu, u):
+    """Y(ν)ᵀ u (10,), Y the mass-times regressor: M_t(a) ν = Y(ν) a."""
+    v0, v1, v2, w0, w1, w2 = nu[0], nu[1], nu[2], nu[3], nu[4], nu[5]
+    a0, a1, a2, b0, b1, b2 = u[0], u[1], u[2], u[3], u[4], u[5]
+    r = np.empty(10)
+    r[0] = v0 * a0 + v1 * a1 + v2 * a2
+    r[1] = a1 * w2 - a2 * w1 + v1 * b2 - v2 * b1
+    r[2] = a2 * w0 - a0 * w2 + v2 * b0 - v0 * b2
+    r[3] = a0 * w1 - a1 * w0 + v0 * b1 - v1 * b0
+    r[4], r[5], r[6] = w0 * b0, w1 * b1, w2 * b2
+    r[7], r[8], r[9] = w1 * b0 + w0 * b1, w2 * b0 + w0 * b2, w2 * b1 + w1 * b2
+    return r
+
+
+@_jit
+def mass_times(nu):
+    """Y(ν) (6×10) with M_t(a) ν = Y(ν) a."""
+    Y = np.zeros((6, 10))
+    for i in range(3):
+        Y[i, 0] = nu[i]
+    _skew_into(Y, 0, 1, nu[3:], 1.0)      # −c × ω = ω × c
+    _skew_into(Y, 3, 1, nu[:3], -1.0)     # c × v = −v × c
+    w0, w1, w2 = nu[3], nu[4], nu[5]
+    Y[3, 4], Y[3, 7], Y[3, 8] = w0, w1, w2
+    Y[4, 5], Y[4, 7], Y[4, 9] = w1, w0, w2
+    Y[5, 6], Y[5, 8], Y[5, 9] = w2, w0, w1
+    return Y
+
+
+@_jit
+def cross_op(nu):
+    """ν^⊗ = [[ω^×, 0], [v^×, ω^×]] (eq. 4)."""
+    X = np.zeros((6, 6))
+    _skew_into(X, 0, 0, nu[3:], 1.0)
+    _skew_into(X, 3, 0, nu[:3], 1.0)
+    _skew_into(X, 3, 3, nu[3:], 1.0)
+    return X
+
+
+@_jit
+def cross_op_right(x):
+    """X̄(x) = [[0, −f^×], [−f^×, −n^×]]: ν^⊗ x = X̄(x) ν."""
+    X = np.zeros((6, 6))
+    _skew_into(X, 0, 3, x[:3], -1.0)
+    _skew_into(X, 3, 0, x[:3], -1.0)
+    _skew_into(X, 3, 3, x[3:], -1.0)
+    return X
+
+
+@_jit
+def mass_matrix(a):
+    """M_t(a) = [[m 1, −c^×], [c^×, J]] (eq. 5)."""
+    M = np.zeros((6, 6))
+    for i in range(3):
+        M[i, i] = a[0]
+    _skew_into(M, 0, 3, a[1:4], -1.0)
+    _skew_into(M, 3, 0, a[1:4], 1.0)
+    M[3, 3], M[4, 4], M[5, 5] = a[4], a[5], a[6]
+    M[3, 4] = M[4, 3] = a[7]
+    M[3, 5] = M[5, 3] = a[8]
+    M[4, 5] = M[5, 4] = a[9]
+    return M
+
+
+@_jit
+def regressor(nu_r_dot, nu_r, nu_t):
+    """W(ν̇_r, ν_r, ν_t) = Y(ν̇_r) + ν_r^⊗ Y(ν_t) (6×10, eq. 9)."""
+    W = mass_times(nu_r_dot)
+    _gemm(W, cross_op(nu_r), mass_times(nu_t), 1.0)
+    return W
+
+
+@_jit
+def desired_P(rho_d, rho_dot_d):
+    """(P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)) of the desired trajectory at one time."""
+    return P_t(rho_d), P_t_dot(rho_d, rho_dot_d)
+
+
+# ============================================================================ the law
+@_jit
+def mu_tip_errors(theta_dot, rho, rho_dot, F, Pinv_F, Jb, rho_d, rho_dot_d, mu):
+    """ρ̃_μ and ρ̃̇_μ of eqs. (28)–(29), the angles wrapped if any |ρ̃_μ[3:]| > π."""
+    e = np.empty(6)
+    for i in range(6):
+        e[i] = mu * rho[i] + (1.0 - mu) * F[i] - rho_d[i]
+    if abs(e[3]) > math.pi or abs(e[4]) > math.pi or abs(e[5]) > math.pi:
+        for i in range(6):
+            a, b = rho[i] - rho_d[i], F[i] - rho_d[i]
+            if i >= 3:
+                a, b = _wrap_angle(a), _wrap_angle(b)
+            e[i] = mu * a + (1.0 - mu) * b
+    rho_dot_F = _mv(Pinv_F, _mv(Jb, theta_dot))      # J_θ(θ, 0) θ̇
+    e_dot = np.empty(6)
+    for i in range(6):
+        e_dot[i] = mu * rho_dot[i] + (1.0 - mu) * rho_dot_F[i] - rho_dot_d[i]
+    return e, e_dot
+
+
+@_jit
+def mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
+                 mu, Lam, Kd, a_hat, zero_ff, as_printed=False):
+    """The summary's quantities at one instant (P_t of ρ_d, as in the summary).
+
+    ``as_printed``: eq. (30) with the typography of the paper, τ = J_θᵀ W â − Ĵ_θᵀ K_d s_μ
+    (the diagnostic); otherwise τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ.
+
+    Returns
+    -------
+    tuple
+        (F, P_t⁻¹(F), ρ̃_μ, ρ̃̇_μ, s_μ, P_t(ρ), ν_t, ν_r, ν̇_r, w = W â, K_d s_μ, τ).
+    """
+    F = rho_of_placement(p, R)
+    Pinv_F = P_t_inv(F)
+    e, e_dot = mu_tip_errors(theta_dot, rho, rho_dot, F, Pinv_F, Jb, rho_d, rho_dot_d, mu)
+    s_mu = e_dot.copy()
+    _gemv(s_mu, Lam, e, 1.0)                                     # s_μ = ρ̃̇_μ + Λ ρ̃_μ     (14)
+    P_rho = P_t(rho)
+    nu_t = _mv(P_rho, rho_dot)                                   # ν_t = P_t(ρ) ρ̇      (3)
+    x = rho_dot_d.copy()
+    _gemv(x, Lam, e, -1.0)                                       # x = ρ̇_d − Λ ρ̃_μ
+    nu_r = _mv(P_d, x)                                           # (13), ρ → ρ_d
+    xd = rho_ddot_d.copy()
+    _gemv(xd, Lam, e_dot, -1.0)                                  # ρ̈_d − Λ ρ̃̇_μ
+    nu_r_dot = _mv(Pdot_d, x)                                    # Ṗ_t P_t⁻¹ ν_r = Ṗ_t x
+    _gemv(nu_r_dot, P_d, xd, 1.0)
+    if zero_ff:
+        wrench = np.zeros(6)
+    else:                                                        # W â = M̂ ν̇_r + ν_r^⊗ M̂ ν_t
+        wrench = M_apply(a_hat, nu_r_dot)
+        w2 = cross_apply(nu_r, M_apply(a_hat, nu_t))
+        for i in range(6):
+            wrench[i] += w2[i]
+    Ks = _mv(Kd, s_mu)
+    if as_printed:
+        # J_θᵀ W â − Ĵ_θᵀ K_d s_μ = Ĵ_θᵀ [P_t^{-T}(F(θ)) W â − K_d s_μ]
+        f = _mtv(Pinv_F, wrench)
+        for i in range(6):
+            f[i] -= Ks[i]
+    else:
+        # eq. (30): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ = Ĵ_θᵀ [W â − P_t^{-T}(F(θ)) K_d s_μ]
+        f = wrench.copy()
+        _gemv_t(f, Pinv_F, Ks, -1.0)
+    tau = _mtv(Jb, f)
+    return F, Pinv_F, e, e_dot, s_mu, P_rho, nu_t, nu_r, nu_r_dot, wrench, Ks, tau
+
+
+@_jit
+def a_hat_dot_of(Gam, P_d, s_mu, nu_r_dot, nu_r, nu_t):
+    """â̇ = −Γ Wᵀ(ν̇_r, ν_r, ν_t) u, u = P_t(ρ_d) s_μ (eq. 25), without forming W."""
+    u = _mv(P_d, s_mu)
+    Wtu = Yt_apply(nu_r_dot, u)                      # Wᵀ u = Y(ν̇_r)ᵀ u + Y(ν_t)ᵀ (ν_r^⊗)ᵀ u
+    W2 = Yt_apply(nu_t, crossT_apply(nu_r, u))
+    for m in range(10):
+        Wtu[m] += W2[m]
+    a_hat_dot = np.zeros(10)
+    _gemv(a_hat_dot, Gam, Wtu, -1.0)
+    return a_hat_dot
+
+
+@_jit
+def mu_tip_output(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
+                  mu, Lam, Kd, Gam, a_hat, zero_ff, adaptive, as_printed=False):
+    """(τ, ż) of eqs. (30) and (25) (ż empty unless ``adaptive``).
+
+    Parameters
+    ----------
+    theta_dot, rho, rho_dot : ndarray (6,)
+        θ̇, ρ, ρ̇ of the measurement.
+    p, R : ndarray (3,), (3, 3)
+        Placement of the rigid end-effector frame at θ (F(θ) in ρ-coordinates).
+    Jb : ndarray (6, 6)
+        Ĵ_θ(θ, 0), the rigid LOCAL frame Jacobian.
+    rho_d, rho_dot_d, rho_ddot_d : ndarray (6,)
+        ρ_d, ρ̇_d, ρ̈_d at t.
+    P_d, Pdot_d : ndarray (6, 6)
+        P_t(ρ_d) and Ṗ_t(ρ_d, ρ̇_d).
+    mu : float
+        μ.
+    Lam, Kd, Gam : ndarray (6, 6), (6, 6), (10, 10)
+        Λ, K_d, Γ.
+    a_hat : ndarray (10,)
+        â (ignored when ``zero_ff``).
+    zero_ff, adaptive : bool
+        PD law (no feed-forward); adaptive law (return â̇).
+    as_printed : bool
+        Eq. (30) as typeset in the paper (diagnostic), see :func:`mu_tip_terms`.
+
+    Returns
+    -------
+    tau : ndarray (6,)
+    z_dot : ndarray (10,) or (0,)
+    """
+    (F, Pinv_F, e, e_dot, s_mu, P_rho, nu_t, nu_r, nu_r_dot, wrench, Ks,
+     tau) = mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
+                         mu, Lam, Kd, a_hat, zero_ff, as_printed)
+    if adaptive:
+        return tau, a_hat_dot_of(Gam, P_d, s_mu, nu_r_dot, nu_r, nu_t)
+    return tau, np.zeros(0)
+
+
+# ============================================================================ the Jacobian
+@_jit
+def body_jacobian_derivatives(Jb, Jt, F, Pinv_F):
+    """∂Ĵ_θ/∂θ_k and ∂J_θ/∂θ_k, stacked [k, :, :] (6×6×6).
+
+    ∂Ĵ_θ[:, j]/∂θ_k = ad(Ĵ_θ[:, j]) Ĵ_θ[:, k] for k > j (0 otherwise), and
+    ∂J_θ/∂θ_k = P_t⁻¹(F) (∂Ĵ_θ/∂θ_k − Ṗ_t(F, J_θ[:, k]) J_θ).
+    """
+    dJb = np.zeros((N, 6, N))
+    for k in range(N):
+        v0, v1, v2, w0, w1, w2 = Jb[0, k], Jb[1, k], Jb[2, k], Jb[3, k], Jb[4, k], Jb[5, k]
+        for j in range(k):
+            # ad_ξ η = col{ω × v' + v × ω', ω × ω'}, ξ = Ĵ_θ[:, j] = col{v, ω}, η = Ĵ_θ[:, k]
+            a0, a1, a2, b0, b1, b2 = Jb[0, j], Jb[1, j], Jb[2, j], Jb[3, j], Jb[4, j], Jb[5, j]
+            dJb[k, 0, j] = (-b2 * v1 + b1 * v2) + (-a2 * w1 + a1 * w2)
+            dJb[k, 1, j] = (b2 * v0 - b0 * v2) + (a2 * w0 - a0 * w2)
+            dJb[k, 2, j] = (-b1 * v0 + b0 * v1) + (-a1 * w0 + a0 * w1)
+            dJb[k, 3, j] = -b2 * w1 + b1 * w2
+            dJb[k, 4, j] = b2 * w0 - b0 * w2
+            dJb[k, 5, j] = -b1 * w0 + b0 * w1
+    dJt = np.zeros((N, 6, N))
+    col = np.empty(6)
+    for k in range(N):
+        for i in range(6):
+            col[i] = Jt[i, k]
+        D = dJb[k].copy()
+        _gemm(D, P_t_dot(F, col), Jt, -1.0)
+        _gemm(dJt[k], Pinv_F, D, 1.0)
+    return dJb, dJt
+
+
+@_jit
+def mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
+                    mu, Lam, Kd, Gam, a_hat, zero_ff, adaptive, as_printed=False):
+    """Analytic (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z), y = col{θ, θ̇, ρ, ρ̇}; arguments as :func:`mu_tip_output`.
+
+    ``as_printed`` (the eq.-30 diagnostic τ = J_θᵀ W â − Ĵ_θᵀ K_d s_μ) swaps the roles of Ĵ_θ and
+    J_θ in the τ rows; ż does not depend on it.
+
+    Returns
+    -------
+    tuple of ndarray
+        (6×24, 6×10, 10×24, 10×10) for the adaptive law, else (6×24, 6×0, 0×24, 0×0).
+    """
+    (F, Pinv_F, e, e_dot, s_mu, P_rho, nu_t, nu_r, nu_r_dot, wrench, Ks,
+     tau) = mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
+                         mu, Lam, Kd, a_hat, zero_ff)
+    Jt = _mm(Pinv_F, Jb)                                 # J_θ(θ, 0)
+    dJb, dJt = body_jacobian_derivatives(Jb, Jt, F, Pinv_F)
+    # τ = J_ffᵀ W â − J_fbᵀ K_d s_μ: (J_ff, J_fb) = (Ĵ_θ, J_θ) by eq. (30), (J_θ, Ĵ_θ) as printed
+    J_ff, J_fb, dJ_ff, dJ_fb = (Jt, Jb, dJt, dJb) if as_printed else (Jb, Jt, dJb, dJt)
+    # ---- ρ̃_μ, ρ̃̇_μ, s_μ
+    de = np.zeros((6, NY))
+    dedot = np.zeros((6, NY))
+    for i in range(6):
+        for k in range(N):
+            de[i, _TH + k] = (1.0 - mu) * Jt[i, k]
+            acc = 0.0
+            for j in range(N):
+                acc += dJt[k, i, j] * theta_dot[j]
+            dedot[i, _TH + k] = (1.0 - mu) * acc
+            dedot[i, _THD + k] = (1.0 - mu) * Jt[i, k]
+        de[i, _R + i] = mu
+        dedot[i, _RD + i] = mu
+    ds = dedot.copy()
+    _gemm(ds, Lam, de, 1.0)
+    # ---- ν_t, ν_r, ν̇_r
+    dnu_t = np.zeros((6, NY))
+    _set_block(dnu_t, 0, _R, dPx_drho(rho, rho_dot))
+    _set_block(dnu_t, 0, _RD, P_rho)
+    PL = _mm(P_d, Lam)
+    dnu_r = np.zeros((6, NY))
+    _gemm(dnu_r, PL, de, -1.0)                           # −P_t(ρ_d) Λ dρ̃_μ
+    dnu_r_dot = np.zeros((6, NY))
+    _gemm(dnu_r_dot, _mm(Pdot_d, Lam), de, -1.0)         # −Ṗ_t Λ dρ̃_μ − P_t Λ dρ̃̇_μ
+    _gemm(dnu_r_dot, PL, dedot, -1.0)
+    # ---- τ = Ĵ_θᵀ w − J_θᵀ K_d s, w = W â = M̂ ν̇_r + ν_r^⊗ M̂ ν_t
+    dtau_dy = np.zeros((N, NY))
+    _gemm(dtau_dy, _mtm(J_fb, Kd), ds, -1.0)
+    if not zero_ff:
+        Mh = mass_matrix(a_hat)
+        dw = _mm(Mh, dnu_r_dot)
+        _gemm(dw, cross_op_right(_mv(Mh, nu_t)), dnu_r, 1.0)
+        _gemm(dw, _mm(cross_op(nu_r), Mh), dnu_t, 1.0)
+        _gemm_t(dtau_dy, J_ff, dw, 1.0)
+    for k in range(N):
+        for j in range(N):
+            acc = 0.0
+            for i in range(6):
+                acc += dJ_ff[k, i, j] * wrench[i] - dJ_fb[k, i, j] * Ks[i]
+            dtau_dy[j, _TH + k] += acc
+    if not adaptive:
+        return dtau_dy, np.zeros((N, 0)), np.zeros((0, NY)), np.zeros((0, 0))
+    dtau_dz = _mtm(J_ff, regressor(nu_r_dot, nu_r, nu_t))
+    # ---- ż = −Γ Wᵀ u, u = P_t(ρ_d) s.  Wᵀu = Y(u)ᵀ ν̇_r + Y(g)ᵀ ν_t, g = (ν_r^⊗)ᵀ u
+    u = _mv(P_d, s_mu)
+    Xr = cross_op(nu_r)
+    g = _mtv(Xr, u)
+    du = _mm(P_d, ds)
+    # ∂g/∂ν_r: (ν^⊗)ᵀ u = Q(u) ν with Q(u) = [[u2^×, u1^×], [0, u2^×]]
+    Q = np.zeros((6, 6))
+    _skew_into(Q, 0, 0, u[3:], 1.0)
+    _skew_into(Q, 3, 3, u[3:], 1.0)
+    _skew_into(Q, 0, 3, u[:3], 1.0)
+    dg = _mm(Q, dnu_r)
+    _gemm_t(dg, Xr, du, 1.0)
+    # Y(ν)ᵀ u = Y(u)ᵀ ν (M_t symmetric): d(Y(ν̇_r)ᵀ u) = Y(u)ᵀ dν̇_r + Y(ν̇_r)ᵀ du
+    dWtu = _mtm(mass_times(u), dnu_r_dot)
+    _gemm_t(dWtu, mass_times(nu_r_dot), du, 1.0)
+    _gemm_t(dWtu, mass_times(g), dnu_t, 1.0)
+    _gemm_t(dWtu, mass_times(nu_t), dg, 1.0)
+    dzd_dy = np.zeros((10, NY))
+    _gemm(dzd_dy, Gam, dWtu, -1.0)
+    return dtau_dy, dtau_dz, dzd_dy, np.zeros((10, 10))

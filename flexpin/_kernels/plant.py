@@ -1,0 +1,365 @@
+"""Compiled (numba) kernels of the truth model's hot path.
+
+The integrator evaluates the closed loop ~10⁴ times per run; each evaluation is two Pinocchio
+C++ passes (CRBA, NLE) followed by a few dozen small-array operations (the modal projection
+M = Tᵀ M_fine T, the 3-2-1 angles of the tip, ρ̇ from the tip twist) whose cost in numpy is
+dominated by per-call overhead.  These kernels do that arithmetic in one compiled call.  They
+compute exactly what the numpy code in :mod:`flexpin.kinematics` and :mod:`flexpin.arm`
+computes (tests compare the two); they do no input checking beyond the Euler singularity.
+
+Compiled on first use and cached on disk (``cache=True``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .chain import inverse_dynamics, mass_matrix, rigid_ee_motion, tip_motion
+from .chain import rigid_placement_and_jacobian  # noqa: F401  (control calls it through this module)
+from .layouts import EULER_SINGULAR_COS
+from .mu_tip import desired_P, rho_of_placement, rotation_321
+
+
+# ---- small dense products in loops, not numpy's ``@``: numba's ``@`` calls BLAS through
+# scipy.linalg.cython_blas, whose import (0.19 s) every process that runs the kernels would then
+# pay at every start; at these sizes (≤ 6 × 200) the loops cost no more.
+@njit(cache=True)
+def mat_mul(A, B):
+    """A B (2-D arrays, any layout)."""
+    m, kk = A.shape
+    nn = B.shape[1]
+    C = np.zeros((m, nn))
+    for i in range(m):
+        for p in range(kk):
+            a = A[i, p]
+            for j in range(nn):
+                C[i, j] += a * B[p, j]
+    return C
+
+
+@njit(cache=True, inline="always")
+def mat_vec(A, x):
+    """A x."""
+    m, kk = A.shape
+    y = np.zeros(m)
+    for i in range(m):
+        acc = 0.0
+        for p in range(kk):
+            acc += A[i, p] * x[p]
+        y[i] = acc
+    return y
+
+
+@njit(cache=True, inline="always")
+def mat_t_vec(A, x):
+    """Aᵀ x."""
+    m, kk = A.shape
+    y = np.zeros(kk)
+    for p in range(m):
+        xp = x[p]
+        for i in range(kk):
+            y[i] += A[p, i] * xp
+    return y
+
+
+@njit(cache=True)
+def rho_of(R, p):
+    """ρ = [p, ψ] of a placement (R, p); NaN angles at the Euler singularity |ψ2| = π/2."""
+    rho = rho_of_placement(p, R)
+    if math.hypot(R[0, 0], R[1, 0]) < EULER_SINGULAR_COS:
+        rho[3:] = np.nan
+    return rho
+
+
+@njit(cache=True)
+def S_inv_apply(psi, w):
+    """S(ψ)⁻¹ w (closed form)."""
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    out = np.empty(3)
+    out[0] = w[0] + (s1 * w[1] + c1 * w[2]) * s2 / c2
+    out[1] = c1 * w[1] - s1 * w[2]
+    out[2] = (s1 * w[1] + c1 * w[2]) / c2
+    return out
+
+
+@njit(cache=True)
+def rho_dot_of(rho, R, nu):
+    """ρ̇ = P_t(ρ)⁻¹ ν_t = [R v_t, S(ψ)⁻¹ ω_t] for the body twist ν_t = [v_t, ω_t]."""
+    out = np.empty(6)
+    for i in range(3):
+        out[i] = R[i, 0] * nu[0] + R[i, 1] * nu[1] + R[i, 2] * nu[2]
+    out[3:] = S_inv_apply(rho[3:], nu[3:])
+    return out
+
+
+@njit(cache=True)
+def rho_rates_of(R, p, nu, nu_dot):
+    """(ρ, ρ̇, ρ̈) of a frame from its placement, LOCAL twist ν and LOCAL acceleration ν̇.
+
+    ρ̈ = P_t⁻¹ (ν̇ − Ṗ_t ρ̇), Ṗ_t = diag{−(S ψ̇)^× Rᵀ, Ṡ(ψ, ψ̇)}.
+    """
+    rho = rho_of(R, p)
+    rho_dot = rho_dot_of(rho, R, nu)
+    psi, pd = rho[3:], rho_dot[3:]
+    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
+    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    # ω = S ψ̇, and Ṗ_t ρ̇ = [−ω × (Rᵀ ṗ), Ṡ ψ̇]
+    w0 = pd[0] - s2 * pd[2]
+    w1 = c1 * pd[1] + s1 * c2 * pd[2]
+    w2 = -s1 * pd[1] + c1 * c2 * pd[2]
+    u = np.empty(3)
+    for i in range(3):
+        u[i] = R[0, i] * rho_dot[0] + R[1, i] * rho_dot[1] + R[2, i] * rho_dot[2]
+    a = np.empty(6)
+    a[0] = nu_dot[0] + (w1 * u[2] - w2 * u[1])
+    a[1] = nu_dot[1] + (w2 * u[0] - w0 * u[2])
+    a[2] = nu_dot[2] + (w0 * u[1] - w1 * u[0])
+    d1, d2 = pd[0], pd[1]
+    a[3] = nu_dot[3] - (-c2 * d2 * pd[2])
+    a[4] = nu_dot[4] - (-s1 * d1 * pd[1] + (c1 * c2 * d1 - s1 * s2 * d2) * pd[2])
+    a[5] = nu_dot[5] - (-c1 * d1 * pd[1] + (-s1 * c2 * d1 - c1 * s2 * d2) * pd[2])
+    rho_ddot = rho_dot_of(rho, R, a)
+    return rho, rho_dot, rho_ddot
+
+
+@njit(cache=True)
+def modal_terms(Mf, hf, T, Tt, K, D, q, v):
+    """M = Tᵀ M_fine T and n = Tᵀ h_fine + D q̇ + K q (so that M q̈ = B τ − n)."""
+    M = mat_mul(Tt, mat_mul(Mf, T))
+    n = mat_vec(Tt, hf) + mat_vec(K, q) + mat_vec(D, v)
+    return M, n
+
+
+@njit(cache=True, inline="always")
+def chain_state_terms(cd, K, D, q, v):
+    """(M, n, ρ, ρ̇) of :meth:`flexpin.arm.FlexibleArm._state_terms` from the compiled chain
+    dynamics (:mod:`flexpin._chain_kernel`) instead of the fine Pinocchio model."""
+    h, R, p, nu, _ = inverse_dynamics(cd, q, v, np.zeros(q.size))
+    M = mass_matrix(cd, q)
+    n = h + mat_vec(K, q) + mat_vec(D, v)
+    rho = rho_of(R, p)
+    return M, n, rho, rho_dot_of(rho, R, nu)
+
+
+@njit(cache=True)
+def chain_tip_state(cd, q, v):
+    """(ρ, ρ̇, R, p) of the end effector from the compiled chain kinematics (ρ NaN-marked at the
+    Euler singularity)."""
+    R, p, nu = tip_motion(cd, q, v)
+    rho = rho_of(R, p)
+    return rho, rho_dot_of(rho, R, nu), R, p
+
+
+@njit(cache=True)
+def cycloid_joint(theta_start, theta_final, T, t):
+    """θ_d, θ̇_d, θ̈_d of :meth:`flexpin.trajectory.CycloidalTrajectory.joint` (same formulas)."""
+    n = theta_start.size
+    if t >= T:
+        return theta_final.copy(), np.zeros(n), np.zeros(n)
+    if t <= 0.0:
+        return theta_start.copy(), np.zeros(n), np.zeros(n)
+    d = theta_final - theta_start
+    w = 2.0 * np.pi / T
+    return (theta_start + d * (t / T - np.sin(w * t) / (2.0 * np.pi)), d * ((1.0 - np.cos(w * t)) / T),
+            d * (w * np.sin(w * t) / T))
+
+
+@njit(cache=True)
+def cycloid_desired(cd, theta_start, theta_final, T, t):
+    """(ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)) of :class:`flexpin.trajectory.CycloidalTrajectory`
+    at time t through the rigid chain ``cd`` (ρ_d NaN-marked at the Euler singularity)."""
+    th, thd, thdd = cycloid_joint(theta_start, theta_final, T, t)
+    R, p, nu, nu_dot = rigid_ee_motion(cd, th, thd, thdd)
+    rho, rho_dot, rho_ddot = rho_rates_of(R, p, nu, nu_dot)
+    P_d, Pdot_d = desired_P(rho, rho_dot)
+    return rho, rho_dot, rho_ddot, P_d, Pdot_d
+
+
+@njit(cache=True, inline="always")
+def cholesky(M):
+    """Lower Cholesky factor L of a symmetric positive-definite M (M = L Lᵀ); NaN if M is not
+    positive definite.  Written out: for the 18 × 18 mass matrix it costs a fifth of LAPACK's
+    general solve as called from numba."""
+    n = M.shape[0]
+    L = np.zeros((n, n))
+    for j in range(n):
+        s = M[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            L[:, :] = np.nan
+            return L
+        d = math.sqrt(s)
+        L[j, j] = d
+        inv = 1.0 / d
+        for i in range(j + 1, n):
+            s = M[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s * inv
+    return L
+
+
+@njit(cache=True, inline="always")
+def cholesky_solve(L, B):
+    """X with L Lᵀ X = B (B: (n,) or (n, m); a new array).  Row operations over all right-hand
+    sides at once (contiguous in memory)."""
+    X = B.copy()
+    n = L.shape[0]
+    X2 = X.reshape((n, -1))
+    m = X2.shape[1]
+    for i in range(n):
+        for k in range(i):
+            lik = L[i, k]
+            if lik != 0.0:
+                for c in range(m):
+                    X2[i, c] -= lik * X2[k, c]
+        inv = 1.0 / L[i, i]
+        for c in range(m):
+            X2[i, c] *= inv
+    for i in range(n - 1, -1, -1):
+        for k in range(i + 1, n):
+            lki = L[k, i]
+            if lki != 0.0:
+                for c in range(m):
+                    X2[i, c] -= lki * X2[k, c]
+        inv = 1.0 / L[i, i]
+        for c in range(m):
+            X2[i, c] *= inv
+    return X
+
+
+@njit(cache=True, inline="always")
+def accel(M, n, tau):
+    """q̈ = M⁻¹ (B τ − n), B = [E; 0] (Cholesky: M is symmetric positive definite)."""
+    rhs = -n
+    rhs[:tau.size] += tau
+    return cholesky_solve(cholesky(M), rhs)
+
+
+@njit(cache=True, inline="always")
+def times_T(A, T_csr, n):
+    """A T for the sparse map q_fine = T q given by rows (``T_csr`` = (ptr, col, val), n columns;
+    see :func:`project`): the products of :func:`mat_mul` (A, T dense) that are not × 0, summed
+    in the same order (row r of T ascending), so the same numbers for finite A."""
+    ptr, col, val = T_csr
+    m = A.shape[0]
+    C = np.zeros((m, n))
+    for i in range(m):
+        for r in range(ptr.size - 1):
+            a = A[i, r]
+            for k in range(ptr[r], ptr[r + 1]):
+                C[i, col[k]] += a * val[k]
+    return C
+
+
+@njit(cache=True)
+def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T_csr, n):
+    """(J, ∂ρ̇/∂q) of the tip from Pinocchio's LOCAL frame Jacobian and velocity derivatives.
+
+    J = P_t⁻¹ Ĵ T and ∂ρ̇/∂q = P_t⁻¹ (∂ν/∂q) T + ∂(P_t⁻¹(ρ) ν)/∂ψ · J[3:], the ψ-derivative by
+    central differences (step 1e-6) of the closed forms R(ψ), S(ψ)⁻¹ — the arithmetic of
+    :meth:`flexpin.arm.FlexibleArm._tip_derivatives_after_rnea_numpy`.  T (fine × n) by its rows
+    ``T_csr`` (:func:`times_T`: 6 × 186 products for the SRMS instead of 6 × 114 × 18).
+    """
+    Pinv = np.zeros((6, 6))
+    Pinv[:3, :3] = R
+    c1, s1 = math.cos(rho[3]), math.sin(rho[3])
+    c2, s2 = math.cos(rho[4]), math.sin(rho[4])
+    t2 = s2 / c2
+    Pinv[3, 3], Pinv[3, 4], Pinv[3, 5] = 1.0, s1 * t2, c1 * t2
+    Pinv[4, 4], Pinv[4, 5] = c1, -s1
+    Pinv[5, 4], Pinv[5, 5] = s1 / c2, c1 / c2
+    J = mat_mul(Pinv, times_T(Jb, T_csr, n))
+    D = np.zeros((6, 3))
+    h = 1e-6
+    for i in range(3):
+        pp = rho[3:].copy()
+        pm = rho[3:].copy()
+        pp[i] += h
+        pm[i] -= h
+        Rp, Rm = rotation_321(pp[0], pp[1], pp[2]), rotation_321(pm[0], pm[1], pm[2])
+        wp, wm = S_inv_apply(pp, nu[3:]), S_inv_apply(pm, nu[3:])
+        for r in range(3):
+            D[r, i] = ((Rp[r, 0] - Rm[r, 0]) * nu[0] + (Rp[r, 1] - Rm[r, 1]) * nu[1]
+                       + (Rp[r, 2] - Rm[r, 2]) * nu[2]) / (2 * h)
+            D[3 + r, i] = (wp[r] - wm[r]) / (2 * h)
+    drho_dot_dq = mat_mul(Pinv, times_T(dnu_dq, T_csr, n)) + mat_mul(D, J[3:])
+    return J, drho_dot_dq
+
+
+@njit(cache=True)
+def _chain(D, Jtip, drho_dot_dq, nj, with_q):
+    """∂(·)/∂q (with_q) or ∂(·)/∂q̇ of a function of y = col{θ, θ̇, ρ, ρ̇} with ∂·/∂y = D:
+    ∂y/∂q = [E; 0; J; ∂ρ̇/∂q], ∂y/∂q̇ = [0; E; 0; J]."""
+    rd = np.ascontiguousarray(D[:, 2 * nj + 6:2 * nj + 12])
+    if with_q:
+        out = mat_mul(D[:, 2 * nj:2 * nj + 6], Jtip) + mat_mul(rd, drho_dot_dq)
+        out[:, :nj] += D[:, :nj]
+    else:
+        out = mat_mul(rd, Jtip)
+        out[:, :nj] += D[:, nj:2 * nj]
+    return out
+
+
+@njit(cache=True)
+def project(A, ptr, col, val, n):
+    """Tᵀ A T for the sparse map q_fine = T q given by rows (CSR: row r has the entries
+    val[ptr[r]:ptr[r+1]] in columns col[ptr[r]:ptr[r+1]]): each fine coordinate of the SRMS
+    depends on at most two modes, so this is ~10x less arithmetic than the dense product."""
+    nf = A.shape[0]
+    C = np.zeros((n, nf))            # Tᵀ A, row by row of A (contiguous)
+    for r in range(nf):
+        for k in range(ptr[r], ptr[r + 1]):
+            c, w = col[k], val[k]
+            for j in range(nf):
+                C[c, j] += w * A[r, j]
+    out = np.zeros((n, n))
+    for r in range(nf):
+        for k in range(ptr[r], ptr[r + 1]):
+            c, w = col[k], val[k]
+            for i in range(n):
+                out[i, c] += C[i, r] * w
+    return out
+
+
+@njit(cache=True)
+def closed_loop_jacobian(M, Rq, Rv, K, D, dtq, dtv, dtz, dtau_dt, dzq, dzv, dzz, dzdt):
+    """(∂f/∂x, ∂f/∂t) of f = col{q̇, M⁻¹(B τ − n), ż} from the plant and controller pieces.
+
+    Rq, Rv : Tᵀ ∂(RNEA)/∂q_fine T, Tᵀ ∂(RNEA)/∂v_fine T at (q, q̇, q̈) (Pinocchio, :func:`project`);
+    dtq, dtv, dtz : ∂τ/∂q, ∂τ/∂q̇, ∂τ/∂z; dzq, dzv, dzz : the same of ż; dtau_dt, dzdt : ∂/∂t.
+    ∂q̈/∂(q, q̇, z) = M⁻¹ [B ∂τ − Tᵀ ∂RNEA T − (K, D, 0)] (the ∂M/∂q q̈ part is inside ∂RNEA).
+    """
+    n = M.shape[0]
+    nj = dtq.shape[0]
+    nz = dtz.shape[1]
+    N = 2 * n + nz
+    rhs = np.zeros((n, N + 1))
+    for i in range(n):
+        for j in range(n):
+            rhs[i, j] = -(Rq[i, j] + K[i, j])
+            rhs[i, n + j] = -(Rv[i, j] + D[i, j])
+    for i in range(nj):
+        for j in range(n):
+            rhs[i, j] += dtq[i, j]
+            rhs[i, n + j] += dtv[i, j]
+        for j in range(nz):
+            rhs[i, 2 * n + j] = dtz[i, j]
+        rhs[i, N] = dtau_dt[i]
+    sol = cholesky_solve(cholesky(M), rhs)
+    J = np.zeros((N, N))
+    for i in range(n):
+        J[i, n + i] = 1.0
+    J[n:2 * n, :] = sol[:, :N]
+    dfdt = np.zeros(N)
+    dfdt[n:2 * n] = sol[:, N]
+    if nz:
+        J[2 * n:, :n] = dzq
+        J[2 * n:, n:2 * n] = dzv
+        J[2 * n:, 2 * n:] = dzz
+        dfdt[2 * n:] = dzdt
+    return J, dfdt

@@ -1,0 +1,127 @@
+"""The boundary between the truth model and a controller.
+
+A controller receives a :class:`Measurement` — θ, θ̇, ρ, ρ̇, exactly what the paper allows it
+to sense — and never the elastic coordinates q_e, which stay inside the truth model.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """What a controller may measure at time t (paper, Summary step 1).
+
+    Attributes
+    ----------
+    theta, theta_dot : ndarray (n_joints,)
+        Joint angles and rates.
+    rho, rho_dot : ndarray (6,)
+        Tip pose [x y z ψ1 ψ2 ψ3] and its rate (true, flexible tip).
+    """
+
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    rho: np.ndarray
+    rho_dot: np.ndarray
+
+    def as_vector(self) -> np.ndarray:
+        """y = col{θ, θ̇, ρ, ρ̇}."""
+        return np.concatenate([self.theta, self.theta_dot, self.rho, self.rho_dot])
+
+    @classmethod
+    def from_vector(cls, y: np.ndarray, n_joints: int) -> "Measurement":
+        """Inverse of :meth:`as_vector`."""
+        n = n_joints
+        return cls(y[:n], y[n:2 * n], y[2 * n:2 * n + 6], y[2 * n + 6:2 * n + 12])
+
+
+class Controller:
+    """Base class of controllers usable by :func:`flexpin.simulate`.
+
+    A controller may carry internal states z (e.g. the adaptive estimates â) that are
+    integrated together with the plant: ż = ``output(...)[1]``.
+
+    Subclasses implement :meth:`output`; they may override :meth:`jacobian` with an
+    analytic one (the default differentiates :meth:`output` numerically) and
+    :meth:`diverged` to report a blow-up of their own states.
+    """
+
+    #: Number of internal states z.
+    n_states: int = 0
+    #: Short name used in result files.
+    name: str = "controller"
+
+    def initial_state(self) -> np.ndarray:
+        """z(0)."""
+        return np.zeros(self.n_states)
+
+    def output(self, t: float, y: Measurement, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(τ, ż) at time t for measurement y and internal state z."""
+        raise NotImplementedError
+
+    def jacobian(self, t: float, y: Measurement, z: np.ndarray):
+        """(∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z) with y = ``Measurement.as_vector()``.
+
+        Used only by the implicit integrator's Newton iteration; the default uses
+        central differences.
+        """
+        yv = y.as_vector()
+        n = y.theta.size
+        tau0, zd0 = self.output(t, y, z)
+        ny, nz = yv.size, z.size
+        dtau_dy = np.zeros((tau0.size, ny))
+        dzd_dy = np.zeros((zd0.size, ny))
+        for i in range(ny):
+            h = 1e-7 * max(1.0, abs(yv[i]))
+            yp, ym = yv.copy(), yv.copy()
+            yp[i] += h
+            ym[i] -= h
+            tp, zp = self.output(t, Measurement.from_vector(yp, n), z)
+            tm, zm = self.output(t, Measurement.from_vector(ym, n), z)
+            dtau_dy[:, i] = (tp - tm) / (2 * h)
+            dzd_dy[:, i] = (zp - zm) / (2 * h)
+        dtau_dz = np.zeros((tau0.size, nz))
+        dzd_dz = np.zeros((zd0.size, nz))
+        for i in range(nz):
+            h = 1e-7 * max(1.0, abs(z[i]))
+            zp_, zm_ = z.copy(), z.copy()
+            zp_[i] += h
+            zm_[i] -= h
+            tp, zp = self.output(t, y, zp_)
+            tm, zm = self.output(t, y, zm_)
+            dtau_dz[:, i] = (tp - tm) / (2 * h)
+            dzd_dz[:, i] = (zp - zm) / (2 * h)
+        return dtau_dy, dtau_dz, dzd_dy, dzd_dz
+
+    def _law_data(self):
+        """This law packed for the compiled closed loop (:mod:`flexpin._kernels.closed_loop`), or
+        None (the default: the integrator calls :meth:`output` and :meth:`jacobian`)."""
+        return None
+
+    def diverged(self, t: float, y: Measurement, z: np.ndarray) -> str | None:
+        """A message if the controller's signals have blown up, else None."""
+        return None
+
+
+class TorqueFunction(Controller):
+    """Wrap a plain callable ``torque(t, q, v) -> τ`` (open loop or state feedback).
+
+    This is a *truth-side* input (it sees q and v); use :class:`Controller` subclasses for
+    feedback laws that must respect the measurement boundary.
+    """
+
+    name = "torque_function"
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def _law_data(self):
+        """The packed law of a callable whose class defines one (flexpin's own truth-side
+        diagnostics define ``_law_data()`` for the compiled closed loop), else None.  Only the
+        class counts: a wrapper that forwards attribute lookups to a packed law (or a mock) does
+        not compute what that law computes."""
+        packed = getattr(type(self.fn), "_law_data", None)
+        return packed(self.fn) if callable(packed) else None

@@ -1,0 +1,594 @@
+"""μ-tip controllers of the paper: regressor W, PD / fixed-parameter / adaptive laws, gains.
+
+Everything here follows the paper's "Summary of the Adaptive Controller" term by term.  At
+time t, from the measurement {θ, θ̇, ρ, ρ̇} and the prescribed {ρ_d, ρ̇_d, ρ̈_d}:
+
+1. μ-tip errors, eqs. (28)–(29), with the *rigid* kinematics F(θ), J_θ(θ, 0) of ``arm.rigid``::
+
+       ρ̃̇_μ = [μ ρ̇ + (1 − μ) J_θ(θ, 0) θ̇] − ρ̇_d
+       ρ̃_μ = [μ ρ + (1 − μ) F(θ)] − ρ_d
+
+2. filtered error and body-frame rates::
+
+       s_μ  = ρ̃̇_μ + Λ ρ̃_μ                                              (14)
+       ν_t  = P_t(ρ) ρ̇                                                   (3)
+       ν_r  = P_t(ρ_d) [ρ̇_d − Λ ρ̃_μ]                                     (13), ρ → ρ_d
+       ν̇_r  = Ṗ_t(ρ_d) P_t⁻¹(ρ_d) ν_r + P_t(ρ_d) [ρ̈_d − Λ ρ̃̇_μ]
+
+   (Ṗ_t(ρ_d) is the time derivative of t ↦ P_t(ρ_d(t)), i.e. ``P_t_dot(ρ_d, ρ̇_d)``.)
+
+3. torque, eq. (30) — **how this module reads it**::
+
+       τ = Ĵ_θᵀ(θ, 0) W(ν̇_r, ν_r, ν_t) â − J_θᵀ(θ, 0) K_d s_μ,   Ĵ_θ ≜ P_t J_θ
+
+   The printed eq. (30) carries the hat on the *second* Jacobian and eq. (24) on neither,
+   but eqs. (9), (15) and (21) put the hat on the feed-forward Jacobian, and the units
+   decide it: W â = M̂_t ν̇_r + ν_r^⊗ M̂_t ν_t is a body-frame wrench (eq. 6:
+   M_t ν̇_t + ν_t^⊗ M_t ν_t = Ĵ_θ^{-T} τ), so it maps to torque through Ĵ_θᵀ, while
+   K_d s_μ is a force in ρ-coordinates (K_d = Ω_c P_tᵀ M_t P_t, s_μ a ρ-rate), which maps
+   through J_θᵀ — the feedback of eq. (20), J_θ^{-T} τ̄ = −K_d s_μ.  Only this reading gives
+   J_θ^{-T} Ĵ_θᵀ W ã = P_tᵀ W ã, the term cancelled by the adaptation law in eqs. (23), (27).
+   Ĵ_θ(θ, 0) = P_t(F(θ)) J_θ(θ, 0) is the rigid arm's body (LOCAL) Jacobian, as the paper's
+   remark "J_θ(θ, 0) (Ĵ_θ(θ, 0) in the feedforward part of the controller)" says.
+
+4. adaptation, eq. (25) with P_t(ρ) → P_t(ρ_d) (summary step 4)::
+
+       ż = â̇ = −Γ Wᵀ(ν̇_r, ν_r, ν_t) P_t(ρ_d) s_μ
+
+The three cases of §4 are :class:`PDController` (â ≡ 0), :class:`FixedParameterController`
+(â ≡ a) and :class:`AdaptiveController` (â(0) given, zero by default).
+
+Gains (:class:`PaperGains`): Ω_c = 1 rad/s, Λ = Ω_c 1, μ = 0.99,
+K_d = Ω_c P_tᵀ(ρ̄_d) M_t P_t(ρ̄_d) with ρ̄_d = ρ_d(T), and Γ diagonal with
+Γ_mm = 10 Ω_c / [∫₀ᵀ Wᵀ(ν̇_d, ν_d, ν_d) K̄_d⁻¹ W(ν̇_d, ν_d, ν_d) dt]_mm, K̄_d the diagonal of
+K_d, computed here by Gauss–Legendre quadrature.  **K_d and Γ are designed with the payload's
+mass matrix M_t** — in the paper that is the true payload (the designer's nominal knowledge);
+:meth:`PaperGains.design` takes the design payload explicitly so that the choice is visible.
+
+Implementation: in the default configuration (``P_t_of="rho_d"``, ``eq30="hat_on_feedforward"``)
+:meth:`MuTipController.output` and :meth:`MuTipController.jacobian` run numba kernels
+(:mod:`flexpin._mu_tip_kernel`, loaded on the first controller built); the numpy code
+(``_output_numpy``, ``_jacobian_numpy``, :meth:`MuTipController.terms`) is the reference they
+are tested against, and serves every other configuration.
+"""
+from __future__ import annotations
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pinocchio as pin
+
+from .._checks import vector
+from .._kernels.layouts import MU_TIP, LawData
+from ..errors import InputError
+from ..model.kinematics import RigidKinematics
+from ..model.packing import rigid_view
+from ..model.payload import PARAM_NAMES, cross_op, mass_matrix_from_params
+from .base import Controller, Measurement
+from .gains import DivergenceBounds, PaperGains, _estimate_scale
+from .regressor import (_EMPTY, _P, _P_dot, _P_inv, _ad, _cross_apply, _crossT_apply, _dPx_drho,
+                        _M_apply, _regressor, _sk, _wrap_angles, _Yt_apply, cross_op_right, mass_times)
+from .trajectory import CycloidalTrajectory
+
+__all__ = ["MuTipTerms", "MuTipController", "PDController", "FixedParameterController", "AdaptiveController",
+           "make_controller", "CONTROLLERS"]
+
+
+# ============================================================================ numba kernels
+_KERNEL = None      # flexpin._kernels.mu_tip once loaded
+
+
+def _mu_tip_kernel():
+    """The module of compiled kernels (:mod:`flexpin._kernels.mu_tip`).
+
+    Imported on the first controller construction, not at ``import flexpin`` (deferred for
+    start-up time: numba's import, ~0.3–0.5 s, is paid only by the processes that use a law).
+    """
+    global _KERNEL
+    if _KERNEL is None:
+        from .._kernels import mu_tip
+
+        _KERNEL = mu_tip
+    return _KERNEL
+
+
+# ============================================================================ controllers
+@dataclass
+class MuTipTerms:
+    """The summary's intermediate quantities at one instant (see the module docstring)."""
+
+    rho_d: np.ndarray
+    rho_dot_d: np.ndarray
+    rho_ddot_d: np.ndarray
+    rho_tilde_mu: np.ndarray
+    rho_tilde_mu_dot: np.ndarray
+    s_mu: np.ndarray
+    nu_t: np.ndarray
+    nu_r: np.ndarray
+    nu_r_dot: np.ndarray
+    W: np.ndarray | None
+    a_hat: np.ndarray
+    tau: np.ndarray
+    a_hat_dot: np.ndarray
+
+
+class MuTipController(Controller):
+    """Common machinery of the μ-tip laws: eqs. (28)–(30) and (25) (module docstring).
+
+    Parameters
+    ----------
+    kinematics : RigidKinematics or FlexibleArm
+        The rigid kinematics F(θ), J_θ(θ, 0) the controller may use (``arm.rigid``).  Must be a
+        serial chain of 6 one-dof joints.
+    trajectory : callable
+        ``trajectory(t)`` → object with ``rho``, ``rho_dot``, ``rho_ddot`` (ρ_d, ρ̇_d, ρ̈_d).
+    gains : PaperGains
+    bounds : DivergenceBounds, optional
+    P_t_of : {"rho_d", "rho"}
+        "rho_d" (default): the summary's simplification P_t(ρ) → P_t(ρ_d) in ν_r, ν̇_r and the
+        adaptation law.  "rho": eqs. (13) and (25) as analysed in §3, with the measured ρ —
+        used to check the Lyapunov function on the approximate model (analytic
+        :meth:`jacobian` only for "rho_d"; "rho" falls back to finite differences).
+    eq30 : {"hat_on_feedforward", "as_printed"}
+        "hat_on_feedforward" (default, see the module docstring): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ.
+        "as_printed": the literal typography of eq. (30), τ = J_θᵀ W â − Ĵ_θᵀ K_d s_μ — kept only
+        to show (``flexpin.experiment`` diagnostic) that it is not the law; finite-difference
+        :meth:`jacobian`.
+    """
+
+    name = "mu_tip"
+    #: True when â is a state (adaptive law)
+    adaptive = False
+
+    def __init__(self, kinematics, trajectory, gains: PaperGains, bounds: DivergenceBounds | None = None,
+                 P_t_of: str = "rho_d", eq30: str = "hat_on_feedforward"):
+        kin = getattr(kinematics, "rigid", kinematics)
+        if not isinstance(kin, RigidKinematics):
+            raise InputError(f"kinematics: expected a RigidKinematics or FlexibleArm, got {type(kinematics).__name__}")
+        if kin.n != 6:
+            raise InputError(f"kinematics: the μ-tip law needs an invertible J_θ, i.e. 6 joints; the model has {kin.n}")
+        m = kin.model
+        if any(m.parents[j] != j - 1 for j in range(1, m.njoints)) or m.nq != 6:
+            raise InputError("kinematics: the model must be a serial chain of 6 one-dof joints")
+        if not isinstance(gains, PaperGains):
+            raise InputError(f"gains: expected a PaperGains, got {type(gains).__name__}")
+        if P_t_of not in ("rho_d", "rho"):
+            raise InputError(f"P_t_of: must be 'rho_d' (the paper's summary) or 'rho' (eqs. 13, 25), got {P_t_of!r}")
+        if eq30 not in ("hat_on_feedforward", "as_printed"):
+            raise InputError(f"eq30: must be 'hat_on_feedforward' or 'as_printed', got {eq30!r}")
+        self.eq30 = eq30
+        self.kinematics = kin
+        self.trajectory = trajectory
+        self.gains = gains
+        self.bounds = bounds or DivergenceBounds()
+        self.P_t_of = P_t_of
+        self._model = m
+        self._data = pin.Data(m)   # own Data: the trajectory may share the kinematics object
+        self._ee = kin.ee_id
+        mu = gains.mu
+        self.mu = mu
+        self._Lam = np.ascontiguousarray(gains.Lambda)
+        self._Kd = np.ascontiguousarray(gains.K_d)
+        self._Gam = np.ascontiguousarray(gains.Gamma)
+        self._est_scale = _estimate_scale(gains.a_design)
+        self._des_cache: dict = {}
+        self._zero_ff = False       # PD: â ≡ 0, no feed-forward
+        _mu_tip_kernel()            # load (or compile once, then cache on disk) the numba kernels
+        # compiled rigid kinematics of the controller's chain and, for the paper's cycloidal path,
+        # of the desired motion (one kernel call each instead of several Pinocchio calls)
+        from .._kernels import plant   # (deferred for start-up time, as _mu_tip_kernel)
+
+        self._kern = plant
+        self._chain = kin._chain
+        self._cycloid = None
+        if type(trajectory) is CycloidalTrajectory and trajectory.kinematics._chain is not None:
+            tr = trajectory
+            self._cycloid = (tr.kinematics._chain, np.array(tr.theta_start, dtype=float),
+                             np.array(tr.theta_final, dtype=float), float(tr.T))
+
+    # ------------------------------------------------------------------ pieces
+    def _desired(self, t: float):
+        """(ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)), cached for the last few times."""
+        c = self._des_cache.get(t)
+        if c is None and self._cycloid is not None:
+            c = self._kern.cycloid_desired(*self._cycloid, t)
+            if c[0][4] != c[0][4]:   # NaN: Euler singularity; the generic path below explains it
+                c = None
+            else:
+                if len(self._des_cache) > 16:
+                    self._des_cache.clear()
+                self._des_cache[t] = c
+        if c is None:
+            d = self.trajectory(t)
+            # own writeable C-contiguous copies (the trajectory's are read-only at rest): one array
+            # type for the compiled kernels, hence no second compilation
+            rho_d = np.array(d.rho, dtype=float)
+            rd = np.array(d.rho_dot, dtype=float)
+            rdd = np.array(d.rho_ddot, dtype=float)
+            if _KERNEL:
+                P_d, Pdot_d = _KERNEL.desired_P(rho_d, rd)
+            else:
+                P_d, Pdot_d = _P(rho_d), _P_dot(rho_d, rd)
+            c = (rho_d, rd, rdd, P_d, Pdot_d)
+            if len(self._des_cache) > 16:
+                self._des_cache.clear()
+            self._des_cache[t] = c
+        return c
+
+    def _rigid_placement(self, theta):
+        """Placement of the rigid end-effector frame at θ and Ĵ_θ(θ, 0) (the LOCAL Jacobian)."""
+        # NB pin.computeFrameJacobian does not update data.oMf (Pinocchio 3/4), hence this sequence
+        m, d = self._model, self._data
+        pin.computeJointJacobians(m, d, theta)
+        M = pin.updateFramePlacement(m, d, self._ee)
+        return M, pin.getFrameJacobian(m, d, self._ee, pin.LOCAL)
+
+    def _rigid(self, theta):
+        """F(θ), Ĵ_θ(θ, 0) = the rigid body (LOCAL) Jacobian, and P_t⁻¹(F(θ))."""
+        M, Jb = self._rigid_placement(theta)
+        R = M.rotation
+        # 3-2-1 angles of R (kinematics.euler_321 without the singularity check)
+        F = np.empty(6)
+        F[:3] = M.translation
+        F[3] = math.atan2(R[2, 1], R[2, 2])
+        F[4] = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
+        F[5] = math.atan2(R[1, 0], R[0, 0])
+        return F, Jb, _P_inv(F)
+
+    def a_hat_of(self, z: np.ndarray) -> np.ndarray:
+        """â used by the torque law for controller state z."""
+        raise NotImplementedError
+
+    def _terms(self, t: float, y: Measurement, z: np.ndarray, want_W: bool):
+        theta = np.asarray(y.theta, dtype=float)
+        theta_dot = np.asarray(y.theta_dot, dtype=float)
+        rho = np.asarray(y.rho, dtype=float)
+        rho_dot = np.asarray(y.rho_dot, dtype=float)
+        mu, Lam = self.mu, self._Lam
+        rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d = self._desired(float(t))
+        F, Jb, Pinv_F = self._rigid(theta)
+        # (28)-(29): μ-tip errors from the measured ρ, ρ̇ and the rigid F(θ), J_θ(θ, 0) θ̇
+        e = mu * rho + (1.0 - mu) * F - rho_d
+        if abs(e[3]) > math.pi or abs(e[4]) > math.pi or abs(e[5]) > math.pi:
+            e = mu * _wrap_angles(rho - rho_d) + (1.0 - mu) * _wrap_angles(F - rho_d)
+        e_dot = mu * rho_dot + (1.0 - mu) * (Pinv_F @ (Jb @ theta_dot)) - rho_dot_d
+        s = e_dot + Lam @ e
+        P_rho = _P(rho)
+        nu_t = P_rho @ rho_dot
+        if self.P_t_of == "rho_d":
+            P_r, Pdot_r = P_d, Pdot_d
+        else:
+            P_r, Pdot_r = P_rho, _P_dot(rho, rho_dot)
+        x = rho_dot_d - Lam @ e
+        nu_r = P_r @ x
+        # ν̇_r = Ṗ_t P_t⁻¹ ν_r + P_t [ρ̈_d − Λ ρ̃̇_μ]  (Ṗ_t P_t⁻¹ ν_r = Ṗ_t x)
+        nu_r_dot = Pdot_r @ x + P_r @ (rho_ddot_d - Lam @ e_dot)
+        a_hat = self.a_hat_of(z)
+        # W(ν̇_r, ν_r, ν_t) â = M̂_t ν̇_r + ν_r^⊗ M̂_t ν_t
+        W = _regressor(nu_r_dot, nu_r, nu_t) if want_W else None
+        if self._zero_ff:
+            wrench = np.zeros(6)
+        else:
+            wrench = _M_apply(a_hat, nu_r_dot) + _cross_apply(nu_r, _M_apply(a_hat, nu_t))
+        Ks = self._Kd @ s
+        # eq. (30): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ = Ĵ_θᵀ [W â − P_t^{-T}(F(θ)) K_d s_μ]
+        if self.eq30 == "hat_on_feedforward":
+            tau = Jb.T @ (wrench - Pinv_F.T @ Ks)
+        else:  # the literal typography of (30): J_θᵀ W â − Ĵ_θᵀ K_d s_μ (diagnostic only)
+            tau = (Pinv_F @ Jb).T @ wrench - Jb.T @ Ks
+        if self.adaptive:
+            # eq. (25), summary step 4: â̇ = −Γ Wᵀ u, u = P_t(ρ_d) s_μ, with
+            # Wᵀ u = Y(ν̇_r)ᵀ u + Y(ν_t)ᵀ (ν_r^⊗)ᵀ u
+            u = P_r @ s
+            a_hat_dot = -self._Gam @ (_Yt_apply(nu_r_dot, u) + _Yt_apply(nu_t, _crossT_apply(nu_r, u)))
+        else:
+            u, a_hat_dot = None, _EMPTY
+        cache = (theta, theta_dot, rho, rho_dot, F, Jb, Pinv_F, e, e_dot, s, P_rho, P_r, Pdot_r, x,
+                 nu_t, nu_r, nu_r_dot, a_hat, W, wrench, Ks, u)
+        return tau, a_hat_dot, cache, (rho_d, rho_dot_d, rho_ddot_d)
+
+    def _kernel_args(self, t: float, y: Measurement, z: np.ndarray):
+        """The arguments of the compiled kernels (see :func:`flexpin._mu_tip_kernel.mu_tip_output`)."""
+        theta_dot = np.ascontiguousarray(y.theta_dot, dtype=float)
+        rho = np.ascontiguousarray(y.rho, dtype=float)
+        rho_dot = np.ascontiguousarray(y.rho_dot, dtype=float)
+        a_hat = np.ascontiguousarray(self.a_hat_of(z), dtype=float)
+        if theta_dot.shape != (6,) or rho.shape != (6,) or rho_dot.shape != (6,) or a_hat.shape != (10,):
+            raise InputError(f"measurement: expected theta_dot, rho, rho_dot of shape (6,) and a_hat of (10,), "
+                             f"got {theta_dot.shape}, {rho.shape}, {rho_dot.shape}, {a_hat.shape}")
+        rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d = self._desired(float(t))
+        if self._chain is not None:
+            p, R, J_hat = self._kern.rigid_placement_and_jacobian(self._chain, np.ascontiguousarray(y.theta, dtype=float))
+        else:
+            M, J_hat = self._rigid_placement(np.asarray(y.theta, dtype=float))
+            p, R = M.translation, M.rotation
+        return (theta_dot, rho, rho_dot, p, R, J_hat, rho_d, rho_dot_d, rho_ddot_d,
+                P_d, Pdot_d, self.mu, self._Lam, self._Kd, self._Gam, a_hat, self._zero_ff, self.adaptive)
+
+    def _law_data(self):
+        """The law packed for :mod:`flexpin._closed_loop_kernel` (the built-in PD, fixed and
+        adaptive laws with P_t of ρ_d on a compiled cycloidal path), else None."""
+        if (type(self) not in (PDController, FixedParameterController, AdaptiveController)
+                or not self._output_compiled() or self._chain is None or self._cycloid is None):
+            return None
+        tcd, th0, thT, T = self._cycloid
+        a_fixed = np.zeros(10) if self.adaptive else np.array(self.a_hat_of(np.zeros(0)), dtype=float)
+        zero66 = np.zeros((6, 6))
+        return LawData(MU_TIP, rigid_view(self._chain), rigid_view(tcd), th0, thT, T, float(self.mu), self._Lam,
+                       self._Kd, self._Gam,
+                       a_fixed, bool(self._zero_ff), bool(self.adaptive), self.eq30 == "as_printed",
+                       zero66, zero66, self._chain)
+
+    def _uses_kernel(self) -> bool:
+        """True in the default configuration, which the compiled kernels implement."""
+        return bool(_KERNEL) and self.P_t_of == "rho_d" and self.eq30 == "hat_on_feedforward"
+
+    def _output_compiled(self) -> bool:
+        """True when :meth:`output` is compiled: P_t of ρ_d, eq. (30) either way."""
+        return bool(_KERNEL) and self.P_t_of == "rho_d"
+
+    # ------------------------------------------------------------------ Controller API
+    def output(self, t: float, y: Measurement, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(τ, ż): the torque of eq. (30) and, for the adaptive law, â̇ of eq. (25).
+
+        Compiled (:mod:`flexpin._mu_tip_kernel`) in the default configuration; the same
+        arithmetic as :meth:`_output_numpy` to rounding.
+        """
+        if not self._output_compiled():
+            return self._output_numpy(t, y, z)
+        return _KERNEL.mu_tip_output(*self._kernel_args(t, y, z), self.eq30 == "as_printed")
+
+    def _output_numpy(self, t: float, y: Measurement, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`output` in numpy (the reference implementation; any configuration)."""
+        tau, zdot, _, _ = self._terms(t, y, z, False)
+        return tau, zdot
+
+    def signals_many(self, t, theta, theta_dot, rho, rho_dot, z) -> np.ndarray:
+        """:meth:`signals` at many samples (rows): an array (7, m, 6) of ρ_d, ρ̇_d, ρ − ρ_d, ρ̇ − ρ̇_d,
+        ρ̃_μ, s_μ and ρ − F(θ) (angle differences wrapped).  One compiled call for the built-in laws."""
+        law = self._law_data()
+        if law is not None:   # (the signals do not depend on the form of eq. 30)
+            from .._kernels import closed_loop   # (deferred for start-up time, as _mu_tip_kernel)
+
+            c = np.ascontiguousarray
+            return closed_loop.mu_tip_signals(law, c(t, dtype=float), c(theta, dtype=float), c(theta_dot, dtype=float),
+                                  c(rho, dtype=float), c(rho_dot, dtype=float),
+                                  c(z, dtype=float) if self.adaptive else np.zeros((len(t), 0)))
+        out = np.empty((7, len(t), 6))
+        for i, (ti, th, thd, r, rd, zi) in enumerate(zip(t, theta, theta_dot, rho, rho_dot, z)):
+            rho_d, rho_dot_d, e, s_mu, F = self.signals(float(ti), Measurement(th, thd, r, rd), zi)
+            out[:, i] = (rho_d, rho_dot_d, _wrap_angles(r - rho_d), rd - rho_dot_d, e, s_mu, _wrap_angles(r - F))
+        return out
+
+    def signals(self, t: float, y: Measurement, z: np.ndarray):
+        """(ρ_d, ρ̇_d, ρ̃_μ, s_μ, F(θ)) at one instant: the signals written to result files.
+
+        Compiled in the default configuration (one kernel call); :meth:`terms` otherwise.
+        """
+        if not self._uses_kernel():
+            tm = self.terms(t, y, z)
+            return tm.rho_d, tm.rho_dot_d, tm.rho_tilde_mu, tm.s_mu, self.kinematics.F(y.theta)
+        args = self._kernel_args(t, y, z)
+        F, _, e, _, s_mu = _KERNEL.mu_tip_terms(*args[:14], args[15], args[16])[:5]
+        return args[6], args[7], e, s_mu, F
+
+    def feedforward_and_feedback(self, t: float, y: Measurement, z: np.ndarray):
+        """(W â, K_d s_μ): the payload wrench of the feed-forward and the feedback wrench of eq. (30)."""
+        if not self._uses_kernel():
+            tm = self.terms(t, y, z)
+            return tm.W @ tm.a_hat, self._Kd @ tm.s_mu
+        args = self._kernel_args(t, y, z)
+        out = _KERNEL.mu_tip_terms(*args[:14], args[15], args[16])
+        return out[9], out[10]
+
+    def terms(self, t: float, y: Measurement, z: np.ndarray) -> MuTipTerms:
+        """All the summary's intermediate quantities at one instant (for result files and tests)."""
+        tau, zdot, c, des = self._terms(t, y, z, True)
+        (_, _, _, _, _, _, _, e, e_dot, s, _, _, _, _, nu_t, nu_r, nu_r_dot, a_hat, W, _, _, _) = c
+        return MuTipTerms(des[0], des[1], des[2], e, e_dot, s, nu_t, nu_r, nu_r_dot, W, a_hat, tau,
+                          zdot)
+
+    def jacobian(self, t: float, y: Measurement, z: np.ndarray):
+        """Analytic (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z), y = col{θ, θ̇, ρ, ρ̇}.
+
+        Derivatives of the rigid Jacobians use the serial-chain identity
+        ∂Ĵ_θ[:, j]/∂θ_k = ad(Ĵ_θ[:, j]) Ĵ_θ[:, k] for k > j (0 otherwise) and
+        ∂J_θ/∂θ_k = P_t⁻¹ (∂Ĵ_θ/∂θ_k − Ṗ_t(F, J_θ[:, k]) J_θ).  Compiled in the default
+        configuration (the arithmetic of :meth:`_jacobian_numpy`) and for eq. (30) as printed;
+        central differences of :meth:`output` otherwise (P_t of ρ).
+        """
+        if not self._output_compiled():
+            return self._jacobian_numpy(t, y, z)
+        return _KERNEL.mu_tip_jacobian(*self._kernel_args(t, y, z), self.eq30 == "as_printed")
+
+    def _jacobian_numpy(self, t: float, y: Measurement, z: np.ndarray):
+        """:meth:`jacobian` in numpy (the reference implementation)."""
+        if self.P_t_of != "rho_d" or self.eq30 != "hat_on_feedforward":
+            return super().jacobian(t, y, z)
+        tau, zdot, c, _ = self._terms(t, y, z, True)
+        (theta, theta_dot, rho, rho_dot, F, Jb, Pinv_F, e, e_dot, s, P_rho, P_r, Pdot_r, x,
+         nu_t, nu_r, nu_r_dot, a_hat, W, wrench, Ks, u) = c
+        Jt = Pinv_F @ Jb
+        n = 6
+        mu, Lam = self.mu, self._Lam
+        I6 = np.eye(6)
+        # ---- ∂Ĵ_θ/∂θ_k and ∂J_θ/∂θ_k
+        dJb = np.zeros((n, 6, n))
+        for k in range(n):
+            for j in range(k):
+                dJb[k][:, j] = _ad(Jb[:, j]) @ Jb[:, k]
+        dJt = np.empty((n, 6, n))
+        for k in range(n):
+            dJt[k] = Pinv_F @ (dJb[k] - _P_dot(F, Jt[:, k]) @ Jt)
+        ny = 4 * n
+        sl_th, sl_thd, sl_r, sl_rd = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + 6), slice(2 * n + 6, ny)
+        # ---- ρ̃_μ, ρ̃̇_μ, s_μ
+        de = np.zeros((6, ny))
+        de[:, sl_th] = (1.0 - mu) * Jt
+        de[:, sl_r] = mu * I6
+        dedot = np.zeros((6, ny))
+        dedot[:, sl_th] = (1.0 - mu) * np.einsum("kij,j->ik", dJt, theta_dot)
+        dedot[:, sl_thd] = (1.0 - mu) * Jt
+        dedot[:, sl_rd] = mu * I6
+        ds = dedot + Lam @ de
+        # ---- ν_t, ν_r, ν̇_r
+        dnu_t = np.zeros((6, ny))
+        dnu_t[:, sl_r] = _dPx_drho(rho, rho_dot)
+        dnu_t[:, sl_rd] = P_rho
+        dnu_r = -P_r @ Lam @ de
+        dnu_r_dot = -Pdot_r @ Lam @ de - P_r @ Lam @ dedot
+        # ---- wrench w = W â = M̂ ν̇_r + ν_r^⊗ M̂ ν_t
+        Mh = mass_matrix_from_params(a_hat)
+        dw = Mh @ dnu_r_dot + cross_op_right(Mh @ nu_t) @ dnu_r + cross_op(nu_r) @ Mh @ dnu_t
+        # ---- τ = Ĵ_θᵀ w − J_θᵀ K_d s
+        dtau_dy = Jb.T @ dw - Jt.T @ self._Kd @ ds
+        dtau_dy[:, sl_th] += np.einsum("kij,i->jk", dJb, wrench) - np.einsum("kij,i->jk", dJt, Ks)
+        dtau_dz = Jb.T @ W if self.adaptive else np.zeros((n, 0))
+        if not self.adaptive:
+            return dtau_dy, dtau_dz, np.zeros((0, ny)), np.zeros((0, 0))
+        # ---- ż = −Γ Wᵀ u, u = P_t(ρ_d) s.  Wᵀu = Y(u)ᵀ ν̇_r + Y(g)ᵀ ν_t, g = (ν_r^⊗)ᵀ u
+        g = cross_op(nu_r).T @ u
+        du = P_r @ ds
+        # ∂g/∂ν_r: (ν^⊗)ᵀ u = Q(u) ν with Q(u) = [[u2^×, u1^×], [0, u2^×]]
+        Q = np.zeros((6, 6))
+        Q[:3, :3] = Q[3:, 3:] = _sk(u[3:])
+        Q[:3, 3:] = _sk(u[:3])
+        dg = Q @ dnu_r + cross_op(nu_r).T @ du
+        # Y(ν)ᵀ u = Y(u)ᵀ ν (M_t symmetric), so d(Y(ν̇_r)ᵀ u) = Y(u)ᵀ dν̇_r + Y(ν̇_r)ᵀ du
+        dWtu = (mass_times(u).T @ dnu_r_dot + mass_times(nu_r_dot).T @ du
+                + mass_times(g).T @ dnu_t + mass_times(nu_t).T @ dg)
+        dzd_dy = -self._Gam @ dWtu
+        return dtau_dy, dtau_dz, dzd_dy, np.zeros((10, 10))
+
+    def diverged(self, t: float, y: Measurement, z: np.ndarray) -> str | None:
+        """A message when ρ̃, â or the measurement leave the bounds of :class:`DivergenceBounds`."""
+        z = np.asarray(z, dtype=float)
+        if self._cycloid is not None:   # compiled: one call (runs after every integrator step)
+            from .._kernels import closed_loop   # (deferred for start-up time, as _mu_tip_kernel)
+
+            finite, ep, ea, r_max, m = closed_loop.tip_divergence(
+                *self._cycloid, float(t), np.asarray(y.theta, dtype=float), np.asarray(y.theta_dot, dtype=float),
+                np.asarray(y.rho, dtype=float), np.asarray(y.rho_dot, dtype=float),
+                z if self.adaptive else np.zeros(0), self._est_scale)
+        else:
+            finite = bool(np.all(np.isfinite(y.as_vector())) and np.all(np.isfinite(z)))
+            if finite:
+                err = _wrap_angles(np.asarray(y.rho, dtype=float) - self._desired(float(t))[0])
+                ep, ea = np.abs(err[:3]).max(), np.abs(err[3:]).max()
+                r = np.abs(z) / self._est_scale if self.adaptive else np.zeros(1)
+                m = int(np.argmax(r))
+                r_max = r[m]
+        if not finite:
+            return "measurement or controller state is NaN/inf"
+        b = self.bounds
+        if ep > b.position_error:
+            return f"tip position error {ep:.3g} m exceeds {b.position_error:g} m"
+        if ea > b.attitude_error:
+            return f"tip attitude error {ea:.3g} rad exceeds {b.attitude_error:g} rad"
+        if self.adaptive:
+            if r_max > b.estimate_factor:
+                return (f"parameter estimate {PARAM_NAMES[m]} = {z[m]:.3g} exceeds {b.estimate_factor:g} x "
+                        f"its design scale {self._est_scale[m]:.3g}")
+        return None
+
+
+class PDController(MuTipController):
+    """PD feedback alone, â ≡ 0: τ = −J_θᵀ(θ, 0) K_d s_μ (paper §4, Figs. 4–5).
+
+    Parameters
+    ----------
+    kinematics, trajectory, gains, **kw
+        As :class:`MuTipController`.
+    """
+
+    name = "pd"
+
+    def __init__(self, kinematics, trajectory, gains: PaperGains, **kw):
+        super().__init__(kinematics, trajectory, gains, **kw)
+        self._zero_ff = True
+
+    def a_hat_of(self, z):
+        return np.zeros(10)
+
+
+
+class FixedParameterController(MuTipController):
+    """The fixed-parameter law, eq. (24) with â ≡ a (the true payload parameters).
+
+    Parameters
+    ----------
+    a : array_like (10,), optional
+        The parameters used in the feed-forward; defaults to ``gains.a_design``.
+    """
+
+    name = "fixed"
+
+    def __init__(self, kinematics, trajectory, gains: PaperGains, a=None, **kw):
+        super().__init__(kinematics, trajectory, gains, **kw)
+        self.a = gains.a_design.copy() if a is None else vector(a, 10, "a")
+
+    def a_hat_of(self, z):
+        return self.a
+
+
+class AdaptiveController(MuTipController):
+    """The adaptive law: eq. (30) with â the state z, ż = â̇ = −Γ Wᵀ P_t(ρ_d) s_μ.
+
+    Parameters
+    ----------
+    a_hat0 : array_like (10,), optional
+        â(0); zero by default (the paper).
+    """
+
+    name = "adaptive"
+    adaptive = True
+    n_states = 10
+
+    def __init__(self, kinematics, trajectory, gains: PaperGains, a_hat0=None, **kw):
+        super().__init__(kinematics, trajectory, gains, **kw)
+        self.a_hat0 = np.zeros(10) if a_hat0 is None else vector(a_hat0, 10, "a_hat0")
+
+    def initial_state(self) -> np.ndarray:
+        return self.a_hat0.copy()
+
+    def a_hat_of(self, z):
+        return np.asarray(z, dtype=float)
+
+
+#: Controller names accepted by :func:`make_controller` (and ``flexpin run --controller``).
+CONTROLLERS = {"pd": PDController, "fixed": FixedParameterController, "adaptive": AdaptiveController}
+
+
+def make_controller(name: str, kinematics, trajectory, gains: PaperGains, *, a=None, a_hat0=None,
+                    bounds: DivergenceBounds | None = None) -> MuTipController:
+    """Build one of the paper's three controllers by name ("pd", "fixed", "adaptive").
+
+    Parameters
+    ----------
+    name : {"pd", "fixed", "adaptive"}
+    kinematics : RigidKinematics or FlexibleArm
+        The rigid kinematics the law may use.
+    trajectory : callable
+        The prescribed motion, ``trajectory(t)`` → ρ_d, ρ̇_d, ρ̈_d.
+    gains : PaperGains
+    a : array_like (10,), optional
+        The fixed law's parameters (default: the design payload's).
+    a_hat0 : array_like (10,), optional
+        â(0) of the adaptive law (default zero).
+    bounds : DivergenceBounds, optional
+
+    Returns
+    -------
+    MuTipController
+    """
+    if name not in CONTROLLERS:
+        raise InputError(f"controller: must be one of {sorted(CONTROLLERS)}, got {name!r}")
+    if name == "pd":
+        return PDController(kinematics, trajectory, gains, bounds=bounds)
+    if name == "fixed":
+        return FixedParameterController(kinematics, trajectory, gains, a=a, bounds=bounds)
+    return AdaptiveController(kinematics, trajectory, gains, a_hat0=a_hat0, bounds=bounds)
+

@@ -1,0 +1,76 @@
+"""The SRMS preset (SPEC §2–§4), its packaged URDF, and arms rebuilt from their descriptions."""
+from __future__ import annotations
+
+from importlib.resources import files
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from .arm import FlexibleArm
+from .beam import Beam, srms_beams
+from .fine_model import DEFAULT_QUADRATURE
+from .payload import Payload
+
+
+def srms_urdf_path() -> Path:
+    """Path of the packaged ``srms.urdf``.
+
+    Returns
+    -------
+    Path
+    """
+    return Path(str(files("flexpin.model.urdf").joinpath("srms.urdf")))
+
+
+def srms(payload: Payload | None = None, flexible: bool = True, n_quadrature: int = DEFAULT_QUADRATURE,
+         **beam_overrides) -> FlexibleArm:
+    """The Shuttle arm of SPEC §2–§4: links 2–3 flexible with six modes each.
+
+    Parameters
+    ----------
+    payload : Payload, optional
+        Clamped at the end effector; ``Payload.paper()`` is the 15 t payload.
+    flexible : bool
+        False gives the rigid SRMS (no elastic coordinates).
+    n_quadrature : int
+        Gauss stations per boom.
+    **beam_overrides
+        Beam fields applied to both booms (``damping_ratio=0.01``, ``stretch=False`` …).
+
+    Returns
+    -------
+    FlexibleArm
+    """
+    beams = srms_beams(**beam_overrides) if flexible else {}
+    arm = FlexibleArm.from_urdf(srms_urdf_path(), "ee", beams, payload, n_quadrature)
+    arm._preset = "srms"
+    return arm
+
+
+def arm_from_description(d: dict) -> FlexibleArm:
+    """Rebuild an arm from :meth:`FlexibleArm.describe` output (e.g. a result file's metadata).
+
+    Parameters
+    ----------
+    d : dict
+        The description: ``preset`` or ``urdf``, ``ee_frame``, ``flexible``, ``payload``, ``n_quadrature``.
+
+    Returns
+    -------
+    FlexibleArm
+    """
+    try:
+        pl = d.get("payload")
+        payload = None if pl is None else Payload(pl["mass"], np.array(pl["first_moment"]), np.array(pl["inertia"]),
+                                                  pl.get("length"), pl.get("radius"))
+        flexible = {k: Beam(**v) for k, v in d.get("flexible", {}).items()}
+        path = srms_urdf_path() if d.get("preset") == "srms" else d["urdf"]
+        arm = FlexibleArm.from_urdf(path, d.get("ee_frame", "ee"), flexible, payload,
+                                    int(d.get("n_quadrature", DEFAULT_QUADRATURE)))
+    except (KeyError, TypeError) as exc:
+        raise InputError(f"arm description: missing or malformed field ({exc})") from exc
+    if d.get("preset") == "srms":
+        arm._preset = "srms"
+    return arm
+

@@ -1,0 +1,181 @@
+"""The closed loop evaluated from Python: f(t, x) and its exact Jacobian for any law.
+
+State x = col{q, v, z}: coordinates, velocities and the controller's internal states.  The plant
+is the arm's compiled chain (or its fine Pinocchio model), the law a :class:`~flexpin.control.Controller`
+(or a plain torque callable); the Jacobian is Pinocchio's RNEA and frame-velocity derivatives for
+the plant and the controller's own Jacobian, chained through the measurement.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+from ..control.base import Controller, Measurement, TorqueFunction
+from ..errors import InputError
+from ..model.arm import FlexibleArm
+from .derivatives import _fine_derivatives
+
+
+class _ClosedLoop:
+    """f(t, x), and its Jacobian with ∂f/∂t, for an arm driven by a controller.
+
+    Each evaluation keeps what it computed (M, q̈, τ, the measurement) for the state it was
+    given; the integrator asks for the Jacobian at the state it has just evaluated (the step's
+    end point), and :meth:`jacobian` then reuses those instead of recomputing them.
+    """
+
+    #: forward-difference step of ∂τ/∂t, ∂ż/∂t (relative to max(1, |t|))
+    dt_rel = 1e-7
+
+    def __init__(self, arm: FlexibleArm, controller: Controller):
+        self.arm = arm
+        self.ctrl = controller
+        self.n = arm.nq
+        self.nj = arm.n_joints
+        self.nz = controller.n_states
+        self.nfev = 0
+        self.njev = 0
+        self._plain = isinstance(controller, TorqueFunction)
+        self._last = None  # (t, x, M, qdd, tau, zdot, measurement) of the last evaluation
+        self._kargs = None  # (plant, K, D, law) once use_compiled() is called
+
+    def use_compiled(self, law) -> tuple:
+        """Evaluate with the compiled closed loop (:mod:`flexpin._closed_loop_kernel`) of the packed
+        law; returns its kernel arguments (plant, K, D, law)."""
+        from .._kernels import closed_loop   # (deferred for start-up time: numba's import costs ~0.3 s)
+
+        self._ck = closed_loop
+        arm = self.arm
+        self._kargs = (arm._chain, np.ascontiguousarray(arm.stiffness), np.ascontiguousarray(arm.damping), law)
+        return self._kargs
+
+    def split(self, x):
+        n = self.n
+        return x[:n], x[n:2 * n], x[2 * n:]
+
+    def measurement(self, q, v) -> Measurement:
+        rho, rho_dot = self.arm._tip_state(q, v)
+        nj = self.nj
+        return Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
+
+    def measurement_of(self, t, x) -> Measurement:
+        """The measurement at state x (from the last evaluation when it was at x)."""
+        c = self._last
+        if c is not None and c[0] == t and np.array_equal(c[1], x):
+            return c[6]
+        q, v, _ = self.split(x)
+        return self.measurement(q, v)
+
+    def torque(self, t, q, v, z):
+        if self._plain:
+            return np.asarray(self.ctrl.fn(t, q, v), dtype=float), np.zeros(0)
+        return self.ctrl.output(t, self.measurement(q, v), z)
+
+    def _evaluate(self, t, x):
+        """(M, q̈, τ, ż, y): one plant evaluation and one controller output."""
+        if self._kargs is not None:
+            _, M, qdd, tau, zdot, rho, rho_dot = self._ck.closed_loop_f(*self._kargs, float(t), x)
+            if np.all(np.isfinite(qdd)) and np.all(np.isfinite(tau)):
+                n, nj = self.n, self.nj
+                y = Measurement(x[:nj].copy(), x[n:n + nj].copy(), rho, rho_dot)
+                self._last = (t, x.copy(), M, qdd, tau, zdot, y)
+                return M, qdd, tau, zdot, y
+            # not finite: the Python path explains an Euler singularity (or returns the same NaN)
+        q, v, z = self.split(x)
+        M, nvec, rho, rho_dot = self.arm._state_terms(q, v)
+        nj = self.nj
+        y = Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
+        if self._plain:
+            tau, zdot = np.asarray(self.ctrl.fn(t, q, v), dtype=float), np.zeros(0)
+        else:
+            tau, zdot = self.ctrl.output(t, y, z)
+        if tau.shape != (nj,):
+            what = "torque function" if self._plain else f"controller {type(self.ctrl).__name__}"
+            raise InputError(f"torque: the {what} returned an array of shape {np.shape(tau)} at t = {t:.6g} s; "
+                             f"expected ({nj},), one torque per joint")
+        qdd = self.arm._kernels.accel(M, nvec, tau)
+        self._last = (t, x.copy(), M, qdd, tau, zdot, y)   # a copy: callers may reuse x
+        return M, qdd, tau, zdot, y
+
+    def __call__(self, t, x):
+        self.nfev += 1
+        _, qdd, _, zdot, _ = self._evaluate(t, x)
+        n = self.n
+        out = np.empty(x.size)
+        out[:n] = x[n:2 * n]
+        out[n:2 * n] = qdd
+        out[2 * n:] = zdot
+        return out
+
+    def jacobian(self, t, x):
+        """∂f/∂x: Pinocchio RNEA derivatives for the plant, chain rule through the measurement."""
+        return self.jacobian_and_time_derivative(t, x)[0]
+
+    def jacobian_and_time_derivative(self, t, x):
+        """(∂f/∂x, ∂f/∂t).
+
+        The plant is autonomous, so ∂f/∂t = col{0, M⁻¹ B ∂τ/∂t, ∂ż/∂t}: a forward difference of
+        the controller alone at the fixed measurement.
+        """
+        self.njev += 1
+        arm, n, nj = self.arm, self.n, self.nj
+        q, v, z = self.split(x)
+        T = arm.T
+        c = self._last
+        if c is not None and c[0] == t and np.array_equal(c[1], x):
+            M, qdd, tau, zdot, y = c[2:]
+        else:
+            M, qdd, tau, zdot, y = self._evaluate(t, x)
+        dt = self.dt_rel * max(1.0, abs(t))
+        kern = arm._kernels
+        if self._kargs is not None:
+            # compiled closed loop: Pinocchio's derivative pass, then one compiled call
+            return self._ck.jacobian(*self._kargs, float(t), x, M, tau, zdot, y.rho, y.rho_dot,
+                                     *_fine_derivatives(arm, q, v, qdd), dt)
+        # user code first (torque functions and controllers may use Pinocchio on arm.data,
+        # which would overwrite the RNEA-derivative matrices Pinocchio returns by reference)
+        if self._plain:
+            dtq, dtv, dtz = self._fd_torque(t, q, v)
+            dzq = dzv = np.zeros((0, n))
+            dzz = np.zeros((0, 0))
+            dtau_dt = (np.asarray(self.ctrl.fn(t + dt, q, v), dtype=float) - tau) / dt
+            dzdt = np.zeros(0)
+        else:
+            dtau_dy, dtau_dz, dzd_dy, dzd_dz = self.ctrl.jacobian(t, y, z)
+            tau1, zdot1 = self.ctrl.output(t + dt, y, z)
+            dtau_dt, dzdt = (tau1 - tau) / dt, (zdot1 - zdot) / dt
+        # RNEA derivatives at (q, q̇, q̈); the pass also leaves the tip-velocity derivatives
+        qf, vf = T @ q, T @ v
+        dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, qf, vf, T @ qdd)
+        if not self._plain:
+            Jtip, drho_dot_dq = arm._tip_derivatives_after_rnea(y.rho)
+            # chain rule through the measurement y = col{θ, θ̇, ρ, ρ̇}
+            dtq = kern._chain(dtau_dy, Jtip, drho_dot_dq, nj, True)
+            dtv = kern._chain(dtau_dy, Jtip, drho_dot_dq, nj, False)
+            dzq = kern._chain(dzd_dy, Jtip, drho_dot_dq, nj, True)
+            dzv = kern._chain(dzd_dy, Jtip, drho_dot_dq, nj, False)
+            dtz, dzz = dtau_dz, dzd_dz
+        ptr, col, val = arm._T_csr
+        return kern.closed_loop_jacobian(M, kern.project(dtau_q, ptr, col, val, n), kern.project(dtau_v, ptr, col, val, n),
+                                         arm.stiffness, arm.damping,
+                                         np.ascontiguousarray(dtq), np.ascontiguousarray(dtv),
+                                         np.ascontiguousarray(dtz, dtype=float), dtau_dt,
+                                         np.ascontiguousarray(dzq), np.ascontiguousarray(dzv),
+                                         np.ascontiguousarray(dzz, dtype=float), dzdt)
+
+    def _fd_torque(self, t, q, v):
+        """∂τ/∂q, ∂τ/∂v of a plain torque callable by forward differences (n + n + 1 calls;
+        relative error ~1e-8, ample for the Rosenbrock matrix)."""
+        n, fn = self.n, self.ctrl.fn
+        tau0 = np.asarray(fn(t, q, v), dtype=float)
+        dq = np.empty((self.nj, n))
+        dv = np.empty((self.nj, n))
+        for i in range(n):
+            hq = 1e-7 * max(1.0, abs(q[i]))
+            e = np.zeros(n)
+            e[i] = hq
+            dq[:, i] = (np.asarray(fn(t, q + e, v), dtype=float) - tau0) / hq
+            hv = 1e-7 * max(1.0, abs(v[i]))
+            e[i] = hv
+            dv[:, i] = (np.asarray(fn(t, q, v + e), dtype=float) - tau0) / hv
+        return dq, dv, np.zeros((self.nj, 0))

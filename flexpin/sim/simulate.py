@@ -1,0 +1,193 @@
+"""Closed-loop integration of the truth model: :func:`simulate`.
+
+The closed loop is stiff (undamped stretch/torsion modes near 1 100–2 900 rad/s, controller
+damping poles near −10⁴ s⁻¹), so the default integrator is the L-stable Rosenbrock method
+RODAS4 (:mod:`flexpin.sim.integrators`) with the exact Jacobian of the closed loop
+(:mod:`flexpin.sim.closed_loop`; compiled for the built-in laws, :mod:`flexpin.sim.compiled`);
+scipy's Radau IIA is available as ``method="radau"``.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from .._checks import positive, vector
+from .._kernels.layouts import TRUE_JACOBIAN
+from ..control.base import Controller, TorqueFunction
+from ..errors import InputError
+from ..model.arm import FlexibleArm
+from .closed_loop import _ClosedLoop
+from .compiled import _integrate_compiled
+from .integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
+from .result import Result
+
+
+def _as_controller(torque) -> Controller:
+    if isinstance(torque, Controller):
+        return torque
+    if callable(torque):
+        return TorqueFunction(torque)
+    raise InputError("torque: expected a callable torque(t, q, v) -> tau or a flexpin Controller")
+
+
+def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out: float = 0.01,
+             rtol: float = 1e-6, atol: float | None = None, max_step: float = np.inf,
+             elastic_bound: float | None = None, progress=None, meta: dict | None = None,
+             method: str = "rodas4", compiled: bool = True) -> Result:
+    """Integrate the truth model under a torque law.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+        The truth model.
+    torque : callable or Controller
+        ``torque(t, q, v) -> τ`` (sees the full state), or a :class:`~flexpin.interfaces.Controller`
+        (sees only the :class:`~flexpin.interfaces.Measurement`).
+    t_final : float
+        End time (s).
+    q0, v0 : array_like, optional
+        Initial coordinates and velocities (zero by default).
+    dt_out : float
+        Spacing of the output samples (s); the integrator chooses its own steps.
+    rtol, atol : float
+        Integrator tolerances; ``atol`` defaults to ``rtol`` × a per-state scale
+        (1 m or rad for coordinates, 1 m/s or rad/s for velocities, max(1, |z(0)|) for controller
+        states: an absolute error of rtol in those units; the 1e-3 scale used before forced the
+        integrator to resolve sub-nanometre ripples of the undamped stretch modes — 3.4x more steps
+        for RMS tip errors that agree to 1.4e-6 relative, measured on the fixed-parameter run).
+    max_step : float
+        Largest step the integrator may take (s).
+    elastic_bound : float, optional
+        |q_e| above which the run is declared diverged (default: 0.25 × shortest beam length).
+    progress : callable, optional
+        ``progress(t)`` called as the run advances (e.g. a tqdm update): after every accepted
+        step, or on the compiled path after the first step past every t_final/100 of simulated
+        time and at the end.
+    meta : dict, optional
+        Stored in :attr:`Result.meta`.
+    method : {"rodas4", "rodas5p", "ros4", "radau"}
+        Integrator: RODAS4 (default; :mod:`flexpin.integrators`, linearly implicit, one exact
+        Jacobian and LU per step), the Rosenbrock alternatives Rodas5P and ROS4 (measured slower
+        on the paper's runs), or scipy's Radau IIA (simplified Newton).
+    compiled : bool
+        True (default): with a Rosenbrock method, a built-in law (PD, fixed, adaptive — eq. 30 as
+        printed too —, :class:`~flexpin.JointPDController` on the cycloidal path, and the
+        true-Jacobian diagnostic of :mod:`flexpin.experiment`) and a serial-chain arm, the step
+        loop runs compiled (:mod:`flexpin._closed_loop_kernel`, the same arithmetic as the Python
+        path); False forces the Python evaluation path.
+
+    Returns
+    -------
+    Result
+        With ``status`` "ok", or "diverged"/"failed" and the data up to the last good time.
+    """
+    t_final = positive(t_final, "t_final")
+    dt_out = positive(dt_out, "dt_out")
+    n = arm.nq
+    q0 = np.zeros(n) if q0 is None else vector(q0, n, "q0")
+    v0 = np.zeros(n) if v0 is None else vector(v0, n, "v0")
+    ctrl = _as_controller(torque)
+    loop = _ClosedLoop(arm, ctrl)
+    z0 = np.asarray(ctrl.initial_state(), dtype=float)
+    x0 = np.concatenate([q0, v0, z0])
+    if elastic_bound is None:
+        elastic_bound = 0.25 * min([lk.beam.length for lk in arm.links], default=1.0)
+    if atol is None:
+        scale = np.concatenate([np.full(2 * n, 1.0), np.maximum(1.0, np.abs(z0))])
+        atol = rtol * scale
+    t_out = np.arange(0.0, t_final + 0.5 * dt_out, dt_out)
+    t_out = t_out[t_out <= t_final + 1e-12]
+    xs = [x0]
+    status, message = "ok", ""
+    wall0 = time.perf_counter()
+    tableaus = {"rodas4": RODAS4, "rodas5p": RODAS5P, "ros4": ROS4}
+    law = ctrl._law_data() if compiled and method in tableaus and arm._chain is not None else None
+    if law is not None and law.fcd is not arm._chain and law.kind == TRUE_JACOBIAN:
+        law = None   # a truth-side law packed for another arm: the Python path (and its shape checks)
+    if law is not None:
+        loop.use_compiled(law)
+    if law is not None:
+        X, status, message, t_good, counts = _integrate_compiled(loop, x0, t_out, t_final, rtol, atol, max_step,
+                                                             tableaus[method], elastic_bound, progress)
+        xs = list(X)
+    elif method in tableaus:
+        solver = Rosenbrock(loop, loop.jacobian_and_time_derivative, 0.0, x0, t_final, rtol=rtol, atol=atol,
+                            max_step=max_step, jac_gives_dfdt=True,
+                            tableau=tableaus[method])
+        dense_of = lambda s: s.dense  # noqa: E731
+    elif method == "radau":
+        from scipy.integrate import Radau   # (imported here: scipy.integrate costs 0.4 s to import)
+
+        solver = Radau(loop, 0.0, x0, t_final, rtol=rtol, atol=atol, jac=loop.jacobian, max_step=max_step)
+        dense_of = lambda s: s.dense_output()  # noqa: E731
+    else:
+        raise InputError(f"method: must be one of {sorted(tableaus) + ['radau']}, got {method!r}")
+    k = 1
+    n_steps = 0
+    if law is None:
+        t_good = 0.0
+    while law is None and k < len(t_out):
+        try:
+            msg = solver.step()
+        except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
+            status, message = "failed", f"integrator failed at t = {solver.t:.6g} s: {exc}"
+            break
+        if solver.status == "failed":
+            status, message = "failed", f"integrator failed at t = {solver.t:.6g} s: {msg}"
+            break
+        n_steps += 1
+        x = solver.y
+        q, v, z = loop.split(x)
+        why = None
+        if not np.all(np.isfinite(x)):
+            why = "state became NaN/inf"
+        elif arm.n_modes and np.abs(q[arm.n_joints:]).max() > elastic_bound:
+            why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
+        elif not isinstance(ctrl, TorqueFunction):
+            why = ctrl.diverged(solver.t, loop.measurement_of(solver.t, x), z)
+        if why is not None:
+            # keep the data up to the last good step: the diverged step contributes no samples
+            status, message = "diverged", f"diverged at t = {solver.t:.4g} s: {why}"
+            break
+        dense = dense_of(solver)
+        while k < len(t_out) and t_out[k] <= solver.t + 1e-12:
+            xs.append(dense(t_out[k]))
+            k += 1
+        t_good = solver.t
+        if progress is not None:
+            progress(solver.t)
+        if solver.status == "finished":
+            break
+    wall = time.perf_counter() - wall0
+    X = np.array(xs)
+    T = t_out[: len(X)]
+    Q, V, Z = X[:, :n], X[:, n:2 * n], X[:, 2 * n:]
+    taus, rhos, rhods = [], [], []
+    if law is not None:   # compiled, one call; rows that are not finite are redone below (explained)
+        st, sr, srd = loop._ck.sample_outputs(*loop._kargs, np.ascontiguousarray(T), np.ascontiguousarray(X))
+        good = np.isfinite(st).all(axis=1) & np.isfinite(sr).all(axis=1)
+    for i, (ti, qi, vi, zi) in enumerate(zip(T, Q, V, Z)):
+        if law is not None and good[i]:
+            taus.append(st[i])
+            rhos.append(sr[i])
+            rhods.append(srd[i])
+            continue
+        y = loop.measurement(qi, vi)
+        taus.append(np.asarray(ctrl.fn(ti, qi, vi), dtype=float) if loop._plain else ctrl.output(ti, y, zi)[0])
+        rhos.append(y.rho)
+        rhods.append(y.rho_dot)
+    rosenbrock = method in tableaus
+    if law is not None:
+        stats = dict(method=method, rtol=rtol, n_steps=counts["n_steps"], nfev=counts["nfev"], njev=counts["njev"],
+                     nlu=counts["nlu"], wall_s=wall, compiled=True, n_rejected=counts["n_rejected"])
+    else:
+        nlu = solver.stats.nlu if rosenbrock else int(getattr(solver, "nlu", 0))
+        stats = dict(method=method, rtol=rtol, n_steps=n_steps, nfev=loop.nfev, njev=loop.njev, nlu=nlu,
+                     wall_s=wall, compiled=law is not None)
+        if rosenbrock:
+            stats["n_rejected"] = solver.stats.n_rejected
+    return Result(T, Q, V, Z, np.array(taus).reshape(len(T), arm.n_joints), np.array(rhos).reshape(len(T), 6),
+                  np.array(rhods).reshape(len(T), 6), status, message,
+                  float(T[-1]) if status == "ok" else float(t_good), stats, dict(meta or {}))
+

@@ -1,0 +1,589 @@
+"""The meshcat viewer: a run of a flexible arm, its bending booms and its payload, live or as one
+self-contained HTML file.
+
+    from flexpin import viz
+    viz.export_html("run.npz", "run.html")      # no server, no browser, no network
+    live = viz.play("run.npz", speed=2.0)       # meshcat server on 127.0.0.1; live.url; live.close()
+
+or ``flexpin view RUN.npz [--html OUT] [--speed S] [--port P]``.
+
+The viewer knows nothing of control: it reads a :class:`~flexpin.simulate.Result` (or its file)
+and rebuilds the arm from ``result.meta["arm"]`` (:func:`flexpin.arm_from_description`).
+
+What is drawn, and where (scene paths below ``/meshcat``; see :mod:`flexpin.viz.scene`):
+rigid links from the URDF's visual geometry (``flexpin/links/<link>``), each flexible link as a
+chain of N cylinder segments along its deformed centreline (``flexpin/booms/<link>/seg<k>``), the
+payload cylinder (``flexpin/payload``), the desired tip path ρ_d (``flexpin/desired_path``), the tip
+trail (``flexpin/tip_trail/piece<k>``) and a label with the deflection magnification
+(``flexpin/label``).  The animation's keyframes are sampled from the run at ``fps`` frames per
+second of simulated time (default 30) and linearly interpolated; it plays ``speed`` times faster
+than real time, so it lasts ``t_end / speed`` seconds.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import EXIT_OK, InputError
+from ..model.arm import FlexibleArm
+from ..model.presets import arm_from_description
+from ..sim.files import atomic_write_text
+from ..sim.result import Result, load_result
+from .meshcat_server import LiveServer, RecordingWindow, import_meshcat
+from .scene import collision_lib
+from .scene import (TRAIL_PIECE_SECONDS, VIEW_ROTATION, ArmDrawing, arm_drawing, default_magnification,
+                        frame_times, interpolate_rows, magnified)
+
+__all__ = ["Frames", "SceneInfo", "LiveView", "prepare", "draw", "export_html", "play",
+           "default_magnification", "add_cli", "DEFAULT_FPS", "DEFAULT_SEGMENTS"]
+
+#: Keyframes per second of simulated time.
+DEFAULT_FPS = 30.0
+#: Cylinder segments per flexible link.
+DEFAULT_SEGMENTS = 10
+#: Vertical field of view of the default camera (degrees).
+CAMERA_FOV = 40.0
+#: Direction from the scene centre to the default camera (meshcat world, z up).
+CAMERA_DIRECTION = np.array([0.45, -1.0, 0.5])
+
+
+# ====================================================================== inputs
+def _result(result) -> tuple[Result, str]:
+    if isinstance(result, Result):
+        return result, "run"
+    if isinstance(result, (str, Path)):
+        return load_result(result), Path(result).stem
+    raise InputError(f"result: expected a flexpin Result or a result file path, got {type(result).__name__}")
+
+
+def _arm_for(result: Result, arm: FlexibleArm | None) -> FlexibleArm:
+    if arm is None:
+        d = (result.meta or {}).get("arm")
+        if not isinstance(d, dict):
+            raise InputError("result.meta['arm']: missing, so the file does not say which arm made it; "
+                             "pass arm=... (or write runs with meta={'arm': arm.describe()})")
+        arm = arm_from_description(d)
+    q = np.asarray(result.q)
+    if q.ndim != 2 or q.shape[1] != arm.nq:
+        raise InputError(f"result.q: expected shape (N, {arm.nq}) for this arm, got {q.shape}")
+    return arm
+
+
+def _positive(x, name: str, upper: float = np.inf) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        raise InputError(f"{name}: must be a number, got {x!r}") from None
+    if not (np.isfinite(v) and 0 < v <= upper):
+        raise InputError(f"{name}: must be > 0 and <= {upper:g}, got {x!r}")
+    return v
+
+
+# ====================================================================== sampled run
+@dataclass
+class Frames:
+    """A run sampled for drawing.
+
+    Attributes
+    ----------
+    times : ndarray (F,)
+        Simulated times of the keyframes (s).
+    q_draw : ndarray (F, nq)
+        Drawn (magnified) configurations.
+    poses : list[dict]
+        Per keyframe: scene path → 4×4 pose in the arm base frame.
+    tip : ndarray (F, 3)
+        Drawn end-effector positions.
+    desired : ndarray (K, 3) or None
+        Desired tip positions ρ_d at the result's own samples, when the result has them.
+    magnification, fps : float
+    """
+
+    times: np.ndarray
+    q_draw: np.ndarray
+    poses: list
+    tip: np.ndarray
+    desired: np.ndarray | None
+    magnification: float
+    fps: float
+
+    @property
+    def duration(self) -> float:
+        """Simulated time spanned (s)."""
+        return float(self.times[-1] - self.times[0])
+
+
+def prepare(result, arm: FlexibleArm | None = None, fps: float = DEFAULT_FPS,
+            magnification: float | None = None, n_segments: int = DEFAULT_SEGMENTS) -> tuple[ArmDrawing, Frames]:
+    """Sample a run for drawing.
+
+    Parameters
+    ----------
+    result : Result or path
+        A run (``flexpin.simulate``) or its ``.npz`` file.
+    arm : FlexibleArm, optional
+        The arm that made it; default: rebuilt from ``result.meta["arm"]``.
+    fps : float
+        Keyframes per second of simulated time (0 < fps <= 240); q is interpolated linearly.
+    magnification : float, optional
+        Deflection magnification M >= 0 (q_e drawn as M q_e); default
+        :func:`~flexpin.viz.scene.default_magnification`.
+    n_segments : int
+        Segments per flexible link.
+
+    Raises
+    ------
+    InputError
+        Missing/corrupt file, a result that does not fit the arm, non-finite data, bad options.
+    """
+    result, _ = _result(result)
+    arm = _arm_for(result, arm)
+    fps = _positive(fps, "fps", 240.0)
+    t = np.asarray(result.t, dtype=float)
+    q = np.asarray(result.q, dtype=float)
+    if t.ndim != 1 or len(t) == 0 or len(t) != len(q):
+        raise InputError(f"result.t: expected one time per row of result.q ({len(q)}), got shape {t.shape}")
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(q))):
+        raise InputError("result.q: contains non-finite values; nothing sensible to draw")
+    if len(t) > 1 and np.any(np.diff(t) <= 0):
+        raise InputError("result.t: times must increase strictly")
+    if magnification is None:
+        magnification = default_magnification(arm, q)
+    else:
+        try:
+            magnification = float(magnification)
+        except (TypeError, ValueError):
+            raise InputError(f"magnification: must be a number >= 0, got {magnification!r}") from None
+        if not (np.isfinite(magnification) and 0 <= magnification <= 1e6):
+            raise InputError(f"magnification: must be a number in 0 … 1e6, got {magnification!r}")
+    drawing = arm_drawing(arm, n_segments)
+    times = frame_times(t[0], t[-1], fps) if len(t) > 1 else t.copy()
+    qf = interpolate_rows(t, q, times) if len(t) > 1 else q.copy()
+    q_draw = magnified(arm, qf, magnification)
+    poses, tips = [], []
+    for qd in q_draw:
+        p, tip = drawing.poses(qd)
+        poses.append(p)
+        tips.append(tip)
+    desired = None
+    rho_d = (result.extra or {}).get("rho_d")
+    if rho_d is not None:
+        rho_d = np.asarray(rho_d, dtype=float)
+        if rho_d.ndim == 2 and rho_d.shape[1] >= 3 and len(rho_d) == len(t) and np.all(np.isfinite(rho_d[:, :3])):
+            desired = rho_d[:, :3].copy()
+        else:
+            raise InputError(f"result.extra['rho_d']: expected shape ({len(t)}, 6) of finite values, "
+                             f"got {rho_d.shape}")
+    return drawing, Frames(times, q_draw, poses, np.array(tips), desired, magnification, fps)
+
+
+# ====================================================================== scene
+@dataclass
+class SceneInfo:
+    """What :func:`draw` put in the scene (for callers and tests).
+
+    Attributes
+    ----------
+    root : ndarray (4, 4)
+        Transform of ``/meshcat/flexpin`` (arm base frame → meshcat world).
+    animated_paths : list[str]
+        Nodes with a pose track each (position + quaternion).
+    trail_paths : list[str]
+        Tip-trail pieces (one visibility track each).
+    n_tracks : int
+        Tracks in the animation.
+    duration : float
+        Playing time of the animation (s) = simulated time / speed.
+    magnification, fps, speed : float
+    """
+
+    root: np.ndarray
+    animated_paths: list
+    trail_paths: list
+    n_tracks: int
+    duration: float
+    magnification: float
+    fps: float
+    speed: float
+    camera_position: np.ndarray
+
+
+def _color(rgba) -> int:
+    r, g, b = (int(round(255 * min(max(float(c), 0.0), 1.0))) for c in rgba[:3])
+    return (r << 16) | (g << 8) | b
+
+
+def _cylinder_along_x(length: float, radius: float, start_at_origin: bool = False):
+    import meshcat.geometry as mg
+
+    # three.js cylinders lie along y: turn y → x
+    M = np.array([[0.0, 1.0, 0.0, 0.0], [-1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+    if start_at_origin:
+        M[0, 3] = 0.5 * length
+    # meshcat flattens this matrix row by row and three.js reads it column by column: pass Mᵀ
+    cls = type("CylinderAlongX", (mg.Cylinder,), {"intrinsic_transform": lambda self: M.T.copy()})
+    return cls(length, radius)
+
+
+def _visual_object(geom_obj):
+    """meshcat geometry of a URDF visual, through Pinocchio's meshcat loaders."""
+    from pinocchio.visualize import MeshcatVisualizer   # (deferred for start-up time: imports meshcat)
+
+    loader = MeshcatVisualizer()
+    if isinstance(geom_obj.geometry, collision_lib().ShapeBase):
+        return loader.loadPrimitive(geom_obj)
+    return loader.loadMeshFromFile(geom_obj)
+
+
+def _camera(points: np.ndarray, aspect: float = 1.3) -> tuple[np.ndarray, float]:
+    """Camera position (meshcat world; it looks at the origin) that frames every point.
+
+    The camera sits along CAMERA_DIRECTION at the smallest distance for which each point lies
+    inside the vertical field of view CAMERA_FOV and a horizontal one for ``aspect`` (a page
+    narrower than that still shows the whole height), plus 10 %.  Also returns a far plane.
+    """
+    d = CAMERA_DIRECTION / np.linalg.norm(CAMERA_DIRECTION)
+    up = np.array([0.0, 0.0, 1.0])
+    fwd = -d
+    right = np.cross(fwd, up)
+    right /= np.linalg.norm(right)
+    cup = np.cross(right, fwd)
+    tv = np.tan(np.radians(CAMERA_FOV) / 2)
+    x, y, depth = points @ right, points @ cup, points @ fwd
+    dist = max(1.0, float(np.max(np.maximum(np.abs(y) / tv, np.abs(x) / (aspect * tv)) - depth)))
+    dist *= 1.1
+    radius = float(np.linalg.norm(points, axis=1).max())
+    return dist * d, 10.0 * (dist + radius)
+
+
+def _plane(width: float, height: float):
+    """A three.js PlaneGeometry, width × height in its x-y plane (meshcat 0.3.2 has no class for it)."""
+    import meshcat.geometry as mg
+
+    class Plane(mg.Geometry):
+        def lower(self, object_data):
+            return {"uuid": self.uuid, "type": "PlaneGeometry", "width": width, "height": height}
+
+    return Plane()
+
+
+def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: str = "") -> SceneInfo:
+    """Put the arm, its run and an ``Animation`` into a meshcat visualizer.
+
+    Parameters
+    ----------
+    vis : meshcat.Visualizer
+        Live (server) or offline (:class:`~flexpin.viz.meshcat_server.RecordingWindow`).
+    drawing, frames
+        From :func:`prepare`.
+    speed : float
+        Playback speed (× real time); sets the clips' frame rate (keyframes carry simulated time).
+    title : str
+        Shown on the label above the magnification.
+
+    Returns
+    -------
+    SceneInfo
+    """
+    import_meshcat()
+    import meshcat.geometry as mg
+    from meshcat.animation import Animation
+
+    speed = _positive(speed, "speed", 1000.0)
+    # ---- framing: scene centre → origin, arm +y up
+    pts = np.vstack([drawing.extent_points(p) for p in frames.poses[:: max(1, len(frames.poses) // 200)]]
+                    + [drawing.extent_points(frames.poses[-1]), frames.tip]
+                    + ([frames.desired] if frames.desired is not None else []))
+    world = pts @ VIEW_ROTATION.T
+    lo, hi = world.min(axis=0), world.max(axis=0)
+    centre = 0.5 * (lo + hi)
+    root = np.eye(4)
+    root[:3, :3] = VIEW_ROTATION
+    root[:3, 3] = -centre
+    cam, far = _camera(world - centre)
+    fl = vis["flexpin"]
+    fl.set_transform(root)
+
+    # ---- static objects
+    for v in drawing.visuals:
+        obj = _visual_object(v.geometry)
+        if obj is None:
+            continue
+        node = fl["links"][v.link][f"visual{v.index}"]
+        node.set_object(obj, mg.MeshPhongMaterial(color=_color(v.geometry.meshColor)))
+        node.set_transform(v.offset)
+    for b in drawing.booms:
+        seg = _cylinder_along_x(b.length / b.n_segments, b.radius)
+        mat = mg.MeshPhongMaterial(color=_color(b.color))
+        for k in range(b.n_segments):
+            fl["booms"][b.link][f"seg{k}"].set_object(seg, mat)
+    if drawing.payload is not None:
+        L, r = drawing.payload
+        fl["payload"].set_object(_cylinder_along_x(L, r, start_at_origin=True),
+                                 mg.MeshPhongMaterial(color=0xC8CCD8, opacity=0.85))
+    for path, T in frames.poses[0].items():
+        vis[path].set_transform(T)
+    if frames.desired is not None and len(frames.desired) > 1:
+        fl["desired_path"].set_object(mg.Line(mg.PointsGeometry(frames.desired.T.astype(np.float32)),
+                                              mg.LineBasicMaterial(color=0x22DD55)))
+    trail_paths = _draw_trail(fl, frames)
+    fl["base_axes"].set_object(mg.triad(2.0))
+    _draw_label(fl, frames, title, root, hi - centre, cam)
+
+    # ---- camera (meshcat's own paths; the camera looks at the world origin = scene centre)
+    vis["/Axes"].set_property("visible", False)
+    grid = np.diag([2.0, 2.0, 2.0, 1.0])
+    grid[2, 3] = lo[2] - centre[2] - 0.5
+    vis["/Grid"].set_transform(grid)
+    camera = vis["/Cameras/default/rotated/<object>"]
+    camera.set_property("position", [float(cam[0]), float(cam[2]), float(-cam[1])])  # three.js y-up
+    camera.set_property("fov", CAMERA_FOV)
+    camera.set_property("far", float(far))
+
+    # ---- animation: keyframe "frame" = simulated time, clip fps = speed
+    anim = Animation(default_framerate=speed)
+    t0 = frames.times[0]
+    for t, poses in zip(frames.times, frames.poses):
+        with anim.at_frame(vis, float(t - t0)) as f:
+            for path, T in poses.items():
+                f[path].set_transform(T)
+    for path, (t_on, _) in zip(trail_paths, _trail_pieces(frames)):
+        anim.at_frame(vis, 0.0)[path].set_property("visible", "boolean", bool(t_on <= t0 + 1e-12))
+        anim.at_frame(vis, float(t_on - t0))[path].set_property("visible", "boolean", True)
+        anim.at_frame(vis, frames.duration)[path].set_property("visible", "boolean", True)
+    vis.set_animation(anim, play=True, repetitions=1)
+    animated = drawing.animated_paths
+    return SceneInfo(root, ["meshcat/" + p for p in animated], ["meshcat/" + p for p in trail_paths],
+                     2 * len(animated) + len(trail_paths), frames.duration / speed,
+                     frames.magnification, frames.fps, speed, cam)
+
+
+def _trail_pieces(frames: Frames) -> list[tuple[float, np.ndarray]]:
+    """(time it appears, keyframe indices) of each piece of the tip trail.
+
+    Piece k covers [k, k+1] × TRAIL_PIECE_SECONDS of the run (with the keyframes on either side,
+    so the pieces join up) and appears when the run has reached its end: the trail only shows
+    where the tip has been.
+    """
+    t, t0, t1 = frames.times, frames.times[0], frames.times[-1]
+    n = max(1, int(np.ceil((t1 - t0) / TRAIL_PIECE_SECONDS - 1e-9)))
+    pieces = []
+    for k in range(n):
+        ts, te = t0 + k * TRAIL_PIECE_SECONDS, min(t0 + (k + 1) * TRAIL_PIECE_SECONDS, t1)
+        i0 = max(0, int(np.searchsorted(t, ts + 1e-9)) - 1)
+        i1 = min(len(t) - 1, int(np.searchsorted(t, te - 1e-9)))
+        idx = np.arange(i0, max(i1, i0 + 1) + 1) if len(t) > 1 else np.array([0, 0])
+        pieces.append((te, np.minimum(idx, len(t) - 1)))
+    return pieces
+
+
+def _draw_trail(fl, frames: Frames) -> list[str]:
+    """The drawn tip path, in pieces of TRAIL_PIECE_SECONDS (see :func:`_trail_pieces`)."""
+    import meshcat.geometry as mg
+
+    paths = []
+    mat = mg.LineBasicMaterial(color=0xFF5533)
+    for k, (_, idx) in enumerate(_trail_pieces(frames)):
+        node = fl["tip_trail"][f"piece{k}"]
+        node.set_object(mg.Line(mg.PointsGeometry(frames.tip[idx].T.astype(np.float32)), mat))
+        paths.append(f"flexpin/tip_trail/piece{k}")
+    return paths
+
+
+def _draw_label(fl, frames: Frames, title: str, root: np.ndarray, top: np.ndarray, cam: np.ndarray) -> None:
+    """A text plane above the scene, facing the default camera: 'deflections ×M'."""
+    import meshcat.geometry as mg
+
+    text = f"deflections ×{frames.magnification:g}"
+    lines = [text] if not title else [title, text]
+    h = np.array([cam[0], cam[1], 0.0])
+    h = h / np.linalg.norm(h)
+    up = np.array([0.0, 0.0, 1.0])
+    R_world = np.column_stack([np.cross(up, h), up, h])      # box x right, y up, z → camera
+    size = 8.0
+    names = ["label"] if not title else ["title", "label"]
+    for i, (name, line) in enumerate(zip(names, lines)):
+        tex = mg.GenericTexture({"type": "_text", "text": line, "font_size": 40, "font_face": "sans-serif"})
+        T_world = np.eye(4)
+        T_world[:3, :3] = R_world
+        T_world[2, 3] = top[2] + 1.0 + 1.6 * (len(lines) - 1 - i)
+        node = fl[name]
+        node.set_object(_plane(size, size), mg.MeshBasicMaterial(map=tex, transparent=True, side=0))
+        node.set_transform(np.linalg.inv(root) @ T_world)   # given in the flexpin frame
+
+
+# ====================================================================== outputs
+def export_html(result, path, arm: FlexibleArm | None = None, fps: float = DEFAULT_FPS,
+                magnification: float | None = None, n_segments: int = DEFAULT_SEGMENTS,
+                speed: float = 1.0, title: str | None = None) -> dict:
+    """Write one self-contained HTML file that replays the run (no server, no network).
+
+    Parameters
+    ----------
+    result : Result or path
+    path : str or Path
+        Output ``.html`` (written atomically).
+    arm, fps, magnification, n_segments
+        See :func:`prepare`.
+    speed : float
+        Playback speed (× real time).
+    title : str, optional
+        Page title and caption; default the result file's name.
+
+    Returns
+    -------
+    dict
+        ``path``, ``bytes`` (file size), ``frames``, ``fps``, ``magnification``, ``duration``
+        (playing time, s), ``n_tracks``.
+    """
+    Visualizer = import_meshcat().Visualizer
+
+    res, stem = _result(result)
+    title = stem if title is None else str(title)
+    drawing, frames = prepare(res, arm, fps, magnification, n_segments)
+    caption = (f"{title} — elastic deflections ×{frames.magnification:g} — "
+               f"{frames.duration:.2f} s at {speed:g}× — {frames.fps:g} keyframes/s")
+    window = RecordingWindow(title=f"flexpin: {title}", caption=caption)
+    vis = Visualizer(window=window)
+    info = draw(vis, drawing, frames, speed=speed)
+    page = vis.static_html()
+    out = atomic_write_text(path, page)
+    import os
+
+    umask = os.umask(0)
+    os.umask(umask)
+    os.chmod(out, 0o666 & ~umask)  # a page for anyone to open, not a private temp file
+    return dict(path=str(out), bytes=out.stat().st_size, frames=len(frames.times), fps=frames.fps,
+                magnification=frames.magnification, duration=info.duration, n_tracks=info.n_tracks)
+
+
+@dataclass
+class LiveView:
+    """A run playing in a live meshcat server (see :func:`play`).
+
+    Attributes
+    ----------
+    url : str
+        Page to open in a browser.
+    server : flexpin.viz.meshcat_server.LiveServer
+    info : SceneInfo
+    """
+
+    url: str
+    server: object
+    info: SceneInfo
+
+    def close(self) -> None:
+        """Stop the server."""
+        self.server.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def play(result, arm: FlexibleArm | None = None, speed: float = 1.0, port: int | None = None,
+         fps: float = DEFAULT_FPS, magnification: float | None = None, n_segments: int = DEFAULT_SEGMENTS,
+         open_browser: bool = False, title: str = "") -> LiveView:
+    """Start a meshcat server on 127.0.0.1 and play the run in it.
+
+    The animation starts when a browser opens :attr:`LiveView.url` (and again on reload); it
+    lasts ``t_end / speed`` seconds.  The server runs until :meth:`LiveView.close` (or exit).
+
+    Parameters
+    ----------
+    result : Result or path
+    arm, fps, magnification, n_segments
+        See :func:`prepare`.
+    speed : float
+        Playback speed (× real time).
+    port : int, optional
+        First web port tried (default 7000); a busy port moves on to the next free one.
+    open_browser : bool
+        Also open the page with :mod:`webbrowser`.
+    title : str
+        Shown on the label.
+    """
+    speed = _positive(speed, "speed", 1000.0)
+    drawing, frames = prepare(result, arm, fps, magnification, n_segments)
+    server = LiveServer(port)
+    try:
+        info = draw(server.visualizer, drawing, frames, speed=speed, title=title)
+    except BaseException:
+        server.close()
+        raise
+    if open_browser:
+        import webbrowser
+
+        webbrowser.open(server.url, new=2)
+    return LiveView(server.url, server, info)
+
+
+# ====================================================================== CLI
+def _view(args) -> int:
+    res, _ = _result(args.result)
+    if res.status != "ok":
+        print(f"flexpin view: note: the run is {res.status} at t = {res.t_end:.4g} s; drawing the data up to there",
+              file=sys.stderr)
+    if args.html:
+        out = export_html(res, args.html, fps=args.fps, magnification=args.magnification,
+                          n_segments=args.segments, speed=args.speed, title=Path(args.result).stem)
+        print(f"wrote {out['path']} ({out['bytes'] / 1e6:.2f} MB, {out['frames']} keyframes at "
+              f"{out['fps']:g}/s, deflections ×{out['magnification']:g}, plays {out['duration']:.2f} s)")
+        return EXIT_OK
+    import signal
+
+    signal.signal(signal.SIGTERM, _raise_interrupt)  # `kill PID` stops the server too
+    live = play(res, speed=args.speed, port=args.port, fps=args.fps, magnification=args.magnification,
+                n_segments=args.segments, open_browser=args.open, title=Path(args.result).stem)
+    try:
+        if live.server.moved:
+            print(f"port {live.server.requested_port} is in use; using {live.server.port}")
+        print(f"flexpin view: open {live.url}  (plays {live.info.duration:.2f} s at {args.speed:g}×, "
+              f"deflections ×{live.info.magnification:g}; Ctrl-C to stop)", flush=True)
+        import time
+
+        if args.hold is not None:
+            time.sleep(args.hold)
+        else:
+            while True:
+                time.sleep(3600)
+    except KeyboardInterrupt:
+        print("flexpin view: stopped", file=sys.stderr)
+    finally:
+        live.close()
+    return EXIT_OK
+
+
+def _raise_interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
+def add_cli(subparsers) -> None:
+    """Register ``flexpin view``."""
+    p = subparsers.add_parser("view", help="play a result file in meshcat (live, or --html for a file)",
+                              description="Play a run in meshcat: a live server on 127.0.0.1 (default) or "
+                                          "one self-contained HTML file (--html).",
+                              epilog="examples:\n  flexpin view out/adaptive_15000kg.npz              # live, 127.0.0.1:7000\n"
+                                     "  flexpin view out/adaptive_15000kg.npz --html run.html",
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("result", help="result file (.npz) written by flexpin")
+    p.add_argument("--html", metavar="OUT", help="write a self-contained HTML replay instead of serving")
+    p.add_argument("--speed", type=float, default=1.0, help="playback speed, × real time (default 1)")
+    p.add_argument("--port", type=int, default=None, help="first web port to try (default 7000; busy → next)")
+    p.add_argument("--fps", type=float, default=DEFAULT_FPS,
+                   help=f"keyframes per simulated second (default {DEFAULT_FPS:g})")
+    p.add_argument("--magnification", type=float, default=None,
+                   help="elastic deflection magnification (default: chosen so bending is visible)")
+    p.add_argument("--segments", type=int, default=DEFAULT_SEGMENTS,
+                   help=f"cylinder segments per flexible boom (default {DEFAULT_SEGMENTS})")
+    p.add_argument("--open", action="store_true", help="also open the page in the default browser")
+    p.add_argument("--hold", type=float, default=None, metavar="SECONDS",
+                   help="serve for this long, then exit (default: until Ctrl-C)")
+    p.set_defaults(func=_view)

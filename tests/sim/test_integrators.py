@@ -1,0 +1,123 @@
+"""The stiff integrators against problems with known answers (issue 7)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm
+
+import flexpin
+from flexpin.sim.integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
+from flexpin.sim.closed_loop import _ClosedLoop
+from flexpin.sim.simulate import simulate
+
+
+def _run(solver):
+    while solver.status == "running":
+        solver.step()
+    return solver
+
+
+@pytest.mark.parametrize("tableau", [RODAS4, RODAS5P, ROS4], ids=lambda t: t.name)
+def test_stiff_linear_oscillator_matches_matrix_exponential(tableau):
+    """y' = A y with an undamped 3 000 rad/s oscillator, a 35 rad/s one and a −10⁴ s⁻¹ pole —
+    the spectrum of flexpin's closed loop — against expm(A t) y0."""
+    w1, w2, lam = 3000.0, 35.0, -1.0e4
+    A = np.zeros((5, 5))
+    A[0, 1], A[1, 0] = 1.0, -w1 ** 2
+    A[2, 3], A[3, 2] = 1.0, -w2 ** 2
+    A[4, 4] = lam
+    A[4, 2] = 50.0  # couple the pole to the slow mode
+    y0 = np.array([1e-6, 0.0, 0.1, 0.0, 1.0])
+    t_end = 2.0
+    exact = expm(A * t_end) @ y0
+    s = _run(Rosenbrock(lambda t, y: A @ y, lambda t, y: A, 0.0, y0, t_end, rtol=1e-9, atol=1e-12,
+                        tableau=tableau))
+    # slow mode to the tolerance; the unresolved 3 000 rad/s mode is damped (L-stability), never amplified
+    np.testing.assert_allclose(s.y[2:], exact[2:], rtol=0, atol=1e-7)
+    assert np.hypot(s.y[0], s.y[1] / w1) <= 1.0001 * np.hypot(y0[0], y0[1] / w1)
+
+
+@pytest.mark.parametrize("tableau", [RODAS4, RODAS5P, ROS4], ids=lambda t: t.name)
+def test_observed_order_on_a_nonlinear_nonautonomous_problem(tableau):
+    """Fixed steps h, h/2, h/4: the error falls by ≈ 2^p per halving (observed order in
+    [p − 0.4, p + 1]; RODAS4 and ROS4 p = 4, Rodas5P p = 5)."""
+    def f(t, y):
+        return np.array([-y[0] ** 2 * np.sin(t) + y[1], -y[1] + np.cos(3 * t)])
+
+    def jac(t, y):
+        return np.array([[-2 * y[0] * np.sin(t), 1.0], [0.0, -1.0]])
+
+    ref = solve_ivp(f, (0, 2), [1.0, 0.5], method="DOP853", rtol=1e-13, atol=1e-13).y[:, -1]
+    errs = []
+    for N in (20, 40, 80):
+        s = Rosenbrock(f, jac, 0.0, [1.0, 0.5], 2.0, rtol=1.0, atol=1e6, h0=2.0 / N, tableau=tableau)
+        s.fac_max, s.safety = 1.0, 1e9  # hold the step fixed
+        errs.append(np.abs(_run(s).y - ref).max())
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    p = tableau.order
+    assert np.all((orders > p - 0.4) & (orders < p + 1.0)), orders
+
+
+@pytest.fixture(scope="module")
+def closed_loop():
+    arm = flexpin.srms(payload=flexpin.Payload.paper())
+    traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
+    from flexpin.experiment.cases import _design_gains
+
+    gains = _design_gains(None, arm.payload, traj)  # the paper's K_d and Γ for this payload
+    return arm, traj, gains
+
+
+def test_closed_loop_jacobian_matches_finite_differences(closed_loop):
+    arm, traj, gains = closed_loop
+    ctrl = flexpin.make_controller("adaptive", arm.rigid, traj, gains, a=arm.payload.params)
+    loop = _ClosedLoop(arm, ctrl)
+    rng = np.random.default_rng(0)
+    x = np.concatenate([rng.normal(size=arm.nq) * 0.02 + np.r_[np.full(6, 0.1), np.zeros(arm.n_modes)],
+                        rng.normal(size=arm.nq) * 0.02, arm.payload.params * 0.5])
+    J = loop.jacobian(5.0, x)
+    Jfd = np.zeros_like(J)
+    for i in range(x.size):
+        h = 1e-6 * max(1.0, abs(x[i]))
+        e = np.zeros(x.size)
+        e[i] = h
+        Jfd[:, i] = (loop(5.0, x + e) - loop(5.0, x - e)) / (2 * h)
+    # central differences: truncation ~h² and round-off ~eps·|f|/h; 1e-5 of the matrix norm
+    assert np.linalg.norm(J - Jfd) <= 1e-5 * np.linalg.norm(Jfd)
+
+
+def test_rodas4_agrees_with_scipy_radau_on_the_closed_loop(closed_loop):
+    """1 s of the adaptive paper run: RODAS4 and scipy's Radau, both at rtol = 1e-9."""
+    arm, traj, gains = closed_loop
+
+    def ctrl():
+        return flexpin.make_controller("adaptive", arm.rigid, traj, gains, a=arm.payload.params)
+
+    a = simulate(arm, ctrl(), 1.0, rtol=1e-9, method="rodas4")
+    b = simulate(arm, ctrl(), 1.0, rtol=1e-9, method="radau")
+    assert a.ok and b.ok
+    np.testing.assert_allclose(a.tip_pose, b.tip_pose, rtol=0, atol=1e-8)
+    np.testing.assert_allclose(a.z, b.z, rtol=1e-6, atol=1e-6 * np.abs(b.z).max())
+
+
+@pytest.mark.parametrize("tableau", [RODAS4, RODAS5P, ROS4], ids=lambda t: t.name)
+def test_dense_output_is_third_order_accurate_inside_steps(tableau):
+    """y' = −y + sin t: the interpolant between accepted steps against the exact solution."""
+    def exact(t):
+        return 1.5 * np.exp(-t) + 0.5 * (np.sin(t) - np.cos(t))
+
+    errs = []
+    for N in (10, 20, 40):
+        s = Rosenbrock(lambda t, y: -y + np.sin(t), lambda t, y: -np.eye(1), 0.0, [1.0], 2.0,
+                       rtol=1.0, atol=1e6, h0=2.0 / N, tableau=tableau)
+        s.fac_max, s.safety = 1.0, 1e9
+        e = 0.0
+        while s.status == "running":
+            s.step()
+            for th in (0.25, 0.5, 0.75):
+                tm = s.t_old + th * (s.t - s.t_old)
+                e = max(e, abs(s.dense(tm)[0] - exact(tm)))
+        errs.append(e)
+    orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
+    assert np.all(orders > 2.7), orders
