@@ -19,8 +19,7 @@ Figures:
    an rtol = 1e-9 run of the same model.  Then the diagnostic runs of ``flexpin reproduce``.
 4. The adaptive 15 t run on the Python evaluation path (``compiled=False``), for comparison.
 5. ``flexpin run --controller pd|fixed|adaptive`` and ``flexpin reproduce`` as a user runs them
-   (a new process: imports, the kernels, the run, its files), with the ahead-of-time kernels
-   (built first when missing) and with numba's just-in-time kernels from its cache.
+   (a new process: imports, numba's kernels from its cache, the run, its files).
 6. ``flexpin reproduce`` wall time (2 workers), without and with the diagnostic runs.
 """
 from __future__ import annotations
@@ -37,7 +36,9 @@ import numpy as np
 
 import flexpin
 from flexpin.experiment import PAPER_CASES, case_summary, reproduce, run_case
-from flexpin.simulate import _as_controller, _ClosedLoop, simulate
+from flexpin.experiment import cases as experiment_cases
+from flexpin.sim.closed_loop import _ClosedLoop
+from flexpin.sim.simulate import _as_controller, simulate
 
 KP, KD = 2e5, 2e6  # joint PD gains (N m/rad, N m s/rad) for the 15 t payload
 
@@ -133,14 +134,12 @@ def diagnostic_runs() -> None:
 
 
 def python_path_run() -> None:
-    from flexpin import experiment
-
-    sim = experiment.simulate
-    experiment.simulate = lambda *a, **k: sim(*a, **{**k, "compiled": False})
+    sim = experiment_cases.simulate
+    experiment_cases.simulate = lambda *a, **k: sim(*a, **{**k, "compiled": False})
     try:
         res = run_case("adaptive", t_final=30.0)
     finally:
-        experiment.simulate = sim
+        experiment_cases.simulate = sim
     s = res.stats
     print(f"\nThe adaptive 15 t run on the Python evaluation path (compiled=False): integration "
           f"{s['wall_s']:.2f} s ({s['wall_s'] / s['n_steps'] * 1e6:.0f} us/step), steps {s['n_steps']}", flush=True)
@@ -156,16 +155,10 @@ def _command(args: list[str], env: dict | None = None) -> float:
 
 
 def cli_run(repeat: int) -> None:
-    """The commands as a user runs them, each in a new process: with the ahead-of-time kernels
-    (``flexpin compile``, built here first when missing) and with numba's just-in-time ones."""
-    from flexpin import _aot
-
-    if _aot.enabled() and not _aot.module_path().is_file():
-        print("\n(building the ahead-of-time kernels first: flexpin compile)", flush=True)
-        _command(["compile"])
-    modes = [("numba JIT (FLEXPIN_AOT=0)", {"FLEXPIN_AOT": "0"})]
-    if _aot.enabled() and _aot.module_path().is_file():
-        modes.insert(0, ("ahead-of-time kernels", {}))
+    """The commands as a user runs them, each in a new process (numba's kernels from its cache,
+    filled by ``flexpin compile`` first)."""
+    _command(["compile"])
+    modes = [("numba's kernels from its cache", None)]
     print(f"\nflexpin run, a new process each time (fastest of {repeat} [median]):")
     for ctl in ("pd", "fixed", "adaptive"):
         for label, env in modes:

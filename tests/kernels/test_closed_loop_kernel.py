@@ -18,9 +18,10 @@ from flexpin.sim.integrators import RODAS4, Rosenbrock
 
 from conftest import random_state
 
-from flexpin.sim import closed_loop as _cl, simulate as _sm  # noqa: E402
+from flexpin.sim.closed_loop import _ClosedLoop  # noqa: E402
+from flexpin.sim.simulate import _as_controller  # noqa: E402
 
-sim = SimpleNamespace(_ClosedLoop=_cl._ClosedLoop, _as_controller=_sm._as_controller)
+sim = SimpleNamespace(_ClosedLoop=_ClosedLoop, _as_controller=_as_controller)
 
 
 @pytest.fixture(scope="module")
