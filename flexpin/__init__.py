@@ -11,6 +11,7 @@ import-linter contract in ``pyproject.toml``)::
 
     cli  →  scenario  →  experiment  →  viz | analysis  →  sim  →  control  →  model  →  _kernels
 """
+from .analysis import LinearSystem, Modes, PassivityResult, linearize, modes, mu_star, passivity
 from .control import (AdaptiveController, Controller, CycloidalTrajectory, Desired, ElasticPayloadModel,
                       FixedParameterController, JointPDController, Measurement, PaperGains, PDController,
                       RigidPayloadModel, make_controller, regressor, table2)
@@ -33,4 +34,5 @@ __all__ = [
     "AdaptiveController", "JointPDController", "FixedParameterController", "PaperGains", "PDController",
     "make_controller", "regressor", "ElasticPayloadModel", "RigidPayloadModel", "reproduce", "run_case",
     "summarize", "write_case", "RunInterrupted", "Scenario", "check_scenario", "load_scenario", "run",
+    "LinearSystem", "Modes", "PassivityResult", "linearize", "modes", "mu_star", "passivity",
 ]

@@ -19,6 +19,7 @@ from .experiment import add_cli as add_experiment_cli
 from .experiment.reproduce import reproduce
 from .model.presets import srms
 from .scenario import add_cli as add_scenario_cli
+from .scenario.analysis_commands import add_cli as add_analysis_cli
 from .viz import add_cli as add_viz_cli
 
 __all__ = ["main", "console", "build_parser", "EXIT_OK", "EXIT_UNSTABLE", "EXIT_BAD_INPUT"]
@@ -87,6 +88,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_experiment_cli(sub)
     add_scenario_cli(sub)
     add_viz_cli(sub)
+    add_analysis_cli(sub)
     return p
 
 
