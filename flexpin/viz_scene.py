@@ -213,10 +213,9 @@ def arm_drawing(arm: FlexibleArm, n_segments: int = 10) -> ArmDrawing:
         raise InputError("arm.urdf_path: the arm was not built from a URDF file, so it has no visual "
                          "geometry to draw; build it with FlexibleArm.from_urdf or flexpin.srms")
     rm = arm.urdf_model
-    try:
-        gm = pin.buildGeomFromUrdf(rm, str(arm.urdf_path), pin.GeometryType.VISUAL)
-    except Exception as exc:  # parser errors
-        raise InputError(f"arm.urdf_path: cannot read visuals from {arm.urdf_path}: {exc}") from exc
+    from .viz_meshes import build_visual_model
+
+    gm = build_visual_model(rm, arm.urdf_path)   # package:// resolved; a missing mesh → a stand-in shape
     flex = {lk.name: lk for lk in arm.links}
     links, visuals, counts = {}, [], {}
     boom_style = {}
