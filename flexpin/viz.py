@@ -269,7 +269,8 @@ def _plane(width: float, height: float):
     return Plane()
 
 
-def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: str = "") -> SceneInfo:
+def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: str = "",
+         strain=None) -> SceneInfo:
     """Put the arm, its run and an ``Animation`` into a meshcat visualizer.
 
     Parameters
@@ -281,7 +282,10 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
     speed : float
         Playback speed (× real time); sets the clips' frame rate (keyframes carry simulated time).
     title : str
-        Shown on the label above the magnification.
+        Shown on the label above the magnification (one line per ``\n``).
+    strain : flexpin.viz_strain.StrainField, optional
+        Colour each boom segment by its bending moment (one colour track per segment); its peak
+        goes on the label.
 
     Returns
     -------
@@ -291,7 +295,8 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
 
     import_meshcat()
     import meshcat.geometry as mg
-    from meshcat.animation import Animation
+
+    from .viz_anim import TrackAnimation
 
     speed = _positive(speed, "speed", 1000.0)
     # ---- framing: scene centre → origin, arm +y up
@@ -319,8 +324,9 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
     for b in drawing.booms:
         seg = _cylinder_along_x(b.length / b.n_segments, b.radius)
         mat = mg.MeshPhongMaterial(color=_color(b.color))
-        for k in range(b.n_segments):
-            fl["booms"][b.link][f"seg{k}"].set_object(seg, mat)
+        for k in range(b.n_segments):   # with strain colours: a material of its own per segment
+            m = mat if strain is None else mg.MeshPhongMaterial(color=_color(strain.colors(b.link)[0, k]))
+            fl["booms"][b.link][f"seg{k}"].set_object(seg, m)
     if drawing.payload is not None:
         L, r = drawing.payload
         fl["payload"].set_object(_cylinder_along_x(L, r, start_at_origin=True),
@@ -332,6 +338,8 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
                                               mg.LineBasicMaterial(color=0x22DD55)))
     trail_paths = _draw_trail(fl, frames)
     fl["base_axes"].set_object(mg.triad(2.0))
+    if strain is not None:
+        title = "\n".join(x for x in (title, strain.label()) if x)
     _draw_label(fl, frames, title, root, hi - centre, cam)
 
     # ---- camera (meshcat's own paths; the camera looks at the world origin = scene centre)
@@ -345,20 +353,22 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
     camera.set_property("far", float(far))
 
     # ---- animation: keyframe "frame" = simulated time, clip fps = speed
-    anim = Animation(default_framerate=speed)
+    anim = TrackAnimation(default_framerate=speed)      # whole-array tracks (see flexpin.viz_anim)
     t0 = frames.times[0]
-    for t, poses in zip(frames.times, frames.poses):
-        with anim.at_frame(vis, float(t - t0)) as f:
-            for path, T in poses.items():
-                f[path].set_transform(T)
+    kt = frames.times - t0
+    for path in frames.poses[0]:
+        anim.add_poses(vis[path].path.lower(), kt, np.array([p[path] for p in frames.poses]))
     for path, (t_on, _) in zip(trail_paths, _trail_pieces(frames)):
-        anim.at_frame(vis, 0.0)[path].set_property("visible", "boolean", bool(t_on <= t0 + 1e-12))
-        anim.at_frame(vis, float(t_on - t0))[path].set_property("visible", "boolean", True)
-        anim.at_frame(vis, frames.duration)[path].set_property("visible", "boolean", True)
+        anim.add_track(vis[path].path.lower(), "visible", "boolean", [0.0, t_on - t0, frames.duration],
+                       [bool(t_on <= t0 + 1e-12), True, True])
+    if strain is not None:
+        from .viz_strain import add_strain_tracks
+
+        add_strain_tracks(anim, vis, drawing, frames.times, strain)
     vis.set_animation(anim, play=True, repetitions=1)
     animated = drawing.animated_paths
     return SceneInfo(root, ["meshcat/" + p for p in animated], ["meshcat/" + p for p in trail_paths],
-                     2 * len(animated) + len(trail_paths), frames.duration / speed,
+                     anim.n_tracks, frames.duration / speed,
                      frames.magnification, frames.fps, speed, cam)
 
 
@@ -399,13 +409,13 @@ def _draw_label(fl, frames: Frames, title: str, root: np.ndarray, top: np.ndarra
     import meshcat.geometry as mg
 
     text = f"deflections ×{frames.magnification:g}"
-    lines = [text] if not title else [title, text]
+    lines = (title.split("\n") if title else []) + [text]
     h = np.array([cam[0], cam[1], 0.0])
     h = h / np.linalg.norm(h)
     up = np.array([0.0, 0.0, 1.0])
     R_world = np.column_stack([np.cross(up, h), up, h])      # box x right, y up, z → camera
     size = 8.0
-    names = ["label"] if not title else ["title", "label"]
+    names = ["title" if i == 0 else f"title{i + 1}" for i in range(len(lines) - 1)] + ["label"]
     for i, (name, line) in enumerate(zip(names, lines)):
         tex = mg.GenericTexture({"type": "_text", "text": line, "font_size": 40, "font_face": "sans-serif"})
         T_world = np.eye(4)
@@ -419,7 +429,7 @@ def _draw_label(fl, frames: Frames, title: str, root: np.ndarray, top: np.ndarra
 # ====================================================================== outputs
 def export_html(result, path, arm: FlexibleArm | None = None, fps: float = DEFAULT_FPS,
                 magnification: float | None = None, n_segments: int = DEFAULT_SEGMENTS,
-                speed: float = 1.0, title: str | None = None) -> dict:
+                speed: float = 1.0, title: str | None = None, strain: bool = False) -> dict:
     """Write one self-contained HTML file that replays the run (no server, no network).
 
     Parameters
@@ -433,6 +443,8 @@ def export_html(result, path, arm: FlexibleArm | None = None, fps: float = DEFAU
         Playback speed (× real time).
     title : str, optional
         Page title and caption; default the result file's name.
+    strain : bool
+        Colour the booms by bending moment (:mod:`flexpin.viz_strain`), with a legend on the page.
 
     Returns
     -------
@@ -449,9 +461,16 @@ def export_html(result, path, arm: FlexibleArm | None = None, fps: float = DEFAU
     drawing, frames = prepare(res, arm, fps, magnification, n_segments)
     caption = (f"{title} — elastic deflections ×{frames.magnification:g} — "
                f"{frames.duration:.2f} s at {speed:g}× — {frames.fps:g} keyframes/s")
-    window = RecordingWindow(title=f"flexpin: {title}", caption=caption)
+    field = None
+    if strain:
+        from .viz_strain import legend_html, strain_field
+
+        field = strain_field(drawing.arm, res.t, res.q, frames.times, drawing.booms[0].n_segments if drawing.booms
+                             else n_segments)
+    window = RecordingWindow(title=f"flexpin: {title}", caption=caption,
+                             overlay_html=legend_html(field.vmax) if field is not None else "")
     vis = Visualizer(window=window)
-    info = draw(vis, drawing, frames, speed=speed)
+    info = draw(vis, drawing, frames, speed=speed, strain=field)
     page = vis.static_html()
     out = atomic_write_text(path, page)
     import os
@@ -539,7 +558,8 @@ def _view(args) -> int:
               file=sys.stderr)
     if args.html:
         out = export_html(res, args.html, fps=args.fps, magnification=args.magnification,
-                          n_segments=args.segments, speed=args.speed, title=Path(args.result).stem)
+                          n_segments=args.segments, speed=args.speed, title=Path(args.result).stem,
+                          strain=args.strain)
         print(f"wrote {out['path']} ({out['bytes'] / 1e6:.2f} MB, {out['frames']} keyframes at "
               f"{out['fps']:g}/s, deflections ×{out['magnification']:g}, plays {out['duration']:.2f} s)")
         return EXIT_OK
@@ -586,6 +606,8 @@ def add_cli(subparsers) -> None:
                    help="elastic deflection magnification (default: chosen so bending is visible)")
     p.add_argument("--segments", type=int, default=DEFAULT_SEGMENTS,
                    help=f"cylinder segments per flexible boom (default {DEFAULT_SEGMENTS})")
+    p.add_argument("--strain", action="store_true",
+                   help="colour the booms by bending moment |M| = EI |w''| (fixed scale; legend in --html pages)")
     p.add_argument("--open", action="store_true", help="also open the page in the default browser")
     p.add_argument("--hold", type=float, default=None, metavar="SECONDS",
                    help="serve for this long, then exit (default: until Ctrl-C)")

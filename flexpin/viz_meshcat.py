@@ -57,9 +57,12 @@ class RecordingWindow:
         A line of text shown over the top-left corner of the page (empty for none).
     float_precision : {"single", "double"}
         How floats are packed; "single" halves the size of animation tracks.
+    overlay_html : str
+        HTML shown over the bottom-left corner of the page (e.g. a colour legend); empty for none.
     """
 
-    def __init__(self, title: str = "flexpin", caption: str = "", float_precision: str = "single"):
+    def __init__(self, title: str = "flexpin", caption: str = "", float_precision: str = "single",
+                 overlay_html: str = ""):
         import_meshcat()
         from meshcat.servers.tree import SceneTree
 
@@ -67,6 +70,7 @@ class RecordingWindow:
         self.title = title
         self.caption = caption
         self.float_precision = float_precision
+        self.overlay_html = overlay_html
         self.web_url = None
 
     def send(self, command) -> None:
@@ -97,13 +101,9 @@ class RecordingWindow:
         else:  # pragma: no cover - meshcat has no other scene commands
             raise ValueError(f"unsupported meshcat command {kind!r}")
 
-    def get_scene(self) -> str:
-        """The whole scene as one HTML page that needs no server and no network.
-
-        Commands are decoded synchronously in recording order (objects and transforms first,
-        animations last), and ``window.viewer`` is the ``MeshCat.Viewer``.
-        """
-        import meshcat
+    def commands(self) -> list[str]:
+        """The recorded scene as base64 msgpack commands, in the order a viewer must apply them
+        (objects, properties and transforms first, animations last)."""
         from meshcat.servers.tree import walk
 
         blobs, animations = [], []
@@ -115,18 +115,33 @@ class RecordingWindow:
                 blobs.append(node.transform)
             if node.animation is not None:
                 animations.append(node.animation)
-        commands = ",\n".join('"' + base64.b64encode(b).decode("ascii") + '"' for b in blobs + animations)
-        viewer_js = os.path.join(os.path.dirname(meshcat.__file__), "viewer", "dist", "main.min.js")
-        with open(viewer_js, encoding="utf-8") as f:
-            js = f.read().replace("</script", "<\\/script")
+        return [base64.b64encode(b).decode("ascii") for b in blobs + animations]
+
+    def get_scene(self) -> str:
+        """The whole scene as one HTML page that needs no server and no network.
+
+        Commands are decoded synchronously in recording order (objects and transforms first,
+        animations last), and ``window.viewer`` is the ``MeshCat.Viewer``.
+        """
+        commands = ",\n".join('"' + c + '"' for c in self.commands())
         caption = (f'<div id="flexpin-caption">{html.escape(self.caption)}</div>' if self.caption else "")
-        return _PAGE.format(title=html.escape(self.title), mainminjs=js, commands=commands, caption=caption)
+        if self.overlay_html:
+            caption += f'<div id="flexpin-overlay">{self.overlay_html}</div>'
+        return _PAGE.format(title=html.escape(self.title), mainminjs=viewer_js(), commands=commands,
+                            caption=caption)
 
     def connect_zmq(self):  # the Visualizer API never needs these offline
         pass
 
     def close(self):
         pass
+
+
+def viewer_js() -> str:
+    """meshcat's viewer bundle (``main.min.js``, ~0.85 MB), safe to put inside a ``<script>``."""
+    path = os.path.join(os.path.dirname(import_meshcat().__file__), "viewer", "dist", "main.min.js")
+    with open(path, encoding="utf-8") as f:
+        return f.read().replace("</script", "<\\/script")
 
 
 _PAGE = """<!DOCTYPE html>
@@ -137,6 +152,8 @@ body {{ margin: 0; }}
 #meshcat-pane {{ width: 100vw; height: 100vh; overflow: hidden; }}
 #flexpin-caption {{ position: absolute; left: 8px; top: 6px; font: 14px sans-serif; color: #fff;
   text-shadow: 0 0 3px #000; pointer-events: none; }}
+#flexpin-overlay {{ position: absolute; left: 8px; bottom: 8px; background: rgba(255,255,255,0.85);
+  border-radius: 4px; }}
 </style></head>
 <body>
 <div id="meshcat-pane"></div>

@@ -88,6 +88,7 @@ class ArmDrawing:
     booms: list               #: [BoomDrawing]
     payload: tuple | None     #: (length, radius) of the payload cylinder, or None
     _data: object = field(default=None, repr=False)
+    _beam_cache: dict = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ paths
     def link_path(self, link: str) -> str:
@@ -131,12 +132,33 @@ class ArmDrawing:
         for name, fid in self.links.items():
             out[self.link_path(name)] = data.oMf[fid].homogeneous.copy()
         for b in self.booms:
-            p, R = arm.link_centreline(q_draw, b.link, b.stations)
+            p, R = self._centreline(q_draw, b)
+            T = _segment_poses(p, R)
             for k in range(b.n_segments):
-                out[self.segment_path(b.link, k)] = _segment_pose(p[k], p[k + 1], R[k])
+                out[self.segment_path(b.link, k)] = T[k]
         if self.payload is not None:
             out["flexpin/payload"] = data.oMf[arm.ee_id].homogeneous.copy()
         return out, data.oMf[arm.ee_id].translation.copy()
+
+    def _centreline(self, q_draw: np.ndarray, b: BoomDrawing) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`FlexibleArm.link_centreline` at the boom's stations, vectorised over them, from
+        the forward kinematics :meth:`poses` has just run (``self._data``)."""
+        arm = self.arm
+        if self._beam_cache is None:
+            self._beam_cache = {}
+        if b.link not in self._beam_cache:
+            lk = next(lk for lk in arm.links if lk.name == b.link)
+            jid = arm.model.getJointId(arm.urdf_model.names[lk.rigid_joint])
+            Phi, Th = lk.beam.shapes(b.stations)
+            self._beam_cache[b.link] = (lk, jid, Phi, Th)
+        lk, jid, Phi, Th = self._beam_cache[b.link]
+        root = self._data.oMi[jid] * lk.beam_placement
+        qe = q_draw[lk.coord_slice]
+        u, r = Phi @ qe, Th @ qe                         # (S, 3): displacement, (φ, −w′, v′)
+        local = u.copy()
+        local[:, 0] += b.stations
+        p = local @ root.rotation.T + root.translation
+        return p, root.rotation @ _zyx_stack(r[:, 2], r[:, 1], r[:, 0])
 
     def extent_points(self, poses: dict) -> np.ndarray:
         """Points whose bounding box contains the drawn arm and payload (for the camera)."""
@@ -168,6 +190,34 @@ def _segment_pose(p0: np.ndarray, p1: np.ndarray, R0: np.ndarray) -> np.ndarray:
     T = np.eye(4)
     T[:3, 0], T[:3, 1], T[:3, 2] = x, y, np.cross(x, y)
     T[:3, 3] = 0.5 * (p0 + p1)
+    return T
+
+
+def _zyx_stack(z: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Rz(z) Ry(y) Rx(x) for arrays of angles: (S, 3, 3) (as ``flexpin.arm._zyx``)."""
+    cz, sz, cy, sy, cx, sx = np.cos(z), np.sin(z), np.cos(y), np.sin(y), np.cos(x), np.sin(x)
+    R = np.empty(z.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx
+    R[..., 1, 0], R[..., 1, 1], R[..., 1, 2] = sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx
+    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = -sy, cy * sx, cy * cx
+    return R
+
+
+def _segment_poses(p: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """:func:`_segment_pose` of every segment of one boom at once: (N, 4, 4) from N + 1 stations."""
+    c = p[1:] - p[:-1]
+    n = np.linalg.norm(c, axis=1, keepdims=True)
+    x = np.where(n > 1e-12, c / np.where(n > 1e-12, n, 1.0), R[:-1, :, 0])
+    y0, z0 = R[:-1, :, 1], R[:-1, :, 2]
+    y = y0 - np.sum(y0 * x, axis=1, keepdims=True) * x
+    ny = np.linalg.norm(y, axis=1, keepdims=True)
+    yz = z0 - np.sum(z0 * x, axis=1, keepdims=True) * x
+    y = np.where(ny > 1e-9, y, yz)
+    y = y / np.linalg.norm(y, axis=1, keepdims=True)
+    T = np.zeros((len(c), 4, 4))
+    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2] = x, y, np.cross(x, y)
+    T[:, :3, 3] = 0.5 * (p[1:] + p[:-1])
+    T[:, 3, 3] = 1.0
     return T
 
 
