@@ -160,11 +160,7 @@ def prepare(result, arm: FlexibleArm | None = None, fps: float = DEFAULT_FPS,
     times = frame_times(t[0], t[-1], fps) if len(t) > 1 else t.copy()
     qf = interpolate_rows(t, q, times) if len(t) > 1 else q.copy()
     q_draw = magnified(arm, qf, magnification)
-    poses, tips = [], []
-    for qd in q_draw:
-        p, tip = drawing.poses(qd)
-        poses.append(p)
-        tips.append(tip)
+    poses, tips = drawing.poses_many(q_draw)
     desired = None
     rho_d = (result.extra or {}).get("rho_d")
     if rho_d is not None:
@@ -226,15 +222,10 @@ def _cylinder_along_x(length: float, radius: float, start_at_origin: bool = Fals
 
 
 def _visual_object(geom_obj):
-    """meshcat geometry of a URDF visual, through Pinocchio's meshcat loaders."""
-    from pinocchio.visualize import MeshcatVisualizer
+    """meshcat geometry of a URDF visual (:func:`flexpin.viz_meshes.meshcat_object`)."""
+    from .viz_meshes import meshcat_object
 
-    from .viz_scene import collision_lib
-
-    loader = MeshcatVisualizer()
-    if isinstance(geom_obj.geometry, collision_lib().ShapeBase):
-        return loader.loadPrimitive(geom_obj)
-    return loader.loadMeshFromFile(geom_obj)
+    return meshcat_object(geom_obj)
 
 
 def _camera(points: np.ndarray, aspect: float = 1.3) -> tuple[np.ndarray, float]:
@@ -320,7 +311,7 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
             continue
         node = fl["links"][v.link][f"visual{v.index}"]
         node.set_object(obj, mg.MeshPhongMaterial(color=_color(v.geometry.meshColor)))
-        node.set_transform(v.offset)
+        node.set_transform(v.offset @ np.diag([*np.asarray(v.geometry.meshScale, float), 1.0]))  # URDF mesh scale
     for b in drawing.booms:
         seg = _cylinder_along_x(b.length / b.n_segments, b.radius)
         mat = mg.MeshPhongMaterial(color=_color(b.color))
@@ -421,6 +412,9 @@ def _draw_label(fl, frames: Frames, title: str, root: np.ndarray, top: np.ndarra
         T_world = np.eye(4)
         T_world[:3, :3] = R_world
         T_world[2, 3] = top[2] + 1.0 + 1.6 * (len(lines) - 1 - i)
+        # not coplanar (overlapping transparent planes z-fight): the higher a line, the nearer the
+        # camera, so depth agrees with three.js's far-to-near drawing order of transparent objects
+        T_world[:3, 3] += 0.25 * (len(lines) - 1 - i) * h
         node = fl[name]
         node.set_object(_plane(size, size), mg.MeshBasicMaterial(map=tex, transparent=True, side=0))
         node.set_transform(np.linalg.inv(root) @ T_world)   # given in the flexpin frame

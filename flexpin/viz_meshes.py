@@ -19,7 +19,7 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["package_dirs", "resolve_uri", "build_visual_model", "MissingMeshWarning"]
+__all__ = ["package_dirs", "resolve_uri", "resolved_urdf_xml", "build_visual_model", "meshcat_object", "MissingMeshWarning"]
 
 
 class MissingMeshWarning(UserWarning):
@@ -209,3 +209,45 @@ def build_visual_model(model, urdf_path):
         return pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL)
     except Exception as exc:  # parser errors
         raise InputError(f"arm.urdf_path: cannot read visuals from {urdf_path}: {exc}") from exc
+
+
+def meshcat_object(geom_obj):
+    """meshcat geometry of one Pinocchio visual: primitives here, mesh files through Pinocchio.
+
+    Primitives (box, cylinder, sphere, cone; a capsule as its cylinder) are built directly, as
+    ``pinocchio.visualize.MeshcatVisualizer.loadPrimitive`` does (three.js cylinders lie along
+    y: turned onto coal's z axis); mesh files go to its ``loadMeshFromFile`` — imported only then,
+    since ``pinocchio.visualize`` costs about a second to import (trimesh, scipy).
+
+    Parameters
+    ----------
+    geom_obj : pinocchio.GeometryObject
+
+    Returns
+    -------
+    meshcat geometry or None
+        None for a geometry meshcat cannot show (with Pinocchio's warning).
+    """
+    import meshcat.geometry as mg
+
+    from .viz_scene import collision_lib
+
+    coal = collision_lib()
+    g = geom_obj.geometry
+    if isinstance(g, coal.ShapeBase) and not isinstance(g, coal.ConvexBase):
+        R = np.array([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 0.0, 1.0]])
+        rotated = type("RotatedCylinder", (mg.Cylinder,), {"intrinsic_transform": lambda self: R})
+        if isinstance(g, (coal.Cylinder, coal.Capsule)):
+            return rotated(2.0 * g.halfLength, g.radius)
+        if isinstance(g, coal.Cone):
+            return rotated(2.0 * g.halfLength, 0, g.radius, 0)
+        if isinstance(g, coal.Box):
+            return mg.Box(tuple(float(v) for v in 2.0 * g.halfSide))
+        if isinstance(g, coal.Sphere):
+            return mg.Sphere(g.radius)
+    from pinocchio.visualize import MeshcatVisualizer
+
+    loader = MeshcatVisualizer()
+    if isinstance(g, coal.ShapeBase):
+        return loader.loadPrimitive(geom_obj)
+    return loader.loadMeshFromFile(geom_obj)

@@ -140,18 +140,73 @@ class ArmDrawing:
             out["flexpin/payload"] = data.oMf[arm.ee_id].homogeneous.copy()
         return out, data.oMf[arm.ee_id].translation.copy()
 
-    def _centreline(self, q_draw: np.ndarray, b: BoomDrawing) -> tuple[np.ndarray, np.ndarray]:
-        """:meth:`FlexibleArm.link_centreline` at the boom's stations, vectorised over them, from
-        the forward kinematics :meth:`poses` has just run (``self._data``)."""
+    def poses_many(self, q_draw) -> tuple[list[dict], np.ndarray]:
+        """:meth:`poses` of many configurations (rows of ``q_draw``), the beam parts vectorised.
+
+        Parameters
+        ----------
+        q_draw : array_like (F, nq)
+
+        Returns
+        -------
+        poses : list of F dicts (path → 4×4 pose)
+        tips : ndarray (F, 3)
+        """
         arm = self.arm
+        Q = np.atleast_2d(np.asarray(q_draw, dtype=float))
+        if self._data is None:
+            self._data = pin.Data(arm.model)
+        data = self._data
+        F = len(Q)
+        links = {self.link_path(n): np.empty((F, 4, 4)) for n in self.links}
+        roots = {b.link: np.empty((F, 4, 4)) for b in self.booms}
+        ee, tips = np.empty((F, 4, 4)), np.empty((F, 3))
+        for f, qd in enumerate(Q):
+            pin.framesForwardKinematics(arm.model, data, arm.T @ qd)
+            for name, fid in self.links.items():
+                links[self.link_path(name)][f] = data.oMf[fid].homogeneous
+            for b in self.booms:
+                lk, jid, _, _ = self._beam(b)
+                roots[b.link][f] = (data.oMi[jid] * lk.beam_placement).homogeneous
+            ee[f] = data.oMf[arm.ee_id].homogeneous
+        tips[:] = ee[:, :3, 3]
+        segs = {}
+        for b in self.booms:
+            lk, _, Phi, Th = self._beam(b)
+            qe = Q[:, lk.coord_slice]
+            u, r = np.einsum("sij,fj->fsi", Phi, qe), np.einsum("sij,fj->fsi", Th, qe)
+            u[..., 0] += b.stations
+            Rr, tr = roots[b.link][:, :3, :3], roots[b.link][:, :3, 3]
+            p = np.einsum("fij,fsj->fsi", Rr, u) + tr[:, None, :]
+            R = np.einsum("fij,fsjk->fsik", Rr, _zyx_stack(r[..., 2], r[..., 1], r[..., 0]))
+            T = _segment_poses(p, R)
+            for k in range(b.n_segments):
+                segs[self.segment_path(b.link, k)] = T[:, k]
+        out = []
+        for f in range(F):
+            d = {path: arr[f] for path, arr in links.items()}
+            d.update({path: arr[f] for path, arr in segs.items()})
+            if self.payload is not None:
+                d["flexpin/payload"] = ee[f]
+            out.append(d)
+        return out, tips
+
+    def _beam(self, b: BoomDrawing) -> tuple:
+        """(FlexibleLink, fine-model joint id, Φ and Θ at the boom's stations), cached."""
         if self._beam_cache is None:
             self._beam_cache = {}
         if b.link not in self._beam_cache:
+            arm = self.arm
             lk = next(lk for lk in arm.links if lk.name == b.link)
             jid = arm.model.getJointId(arm.urdf_model.names[lk.rigid_joint])
             Phi, Th = lk.beam.shapes(b.stations)
             self._beam_cache[b.link] = (lk, jid, Phi, Th)
-        lk, jid, Phi, Th = self._beam_cache[b.link]
+        return self._beam_cache[b.link]
+
+    def _centreline(self, q_draw: np.ndarray, b: BoomDrawing) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`FlexibleArm.link_centreline` at the boom's stations, vectorised over them, from
+        the forward kinematics :meth:`poses` has just run (``self._data``)."""
+        lk, jid, Phi, Th = self._beam(b)
         root = self._data.oMi[jid] * lk.beam_placement
         qe = q_draw[lk.coord_slice]
         u, r = Phi @ qe, Th @ qe                         # (S, 3): displacement, (φ, −w′, v′)
@@ -204,20 +259,21 @@ def _zyx_stack(z: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
 
 
 def _segment_poses(p: np.ndarray, R: np.ndarray) -> np.ndarray:
-    """:func:`_segment_pose` of every segment of one boom at once: (N, 4, 4) from N + 1 stations."""
-    c = p[1:] - p[:-1]
-    n = np.linalg.norm(c, axis=1, keepdims=True)
-    x = np.where(n > 1e-12, c / np.where(n > 1e-12, n, 1.0), R[:-1, :, 0])
-    y0, z0 = R[:-1, :, 1], R[:-1, :, 2]
-    y = y0 - np.sum(y0 * x, axis=1, keepdims=True) * x
-    ny = np.linalg.norm(y, axis=1, keepdims=True)
-    yz = z0 - np.sum(z0 * x, axis=1, keepdims=True) * x
+    """:func:`_segment_pose` of every segment at once: (..., N, 4, 4) from stations p (..., N + 1, 3)
+    and section rotations R (..., N + 1, 3, 3)."""
+    c = p[..., 1:, :] - p[..., :-1, :]
+    n = np.linalg.norm(c, axis=-1, keepdims=True)
+    x = np.where(n > 1e-12, c / np.where(n > 1e-12, n, 1.0), R[..., :-1, :, 0])
+    y0, z0 = R[..., :-1, :, 1], R[..., :-1, :, 2]
+    y = y0 - np.sum(y0 * x, axis=-1, keepdims=True) * x
+    ny = np.linalg.norm(y, axis=-1, keepdims=True)
+    yz = z0 - np.sum(z0 * x, axis=-1, keepdims=True) * x
     y = np.where(ny > 1e-9, y, yz)
-    y = y / np.linalg.norm(y, axis=1, keepdims=True)
-    T = np.zeros((len(c), 4, 4))
-    T[:, :3, 0], T[:, :3, 1], T[:, :3, 2] = x, y, np.cross(x, y)
-    T[:, :3, 3] = 0.5 * (p[1:] + p[:-1])
-    T[:, 3, 3] = 1.0
+    y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    T = np.zeros(c.shape[:-1] + (4, 4))
+    T[..., :3, 0], T[..., :3, 1], T[..., :3, 2] = x, y, np.cross(x, y)
+    T[..., :3, 3] = 0.5 * (p[..., 1:, :] + p[..., :-1, :])
+    T[..., 3, 3] = 1.0
     return T
 
 

@@ -185,7 +185,7 @@ def format_moment(m: float) -> str:
 
 
 def legend_html(vmax: float, title: str = "bending moment |M|") -> str:
-    """An HTML colour bar 0 … vmax with five ticks (inline CSS, no script, no network).
+    """An HTML colour bar 0 … vmax with three ticks (inline CSS, no script, no network).
 
     Parameters
     ----------
@@ -200,9 +200,10 @@ def legend_html(vmax: float, title: str = "bending moment |M|") -> str:
     """
     grad = ", ".join(f"rgb({int(255 * r)},{int(255 * g)},{int(255 * b)}) {100 * k / (len(_STOPS) - 1):.0f}%"
                      for k, (r, g, b) in enumerate(_STOPS))
-    ticks = "".join(f'<span style="position:absolute;left:{100 * k / 4:.0f}%;transform:translateX(-50%)">'
-                    f"{html.escape(format_moment(vmax * k / 4) if k else '0')}</span>" for k in range(5))
-    return ('<div class="flexpin-legend" style="font:12px sans-serif;width:260px;padding:4px 14px 18px;">'
+    ticks = "".join(f'<span style="position:absolute;left:{50 * k:.0f}%;transform:translateX(-50%);'
+                    f'white-space:nowrap">{html.escape(format_moment(vmax * k / 2) if k else "0")}</span>'
+                    for k in range(3))
+    return ('<div class="flexpin-legend" style="font:12px sans-serif;width:240px;padding:4px 30px 18px 14px;">'
             f"<div>{html.escape(title)}</div>"
             f'<div style="height:12px;background:linear-gradient(to right, {grad});border:1px solid #555"></div>'
             f'<div style="position:relative;height:14px">{ticks}</div></div>')
