@@ -546,6 +546,11 @@ def play(result, arm: FlexibleArm | None = None, speed: float = 1.0, port: int |
 def _view(args) -> int:
     from .cli import EXIT_OK
 
+    if len(args.result) > 1:
+        from .viz_multi import view_many_cli
+
+        return view_many_cli(args)
+    args.result = args.result[0]
     res, _ = _result(args.result)
     if res.status != "ok":
         print(f"flexpin view: note: the run is {res.status} at t = {res.t_end:.4g} s; drawing the data up to there",
@@ -590,7 +595,9 @@ def add_cli(subparsers) -> None:
     p = subparsers.add_parser("view", help="play a result file in meshcat (live, or --html for a file)",
                               description="Play a run in meshcat: a live server on 127.0.0.1 (default) or "
                                           "one self-contained HTML file (--html).")
-    p.add_argument("result", help="result file (.npz) written by flexpin")
+    p.add_argument("result", nargs="+", help="result file(s) (.npz) written by flexpin; several: one scene")
+    p.add_argument("--layout", choices=("offset", "overlay"), default="offset",
+                   help="several runs: side by side (offset, default) or on one base, the others transparent")
     p.add_argument("--html", metavar="OUT", help="write a self-contained HTML replay instead of serving")
     p.add_argument("--speed", type=float, default=1.0, help="playback speed, × real time (default 1)")
     p.add_argument("--port", type=int, default=None, help="first web port to try (default 7000; busy → next)")

@@ -43,7 +43,7 @@ _COLORS = ("#d62728", "#2ca02c", "#1f77b4")
 
 
 # ====================================================================== labels
-def run_label(result, fallback: str = "run") -> str:
+def run_label(result, fallback: str = "run", with_name: bool = True) -> str:
     """``<name>: <controller>, payload <m> kg`` from a result's metadata (what is known of it).
 
     Parameters
@@ -51,6 +51,8 @@ def run_label(result, fallback: str = "run") -> str:
     result : flexpin.simulate.Result
     fallback : str
         Name used when ``meta["name"]`` is missing.
+    with_name : bool
+        False: only ``<controller>, payload <m> kg`` (the name when nothing else is known).
 
     Returns
     -------
@@ -66,6 +68,8 @@ def run_label(result, fallback: str = "run") -> str:
     elif isinstance(meta.get("arm"), dict):
         parts.append("no payload")
     name = str(meta.get("name") or fallback)
+    if not with_name and parts:
+        return ", ".join(parts)
     return f"{name}: {', '.join(parts)}" if parts else name
 
 
