@@ -785,9 +785,13 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     summary["wall_s"] = time.perf_counter() - wall0
     summary["jobs"] = int(jobs)
     summary["t_final"] = t_final
-    summary["files"] = sorted(Path(f).name for f in files) + ["summary.json", "report.md"]
+    summary["files"] = sorted(Path(f).name for f in files) + ["summary.json", "report.md", "report.html"]
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=_jsonable))
-    atomic_write_text(out / "report.md", report.render(summary))
+    atomic_write_text(out / "report.md", md := report.render(summary))
+    from .viz_report import write_report_html   # report.md + figures inline + a replay of each paper run
+    runs = {o["name"]: o["files"]["npz"] for o in outs if not o["diagnostic"]}
+    replays = {Path(p).name: [runs[n] for n in plots.paper_figure_runs(k, runs)] for k, p in figs.items()}
+    write_report_html(out / "report.html", md, out, replays)
     return summary
 
 
