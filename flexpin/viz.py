@@ -283,6 +283,7 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
     SceneInfo
     """
     from .viz_meshcat import import_meshcat
+    from .viz_meshes import set_visual
 
     import_meshcat()
     import meshcat.geometry as mg
@@ -310,7 +311,7 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
         if obj is None:
             continue
         node = fl["links"][v.link][f"visual{v.index}"]
-        node.set_object(obj, mg.MeshPhongMaterial(color=_color(v.geometry.meshColor)))
+        set_visual(node, obj, mg.MeshPhongMaterial(color=_color(v.geometry.meshColor)))
         node.set_transform(v.offset @ np.diag([*np.asarray(v.geometry.meshScale, float), 1.0]))  # URDF mesh scale
     for b in drawing.booms:
         seg = _cylinder_along_x(b.length / b.n_segments, b.radius)
@@ -328,7 +329,7 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
         fl["desired_path"].set_object(mg.Line(mg.PointsGeometry(frames.desired.T.astype(np.float32)),
                                               mg.LineBasicMaterial(color=0x22DD55)))
     trail_paths = _draw_trail(fl, frames)
-    fl["base_axes"].set_object(mg.triad(2.0))
+    fl["base_axes"].set_object(mg.triad(min(2.0, 0.1 * float(np.ptp(world, axis=0).max()))))  # 2 m on the SRMS
     if strain is not None:
         title = "\n".join(x for x in (title, strain.label()) if x)
     _draw_label(fl, frames, title, root, hi - centre, cam)

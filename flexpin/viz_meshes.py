@@ -19,7 +19,8 @@ import numpy as np
 
 from .errors import InputError
 
-__all__ = ["package_dirs", "resolve_uri", "resolved_urdf_xml", "build_visual_model", "meshcat_object", "MissingMeshWarning"]
+__all__ = ["package_dirs", "resolve_uri", "resolved_urdf_xml", "build_visual_model", "meshcat_object", "set_visual",
+           "MissingMeshWarning"]
 
 
 class MissingMeshWarning(UserWarning):
@@ -251,3 +252,29 @@ def meshcat_object(geom_obj):
     if isinstance(g, coal.ShapeBase):
         return loader.loadPrimitive(geom_obj)
     return loader.loadMeshFromFile(geom_obj)
+
+
+def set_visual(node, obj, material, override: bool = False) -> None:
+    """Put a visual's geometry at a meshcat node.
+
+    A Collada mesh (Pinocchio's ``DaeMeshGeometry``) is a whole object with its own materials
+    and is sent as it is (``material`` replaces them only when ``override``); anything else goes
+    through ``node.set_object(obj, material)``.
+
+    Parameters
+    ----------
+    node : meshcat.Visualizer
+        The node (``vis[path]``).
+    obj : meshcat geometry
+        From :func:`meshcat_object`.
+    material : meshcat.geometry.Material
+    override : bool
+        Use ``material`` on a Collada mesh too (e.g. to make it transparent).
+    """
+    if hasattr(obj, "dae_raw"):
+        obj.path = node.path
+        if override:
+            obj.material = material
+        node.window.send(obj)
+    else:
+        node.set_object(obj, material)

@@ -99,6 +99,7 @@ def draw_many(vis, runs: list, layout: str = "offset", speed: float = 1.0) -> di
 
     from . import viz
     from .viz_anim import TrackAnimation
+    from .viz_meshes import set_visual
 
     if layout not in LAYOUTS:
         raise InputError(f"layout: must be one of {', '.join(LAYOUTS)}, got {layout!r}")
@@ -140,7 +141,7 @@ def draw_many(vis, runs: list, layout: str = "offset", speed: float = 1.0) -> di
             if obj is None:
                 continue
             n = node["links"][v.link][f"visual{v.index}"]
-            n.set_object(obj, mg.MeshPhongMaterial(color=viz._color(v.geometry.meshColor), **extra))
+            set_visual(n, obj, mg.MeshPhongMaterial(color=viz._color(v.geometry.meshColor), **extra), override=faded)
             n.set_transform(v.offset @ np.diag([*np.asarray(v.geometry.meshScale, float), 1.0]))
         for b in drawing.booms:
             seg = viz._cylinder_along_x(b.length / b.n_segments, b.radius)
@@ -161,7 +162,7 @@ def draw_many(vis, runs: list, layout: str = "offset", speed: float = 1.0) -> di
                                                     mg.LineBasicMaterial(color=0x22DD55)))
             desired_drawn = True
         trail = [f"flexpin/run{i}/{p[len('flexpin/'):]}" for p in viz._draw_trail(node, frames)]
-        node["base_axes"].set_object(mg.triad(2.0))
+        node["base_axes"].set_object(mg.triad(min(2.0, 0.1 * float(np.ptp(world, axis=0).max()))))  # 2 m on the SRMS
         if layout == "offset":
             # above the run's own centre: _draw_label centres its text at the world origin of the
             # frame it is given, so hand it one moved there (W_s: world shift to this run's centre)
