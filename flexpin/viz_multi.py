@@ -46,7 +46,8 @@ def _load_all(results, fps: float, magnification: float | None, n_segments: int,
         res = load_result(r) if isinstance(r, (str, Path)) else r
         name = Path(r).stem if isinstance(r, (str, Path)) else f"run{len(loaded) + 1}"
         arm = viz._arm_for(res, None)
-        loaded.append((res, arm, run_label(res, name), run_label(res, name, with_name=False)))
+        short = run_label(res, name, with_name=False).replace("payload ", "")    # scene text: short
+        loaded.append((res, arm, run_label(res, name), f"{(res.meta or {}).get('name') or name}: {short}"))
     if len(loaded) < 1:
         raise InputError("results: give at least one result file")
     if magnification is None:
@@ -281,7 +282,18 @@ def play_many(results, layout: str = "offset", port: int | None = None, fps: flo
 
 
 def view_many_cli(args) -> int:
-    """``flexpin view A.npz B.npz …``: the runs in one scene, as a page (``--html``) or served."""
+    """``flexpin view A.npz B.npz …``: the runs in one scene, as a page (``--html``) or served.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        ``flexpin view``'s arguments (``result`` a list of two or more files).
+
+    Returns
+    -------
+    int
+        The exit code (0).
+    """
     import sys
     import time
 
@@ -301,7 +313,7 @@ def view_many_cli(args) -> int:
         return EXIT_OK
     import signal
 
-    from .viz import _raise_interrupt
+    from .viz_cli import _raise_interrupt
 
     signal.signal(signal.SIGTERM, _raise_interrupt)
     live = play_many(args.result, port=args.port, open_browser=args.open, **kw)

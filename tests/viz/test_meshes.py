@@ -3,7 +3,6 @@ becomes a stand-in shape with one warning naming the file (no browser; see test_
 from __future__ import annotations
 
 import re
-import shutil
 import warnings
 from pathlib import Path
 
