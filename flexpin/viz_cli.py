@@ -9,10 +9,12 @@ from .viz import DEFAULT_FPS, DEFAULT_SEGMENTS, _result, export_html, play
 
 __all__ = ["add_cli"]
 
+#: Exit code of a command that did its job (the value of ``flexpin.cli.EXIT_OK``; not imported,
+#: so that the viewer layer never imports the command line, experiment or scenario modules).
+EXIT_OK = 0
+
 
 def _view(args) -> int:
-    from .cli import EXIT_OK
-
     if len(args.result) > 1:
         from .viz_multi import view_many_cli
 

@@ -297,7 +297,7 @@ def view_many_cli(args) -> int:
     import sys
     import time
 
-    from .cli import EXIT_OK
+    from .viz_cli import EXIT_OK
 
     for r in args.result:
         res = load_result(r)
