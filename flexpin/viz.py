@@ -5,7 +5,13 @@ self-contained HTML file.
     viz.export_html("run.npz", "run.html")      # no server, no browser, no network
     live = viz.play("run.npz", speed=2.0)       # meshcat server on 127.0.0.1; live.url; live.close()
 
-or ``flexpin view RUN.npz [--html OUT] [--speed S] [--port P]``.
+or ``flexpin view RUN.npz [--html OUT] [--speed S] [--port P] [--strain]``.
+
+Around it: :mod:`flexpin.viz_strain` (booms coloured by bending moment, ``--strain``),
+:mod:`flexpin.viz_multi` (``flexpin view A.npz B.npz``: several runs in one scene),
+:mod:`flexpin.viz_report` (``report.html``: the report with a replay of every run),
+:mod:`flexpin.viz_meshes` (``package://`` meshes of any URDF), :mod:`flexpin.viz_anim` (the
+animation as whole arrays) and :mod:`flexpin.viz_cli` (the command line).
 
 The viewer knows nothing of control: it reads a :class:`~flexpin.simulate.Result` (or its file)
 and rebuilds the arm from ``result.meta["arm"]`` (:func:`flexpin.arm_from_description`).

@@ -38,7 +38,7 @@ __all__ = ["write_report_html", "markdown_to_html", "run_label", "error_svg", "R
 REPORT_FPS = 15.0
 #: Points per curve of the error plots (the run is resampled evenly in time).
 PLOT_POINTS = 600
-_PLOT_W, _PLOT_H, _PAD_L, _PAD_R, _PAD_T, _PAD_B = 900.0, 170.0, 56.0, 12.0, 10.0, 24.0
+_PLOT_W, _PLOT_H, _PAD_L, _PAD_R, _PAD_T, _PAD_B = 900.0, 170.0, 64.0, 12.0, 10.0, 24.0
 _COLORS = ("#d62728", "#2ca02c", "#1f77b4")
 
 
@@ -198,7 +198,8 @@ def error_svg(result, plot_id: str) -> tuple[str, dict]:
              f'<rect x="{x0:g}" y="{y0:g}" width="{w:g}" height="{h:g}" fill="#fff" stroke="#999"/>',
              f'<line x1="{x0:g}" x2="{x0 + w:g}" y1="{Y(0):.1f}" y2="{Y(0):.1f}" stroke="#ccc"/>']
     for v in (lim, -lim):
-        parts.append(f'<text x="{x0 - 4:g}" y="{Y(v) + 4:.1f}" text-anchor="end" font-size="11">{v:+.3g}</text>')
+        txt = f"{v:+.3g}" if 1e-2 <= abs(v) < 1e3 else f"{v:+.2e}"       # fits in the left margin
+        parts.append(f'<text x="{x0 - 4:g}" y="{Y(v) + 4:.1f}" text-anchor="end" font-size="11">{txt}</text>')
     step = 5.0 if t1 - t0 > 12 else 1.0 if t1 - t0 > 2 else 0.25
     for tk in np.arange(np.ceil(t0 / step) * step, t1 + 1e-9, step):
         parts.append(f'<text x="{X(tk):.1f}" y="{_PLOT_H - 8:g}" text-anchor="middle" font-size="11">{tk:g}</text>')

@@ -42,7 +42,8 @@ def test_error_plot_axis_and_cursor(run_file):
     assert axis["t0"] == 0.0 and axis["t1"] == pytest.approx(1.5) and axis["w"] > 0
     # the plotted extreme is the run's largest position error component
     e = r.tip_pose[:, :3] - r.extra["rho_d"][:, :3]
-    assert f"{np.abs(e).max():+.3g}" in svg
+    lim = np.abs(e).max()
+    assert (f"{lim:+.3g}" if 1e-2 <= lim < 1e3 else f"{lim:+.2e}") in svg
 
 
 def test_page_parts_and_size(run_file, tmp_path):
