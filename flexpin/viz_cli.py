@@ -68,9 +68,9 @@ def add_cli(subparsers) -> None:
     subparsers : argparse._SubParsersAction
         From ``ArgumentParser.add_subparsers``.
     """
-    p = subparsers.add_parser("view", help="play a result file in meshcat (live, or --html for a file)",
-                              description="Play a run in meshcat: a live server on 127.0.0.1 (default) or "
-                                          "one self-contained HTML file (--html).")
+    p = subparsers.add_parser("view", help="play result files in meshcat (live, or --html for a file)",
+                              description="Play a run (or several in one scene) in meshcat: a live server on "
+                                          "127.0.0.1 (default) or one self-contained HTML file (--html).")
     p.add_argument("result", nargs="+", help="result file(s) (.npz) written by flexpin; several: one scene")
     p.add_argument("--layout", choices=("offset", "overlay"), default="offset",
                    help="several runs: side by side (offset, default) or on one base, the others transparent")
