@@ -1,6 +1,6 @@
 """The whole §4: :func:`reproduce` (the three laws at 15 000 kg, the adaptive payload sweep
 {15 000, 1 500, 375} kg and the diagnostics, in parallel processes; files, ``summary.json``,
-Figs. 4–8 and ``report.md``) and ``flexpin reproduce --out DIR``.
+Figs. 4–8, ``report.md`` and ``report.html``) and ``flexpin reproduce --out DIR``.
 """
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import numpy as np
 from ..errors import InputError
 from ..sim.files import _jsonable, atomic_write_text
 from ..sim.result import load_result
+from ..viz.report_html import write_report_html
 from . import plots, report
 from .cases import COORDS, PAPER_CASES, _positive, _tqdm, run_case, write_case
 from .diagnostics import DIAGNOSTICS, feedforward_wrench_error, run_diagnostic, static_tip_compliance
@@ -192,9 +193,14 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     summary["wall_s"] = time.perf_counter() - wall0
     summary["jobs"] = int(jobs)
     summary["t_final"] = t_final
-    summary["files"] = sorted(Path(f).name for f in files) + ["summary.json", "report.md"]
+    summary["files"] = sorted(Path(f).name for f in files) + ["summary.json", "report.md", "report.html"]
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=_jsonable))
-    atomic_write_text(out / "report.md", report.render(summary))
+    md = report.render(summary)
+    atomic_write_text(out / "report.md", md)
+    # report.html: report.md with the figures inline and a replay of each paper run under its figure
+    runs = {o["name"]: o["files"]["npz"] for o in outs if not o["diagnostic"]}
+    replays = {Path(p).name: [runs[n] for n in plots.paper_figure_runs(k, runs)] for k, p in figs.items()}
+    write_report_html(out / "report.html", md, out, replays)
     return summary
 
 

@@ -38,6 +38,7 @@ import pinocchio as pin
 
 from ..errors import InputError
 from ..model.arm import FlexibleArm
+from .meshes import build_visual_model, collision_lib
 
 #: Rotation taking the arm's frame to meshcat's world: arm +y (shoulder-yaw axis) → screen up (+z).
 VIEW_ROTATION = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -88,6 +89,7 @@ class ArmDrawing:
     booms: list               #: [BoomDrawing]
     payload: tuple | None     #: (length, radius) of the payload cylinder, or None
     _data: object = field(default=None, repr=False)
+    _beam_cache: dict = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ paths
     def link_path(self, link: str) -> str:
@@ -131,12 +133,88 @@ class ArmDrawing:
         for name, fid in self.links.items():
             out[self.link_path(name)] = data.oMf[fid].homogeneous.copy()
         for b in self.booms:
-            p, R = arm.link_centreline(q_draw, b.link, b.stations)
+            p, R = self._centreline(q_draw, b)
+            T = _segment_poses(p, R)
             for k in range(b.n_segments):
-                out[self.segment_path(b.link, k)] = _segment_pose(p[k], p[k + 1], R[k])
+                out[self.segment_path(b.link, k)] = T[k]
         if self.payload is not None:
             out["flexpin/payload"] = data.oMf[arm.ee_id].homogeneous.copy()
         return out, data.oMf[arm.ee_id].translation.copy()
+
+    def poses_many(self, q_draw) -> tuple[list[dict], np.ndarray]:
+        """:meth:`poses` of many configurations (rows of ``q_draw``), the beam parts vectorised.
+
+        Parameters
+        ----------
+        q_draw : array_like (F, nq)
+
+        Returns
+        -------
+        poses : list of F dicts (path → 4×4 pose)
+        tips : ndarray (F, 3)
+        """
+        arm = self.arm
+        Q = np.atleast_2d(np.asarray(q_draw, dtype=float))
+        if self._data is None:
+            self._data = pin.Data(arm.model)
+        data = self._data
+        F = len(Q)
+        links = {self.link_path(n): np.empty((F, 4, 4)) for n in self.links}
+        roots = {b.link: np.empty((F, 4, 4)) for b in self.booms}
+        ee, tips = np.empty((F, 4, 4)), np.empty((F, 3))
+        for f, qd in enumerate(Q):
+            pin.framesForwardKinematics(arm.model, data, arm.T @ qd)
+            for name, fid in self.links.items():
+                links[self.link_path(name)][f] = data.oMf[fid].homogeneous
+            for b in self.booms:
+                lk, jid, _, _ = self._beam(b)
+                roots[b.link][f] = (data.oMi[jid] * lk.beam_placement).homogeneous
+            ee[f] = data.oMf[arm.ee_id].homogeneous
+        tips[:] = ee[:, :3, 3]
+        segs = {}
+        for b in self.booms:
+            lk, _, Phi, Th = self._beam(b)
+            qe = Q[:, lk.coord_slice]
+            u, r = np.einsum("sij,fj->fsi", Phi, qe), np.einsum("sij,fj->fsi", Th, qe)
+            u[..., 0] += b.stations
+            Rr, tr = roots[b.link][:, :3, :3], roots[b.link][:, :3, 3]
+            p = np.einsum("fij,fsj->fsi", Rr, u) + tr[:, None, :]
+            R = np.einsum("fij,fsjk->fsik", Rr, _zyx_stack(r[..., 2], r[..., 1], r[..., 0]))
+            T = _segment_poses(p, R)
+            for k in range(b.n_segments):
+                segs[self.segment_path(b.link, k)] = T[:, k]
+        out = []
+        for f in range(F):
+            d = {path: arr[f] for path, arr in links.items()}
+            d.update({path: arr[f] for path, arr in segs.items()})
+            if self.payload is not None:
+                d["flexpin/payload"] = ee[f]
+            out.append(d)
+        return out, tips
+
+    def _beam(self, b: BoomDrawing) -> tuple:
+        """(FlexibleLink, fine-model joint id, Φ and Θ at the boom's stations), cached."""
+        if self._beam_cache is None:
+            self._beam_cache = {}
+        if b.link not in self._beam_cache:
+            arm = self.arm
+            lk = next(lk for lk in arm.links if lk.name == b.link)
+            jid = arm.model.getJointId(arm.urdf_model.names[lk.rigid_joint])
+            Phi, Th = lk.beam.shapes(b.stations)
+            self._beam_cache[b.link] = (lk, jid, Phi, Th)
+        return self._beam_cache[b.link]
+
+    def _centreline(self, q_draw: np.ndarray, b: BoomDrawing) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`FlexibleArm.link_centreline` at the boom's stations, vectorised over them, from
+        the forward kinematics :meth:`poses` has just run (``self._data``)."""
+        lk, jid, Phi, Th = self._beam(b)
+        root = self._data.oMi[jid] * lk.beam_placement
+        qe = q_draw[lk.coord_slice]
+        u, r = Phi @ qe, Th @ qe                         # (S, 3): displacement, (φ, −w′, v′)
+        local = u.copy()
+        local[:, 0] += b.stations
+        p = local @ root.rotation.T + root.translation
+        return p, root.rotation @ _zyx_stack(r[:, 2], r[:, 1], r[:, 0])
 
     def extent_points(self, poses: dict) -> np.ndarray:
         """Points whose bounding box contains the drawn arm and payload (for the camera)."""
@@ -171,13 +249,33 @@ def _segment_pose(p0: np.ndarray, p1: np.ndarray, R0: np.ndarray) -> np.ndarray:
     return T
 
 
-def collision_lib():
-    """Pinocchio's geometry library: ``coal`` (Pinocchio 3.4+ / 4) or ``hppfcl`` (older)."""
-    try:
-        import coal
-    except ImportError:  # pragma: no cover - older Pinocchio wheels
-        import hppfcl as coal
-    return coal
+def _zyx_stack(z: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """Rz(z) Ry(y) Rx(x) for arrays of angles: (S, 3, 3) (as ``flexpin.arm._zyx``)."""
+    cz, sz, cy, sy, cx, sx = np.cos(z), np.sin(z), np.cos(y), np.sin(y), np.cos(x), np.sin(x)
+    R = np.empty(z.shape + (3, 3))
+    R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx
+    R[..., 1, 0], R[..., 1, 1], R[..., 1, 2] = sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx
+    R[..., 2, 0], R[..., 2, 1], R[..., 2, 2] = -sy, cy * sx, cy * cx
+    return R
+
+
+def _segment_poses(p: np.ndarray, R: np.ndarray) -> np.ndarray:
+    """:func:`_segment_pose` of every segment at once: (..., N, 4, 4) from stations p (..., N + 1, 3)
+    and section rotations R (..., N + 1, 3, 3)."""
+    c = p[..., 1:, :] - p[..., :-1, :]
+    n = np.linalg.norm(c, axis=-1, keepdims=True)
+    x = np.where(n > 1e-12, c / np.where(n > 1e-12, n, 1.0), R[..., :-1, :, 0])
+    y0, z0 = R[..., :-1, :, 1], R[..., :-1, :, 2]
+    y = y0 - np.sum(y0 * x, axis=-1, keepdims=True) * x
+    ny = np.linalg.norm(y, axis=-1, keepdims=True)
+    yz = z0 - np.sum(z0 * x, axis=-1, keepdims=True) * x
+    y = np.where(ny > 1e-9, y, yz)
+    y = y / np.linalg.norm(y, axis=-1, keepdims=True)
+    T = np.zeros(c.shape[:-1] + (4, 4))
+    T[..., :3, 0], T[..., :3, 1], T[..., :3, 2] = x, y, np.cross(x, y)
+    T[..., :3, 3] = 0.5 * (p[..., 1:, :] + p[..., :-1, :])
+    T[..., 3, 3] = 1.0
+    return T
 
 
 def _is_beam_picture(geom_obj, beam_axis: np.ndarray, length: float) -> bool:
@@ -213,10 +311,8 @@ def arm_drawing(arm: FlexibleArm, n_segments: int = 10) -> ArmDrawing:
         raise InputError("arm.urdf_path: the arm was not built from a URDF file, so it has no visual "
                          "geometry to draw; build it with FlexibleArm.from_urdf or flexpin.srms")
     rm = arm.urdf_model
-    try:
-        gm = pin.buildGeomFromUrdf(rm, str(arm.urdf_path), pin.GeometryType.VISUAL)
-    except Exception as exc:  # parser errors
-        raise InputError(f"arm.urdf_path: cannot read visuals from {arm.urdf_path}: {exc}") from exc
+
+    gm = build_visual_model(rm, arm.urdf_path)   # package:// resolved; a missing mesh → a stand-in shape
     flex = {lk.name: lk for lk in arm.links}
     links, visuals, counts = {}, [], {}
     boom_style = {}

@@ -5,7 +5,13 @@ self-contained HTML file.
     viz.export_html("run.npz", "run.html")      # no server, no browser, no network
     live = viz.play("run.npz", speed=2.0)       # meshcat server on 127.0.0.1; live.url; live.close()
 
-or ``flexpin view RUN.npz [--html OUT] [--speed S] [--port P]``.
+or ``flexpin view RUN.npz [--html OUT] [--speed S] [--port P] [--strain]``.
+
+Around it: :mod:`flexpin.viz.strain` (booms coloured by bending moment, ``--strain``),
+:mod:`flexpin.viz.multi` (``flexpin view A.npz B.npz``: several runs in one scene),
+:mod:`flexpin.viz.report_html` (``report.html``: the report with a replay of every run),
+:mod:`flexpin.viz.meshes` (``package://`` meshes of any URDF), :mod:`flexpin.viz.anim` (the
+animation as whole arrays) and :mod:`flexpin.viz.commands` (the command line).
 
 The viewer knows nothing of control: it reads a :class:`~flexpin.simulate.Result` (or its file)
 and rebuilds the arm from ``result.meta["arm"]`` (:func:`flexpin.arm_from_description`).
@@ -21,25 +27,25 @@ than real time, so it lasts ``t_end / speed`` seconds.
 """
 from __future__ import annotations
 
-import argparse
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import EXIT_OK, InputError
+from ..errors import InputError
 from ..model.arm import FlexibleArm
 from ..model.presets import arm_from_description
 from ..sim.files import atomic_write_text
 from ..sim.result import Result, load_result
+from .anim import TrackAnimation
 from .meshcat_server import LiveServer, RecordingWindow, import_meshcat
-from .scene import collision_lib
+from .meshes import meshcat_object, set_visual
+from .strain import add_strain_tracks, legend_html, strain_field
 from .scene import (TRAIL_PIECE_SECONDS, VIEW_ROTATION, ArmDrawing, arm_drawing, default_magnification,
                         frame_times, interpolate_rows, magnified)
 
 __all__ = ["Frames", "SceneInfo", "LiveView", "prepare", "draw", "export_html", "play",
-           "default_magnification", "add_cli", "DEFAULT_FPS", "DEFAULT_SEGMENTS"]
+           "default_magnification", "DEFAULT_FPS", "DEFAULT_SEGMENTS"]
 
 #: Keyframes per second of simulated time.
 DEFAULT_FPS = 30.0
@@ -164,11 +170,7 @@ def prepare(result, arm: FlexibleArm | None = None, fps: float = DEFAULT_FPS,
     times = frame_times(t[0], t[-1], fps) if len(t) > 1 else t.copy()
     qf = interpolate_rows(t, q, times) if len(t) > 1 else q.copy()
     q_draw = magnified(arm, qf, magnification)
-    poses, tips = [], []
-    for qd in q_draw:
-        p, tip = drawing.poses(qd)
-        poses.append(p)
-        tips.append(tip)
+    poses, tips = drawing.poses_many(q_draw)
     desired = None
     rho_d = (result.extra or {}).get("rho_d")
     if rho_d is not None:
@@ -230,13 +232,8 @@ def _cylinder_along_x(length: float, radius: float, start_at_origin: bool = Fals
 
 
 def _visual_object(geom_obj):
-    """meshcat geometry of a URDF visual, through Pinocchio's meshcat loaders."""
-    from pinocchio.visualize import MeshcatVisualizer   # (deferred for start-up time: imports meshcat)
-
-    loader = MeshcatVisualizer()
-    if isinstance(geom_obj.geometry, collision_lib().ShapeBase):
-        return loader.loadPrimitive(geom_obj)
-    return loader.loadMeshFromFile(geom_obj)
+    """meshcat geometry of a URDF visual (:func:`flexpin.viz.meshes.meshcat_object`)."""
+    return meshcat_object(geom_obj)
 
 
 def _camera(points: np.ndarray, aspect: float = 1.3) -> tuple[np.ndarray, float]:
@@ -271,7 +268,8 @@ def _plane(width: float, height: float):
     return Plane()
 
 
-def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: str = "") -> SceneInfo:
+def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: str = "",
+         strain=None) -> SceneInfo:
     """Put the arm, its run and an ``Animation`` into a meshcat visualizer.
 
     Parameters
@@ -283,7 +281,10 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
     speed : float
         Playback speed (× real time); sets the clips' frame rate (keyframes carry simulated time).
     title : str
-        Shown on the label above the magnification.
+        Shown on the label above the magnification (one line per ``\n``).
+    strain : flexpin.viz.strain.StrainField, optional
+        Colour each boom segment by its bending moment (one colour track per segment); its peak
+        goes on the label.
 
     Returns
     -------
@@ -291,7 +292,6 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
     """
     import_meshcat()
     import meshcat.geometry as mg
-    from meshcat.animation import Animation
 
     speed = _positive(speed, "speed", 1000.0)
     # ---- framing: scene centre → origin, arm +y up
@@ -314,13 +314,14 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
         if obj is None:
             continue
         node = fl["links"][v.link][f"visual{v.index}"]
-        node.set_object(obj, mg.MeshPhongMaterial(color=_color(v.geometry.meshColor)))
-        node.set_transform(v.offset)
+        set_visual(node, obj, mg.MeshPhongMaterial(color=_color(v.geometry.meshColor)))
+        node.set_transform(v.offset @ np.diag([*np.asarray(v.geometry.meshScale, float), 1.0]))  # URDF mesh scale
     for b in drawing.booms:
         seg = _cylinder_along_x(b.length / b.n_segments, b.radius)
         mat = mg.MeshPhongMaterial(color=_color(b.color))
-        for k in range(b.n_segments):
-            fl["booms"][b.link][f"seg{k}"].set_object(seg, mat)
+        for k in range(b.n_segments):   # with strain colours: a material of its own per segment
+            m = mat if strain is None else mg.MeshPhongMaterial(color=_color(strain.colors(b.link)[0, k]))
+            fl["booms"][b.link][f"seg{k}"].set_object(seg, m)
     if drawing.payload is not None:
         L, r = drawing.payload
         fl["payload"].set_object(_cylinder_along_x(L, r, start_at_origin=True),
@@ -331,7 +332,9 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
         fl["desired_path"].set_object(mg.Line(mg.PointsGeometry(frames.desired.T.astype(np.float32)),
                                               mg.LineBasicMaterial(color=0x22DD55)))
     trail_paths = _draw_trail(fl, frames)
-    fl["base_axes"].set_object(mg.triad(2.0))
+    fl["base_axes"].set_object(mg.triad(min(2.0, 0.1 * float(np.ptp(world, axis=0).max()))))  # 2 m on the SRMS
+    if strain is not None:
+        title = "\n".join(x for x in (title, strain.label()) if x)
     _draw_label(fl, frames, title, root, hi - centre, cam)
 
     # ---- camera (meshcat's own paths; the camera looks at the world origin = scene centre)
@@ -345,20 +348,21 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
     camera.set_property("far", float(far))
 
     # ---- animation: keyframe "frame" = simulated time, clip fps = speed
-    anim = Animation(default_framerate=speed)
+    anim = TrackAnimation(default_framerate=speed)      # whole-array tracks (see flexpin.viz.anim)
     t0 = frames.times[0]
-    for t, poses in zip(frames.times, frames.poses):
-        with anim.at_frame(vis, float(t - t0)) as f:
-            for path, T in poses.items():
-                f[path].set_transform(T)
+    kt = frames.times - t0
+    for path in frames.poses[0]:
+        anim.add_poses(vis[path].path.lower(), kt, np.array([p[path] for p in frames.poses]))
     for path, (t_on, _) in zip(trail_paths, _trail_pieces(frames)):
-        anim.at_frame(vis, 0.0)[path].set_property("visible", "boolean", bool(t_on <= t0 + 1e-12))
-        anim.at_frame(vis, float(t_on - t0))[path].set_property("visible", "boolean", True)
-        anim.at_frame(vis, frames.duration)[path].set_property("visible", "boolean", True)
+        anim.add_track(vis[path].path.lower(), "visible", "boolean", [0.0, t_on - t0, frames.duration],
+                       [bool(t_on <= t0 + 1e-12), True, True])
+    if strain is not None:
+
+        add_strain_tracks(anim, vis, drawing, frames.times, strain)
     vis.set_animation(anim, play=True, repetitions=1)
     animated = drawing.animated_paths
     return SceneInfo(root, ["meshcat/" + p for p in animated], ["meshcat/" + p for p in trail_paths],
-                     2 * len(animated) + len(trail_paths), frames.duration / speed,
+                     anim.n_tracks, frames.duration / speed,
                      frames.magnification, frames.fps, speed, cam)
 
 
@@ -399,18 +403,21 @@ def _draw_label(fl, frames: Frames, title: str, root: np.ndarray, top: np.ndarra
     import meshcat.geometry as mg
 
     text = f"deflections ×{frames.magnification:g}"
-    lines = [text] if not title else [title, text]
+    lines = (title.split("\n") if title else []) + [text]
     h = np.array([cam[0], cam[1], 0.0])
     h = h / np.linalg.norm(h)
     up = np.array([0.0, 0.0, 1.0])
     R_world = np.column_stack([np.cross(up, h), up, h])      # box x right, y up, z → camera
     size = 8.0
-    names = ["label"] if not title else ["title", "label"]
+    names = ["title" if i == 0 else f"title{i + 1}" for i in range(len(lines) - 1)] + ["label"]
     for i, (name, line) in enumerate(zip(names, lines)):
         tex = mg.GenericTexture({"type": "_text", "text": line, "font_size": 40, "font_face": "sans-serif"})
         T_world = np.eye(4)
         T_world[:3, :3] = R_world
         T_world[2, 3] = top[2] + 1.0 + 1.6 * (len(lines) - 1 - i)
+        # not coplanar (overlapping transparent planes z-fight): the higher a line, the nearer the
+        # camera, so depth agrees with three.js's far-to-near drawing order of transparent objects
+        T_world[:3, 3] += 0.25 * (len(lines) - 1 - i) * h
         node = fl[name]
         node.set_object(_plane(size, size), mg.MeshBasicMaterial(map=tex, transparent=True, side=0))
         node.set_transform(np.linalg.inv(root) @ T_world)   # given in the flexpin frame
@@ -419,7 +426,7 @@ def _draw_label(fl, frames: Frames, title: str, root: np.ndarray, top: np.ndarra
 # ====================================================================== outputs
 def export_html(result, path, arm: FlexibleArm | None = None, fps: float = DEFAULT_FPS,
                 magnification: float | None = None, n_segments: int = DEFAULT_SEGMENTS,
-                speed: float = 1.0, title: str | None = None) -> dict:
+                speed: float = 1.0, title: str | None = None, strain: bool = False) -> dict:
     """Write one self-contained HTML file that replays the run (no server, no network).
 
     Parameters
@@ -433,6 +440,8 @@ def export_html(result, path, arm: FlexibleArm | None = None, fps: float = DEFAU
         Playback speed (× real time).
     title : str, optional
         Page title and caption; default the result file's name.
+    strain : bool
+        Colour the booms by bending moment (:mod:`flexpin.viz.strain`), with a legend on the page.
 
     Returns
     -------
@@ -447,9 +456,15 @@ def export_html(result, path, arm: FlexibleArm | None = None, fps: float = DEFAU
     drawing, frames = prepare(res, arm, fps, magnification, n_segments)
     caption = (f"{title} — elastic deflections ×{frames.magnification:g} — "
                f"{frames.duration:.2f} s at {speed:g}× — {frames.fps:g} keyframes/s")
-    window = RecordingWindow(title=f"flexpin: {title}", caption=caption)
+    field = None
+    if strain:
+
+        field = strain_field(drawing.arm, res.t, res.q, frames.times, drawing.booms[0].n_segments if drawing.booms
+                             else n_segments)
+    window = RecordingWindow(title=f"flexpin: {title}", caption=caption,
+                             overlay_html=legend_html(field.vmax) if field is not None else "")
     vis = Visualizer(window=window)
-    info = draw(vis, drawing, frames, speed=speed)
+    info = draw(vis, drawing, frames, speed=speed, strain=field)
     page = vis.static_html()
     out = atomic_write_text(path, page)
     import os
@@ -525,65 +540,6 @@ def play(result, arm: FlexibleArm | None = None, speed: float = 1.0, port: int |
     return LiveView(server.url, server, info)
 
 
-# ====================================================================== CLI
-def _view(args) -> int:
-    res, _ = _result(args.result)
-    if res.status != "ok":
-        print(f"flexpin view: note: the run is {res.status} at t = {res.t_end:.4g} s; drawing the data up to there",
-              file=sys.stderr)
-    if args.html:
-        out = export_html(res, args.html, fps=args.fps, magnification=args.magnification,
-                          n_segments=args.segments, speed=args.speed, title=Path(args.result).stem)
-        print(f"wrote {out['path']} ({out['bytes'] / 1e6:.2f} MB, {out['frames']} keyframes at "
-              f"{out['fps']:g}/s, deflections ×{out['magnification']:g}, plays {out['duration']:.2f} s)")
-        return EXIT_OK
-    import signal
-
-    signal.signal(signal.SIGTERM, _raise_interrupt)  # `kill PID` stops the server too
-    live = play(res, speed=args.speed, port=args.port, fps=args.fps, magnification=args.magnification,
-                n_segments=args.segments, open_browser=args.open, title=Path(args.result).stem)
-    try:
-        if live.server.moved:
-            print(f"port {live.server.requested_port} is in use; using {live.server.port}")
-        print(f"flexpin view: open {live.url}  (plays {live.info.duration:.2f} s at {args.speed:g}×, "
-              f"deflections ×{live.info.magnification:g}; Ctrl-C to stop)", flush=True)
-        import time
-
-        if args.hold is not None:
-            time.sleep(args.hold)
-        else:
-            while True:
-                time.sleep(3600)
-    except KeyboardInterrupt:
-        print("flexpin view: stopped", file=sys.stderr)
-    finally:
-        live.close()
-    return EXIT_OK
-
-
 def _raise_interrupt(signum, frame):
+    """SIGTERM handler of a live viewer: stop the server as Ctrl-C does."""
     raise KeyboardInterrupt
-
-
-def add_cli(subparsers) -> None:
-    """Register ``flexpin view``."""
-    p = subparsers.add_parser("view", help="play a result file in meshcat (live, or --html for a file)",
-                              description="Play a run in meshcat: a live server on 127.0.0.1 (default) or "
-                                          "one self-contained HTML file (--html).",
-                              epilog="examples:\n  flexpin view out/adaptive_15000kg.npz              # live, 127.0.0.1:7000\n"
-                                     "  flexpin view out/adaptive_15000kg.npz --html run.html",
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("result", help="result file (.npz) written by flexpin")
-    p.add_argument("--html", metavar="OUT", help="write a self-contained HTML replay instead of serving")
-    p.add_argument("--speed", type=float, default=1.0, help="playback speed, × real time (default 1)")
-    p.add_argument("--port", type=int, default=None, help="first web port to try (default 7000; busy → next)")
-    p.add_argument("--fps", type=float, default=DEFAULT_FPS,
-                   help=f"keyframes per simulated second (default {DEFAULT_FPS:g})")
-    p.add_argument("--magnification", type=float, default=None,
-                   help="elastic deflection magnification (default: chosen so bending is visible)")
-    p.add_argument("--segments", type=int, default=DEFAULT_SEGMENTS,
-                   help=f"cylinder segments per flexible boom (default {DEFAULT_SEGMENTS})")
-    p.add_argument("--open", action="store_true", help="also open the page in the default browser")
-    p.add_argument("--hold", type=float, default=None, metavar="SECONDS",
-                   help="serve for this long, then exit (default: until Ctrl-C)")
-    p.set_defaults(func=_view)
