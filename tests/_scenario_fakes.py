@@ -6,10 +6,9 @@ flexpin.experiment is missing.
 """
 from __future__ import annotations
 
-import numpy as np
+import importlib
 
-import flexpin.experiment.cases
-import flexpin.scenario.prepare
+import numpy as np
 
 from flexpin.sim.files import atomic_write_text
 from flexpin.sim.result import Result, save_result
@@ -57,10 +56,12 @@ def install(monkeypatch, gains_check: bool = False) -> FakeExperiment:
     """
     fake = FakeExperiment()
     if not gains_check:
-        monkeypatch.setattr(flexpin.scenario.prepare, "_check_gains", lambda *a, **k: None)
-    # flexpin.scenario.run calls run_case/write_case through the module flexpin.experiment.cases
-    monkeypatch.setattr(flexpin.experiment.cases, "run_case", fake.run_case)
-    monkeypatch.setattr(flexpin.experiment.cases, "write_case", fake.write_case)
+        # (the module, not the function ``flexpin.scenario.prepare`` that the package exports)
+        monkeypatch.setattr(importlib.import_module("flexpin.scenario.prepare"), "_check_gains", lambda *a, **k: None)
+    # flexpin.scenario's runs call run_case/write_case through the module flexpin.experiment.cases
+    cases = importlib.import_module("flexpin.experiment.cases")
+    monkeypatch.setattr(cases, "run_case", fake.run_case)
+    monkeypatch.setattr(cases, "write_case", fake.write_case)
     return fake
 
 
