@@ -15,6 +15,12 @@ import numpy as np
 #: into the kernels as a constant, and used by :mod:`flexpin.model.kinematics` for the same test
 EULER_SINGULAR_COS = 1e-6
 
+#: A run has stalled when STALL_STEPS accepted steps together advance less than STALL_FRACTION of
+#: its length: its step size collapsed without underflowing (e.g. near a singularity), and it would
+#: crawl on without end.  Both integration paths test it (:func:`flexpin._kernels.rosenbrock.integrate`,
+#: :class:`flexpin.sim.integrators.Rosenbrock`).
+STALL_STEPS, STALL_FRACTION = 500, 1e-5
+
 
 class ChainData(NamedTuple):
     """Arrays describing the chain (built by :func:`chain_data`; read by the kernels)."""

@@ -29,6 +29,7 @@ from numba import njit
 from numba.core.extending import intrinsic
 
 from .closed_loop import _closed_loop_f, jacobian, tip_divergence
+from .layouts import STALL_FRACTION, STALL_STEPS
 from .plant import mat_mul
 
 # ============================================================================ linear algebra
@@ -185,7 +186,8 @@ def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, 
 # ============================================================================ one whole step
 #: status codes of :func:`advance` and :func:`integrate` (EULER, CALLBACK: only from :func:`integrate`;
 #: CALLBACK: the derivative pass raised, the caller re-raises its exception)
-RUNNING, FINISHED, SINGULAR, UNDERFLOW, NOT_FINITE, ELASTIC, TIP_OR_ESTIMATE, EULER, CALLBACK = 0, 1, 2, 3, 4, 5, 6, 7, 8
+RUNNING, FINISHED, SINGULAR, UNDERFLOW, NOT_FINITE, ELASTIC, TIP_OR_ESTIMATE, EULER, CALLBACK, STALLED = (
+    0, 1, 2, 3, 4, 5, 6, 7, 8, 9)
 
 
 @njit(cache=True)
@@ -321,8 +323,10 @@ def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, or
     """Accepted steps of :func:`advance` from (t, y) — each after Pinocchio's derivative pass at its
     start state — until t ≥ ``t_yield`` (status RUNNING: call again to go on), the end
     (FINISHED), or a stop: a status of :func:`advance`, EULER when the new state's tip (or the
-    desired path) is at the Euler singularity (the caller explains it), or CALLBACK when the
-    derivative pass raised (the caller re-raises).  Without a Python round trip per step, a step
+    desired path) is at the Euler singularity (the caller explains it), CALLBACK when the
+    derivative pass raised (the caller re-raises), or STALLED when :data:`STALL_STEPS` accepted
+    steps advanced less than :data:`STALL_FRACTION` × t_bound (a step size that collapsed without
+    underflowing: the run would otherwise crawl on without end).  Without a Python round trip per step, a step
     costs the compiled work and the derivative pass only.
 
     The derivative pass is called through ``callback`` (the address of an ``int64 f(int64)``, 0
@@ -341,7 +345,12 @@ def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, or
     fine_in, dtau_q, dtau_v, R_tip, nu_tip, Jb_tip, dnu_dq, done = io
     n = plant.nq
     t_good = t
+    t_mark, s_mark = t, counts[0]
     while k < t_out.size:
+        if counts[0] - s_mark >= STALL_STEPS:
+            if t - t_mark < STALL_FRACTION * t_bound:
+                return STALLED, t, y, end, h, k, t_good
+            t_mark, s_mark = t, counts[0]
         fine_in[0] = _fine(T_csr, y, 0, n)        # T q
         fine_in[1] = _fine(T_csr, y, n, n)        # T q̇
         fine_in[2] = _fine(T_csr, end[2], 0, n)   # T q̈

@@ -511,6 +511,16 @@ class FlexibleArm:
         nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
         return rho, rho_dot_from_twist_unchecked(rho, nu, M.rotation)
 
+    def _tip_state_at_singularity(self, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(ρ, ρ̇) with the angle entries NaN: the tip position and velocity where the 3-2-1 angles
+        are undefined (|ψ2| = π/2; an output sample there must not stop a run)."""
+        m, d = self.model, self.data
+        pin.forwardKinematics(m, d, self.T @ q, self.T @ v)
+        M = pin.updateFramePlacement(m, d, self.ee_id)
+        nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
+        rho = np.concatenate([M.translation, np.full(3, np.nan)])
+        return rho, np.concatenate([M.rotation @ nu[:3], np.full(3, np.nan)])
+
     def tip_state_derivatives(self, q, v) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(ρ, ρ̇, J, ∂ρ̇/∂q) with J = ∂ρ/∂q = ∂ρ̇/∂q̇ = [J_θ, J_e] (6 × nq).
 

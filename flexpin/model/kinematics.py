@@ -149,6 +149,29 @@ def P_t_dot_fast(rho: np.ndarray, rho_dot: np.ndarray) -> np.ndarray:
     return Pd
 
 
+def quaternion_321(psi) -> np.ndarray:
+    """Unit quaternions [x, y, z, w] of R = Rz(ψ3) Ry(ψ2) Rx(ψ1), for one or many rows of ψ.
+
+    Parameters
+    ----------
+    psi : array_like (..., 3)
+        [ψ1 ψ2 ψ3] (rad).
+
+    Returns
+    -------
+    ndarray (..., 4)
+        q = q_z(ψ3) ⊗ q_y(ψ2) ⊗ q_x(ψ1), scalar last (Pinocchio's and scipy's order), w ≥ 0.
+    """
+    psi = np.asarray(psi, dtype=float)
+    c = np.cos(0.5 * psi)
+    s = np.sin(0.5 * psi)
+    c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2]
+    s1, s2, s3 = s[..., 0], s[..., 1], s[..., 2]
+    q = np.stack([s1 * c2 * c3 - c1 * s2 * s3, c1 * s2 * c3 + s1 * c2 * s3,
+                  c1 * c2 * s3 - s1 * s2 * c3, c1 * c2 * c3 + s1 * s2 * s3], axis=-1)
+    return np.where(q[..., 3:] < 0, -q, q)
+
+
 def _check_rho(rho, name="rho") -> np.ndarray:
     rho = vector(rho, 6, name)
     if abs(np.cos(rho[4])) < EULER_SINGULAR_COS:

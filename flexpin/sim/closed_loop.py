@@ -10,8 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from .._kernels.layouts import EULER_SINGULAR_COS, MU_TIP
 from ..control.base import Controller, Measurement, TorqueFunction
-from ..errors import InputError
+from ..control.mu_tip import MuTipController
+from ..errors import InputError, SingularityError
 from ..model.arm import FlexibleArm
 from .derivatives import _fine_derivatives
 
@@ -162,6 +164,53 @@ class _ClosedLoop:
                                          np.ascontiguousarray(dtz, dtype=float), dtau_dt,
                                          np.ascontiguousarray(dzq), np.ascontiguousarray(dzv),
                                          np.ascontiguousarray(dzz, dtype=float), dzdt)
+
+    def euler_explanation(self, t: float, y, near: float | None = None) -> str | None:
+        """Why a run stopped at the 3-2-1 Euler singularity, or None if it is not there.
+
+        The compiled evaluations mark such a stage NaN and reject the step, where the Python path
+        raises :class:`~flexpin.errors.SingularityError`; either way the step size collapses.
+        Checks the measured tip at y, and for a μ-tip law (which uses ρ_d) its desired path at t,
+        against 10× the singularity threshold.
+
+        Parameters
+        ----------
+        t : float
+        y : ndarray
+            The state col{q, v, z} where the run stopped.
+        near : float, optional
+            Also explain a stop where cos ψ2 of the tip (or of ρ_d) is below this (e.g. a step
+            size that stalled on the way there: S(ψ)⁻¹ and P_t⁻¹ grow as 1/cos ψ2).
+
+        Returns
+        -------
+        str or None
+        """
+        try:
+            self._evaluate(t, y)        # raises at the singularity itself (tip or desired path)
+        except SingularityError as exc:
+            return str(exc)
+        arm = self.arm
+        R = arm.tip_placement(y[:arm.nq]).rotation
+        c2 = float(np.hypot(R[0, 0], R[1, 0]))
+        if c2 < 10 * EULER_SINGULAR_COS:
+            return ("tip orientation is at the 3-2-1 Euler singularity |psi2| = pi/2 (psi1 and psi3 undefined): "
+                    "choose a trajectory that keeps |psi2| < pi/2")
+        if near is not None and c2 < near:
+            return (f"the tip approaches the 3-2-1 Euler singularity |psi2| = pi/2 (cos psi2 = {c2:.3g}), where "
+                    "S(psi)^-1 and P_t^-1 grow as 1/cos psi2 and the step size collapsed: choose a trajectory "
+                    "that keeps |psi2| away from pi/2")
+        trajectory = getattr(self.ctrl, "trajectory", None)
+        uses_rho_d = (self._kargs[3].kind == MU_TIP) if self._kargs is not None else isinstance(self.ctrl, MuTipController)
+        if trajectory is not None and uses_rho_d:
+            try:
+                psi2 = float(trajectory(float(t)).rho[4])
+            except SingularityError as exc:
+                return str(exc)
+            if abs(np.cos(psi2)) < (10 * EULER_SINGULAR_COS if near is None else near):
+                return (f"the desired path reaches the 3-2-1 Euler singularity |psi2| = pi/2 (psi2 = {psi2:.6g} rad), "
+                        "where S(psi) and P_t are not invertible: keep |psi2| < pi/2")
+        return None
 
     def _fd_torque(self, t, q, v):
         """∂τ/∂q, ∂τ/∂v of a plain torque callable by forward differences (n + n + 1 calls;

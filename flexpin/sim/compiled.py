@@ -10,13 +10,12 @@ import threading
 
 import numpy as np
 
-from .._kernels.layouts import EULER_SINGULAR_COS, MU_TIP
+from .._kernels.layouts import MU_TIP
 from ..control.base import Measurement
-from ..errors import SingularityError
 from ..model.arm import FlexibleArm
 from .closed_loop import _ClosedLoop
 from .derivatives import _pinocchio_derivatives_fine
-from .integrators import Rosenbrock
+from .integrators import STALL_NEAR_EULER, Rosenbrock, stall_message
 
 
 class _DerivativeIO:
@@ -136,33 +135,6 @@ class _CallbackErrors:
         return False
 
 
-def _euler_singularity(loop: _ClosedLoop, t: float, y) -> str | None:
-    """The Python path's explanation when a compiled run failed (step size collapsed) at the 3-2-1
-    Euler singularity: the compiled evaluations mark such a stage NaN and reject the step, where
-    the Python path raises :class:`~flexpin.errors.SingularityError`.  Checks the measured tip
-    at y, and for a μ-tip law its desired path at t, against 10× the singularity threshold; None
-    if neither is there."""
-    try:
-        loop._evaluate(t, y)        # raises at the singularity itself (tip or desired path)
-    except SingularityError as exc:
-        return str(exc)
-    arm = loop.arm
-    R = arm.tip_placement(y[:arm.nq]).rotation
-    if np.hypot(R[0, 0], R[1, 0]) < 10 * EULER_SINGULAR_COS:
-        return ("tip orientation is at the 3-2-1 Euler singularity |psi2| = pi/2 (psi1 and psi3 undefined): "
-                "choose a trajectory that keeps |psi2| < pi/2")
-    trajectory = getattr(loop.ctrl, "trajectory", None)
-    if trajectory is not None and loop._kargs[3].kind == MU_TIP:   # (the laws that use ρ_d)
-        try:
-            psi2 = float(trajectory(float(t)).rho[4])
-        except SingularityError as exc:
-            return str(exc)
-        if abs(np.cos(psi2)) < 10 * EULER_SINGULAR_COS:
-            return (f"the desired path reaches the 3-2-1 Euler singularity |psi2| = pi/2 (psi2 = {psi2:.6g} rad), "
-                    "where S(psi) and P_t are not invertible: keep |psi2| < pi/2")
-    return None
-
-
 def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress):
     """The integration loop of :func:`simulate` for a compiled law.
 
@@ -203,7 +175,9 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     t, y = 0.0, x0.copy()
     end = loop._ck.closed_loop_f(*kargs, 0.0, y)
     if not (np.all(np.isfinite(end[2])) and np.all(np.isfinite(end[3]))):
-        loop._evaluate(0.0, y)   # the Python path explains an Euler singularity
+        why = loop.euler_explanation(0.0, y) or "the closed loop is not finite at the initial state"
+        return X[:1], "failed", f"integrator failed at t = 0 s: {why}", 0.0, dict(
+            n_steps=0, nfev=1, njev=0, nlu=0, n_rejected=0)
     h = 1e-4 * max(1.0, abs(t_final))    # Rosenbrock's default first step
     k, t_good, status, message = 1, 0.0, "ok", ""
     counts = np.zeros(5, dtype=np.int64)    # steps, f-evaluations, Jacobians, LUs, rejected attempts
@@ -226,15 +200,14 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
                 if code == ck.CALLBACK:
                     raise ent.error if ent.error is not None else RuntimeError(
                         "flexpin: the derivative pass of the compiled integration failed without an exception")
-                if code == ck.EULER:
-                    loop._evaluate(t, y)   # the Python path explains an Euler singularity
-                elif code != ck.RUNNING:
+                if code != ck.RUNNING:
                     break
                 if progress is not None:
                     progress(t)
     finally:
         del _DERIVATIVE_PASSES[handle]
-    euler = _euler_singularity(loop, t, y) if code in (ck.SINGULAR, ck.UNDERFLOW) else None
+    near = STALL_NEAR_EULER if code in (ck.UNDERFLOW, ck.STALLED) else None
+    euler = loop.euler_explanation(t, y, near) if code in (ck.SINGULAR, ck.UNDERFLOW, ck.STALLED, ck.EULER) else None
     if euler is not None:   # the stages crossed it (NaN, rejected) until h collapsed: say why
         status, message = "failed", f"integrator failed at t = {t:.6g} s: {euler}"
     elif code == ck.SINGULAR:
@@ -243,6 +216,11 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     elif code == ck.UNDERFLOW:
         status, message = "failed", (f"integrator failed at t = {t:.6g} s: step size underflow at "
                                      f"t = {t:.6g} s (h = {h:.3g} s)")
+    elif code == ck.STALLED:
+        status, message = "failed", (f"integrator failed at t = {t:.6g} s: {stall_message(h, t_final)}")
+    elif code == ck.EULER:
+        status, message = "failed", (f"integrator failed at t = {t:.6g} s: the closed loop is not finite there "
+                                     f"(torque or acceleration NaN/inf)")
     elif code in (ck.NOT_FINITE, ck.ELASTIC, ck.TIP_OR_ESTIMATE):
         if code == ck.NOT_FINITE:
             why = "state became NaN/inf"

@@ -25,6 +25,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .._kernels.layouts import STALL_FRACTION, STALL_STEPS
+
+#: cos ψ2 below which a run whose step size collapsed or stalled is explained by the nearby 3-2-1
+#: Euler singularity (S⁻¹ ~ 1/cos ψ2 = 20 there)
+STALL_NEAR_EULER = 0.05
+
 # RODAS4 (Hairer & Wanner), in the form  G K_i = f(t + α_i h, y + Σ a_ij K_j) + Σ (c_ij/h) K_j
 # + h γ_i ∂f/∂t,  y₁ = y + Σ m_j K_j,  error estimate K_6.
 _GAMMA = 0.25
@@ -188,6 +194,8 @@ class Rosenbrock:
         self.f = self._f(self.t, self.y)
         self.status = "running"
         self.t_old = self.y_old = self.f_old = None
+        self._t0 = self.t
+        self._mark = (self.t, 0)   # (time, accepted steps) at the start of the stall test's window
 
     def _f(self, t, y):
         self.stats.nfev += 1
@@ -219,6 +227,8 @@ class Rosenbrock:
                 self.h = h * (min(fac, 1.0) if reject_last else fac)
                 if self.t >= self.t_bound - 1e-14 * max(1.0, abs(self.t_bound)):
                     self.status = "finished"
+                    return
+                self._check_stall()
                 return
             self.stats.n_rejected += 1
             self.h = h * (0.1 if reject_last else fac)
@@ -226,6 +236,18 @@ class Rosenbrock:
             if self.h < 1e-14 * max(1.0, abs(t)):
                 self.status = "failed"
                 raise FloatingPointError(f"step size underflow at t = {t:.6g} s (h = {self.h:.3g} s)")
+
+    def _check_stall(self) -> None:
+        """Raise when :data:`STALL_STEPS` accepted steps advanced less than :data:`STALL_FRACTION` of
+        the run (the step size collapsed without underflowing: the run would crawl on)."""
+        accepted = self.stats.n_steps - self.stats.n_rejected
+        t_mark, s_mark = self._mark
+        if accepted - s_mark < STALL_STEPS:
+            return
+        if self.t - t_mark < STALL_FRACTION * (self.t_bound - self._t0):
+            self.status = "failed"
+            raise FloatingPointError(stall_message(self.h, self.t_bound - self._t0))
+        self._mark = (self.t, accepted)
 
     def _attempt(self, t: float, y: np.ndarray, f0: np.ndarray, J: np.ndarray, dfdt: np.ndarray, h: float):
         """One attempted step of size h: (y_new, error norm, dense-output rows H K or None)."""
@@ -274,3 +296,8 @@ class Rosenbrock:
         h11 = s * s * (s - 1)
         return h00 * self.y_old + h10 * h * self.f_old + h01 * self.y + h11 * h * self.f
 
+
+def stall_message(h: float, span: float) -> str:
+    """The reason given for a stalled run (both integration paths)."""
+    return (f"integration stalled: {STALL_STEPS} steps advanced less than {STALL_FRACTION * span:.3g} s "
+            f"(step size {h:.3g} s); the closed loop became too stiff or singular to integrate")

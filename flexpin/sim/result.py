@@ -20,7 +20,11 @@ class Result:
     Attributes
     ----------
     t : (N,) ; q, v : (N, nq) ; z : (N, n_states) ; tau : (N, n_joints)
-    tip_pose, tip_velocity : (N, 6)   ρ and ρ̇ of the flexible tip.
+    tip_pose, tip_velocity : (N, 6)   ρ and ρ̇ of the flexible tip.  The 3-2-1 angles are an
+        output convention: where the tip is at their singularity (|ψ2| = π/2) the angle entries
+        of both are NaN, and ``tip_quaternion`` still gives the orientation.
+    tip_quaternion : (N, 4) or None   the tip orientation as a unit quaternion [x, y, z, w]
+        (Pinocchio's and scipy's order), defined everywhere; None for files written before it.
     status : "ok", "diverged" or "failed"; ``message`` says why, ``t_end`` where it stopped.
     stats : integrator statistics (steps, function/Jacobian evaluations, LU decompositions,
         wall time).
@@ -40,14 +44,26 @@ class Result:
     stats: dict = field(default_factory=dict)
     meta: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
+    tip_quaternion: np.ndarray | None = None
 
     @property
     def ok(self) -> bool:
         """True when the run reached t_final without divergence or failure."""
         return self.status == "ok"
 
-    def save(self, path):
-        """Write this result to an ``.npz`` file atomically (see :func:`flexpin.results.save_result`)."""
+    def save(self, path) -> Path:
+        """Write this result to an ``.npz`` file atomically (see :func:`save_result`).
+
+        Parameters
+        ----------
+        path : str or Path
+            A file ending in ``.npz``, or a folder.
+
+        Returns
+        -------
+        Path
+            The file written.
+        """
         return save_result(self, path)
 
 
@@ -83,6 +99,8 @@ def save_result(result: Result, path) -> Path:
     header = dict(status=result.status, message=result.message, t_end=result.t_end,
                   stats=result.stats, meta=result.meta)
     arrays = {k: np.asarray(getattr(result, k)) for k in _ARRAYS}
+    if result.tip_quaternion is not None:
+        arrays["tip_quaternion"] = np.asarray(result.tip_quaternion)
     arrays.update({f"extra_{k}": np.asarray(v) for k, v in result.extra.items()})
     arrays["header_json"] = np.array(json.dumps(header, default=_jsonable))
     buf = io.BytesIO()
@@ -118,6 +136,7 @@ def load_result(path) -> Result:
             if missing:
                 raise InputError(f"result: {path} is not a flexpin result file (missing {missing})")
             data = {k: f[k] for k in _ARRAYS}
+            quat = f["tip_quaternion"] if "tip_quaternion" in f.files else None   # (absent in older files)
             extra = {k[6:]: f[k] for k in f.files if k.startswith("extra_")}
             header = json.loads(str(f["header_json"]))
     except InputError:
@@ -125,6 +144,6 @@ def load_result(path) -> Result:
     except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError, json errors
         raise InputError(f"result: cannot read {path}: {exc}") from exc
     return Result(**data, status=header["status"], message=header["message"], t_end=header["t_end"],
-                  stats=header["stats"], meta=header["meta"], extra=extra)
+                  stats=header["stats"], meta=header["meta"], extra=extra, tip_quaternion=quat)
 
 

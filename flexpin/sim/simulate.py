@@ -11,15 +11,17 @@ from __future__ import annotations
 import time
 
 import numpy as np
+import pinocchio as pin
 
 from .._checks import positive, vector
 from .._kernels.layouts import TRUE_JACOBIAN
-from ..control.base import Controller, TorqueFunction
-from ..errors import InputError
+from ..control.base import Controller, Measurement, TorqueFunction
+from ..errors import FlexpinError, InputError, SingularityError
 from ..model.arm import FlexibleArm
+from ..model.kinematics import quaternion_321
 from .closed_loop import _ClosedLoop
 from .compiled import _integrate_compiled
-from .integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
+from .integrators import RODAS4, RODAS5P, ROS4, STALL_NEAR_EULER, Rosenbrock
 from .result import Result
 
 
@@ -130,8 +132,13 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     while law is None and k < len(t_out):
         try:
             msg = solver.step()
-        except (np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
-            status, message = "failed", f"integrator failed at t = {solver.t:.6g} s: {exc}"
+        except InputError:
+            raise   # bad input (e.g. a torque of the wrong shape): an error, not a failed run
+        except (np.linalg.LinAlgError, FloatingPointError, FlexpinError) as exc:
+            # a flexpin error in the law or the plant (the Euler singularity, a law's own
+            # SimulationDiverged), a singular matrix, a collapsed or stalled step size: a failed run
+            why = None if isinstance(exc, SingularityError) else loop.euler_explanation(solver.t, solver.y, STALL_NEAR_EULER)
+            status, message = "failed", f"integrator failed at t = {solver.t:.6g} s: {why or exc}"
             break
         if solver.status == "failed":
             status, message = "failed", f"integrator failed at t = {solver.t:.6g} s: {msg}"
@@ -167,16 +174,26 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     if law is not None:   # compiled, one call; rows that are not finite are redone below (explained)
         st, sr, srd = loop._ck.sample_outputs(*loop._kargs, np.ascontiguousarray(T), np.ascontiguousarray(X))
         good = np.isfinite(st).all(axis=1) & np.isfinite(sr).all(axis=1)
+    nj = arm.n_joints
     for i, (ti, qi, vi, zi) in enumerate(zip(T, Q, V, Z)):
         if law is not None and good[i]:
             taus.append(st[i])
             rhos.append(sr[i])
             rhods.append(srd[i])
             continue
-        y = loop.measurement(qi, vi)
-        taus.append(np.asarray(ctrl.fn(ti, qi, vi), dtype=float) if loop._plain else ctrl.output(ti, y, zi)[0])
-        rhos.append(y.rho)
-        rhods.append(y.rho_dot)
+        # the output samples never stop a run: NaN angles (and torque) where they are undefined
+        try:
+            rho, rho_dot = arm._tip_state(qi, vi)
+        except SingularityError:
+            rho, rho_dot = arm._tip_state_at_singularity(qi, vi)
+        try:
+            tau = (np.asarray(ctrl.fn(ti, qi, vi), dtype=float) if loop._plain
+                   else ctrl.output(ti, Measurement(qi[:nj].copy(), vi[:nj].copy(), rho, rho_dot), zi)[0])
+        except FlexpinError:
+            tau = np.full(nj, np.nan)
+        taus.append(tau)
+        rhos.append(rho)
+        rhods.append(rho_dot)
     rosenbrock = method in tableaus
     if law is not None:
         stats = dict(method=method, rtol=rtol, n_steps=counts["n_steps"], nfev=counts["nfev"], njev=counts["njev"],
@@ -187,7 +204,21 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
                      wall_s=wall, compiled=law is not None)
         if rosenbrock:
             stats["n_rejected"] = solver.stats.n_rejected
-    return Result(T, Q, V, Z, np.array(taus).reshape(len(T), arm.n_joints), np.array(rhos).reshape(len(T), 6),
+    rho_all = np.array(rhos).reshape(len(T), 6)
+    return Result(T, Q, V, Z, np.array(taus).reshape(len(T), arm.n_joints), rho_all,
                   np.array(rhods).reshape(len(T), 6), status, message,
-                  float(T[-1]) if status == "ok" else float(t_good), stats, dict(meta or {}))
+                  float(T[-1]) if status == "ok" else float(t_good), stats, dict(meta or {}),
+                  tip_quaternion=_tip_quaternions(arm, Q, rho_all))
+
+
+def _tip_quaternions(arm: FlexibleArm, Q: np.ndarray, rho: np.ndarray) -> np.ndarray:
+    """The tip orientation of every sample as [x, y, z, w]: from the 3-2-1 angles where they are
+    defined, from the kinematics where they are not (NaN only where q itself is not finite)."""
+    quat = quaternion_321(rho[:, 3:])
+    for i in np.flatnonzero(~np.isfinite(quat).all(axis=1)):
+        if np.all(np.isfinite(Q[i])):
+            quat[i] = pin.Quaternion(arm.tip_placement(Q[i]).rotation).coeffs()
+            if quat[i, 3] < 0:
+                quat[i] = -quat[i]
+    return quat
 
