@@ -16,7 +16,7 @@ from ._kernels._cache import clear_cache
 from .control.trajectory import TABLE2_PAPER, CycloidalTrajectory, table2
 from .errors import EXIT_BAD_INPUT, EXIT_OK, EXIT_UNSTABLE, FlexpinError
 from .experiment import add_cli as add_experiment_cli
-from .experiment.reproduce import reproduce
+from .experiment.reproduction import reproduce
 from .model.presets import srms
 from .scenario import add_cli as add_scenario_cli
 from .scenario.analysis_commands import add_cli as add_analysis_cli

@@ -38,7 +38,7 @@ import flexpin
 from flexpin.experiment import PAPER_CASES, case_summary, reproduce, run_case
 from flexpin.experiment import cases as experiment_cases
 from flexpin.sim.closed_loop import _ClosedLoop
-from flexpin.sim.simulate import _as_controller, simulate
+from flexpin.sim.simulation import _as_controller, simulate
 
 KP, KD = 2e5, 2e6  # joint PD gains (N m/rad, N m s/rad) for the 15 t payload
 

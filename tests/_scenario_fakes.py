@@ -56,8 +56,8 @@ def install(monkeypatch, gains_check: bool = False) -> FakeExperiment:
     """
     fake = FakeExperiment()
     if not gains_check:
-        # (the module, not the function ``flexpin.scenario.prepare`` that the package exports)
-        monkeypatch.setattr(importlib.import_module("flexpin.scenario.prepare"), "_check_gains", lambda *a, **k: None)
+        # (the module, not the function ``flexpin.scenario.checks`` that the package exports)
+        monkeypatch.setattr(importlib.import_module("flexpin.scenario.checks"), "_check_gains", lambda *a, **k: None)
     # flexpin.scenario's runs call run_case/write_case through the module flexpin.experiment.cases
     cases = importlib.import_module("flexpin.experiment.cases")
     monkeypatch.setattr(cases, "run_case", fake.run_case)

@@ -6,7 +6,7 @@ argument conversion.  Here :func:`rosenbrock_attempt` does one step attempt — 
 matrix, its factorisation, the six stages with their closed-loop evaluations, the error estimate
 and the dense-output rows — :func:`advance` one whole accepted step around it (Jacobian
 assembly, step-size control, divergence checks, dense output), and :func:`integrate` the steps
-of a run, in one compiled call that :func:`flexpin.sim.simulate` makes once (again after each
+of a run, in one compiled call that :func:`flexpin.sim.simulation` makes once (again after each
 progress report).
 
 The plant's part of the Jacobian is Pinocchio's RNEA derivatives on the fine model, once per

@@ -9,8 +9,8 @@
   on a frequency grid, its index and :func:`mu_star` (§2, eqs. 2, 6–7);
 * :mod:`.closed_loop` — frozen-time closed-loop eigenvalues of the laws along the manoeuvre.
 """
-from .linearize import LinearSystem, linearize
+from .linearisation import LinearSystem, linearize
 from .modal import Modes, modes
-from .passivity import PassivityResult, mu_star, passivity
+from .positive_real import PassivityResult, mu_star, passivity
 
 __all__ = ["LinearSystem", "linearize", "Modes", "modes", "PassivityResult", "mu_star", "passivity"]

@@ -17,7 +17,7 @@ state" means, at each time t of the manoeuvre:
   motion the arm can make;
 * the adaptive law at its state z = â: by default â = a (the true parameters, where the
   feed-forward is exact); ``a_hat=`` gives another (e.g. â(0) = 0, the paper's start);
-* A(t) = ∂f/∂x at that state (analytic, :func:`flexpin.analysis.linearize`), t frozen.
+* A(t) = ∂f/∂x at that state (analytic, :func:`flexpin.analysis.linearisation`), t frozen.
 
 Also tried and rejected: the Jacobian of f itself at the path state (RNEA derivatives at f's own
 q̈): the controller's torque does not balance the booms there exactly, the light arm then shows
@@ -42,7 +42,7 @@ from ..control import PaperGains, make_controller
 from ..control.trajectory import CycloidalTrajectory
 from ..errors import InputError
 from ..model.arm import FlexibleArm
-from .linearize import linearize
+from .linearisation import linearize
 
 #: singular values of A's â-columns below this fraction of the largest count as zero (null space of W)
 ZERO_TOL = 1e-9

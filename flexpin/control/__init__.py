@@ -14,7 +14,7 @@ from .gains import DivergenceBounds, PaperGains, gamma_integral, nu_d_history
 from .joint_pd import JointPDController
 from .mu_tip import (CONTROLLERS, AdaptiveController, FixedParameterController, MuTipController, MuTipTerms,
                      PDController, make_controller)
-from .regressor import cross_op_right, mass_times, regressor
+from .payload_regressor import cross_op_right, mass_times, regressor
 from .trajectory import TABLE2_PAPER, CycloidalTrajectory, Desired, table2
 from .waypoints import WaypointTrajectory
 

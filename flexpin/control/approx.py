@@ -42,7 +42,7 @@ from ..errors import InputError
 from ..model.kinematics import RigidKinematics, rho_from_se3
 from ..model.payload import Payload, cross_op
 from .base import Controller, Measurement
-from .regressor import _P, _P_dot, _P_inv, _regressor
+from .payload_regressor import _P, _P_dot, _P_inv, _regressor
 
 __all__ = ["payload_acceleration", "elastic_acceleration", "RigidPayloadModel", "ElasticPayloadModel",
            "analysis_closed_loop"]

@@ -17,7 +17,7 @@ import numpy as np
 from .._checks import matrix, positive, vector
 from ..errors import InputError
 from ..model.payload import Payload
-from .regressor import _P, _P_dot, _regressor
+from .payload_regressor import _P, _P_dot, _regressor
 from .trajectory import CycloidalTrajectory
 
 __all__ = ["PaperGains", "DivergenceBounds", "gamma_integral", "nu_d_history"]

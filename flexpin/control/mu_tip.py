@@ -69,7 +69,7 @@ from ..model.packing import rigid_view
 from ..model.payload import PARAM_NAMES, cross_op, mass_matrix_from_params
 from .base import Controller, Measurement
 from .gains import DivergenceBounds, PaperGains, _estimate_scale
-from .regressor import (_EMPTY, _P, _P_dot, _P_inv, _ad, _cross_apply, _crossT_apply, _dPx_drho,
+from .payload_regressor import (_EMPTY, _P, _P_dot, _P_inv, _ad, _cross_apply, _crossT_apply, _dPx_drho,
                         _M_apply, _regressor, _sk, _wrap_angles, _Yt_apply, cross_op_right, mass_times)
 from .trajectory import CycloidalTrajectory
 

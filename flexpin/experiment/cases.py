@@ -24,7 +24,7 @@ from ..model.payload import PARAM_NAMES, Payload
 from ..model.presets import srms
 from ..sim.files import atomic_write_text
 from ..sim.result import Result, save_result
-from ..sim.simulate import simulate
+from ..sim.simulation import simulate
 
 __all__ = ["run_case", "write_case", "case_signals", "COORDS", "POS_UNITS", "RATE_UNITS", "PAPER_CLAIMS",
            "PAPER_CASES", "SWEEP_MASSES", "case_name"]

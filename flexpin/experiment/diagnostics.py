@@ -16,7 +16,7 @@ from ..model.kinematics import P_t
 from ..model.payload import PARAM_NAMES, Payload
 from ..model.presets import arm_from_description, srms
 from ..sim.result import Result
-from ..sim.simulate import simulate
+from ..sim.simulation import simulate
 from .cases import _trajectory_meta, case_signals, run_case
 from .summary import _per_coord
 

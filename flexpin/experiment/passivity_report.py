@@ -12,9 +12,9 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from ..analysis.closed_loop import ClosedLoopEigenvalues, closed_loop_eigenvalues, path_state
-from ..analysis.linearize import linearize
+from ..analysis.linearisation import linearize
 from ..analysis.modal import modes
-from ..analysis.passivity import mu_star, passivity
+from ..analysis.positive_real import mu_star, passivity
 from ..control.trajectory import CycloidalTrajectory
 from ..model.payload import Payload
 from ..model.presets import arm_from_description, srms
@@ -85,7 +85,7 @@ def plot_modes(arm, traj, joints: str = "free", path=None, n_modes: int = 8, mas
 
 
 def plot_nu(result, path=None, title: str = ""):
-    """ν(ω) = λ_min(G + Gᴴ)/(2‖G‖) of a :class:`~flexpin.analysis.passivity.PassivityResult`.
+    """ν(ω) = λ_min(G + Gᴴ)/(2‖G‖) of a :class:`~flexpin.analysis.positive_real.PassivityResult`.
 
     Parameters
     ----------

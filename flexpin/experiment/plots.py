@@ -202,7 +202,7 @@ def paper_figure(key: str, results: dict, out_dir) -> Path:
 
 
 def paper_figures(results: dict, out_dir) -> dict:
-    """Figs. 4–8 (+ the sweep figure) for the runs of :func:`flexpin.experiment.reproduce`.
+    """Figs. 4–8 (+ the sweep figure) for the runs of :func:`flexpin.experiment.reproduction`.
 
     Parameters
     ----------

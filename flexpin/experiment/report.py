@@ -1,6 +1,6 @@
 """``report.md``: the paper's claims beside what the truth model gives (from ``summary.json``).
 
-:func:`render` turns the summary of :func:`flexpin.experiment.reproduce` into Markdown: the claims
+:func:`render` turns the summary of :func:`flexpin.experiment.reproduction` into Markdown: the claims
 table, RMS and max tip errors per coordinate, ratios, the payload sweep, the figures, the
 diagnostics (if run) and the explanation of where and why the numbers differ from the paper's.
 Every number in the text comes from the summary; the explanatory paragraphs state which
@@ -51,7 +51,7 @@ def _ratio_row(label: str, r: dict | None) -> list[str] | None:
 
 
 def render(summary: dict) -> str:
-    """Markdown report of a :func:`flexpin.experiment.reproduce` summary."""
+    """Markdown report of a :func:`flexpin.experiment.reproduction` summary."""
     cases = summary.get("cases", {})
     ratios = summary.get("ratios", {})
     claims = summary.get("claims", {})

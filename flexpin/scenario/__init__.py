@@ -10,8 +10,8 @@
 """
 from .commands import add_cli, scenario_from_args
 from .load import load_scenario, packaged_scenarios, read_scenario_dict, scenario_from_dict
-from .prepare import Prepared, check_scenario, output_dir, prepare
-from .run import RunInterrupted, run, write_outputs
+from .checks import Prepared, check_scenario, output_dir, prepare
+from .runner import RunInterrupted, run, write_outputs
 from .schema import (ControllerSpec, IntegratorSpec, OutputSpec, PayloadSpec, RobotSpec, Scenario,
                      TrajectorySpec)
 

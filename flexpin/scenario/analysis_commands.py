@@ -12,12 +12,12 @@ from pathlib import Path
 import numpy as np
 
 from ..analysis.modal import modes
-from ..analysis.passivity import mu_star, passivity
+from ..analysis.positive_real import mu_star, passivity
 from ..errors import InputError
 from ..experiment.passivity_report import plot_modes, plot_nu
 from ..model.presets import arm_from_description
 from .load import load_scenario
-from .prepare import prepare
+from .checks import prepare
 
 
 def _setup(args):

@@ -14,8 +14,8 @@ from . import validate as V
 from .interrupts import SIGNAL_EXIT
 from ..viz import meshcat_server
 from .load import load_scenario, packaged_scenarios, scenario_from_dict
-from .prepare import check_scenario, output_dir
-from .run import RunInterrupted, run
+from .checks import check_scenario, output_dir
+from .runner import RunInterrupted, run
 from .schema import CONTROLLERS, Scenario
 
 # ============================================================================ command line

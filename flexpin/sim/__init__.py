@@ -9,6 +9,6 @@
 """
 from .integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
 from .result import Result, load_result, save_result
-from .simulate import simulate
+from .simulation import simulate
 
 __all__ = ["RODAS4", "RODAS5P", "ROS4", "Rosenbrock", "Result", "load_result", "save_result", "simulate"]

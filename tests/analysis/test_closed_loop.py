@@ -7,7 +7,7 @@ import numpy as np
 
 import flexpin
 from flexpin.analysis.closed_loop import closed_loop_eigenvalues, path_state
-from flexpin.analysis.linearize import closed_loop_rhs
+from flexpin.analysis.linearisation import closed_loop_rhs
 
 
 def test_rest_eigenvalues_match_differenced_closed_loop(arm, paper_trajectory):

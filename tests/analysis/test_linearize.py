@@ -6,7 +6,7 @@ import pytest
 
 import flexpin
 from flexpin.analysis import linearize
-from flexpin.analysis.linearize import closed_loop_rhs, outputs
+from flexpin.analysis.linearisation import closed_loop_rhs, outputs
 from tests.conftest import random_state
 
 

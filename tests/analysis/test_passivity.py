@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from flexpin.analysis import modes, passivity
-from flexpin.analysis.passivity import _Transfer, mu_star
+from flexpin.analysis.positive_real import _Transfer, mu_star
 
 Q_END = np.full(6, 0.4)
 

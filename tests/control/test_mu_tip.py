@@ -7,7 +7,7 @@ import pytest
 import flexpin
 from flexpin import control as C
 from flexpin.control import gains as G
-from flexpin.control import regressor as R
+from flexpin.control import payload_regressor as R
 from flexpin.errors import InputError
 from flexpin.control.base import Controller, Measurement
 from flexpin.model.payload import cross_op, mass_matrix_from_params

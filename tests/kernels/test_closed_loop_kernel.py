@@ -19,7 +19,7 @@ from flexpin.sim.integrators import RODAS4, Rosenbrock
 from conftest import random_state
 
 from flexpin.sim.closed_loop import _ClosedLoop  # noqa: E402
-from flexpin.sim.simulate import _as_controller  # noqa: E402
+from flexpin.sim.simulation import _as_controller  # noqa: E402
 
 sim = SimpleNamespace(_ClosedLoop=_ClosedLoop, _as_controller=_as_controller)
 

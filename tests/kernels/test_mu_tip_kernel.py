@@ -17,7 +17,7 @@ import pytest
 import flexpin
 from flexpin import control as C
 from flexpin.control import gains as G
-from flexpin.control import regressor as R
+from flexpin.control import payload_regressor as R
 from flexpin.model import kinematics as K
 from flexpin.experiment.cases import _design_gains
 from flexpin.control.base import Measurement

@@ -182,7 +182,7 @@ def _laws(arm):
 def test_closed_loop_jacobian_blocks_against_central_differences(arm, law):
     """Each block of ∂f/∂x (rows q̈, ż; columns q, q̇, z) and ∂f/∂t against central differences,
     each relative to its own size, for every kind of torque law."""
-    from flexpin.sim.simulate import _as_controller
+    from flexpin.sim.simulation import _as_controller
 
     loop = _ClosedLoop(arm, _as_controller(_laws(arm)[law]))
     rng = np.random.default_rng(8)

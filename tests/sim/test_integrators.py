@@ -9,7 +9,7 @@ from scipy.linalg import expm
 import flexpin
 from flexpin.sim.integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
 from flexpin.sim.closed_loop import _ClosedLoop
-from flexpin.sim.simulate import simulate
+from flexpin.sim.simulation import simulate
 
 
 def _run(solver):

@@ -12,7 +12,7 @@ import numpy as np
 from ..sim.result import save_result
 from .interrupts import Interrupted, deferred_interrupts, interrupt_on_signals
 from ..experiment import cases
-from .prepare import Prepared, _initial_q, check_scenario, output_dir
+from .checks import Prepared, _initial_q, check_scenario, output_dir
 from .schema import OUTPUT_FILES, Scenario
 
 # ============================================================================ running
