@@ -1,4 +1,5 @@
 """Small input validators shared by the modules (clear errors instead of numpy tracebacks)."""
+
 from __future__ import annotations
 
 import numpy as np

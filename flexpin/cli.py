@@ -2,6 +2,7 @@
 
 Exit codes (:mod:`flexpin.errors`): 0 ok, 1 a run was unstable/diverged, 2 bad input.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -31,8 +32,11 @@ def _table2(args) -> int:
     arm = srms(flexible=False)
     vals = table2(CycloidalTrajectory.paper(arm.rigid))
     if args.json:
-        print(json.dumps({k: {"paper": TABLE2_PAPER[k][0], "model": vals[k], "unit": TABLE2_PAPER[k][1]}
-                          for k in vals}, indent=2))
+        print(
+            json.dumps(
+                {k: {"paper": TABLE2_PAPER[k][0], "model": vals[k], "unit": TABLE2_PAPER[k][1]} for k in vals}, indent=2
+            )
+        )
         return EXIT_OK
     print("Table 2: maximum absolute values of the prescribed trajectory")
     print(f"{'quantity':>10} {'paper':>9} {'flexpin':>10}  unit")
@@ -63,26 +67,35 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="flexpin",
         description="Simulate and control flexible-link manipulators carrying large, uncertain payloads "
-                    "(Damaren 1996, the Space Shuttle arm with a 15 t payload).",
+        "(Damaren 1996, the Space Shuttle arm with a 15 t payload).",
         epilog="examples:\n"
-               "  flexpin reproduce --out results                     # the paper's section 4, figures, report\n"
-               "  flexpin run --controller adaptive --out out         # one run\n"
-               "  flexpin view out/adaptive_15000kg.npz --html r.html # its 3-D replay\n"
-               "\nexit codes: 0 ok, 1 a run was unstable/diverged, 2 bad input; "
-               "`flexpin COMMAND --help` for each command.",
-        formatter_class=_RAW)
+        "  flexpin reproduce --out results                     # the paper's section 4, figures, report\n"
+        "  flexpin run --controller adaptive --out out         # one run\n"
+        "  flexpin view out/adaptive_15000kg.npz --html r.html # its 3-D replay\n"
+        "\nexit codes: 0 ok, 1 a run was unstable/diverged, 2 bad input; "
+        "`flexpin COMMAND --help` for each command.",
+        formatter_class=_RAW,
+    )
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    t2 = sub.add_parser("table2", help="print the paper's Table 2 beside the model's values",
-                        description="The maximum absolute values of the paper's prescribed trajectory (Table 2) "
-                                    "beside those of flexpin's SRMS model.",
-                        epilog="example:\n  flexpin table2 --json", formatter_class=_RAW)
+    t2 = sub.add_parser(
+        "table2",
+        help="print the paper's Table 2 beside the model's values",
+        description="The maximum absolute values of the paper's prescribed trajectory (Table 2) "
+        "beside those of flexpin's SRMS model.",
+        epilog="example:\n  flexpin table2 --json",
+        formatter_class=_RAW,
+    )
     t2.add_argument("--json", action="store_true", help="machine-readable output")
     t2.set_defaults(func=_table2)
-    cp = sub.add_parser("compile", help="compile the numba kernels now (later commands start without waiting)",
-                        description="Compiles flexpin's kernels into numba's on-disk cache by running a short "
-                                    "version of the paper's runs. Any command compiles what it needs on first "
-                                    "use anyway; this only moves the wait.",
-                        epilog="example:\n  flexpin compile --force", formatter_class=_RAW)
+    cp = sub.add_parser(
+        "compile",
+        help="compile the numba kernels now (later commands start without waiting)",
+        description="Compiles flexpin's kernels into numba's on-disk cache by running a short "
+        "version of the paper's runs. Any command compiles what it needs on first "
+        "use anyway; this only moves the wait.",
+        epilog="example:\n  flexpin compile --force",
+        formatter_class=_RAW,
+    )
     cp.add_argument("--force", action="store_true", help="clear the cached kernels first and compile them again")
     cp.set_defaults(func=_compile)
     add_experiment_cli(sub)

@@ -1,5 +1,6 @@
 """Exceptions raised by flexpin, each naming the offending field and the fix, and the exit codes
 of the ``flexpin`` command."""
+
 from __future__ import annotations
 
 #: Exit codes of every ``flexpin`` subcommand: 0 ok, 1 a run was unstable/diverged, 2 bad input.

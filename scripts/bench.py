@@ -22,6 +22,7 @@ Figures:
    (a new process: imports, numba's kernels from its cache, the run, its files).
 6. ``flexpin reproduce`` wall time (2 workers), without and with the diagnostic runs.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -61,8 +62,10 @@ def evaluation_costs(arm, pd) -> None:
     rng = np.random.default_rng(0)
     q, v = rng.normal(size=arm.nq) * 0.05, rng.normal(size=arm.nq) * 0.05
     tau = np.zeros(arm.n_joints)
-    print(f"SRMS truth model: nq = {arm.nq}, fine Pinocchio model nv = {arm.model.nv}, "
-          f"{arm.n_quadrature} Gauss stations per boom")
+    print(
+        f"SRMS truth model: nq = {arm.nq}, fine Pinocchio model nv = {arm.model.nv}, "
+        f"{arm.n_quadrature} Gauss stations per boom"
+    )
     print(f"  forward dynamics (checked API)  : {per_call_us(lambda: arm.forward_dynamics(q, v, tau)):8.1f} us")
     print(f"  mass matrix M(q)                : {per_call_us(lambda: arm.mass_matrix(q)):8.1f} us")
     print(f"  bias h(q, v)                    : {per_call_us(lambda: arm.bias(q, v)):8.1f} us")
@@ -77,23 +80,29 @@ def evaluation_costs(arm, pd) -> None:
     ctrl = make_controller("adaptive", arm.rigid, traj, g)
     loop = _ClosedLoop(arm, ctrl)
     x = np.concatenate([q, v, np.asarray(ctrl.initial_state(), float)])
-    ts = iter(np.linspace(1.0, 19.0, 10 ** 6))   # a new t each call, as in a run
+    ts = iter(np.linspace(1.0, 19.0, 10**6))  # a new t each call, as in a run
     print(f"  closed-loop f(t, x), adaptive   : {per_call_us(lambda: loop(next(ts), x)):8.1f} us")
-    print(f"  closed-loop Jacobian + df/dt    : {per_call_us(lambda: loop.jacobian_and_time_derivative(next(ts), x), 300):8.1f} us")
+    print(
+        f"  closed-loop Jacobian + df/dt    : {per_call_us(lambda: loop.jacobian_and_time_derivative(next(ts), x), 300):8.1f} us"
+    )
 
 
 def joint_pd_run(arm, pd, t_final, reference: bool) -> None:
-    print(f"\n{t_final:g} s of the SRMS, 15 t payload, joint PD (Kp={KP:g}, Kd={KD:g}), "
-          "flexpin.JointPDController (exact Jacobian):")
+    print(
+        f"\n{t_final:g} s of the SRMS, 15 t payload, joint PD (Kp={KP:g}, Kd={KD:g}), "
+        "flexpin.JointPDController (exact Jacobian):"
+    )
     ref = simulate(arm, pd, t_final, rtol=1e-9) if reference else None
     if ref is not None:
         print(f"  reference rtol=1e-9: wall {ref.stats['wall_s']:.1f} s, steps {ref.stats['n_steps']}")
     for rtol in (1e-6, 1e-5):
         r = simulate(arm, pd, t_final, rtol=rtol)
         s = r.stats
-        line = (f"  {s['method']} rtol={rtol:g}: wall {s['wall_s']:.2f} s ({t_final / s['wall_s']:.0f}x real "
-                f"time), steps {s['n_steps']}, f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, "
-                f"status {r.status}")
+        line = (
+            f"  {s['method']} rtol={rtol:g}: wall {s['wall_s']:.2f} s ({t_final / s['wall_s']:.0f}x real "
+            f"time), steps {s['n_steps']}, f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, "
+            f"status {r.status}"
+        )
         if ref is not None:
             d = np.abs(r.tip_pose - ref.tip_pose).max(axis=0)
             line += f"; max |tip pose - reference| {d[:3].max():.1e} m, {d[3:].max():.1e} rad"
@@ -101,8 +110,10 @@ def joint_pd_run(arm, pd, t_final, reference: bool) -> None:
 
 
 def paper_runs(reference: bool, repeat: int) -> None:
-    print(f"\nThe paper's runs, 30 s each (flexpin.run_case, default rtol = 1e-6; wall times: the fastest "
-          f"of {repeat} runs, median in brackets):")
+    print(
+        f"\nThe paper's runs, 30 s each (flexpin.run_case, default rtol = 1e-6; wall times: the fastest "
+        f"of {repeat} runs, median in brackets):"
+    )
     for name, controller, mass in PAPER_CASES:
         walls, integ = [], []
         for _ in range(repeat):
@@ -111,13 +122,17 @@ def paper_runs(reference: bool, repeat: int) -> None:
             walls.append(time.perf_counter() - t0)
             integ.append(res.stats["wall_s"])
         s = res.stats
-        line = (f"  {name:17s}: integration {min(integ):5.2f} s ({min(integ) / s['n_steps'] * 1e6:3.0f} us/step), "
-                f"whole run {min(walls):5.2f} s [{float(np.median(walls)):.2f}], steps {s['n_steps']}, "
-                f"f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, {res.status}")
+        line = (
+            f"  {name:17s}: integration {min(integ):5.2f} s ({min(integ) / s['n_steps'] * 1e6:3.0f} us/step), "
+            f"whole run {min(walls):5.2f} s [{float(np.median(walls)):.2f}], steps {s['n_steps']}, "
+            f"f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, {res.status}"
+        )
         if reference:
             ref = run_case(controller, payload_mass=mass, t_final=30.0, rtol=1e-9)
-            line += (f"; RMS figures vs rtol=1e-9 ({ref.stats['wall_s']:.0f} s, {ref.stats['n_steps']} steps): "
-                     f"max relative deviation {rms_deviation(res, ref):.1e}")
+            line += (
+                f"; RMS figures vs rtol=1e-9 ({ref.stats['wall_s']:.0f} s, {ref.stats['n_steps']} steps): "
+                f"max relative deviation {rms_deviation(res, ref):.1e}"
+            )
         print(line, flush=True)
 
 
@@ -129,8 +144,11 @@ def diagnostic_runs() -> None:
         t0 = time.perf_counter()
         res = run_diagnostic(kind)
         s = res.stats
-        print(f"  {kind:22s}: whole run {time.perf_counter() - t0:5.2f} s, steps {s['n_steps']}, "
-              f"f-evals {s['nfev']}, compiled {s['compiled']}, {res.status}", flush=True)
+        print(
+            f"  {kind:22s}: whole run {time.perf_counter() - t0:5.2f} s, steps {s['n_steps']}, "
+            f"f-evals {s['nfev']}, compiled {s['compiled']}, {res.status}",
+            flush=True,
+        )
 
 
 def python_path_run() -> None:
@@ -141,16 +159,24 @@ def python_path_run() -> None:
     finally:
         experiment_cases.simulate = sim
     s = res.stats
-    print(f"\nThe adaptive 15 t run on the Python evaluation path (compiled=False): integration "
-          f"{s['wall_s']:.2f} s ({s['wall_s'] / s['n_steps'] * 1e6:.0f} us/step), steps {s['n_steps']}", flush=True)
+    print(
+        f"\nThe adaptive 15 t run on the Python evaluation path (compiled=False): integration "
+        f"{s['wall_s']:.2f} s ({s['wall_s'] / s['n_steps'] * 1e6:.0f} us/step), steps {s['n_steps']}",
+        flush=True,
+    )
 
 
 def _command(args: list[str], env: dict | None = None) -> float:
-    exe = shutil.which("flexpin")   # the installed command, as a user runs it
+    exe = shutil.which("flexpin")  # the installed command, as a user runs it
     cmd = [exe] if exe else [sys.executable, "-c", "import sys; from flexpin.cli import console; sys.exit(console())"]
     t0 = time.perf_counter()
-    subprocess.run(cmd + args, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                   env=None if env is None else dict(os.environ, **env))
+    subprocess.run(
+        cmd + args,
+        check=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=None if env is None else dict(os.environ, **env),
+    )
     return time.perf_counter() - t0
 
 
@@ -201,11 +227,13 @@ def main() -> None:
         return KP * (th - q[:6]) + KD * (thd - v[:6])
 
     evaluation_costs(arm, pd)
-    simulate(arm, flexpin.JointPDController(traj, KP, KD), 0.5)   # load the compiled kernels first
+    simulate(arm, flexpin.JointPDController(traj, KP, KD), 0.5)  # load the compiled kernels first
     joint_pd_run(arm, flexpin.JointPDController(traj, KP, KD), args.t_final, args.reference)
     r = simulate(arm, pd, args.t_final, rtol=1e-6)
-    print(f"  the same law as a torque callable pd(t, q, v) (Jacobian by 37 forward differences): "
-          f"wall {r.stats['wall_s']:.2f} s, steps {r.stats['n_steps']}")
+    print(
+        f"  the same law as a torque callable pd(t, q, v) (Jacobian by 37 forward differences): "
+        f"wall {r.stats['wall_s']:.2f} s, steps {r.stats['n_steps']}"
+    )
     if args.quick:
         return
     paper_runs(args.reference, max(1, args.repeat))

@@ -4,6 +4,7 @@ The fakes return a small but complete Result so that the plumbing (validation, f
 codes, signals) is tested without simulating; tests that need the real controllers skip when
 flexpin.experiment is missing.
 """
+
 from __future__ import annotations
 
 import importlib
@@ -14,16 +15,28 @@ from flexpin.sim.files import atomic_write_text
 from flexpin.sim.result import Result, save_result
 
 
-def fake_result(arm, t_end: float = 1.0, status: str = "ok", message: str = "", dt: float = 0.1,
-                name: str = "fake") -> Result:
+def fake_result(
+    arm, t_end: float = 1.0, status: str = "ok", message: str = "", dt: float = 0.1, name: str = "fake"
+) -> Result:
     """A Result of the right shapes for ``arm`` with samples 0 … t_end."""
     t = np.arange(0.0, t_end + 0.5 * dt, dt)
     n, nj = arm.nq, arm.n_joints
     q = np.zeros((len(t), n))
     q[:, :nj] = np.outer(t, np.full(nj, 0.01))
-    return Result(t, q, np.zeros_like(q), np.zeros((len(t), 10)), np.zeros((len(t), nj)),
-                  np.zeros((len(t), 6)), np.zeros((len(t), 6)), status, message, float(t[-1]),
-                  {"n_steps": len(t)}, {"name": name, "arm": arm.describe()})
+    return Result(
+        t,
+        q,
+        np.zeros_like(q),
+        np.zeros((len(t), 10)),
+        np.zeros((len(t), nj)),
+        np.zeros((len(t), 6)),
+        np.zeros((len(t), 6)),
+        status,
+        message,
+        float(t[-1]),
+        {"n_steps": len(t)},
+        {"name": name, "arm": arm.describe()},
+    )
 
 
 class FakeExperiment:

@@ -3,6 +3,7 @@
 Building an arm costs ~0.05–0.1 s; the simulations that use them are the expensive part, so
 every fixture here is session-scoped and must be treated as read-only by the tests.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -68,8 +69,18 @@ def ur5_beam() -> flexpin.Beam:
     radius 40 mm, wall 3 mm: A = 7.26e-4 m², I = 5.39e-7 m⁴, J = 2I; E = 70 GPa, G = 26 GPa,
     ρ = 2700 kg/m³.  ρA·L = 0.77 kg < the URDF link mass 2.275 kg (the rest stays rigid).
     Cantilever frequencies 3 169 / 19 862 rad/s (bending), 20 387 (stretch), 12 422 (torsion)."""
-    return flexpin.Beam(length=0.39225, rho_A=1.96, EI_y=3.77e4, EI_z=3.77e4, EA=5.08e7,
-                        rho_J=2.91e-3, GJ=2.8e4, n_bending=2, stretch=True, torsion=True)
+    return flexpin.Beam(
+        length=0.39225,
+        rho_A=1.96,
+        EI_y=3.77e4,
+        EI_z=3.77e4,
+        EA=5.08e7,
+        rho_J=2.91e-3,
+        GJ=2.8e4,
+        n_bending=2,
+        stretch=True,
+        torsion=True,
+    )
 
 
 @pytest.fixture(scope="session")
@@ -103,11 +114,13 @@ def random_state(arm, rng, theta_scale=1.0, rate=0.05, elastic_energy=1.0, rigid
     """
     nj, n = arm.n_joints, arm.nq
     k = np.diag(arm.stiffness)[nj:]
-    q = np.concatenate([rng.uniform(-theta_scale, theta_scale, nj),
-                        rng.standard_normal(n - nj) * np.sqrt(2.0 * elastic_energy / k)])
+    q = np.concatenate(
+        [rng.uniform(-theta_scale, theta_scale, nj), rng.standard_normal(n - nj) * np.sqrt(2.0 * elastic_energy / k)]
+    )
     m = np.diag(arm.mass_matrix(q))[nj:]
-    v = np.concatenate([rng.standard_normal(nj) * rate,
-                        rng.standard_normal(n - nj) * np.sqrt(2.0 * elastic_energy / m)])
+    v = np.concatenate(
+        [rng.standard_normal(nj) * rate, rng.standard_normal(n - nj) * np.sqrt(2.0 * elastic_energy / m)]
+    )
     if rigid_energy is not None:
         Mtt = arm.mass_matrix(q)[:nj, :nj]
         v[:nj] *= np.sqrt(2.0 * rigid_energy / (v[:nj] @ Mtt @ v[:nj]))

@@ -1,4 +1,5 @@
 """`flexpin table2` and `flexpin table2 --json` through flexpin.cli.main."""
+
 from __future__ import annotations
 
 import json
@@ -28,7 +29,7 @@ def test_table2_text(capsys, model_values):
     assert set(rows) == set(TABLE2_PAPER)
     for k, (paper, model, unit) in rows.items():
         assert paper == TABLE2_PAPER[k][0] and unit == TABLE2_PAPER[k][1]
-        assert model == pytest.approx(model_values[k], abs=0.5e-4)   # printed with 4 decimals
+        assert model == pytest.approx(model_values[k], abs=0.5e-4)  # printed with 4 decimals
 
 
 def test_table2_json(capsys, model_values):
@@ -55,10 +56,12 @@ def test_the_console_script_is_main_in_a_frozen_heap():
     import sys
     from pathlib import Path
 
-    pyproject = (Path(__file__).parents[1] / "pyproject.toml").read_text()   # (no tomllib on Python 3.10)
+    pyproject = (Path(__file__).parents[1] / "pyproject.toml").read_text()  # (no tomllib on Python 3.10)
     assert re.search(r'^flexpin = "flexpin\.cli:console"$', pyproject, re.M)
-    code = ("import gc, sys; sys.argv = ['flexpin', 'table2', '--json']; from flexpin.cli import console; "
-            "rc = console(); print(gc.get_freeze_count() > 10000, file=sys.stderr); sys.exit(rc)")
+    code = (
+        "import gc, sys; sys.argv = ['flexpin', 'table2', '--json']; from flexpin.cli import console; "
+        "rc = console(); print(gc.get_freeze_count() > 10000, file=sys.stderr); sys.exit(rc)"
+    )
     p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert p.returncode == EXIT_OK, p.stderr
     assert set(json.loads(p.stdout)) == set(TABLE2_PAPER)

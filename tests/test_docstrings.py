@@ -1,5 +1,6 @@
 """Every public name of ``flexpin.__all__`` is documented the numpydoc way: a summary line, and
 ``Parameters`` / ``Returns`` sections where it takes or returns anything."""
+
 from __future__ import annotations
 
 import ast
@@ -67,16 +68,19 @@ def test_public_name_has_a_numpydoc_docstring(name, obj):
     # a class: its constructor's parameters (or, for a dataclass, its fields) are documented
     init = obj.__dict__.get("__init__")
     if getattr(obj, "__dataclass_fields__", None):
-        assert _section(doc, "Attributes") or _section(doc, "Parameters"), \
+        assert _section(doc, "Attributes") or _section(doc, "Parameters"), (
             f"flexpin.{name} (a dataclass) documents neither its Attributes nor its Parameters"
+        )
     elif init is not None and inspect.isfunction(init) and _takes_parameters(init):
         init_doc = inspect.getdoc(init) or ""
-        assert _section(doc, "Parameters") or _section(init_doc, "Parameters"), \
+        assert _section(doc, "Parameters") or _section(init_doc, "Parameters"), (
             f"flexpin.{name}(...) takes parameters but documents none"
+        )
 
 
 def test_the_check_sees_missing_sections():
     """The check itself: a function with parameters and a value but no sections fails it."""
+
     def f(x):
         """Double x."""
         return 2 * x

@@ -1,5 +1,6 @@
 """The package's layers, as the import-linter contract in pyproject.toml states them, hold; and
 ``import flexpin`` stays light (numba and the kernels are loaded by the first run, not at import)."""
+
 from __future__ import annotations
 
 import shutil

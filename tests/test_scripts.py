@@ -1,4 +1,5 @@
 """The scripts the README points to are valid Python (their figures are checked by running them)."""
+
 import py_compile
 from pathlib import Path
 

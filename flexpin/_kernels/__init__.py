@@ -16,6 +16,7 @@ Compiled on first use and cached on disk by numba (``cache=True``).  Importing t
 :func:`._cache.ensure_fresh` first, which clears numba's cached kernels when any kernel source has
 changed (numba's own check sees only the file that defines a function).
 """
+
 from ._cache import ensure_fresh
 
 ensure_fresh()

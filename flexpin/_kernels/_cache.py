@@ -8,6 +8,7 @@ previous mass matrix).  flexpin's kernels call across the modules of this packag
 the one stored beside them.  The package's ``__init__`` calls it, before any kernel module is
 imported and numba loads anything from the cache.
 """
+
 from __future__ import annotations
 
 import hashlib
@@ -65,7 +66,7 @@ def ensure_fresh(package_dir: Path | None = None) -> bool:
         tmp = cache / f"{STAMP}.{os.getpid()}"
         tmp.write_text(digest)
         os.replace(tmp, stamp)
-    except OSError:   # read-only install: numba then caches elsewhere or not at all
+    except OSError:  # read-only install: numba then caches elsewhere or not at all
         pass
     return removed
 
@@ -91,6 +92,6 @@ def clear_cache(package_dir: Path | None = None) -> int:
                 try:
                     f.unlink()
                     removed += 1
-                except OSError:   # another process removed it, or a read-only install
+                except OSError:  # another process removed it, or a read-only install
                     pass
     return removed

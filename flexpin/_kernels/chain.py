@@ -29,14 +29,39 @@ The tests compare every output with the fine Pinocchio model (M, h, RNEA, tip pl
 twist) to round-off.  Supported: serial chains of 1-dof revolute/prismatic joints (any axis);
 :func:`chain_data` returns None for anything else and the arm keeps its Pinocchio path.
 """
+
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
-from .frames import (_I9, _add, _array33, _axis_rotation, _cross, _dot, _get9, _modal, _modal3, _mv, _point_motion,
-                     _put9, _r9, _rigid_wrench, _rr, _rtv, _rv, _scale, _section, _section_motion, _set, _sub,
-                     _vec, _zyx, _m9)
+from .frames import (
+    _I9,
+    _add,
+    _array33,
+    _axis_rotation,
+    _cross,
+    _dot,
+    _get9,
+    _modal,
+    _modal3,
+    _mv,
+    _point_motion,
+    _put9,
+    _r9,
+    _rigid_wrench,
+    _rr,
+    _rtv,
+    _rv,
+    _scale,
+    _section,
+    _section_motion,
+    _set,
+    _sub,
+    _vec,
+    _zyx,
+    _m9,
+)
 
 
 @njit(cache=True, inline="always")
@@ -47,9 +72,9 @@ def _joint_frame(cd, i, qi, Rpar):
     ax = _vec(cd.axis, i)
     z = _rv(Rt, ax)
     d = _rv(Rpar, _vec(cd.relp, i))
-    if cd.jtype[i] == 0:          # revolute
+    if cd.jtype[i] == 0:  # revolute
         return _rr(Rt, _axis_rotation(ax, qi)), z, d
-    return Rt, z, _add(d, _scale(qi, z))   # prismatic: the origin slides along z
+    return Rt, z, _add(d, _scale(qi, z))  # prismatic: the origin slides along z
 
 
 @njit(cache=True, inline="always")
@@ -98,22 +123,22 @@ def inverse_dynamics(cd, q, v, a):
     """
     nj = cd.jtype.shape[0]
     tau = np.zeros(cd.nq)
-    P = np.empty((nj, 3))         # joint origin and axis
+    P = np.empty((nj, 3))  # joint origin and axis
     Z = np.empty((nj, 3))
-    Po = np.empty((nj, 3))        # outboard origin (tip point of a flexible link)
-    Rbw = np.empty((nj, 9))       # beam frame rotation of a flexible link
-    fb = np.empty((nj, 3))        # wrench of the link's own bodies about its joint origin
+    Po = np.empty((nj, 3))  # outboard origin (tip point of a flexible link)
+    Rbw = np.empty((nj, 9))  # beam frame rotation of a flexible link
+    fb = np.empty((nj, 3))  # wrench of the link's own bodies about its joint origin
     nb = np.empty((nj, 3))
-    ft = np.zeros((nj, 3))        # wrench of a body on the tip frame, about the tip point
+    ft = np.zeros((nj, 3))  # wrench of a body on the tip frame, about the tip point
     nt = np.zeros((nj, 3))
-    tcx = np.zeros((nj, 3))       # tip section axes c_x, c_y (beam frame)
+    tcx = np.zeros((nj, 3))  # tip section axes c_x, c_y (beam frame)
     tcy = np.zeros((nj, 3))
     zero = (0.0, 0.0, 0.0)
     po, wo, vo, alo, aco = zero, zero, zero, zero, zero
     Rpar = _I9
     ie = cd.ee[0]
     ee_outboard = cd.ee[1] == 1 or cd.flex[ie] < 0
-    Rf, pf, wf, vf, af, alf = _I9, zero, zero, zero, zero, zero    # the frame carrying the ee
+    Rf, pf, wf, vf, af, alf = _I9, zero, zero, zero, zero, zero  # the frame carrying the ee
     for i in range(nj):
         # ---- joint frame i hangs from the parent's outboard frame
         R, z, d = _joint_frame(cd, i, q[i], Rpar)
@@ -136,8 +161,9 @@ def inverse_dynamics(cd, q, v, a):
             for k in range(cd.nst[l]):
                 s = _modal3(Phi, k, off, nm, q)
                 dk = _rv(Rb, (cd.xs[l, k] + s[0], s[1], s[2]))
-                _, ak = _point_motion(vel, acc, w, al, dk, _rv(Rb, _modal3(Phi, k, off, nm, v)),
-                                      _rv(Rb, _modal3(Phi, k, off, nm, a)))
+                _, ak = _point_motion(
+                    vel, acc, w, al, dk, _rv(Rb, _modal3(Phi, k, off, nm, v)), _rv(Rb, _modal3(Phi, k, off, nm, a))
+                )
                 Fk = _scale(cd.ms[l, k], ak)
                 wrel, wdrel, cxs, cys, _ = _section_motion(Th, k, off, nm, q, v, a)
                 wr = _rv(Rb, wrel)
@@ -153,14 +179,21 @@ def inverse_dynamics(cd, q, v, a):
                 Nb = _rtv(Rb, Nk)
                 nx, ny, nz = _dot(Nb, cxs), _dot(Nb, cys), Nb[2]
                 for j in range(nm):
-                    tau[off + j] += (Fb[0] * Phi[k, 0, j] + Fb[1] * Phi[k, 1, j] + Fb[2] * Phi[k, 2, j]
-                                     + nx * Th[k, 0, j] + ny * Th[k, 1, j] + nz * Th[k, 2, j])
+                    tau[off + j] += (
+                        Fb[0] * Phi[k, 0, j]
+                        + Fb[1] * Phi[k, 1, j]
+                        + Fb[2] * Phi[k, 2, j]
+                        + nx * Th[k, 0, j]
+                        + ny * Th[k, 1, j]
+                        + nz * Th[k, 2, j]
+                    )
             # ---- tip frame
             s = _modal3(cd.PhiL, l, off, nm, q)
             dt_ = _rv(Rb, (cd.Lt[l] + s[0], s[1], s[2]))
             pt = _add(p, dt_)
-            vt, act = _point_motion(vel, acc, w, al, dt_, _rv(Rb, _modal3(cd.PhiL, l, off, nm, v)),
-                                    _rv(Rb, _modal3(cd.PhiL, l, off, nm, a)))
+            vt, act = _point_motion(
+                vel, acc, w, al, dt_, _rv(Rb, _modal3(cd.PhiL, l, off, nm, v)), _rv(Rb, _modal3(cd.PhiL, l, off, nm, a))
+            )
             wrel, wdrel, cxs, cys, th = _section_motion(cd.ThL, l, off, nm, q, v, a)
             wr = _rv(Rb, wrel)
             wt = _add(w, wr)
@@ -201,8 +234,14 @@ def inverse_dynamics(cd, q, v, a):
             Nb = _rtv(Rb, n_t)
             nx, ny, nz = _dot(Nb, _vec(tcx, i)), _dot(Nb, _vec(tcy, i)), Nb[2]
             for j in range(nm):
-                tau[off + j] += (Fb[0] * cd.PhiL[l, 0, j] + Fb[1] * cd.PhiL[l, 1, j] + Fb[2] * cd.PhiL[l, 2, j]
-                                 + nx * cd.ThL[l, 0, j] + ny * cd.ThL[l, 1, j] + nz * cd.ThL[l, 2, j])
+                tau[off + j] += (
+                    Fb[0] * cd.PhiL[l, 0, j]
+                    + Fb[1] * cd.PhiL[l, 1, j]
+                    + Fb[2] * cd.PhiL[l, 2, j]
+                    + nx * cd.ThL[l, 0, j]
+                    + ny * cd.ThL[l, 1, j]
+                    + nz * cd.ThL[l, 2, j]
+                )
             f = _add(_vec(fb, i), f_t)
             n = _add(_add(_vec(nb, i), n_t), _cross(_sub(pt, p), f_t))
         zi = _vec(Z, i)
@@ -235,9 +274,14 @@ def _mode_motion(cd, l, j, Rb, cxs, cys, pt):
     """(ω_j, v_j): the world-origin motion of link l's tip frame (origin pt) per unit rate of its
     mode j — the motion of everything the tip carries."""
     cv = _rv(Rb, (cd.PhiL[l, 0, j], cd.PhiL[l, 1, j], cd.PhiL[l, 2, j]))
-    cw = _rv(Rb, (cxs[0] * cd.ThL[l, 0, j] + cys[0] * cd.ThL[l, 1, j],
-                  cxs[1] * cd.ThL[l, 0, j] + cys[1] * cd.ThL[l, 1, j],
-                  cxs[2] * cd.ThL[l, 0, j] + cd.ThL[l, 2, j]))
+    cw = _rv(
+        Rb,
+        (
+            cxs[0] * cd.ThL[l, 0, j] + cys[0] * cd.ThL[l, 1, j],
+            cxs[1] * cd.ThL[l, 0, j] + cys[1] * cd.ThL[l, 1, j],
+            cxs[2] * cd.ThL[l, 0, j] + cd.ThL[l, 2, j],
+        ),
+    )
     return cw, _add(cv, _cross(pt, cw))
 
 
@@ -294,13 +338,13 @@ def mass_matrix(cd, q):
     nj = cd.jtype.shape[0]
     nq = cd.nq
     NM = cd.Phi.shape[3]
-    S = np.zeros((6, nq))            # slot motions (ω, v_O), world origin
+    S = np.zeros((6, nq))  # slot motions (ω, v_O), world origin
     G = np.zeros((6, nq))
-    act = np.empty(nq, dtype=np.int64)   # slot → coordinate
+    act = np.empty(nq, dtype=np.int64)  # slot → coordinate
     slot_of_joint = np.empty(nj, dtype=np.int64)
-    grp = np.zeros((nj, 4))          # moments of joint i's rigid body and its stations
+    grp = np.zeros((nj, 4))  # moments of joint i's rigid body and its stations
     grpI = np.zeros((nj, 3, 3))
-    tip = np.zeros((nj, 4))          # moments of a body on the tip frame
+    tip = np.zeros((nj, 4))  # moments of a body on the tip frame
     tipI = np.zeros((nj, 3, 3))
     P = np.zeros((nj, NM, 3))
     Q = np.zeros((nj, NM, 3))
@@ -336,7 +380,7 @@ def mass_matrix(cd, q):
         for k in range(cd.nst[l]):
             mk, Jk = cd.ms[l, k], cd.Js[l, k]
             s = _modal3(Phi, k, off, nm, q)
-            x = _add(p, _rv(Rb, (cd.xs[l, k] + s[0], s[1], s[2])))     # world position
+            x = _add(p, _rv(Rb, (cd.xs[l, k] + s[0], s[1], s[2])))  # world position
             ty = _modal(Th, k, 1, off, nm, q)
             tz = _modal(Th, k, 2, off, nm, q)
             cxs, _, _, _, _ = _section(tz, ty)
@@ -358,8 +402,10 @@ def mass_matrix(cd, q):
                     Q[i, j, r] += mk * xf[r] + Jk * h[j] * e[r]
             for j in range(nm):
                 for jj in range(j, nm):
-                    Mee[i, j, jj] += (mk * (phi[j, 0] * phi[jj, 0] + phi[j, 1] * phi[jj, 1] + phi[j, 2] * phi[jj, 2])
-                                      + Jk * h[j] * h[jj])
+                    Mee[i, j, jj] += (
+                        mk * (phi[j, 0] * phi[jj, 0] + phi[j, 1] * phi[jj, 1] + phi[j, 2] * phi[jj, 2])
+                        + Jk * h[j] * h[jj]
+                    )
         # tip frame and the slot motions of the modes (the tip's rigid motion per unit q̇_j)
         pt, Ro, cxs, cys = _tip_frame(cd, l, off, nm, q, p, Rb)
         for j in range(nm):
@@ -389,8 +435,14 @@ def mass_matrix(cd, q):
     Mc = np.zeros((nq, nq))
     for ia in range(nq):
         for ib in range(ia, nq):
-            Mc[ia, ib] = (S[0, ia] * G[0, ib] + S[1, ia] * G[1, ib] + S[2, ia] * G[2, ib]
-                          + S[3, ia] * G[3, ib] + S[4, ia] * G[4, ib] + S[5, ia] * G[5, ib])
+            Mc[ia, ib] = (
+                S[0, ia] * G[0, ib]
+                + S[1, ia] * G[1, ib]
+                + S[2, ia] * G[2, ib]
+                + S[3, ia] * G[3, ib]
+                + S[4, ia] * G[4, ib]
+                + S[5, ia] * G[5, ib]
+            )
     for i in range(nj):
         l = cd.flex[i]
         if l < 0:
@@ -399,8 +451,14 @@ def mass_matrix(cd, q):
         nm = cd.nmod[l]
         for ia in range(s0):
             for j in range(nm):
-                Mc[ia, s0 + j] += (S[3, ia] * P[i, j, 0] + S[4, ia] * P[i, j, 1] + S[5, ia] * P[i, j, 2]
-                                   + S[0, ia] * Q[i, j, 0] + S[1, ia] * Q[i, j, 1] + S[2, ia] * Q[i, j, 2])
+                Mc[ia, s0 + j] += (
+                    S[3, ia] * P[i, j, 0]
+                    + S[4, ia] * P[i, j, 1]
+                    + S[5, ia] * P[i, j, 2]
+                    + S[0, ia] * Q[i, j, 0]
+                    + S[1, ia] * Q[i, j, 1]
+                    + S[2, ia] * Q[i, j, 2]
+                )
         for j in range(nm):
             for jj in range(j, nm):
                 Mc[s0 + j, s0 + jj] += Mee[i, j, jj]
@@ -488,7 +546,7 @@ def tip_jacobian(cd, q):
     the fine model, times T).  J[:, c] = [Rᵀ (v_c + ω_c × p); Rᵀ ω_c] for the world-origin motion
     (ω_c, v_c) of coordinate c: a joint's axis, or a mode of a link inboard of the end effector
     (the rigid motion of its tip frame, which carries everything outboard)."""
-    S = np.zeros((6, cd.nq))          # world-origin motion per coordinate (ω, v)
+    S = np.zeros((6, cd.nq))  # world-origin motion per coordinate (ω, v)
     zero = (0.0, 0.0, 0.0)
     Rpar, po = _I9, zero
     ie = cd.ee[0]

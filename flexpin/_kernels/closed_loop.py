@@ -9,6 +9,7 @@ path's; the tests compare the two.  The step loop around them is :mod:`flexpin._
 The plant's part of the Jacobian is Pinocchio's RNEA derivatives on the fine model, once per step
 (:func:`jacobian` takes them as arguments).
 """
+
 from __future__ import annotations
 
 import math
@@ -19,8 +20,20 @@ from numba import njit
 from .chain import rigid_placement_and_jacobian, tip_jacobian
 from .layouts import JOINT_PD, TRUE_JACOBIAN
 from .mu_tip import P_t_inv, _wrap_angle, mu_tip_jacobian, mu_tip_output, mu_tip_terms
-from .plant import (_chain, accel, chain_state_terms, chain_tip_state, closed_loop_jacobian, cycloid_desired,
-                    cycloid_joint, mat_mul, mat_t_vec, mat_vec, project, tip_rate_jacobians)
+from .plant import (
+    _chain,
+    accel,
+    chain_state_terms,
+    chain_tip_state,
+    closed_loop_jacobian,
+    cycloid_desired,
+    cycloid_joint,
+    mat_mul,
+    mat_t_vec,
+    mat_vec,
+    project,
+    tip_rate_jacobians,
+)
 
 
 @njit(cache=True, inline="always")
@@ -44,15 +57,35 @@ def law_output(law, t, theta, theta_dot, rho, rho_dot, z, q):
     if law.kind == TRUE_JACOBIAN:
         # τ = Ĵ_θᵀ(θ, q_e) W a − J_θᵀ(θ, q_e) K_d s_μ, Ĵ_θ(θ, q_e) the joint columns of the LOCAL tip
         # Jacobian and J_θ = P_t(ρ)⁻¹ Ĵ_θ (experiment._TrueJacobianFixedLaw)
-        terms = mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam,
-                             law.Kd, a_hat, law.zero_ff)
+        terms = mu_tip_terms(
+            theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam, law.Kd, a_hat, law.zero_ff
+        )
         wrench, Ks = terms[9], terms[10]
         nj = theta.size
         Jl = np.ascontiguousarray(tip_jacobian(law.fcd, q)[2][:, :nj])
         Jt = mat_mul(P_t_inv(rho), Jl)
         return mat_t_vec(Jl, wrench) - mat_t_vec(Jt, Ks), np.zeros(0)
-    return mu_tip_output(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam,
-                         law.Kd, law.Gam, a_hat, law.zero_ff, law.adaptive, law.as_printed)
+    return mu_tip_output(
+        theta_dot,
+        rho,
+        rho_dot,
+        p,
+        R,
+        Jb,
+        rho_d,
+        rd,
+        rdd,
+        P_d,
+        Pdot_d,
+        law.mu,
+        law.Lam,
+        law.Kd,
+        law.Gam,
+        a_hat,
+        law.zero_ff,
+        law.adaptive,
+        law.as_printed,
+    )
 
 
 @njit(cache=True)
@@ -64,13 +97,31 @@ def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q):
     if law.kind == JOINT_PD:
         dtau_dy = np.zeros((n, 2 * n + 12))
         dtau_dy[:, :n] = -law.Kp_joint
-        dtau_dy[:, n:2 * n] = -law.Kd_joint
+        dtau_dy[:, n : 2 * n] = -law.Kd_joint
         dtau_dz, dzd_dy, dzd_dz = np.zeros((n, 0)), np.zeros((0, 2 * n + 12)), np.zeros((0, 0))
     else:
         p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat = _mu_tip_inputs(law, t, theta, z)
-        dtau_dy, dtau_dz, dzd_dy, dzd_dz = mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d,
-                                                           Pdot_d, law.mu, law.Lam, law.Kd, law.Gam, a_hat,
-                                                           law.zero_ff, law.adaptive, law.as_printed)
+        dtau_dy, dtau_dz, dzd_dy, dzd_dz = mu_tip_jacobian(
+            theta_dot,
+            rho,
+            rho_dot,
+            p,
+            R,
+            Jb,
+            rho_d,
+            rd,
+            rdd,
+            P_d,
+            Pdot_d,
+            law.mu,
+            law.Lam,
+            law.Kd,
+            law.Gam,
+            a_hat,
+            law.zero_ff,
+            law.adaptive,
+            law.as_printed,
+        )
     tau1, zdot1 = law_output(law, t + dt, theta, theta_dot, rho, rho_dot, z, q)
     return dtau_dy, dtau_dz, dzd_dy, dzd_dz, (tau1 - tau) / dt, (zdot1 - zdot) / dt
 
@@ -106,8 +157,9 @@ def _truth_torque_derivatives(plant, law, t, q, v, tau, dt):
 
 
 @njit(cache=True)
-def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip,
-             dnu_dq, dt):
+def jacobian(
+    plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq, dt
+):
     """(∂f/∂x, ∂f/∂t) of the compiled closed loop, the arithmetic of
     :meth:`flexpin.simulate._ClosedLoop.jacobian_and_time_derivative`: the plant from Pinocchio's
     RNEA derivatives on the fine model (dtau_q, dtau_v, projected with T_csr = (ptr, col, val),
@@ -117,23 +169,48 @@ def jacobian(plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v,
     n = plant.nq
     nj = plant.jtype.shape[0]
     ptr, col, val = T_csr
-    if law.kind == TRUE_JACOBIAN:   # a torque of the full state: forward differences, as _fd_torque
-        dtq, dtv, dtau_dt = _truth_torque_derivatives(plant, law, t, x[:n].copy(), x[n:2 * n].copy(), tau, dt)
-        return closed_loop_jacobian(M, project(dtau_q, ptr, col, val, n), project(dtau_v, ptr, col, val, n), K, D,
-                                    dtq, dtv, np.zeros((nj, 0)), dtau_dt, np.zeros((0, n)), np.zeros((0, n)),
-                                    np.zeros((0, 0)), np.zeros(0))
-    theta, theta_dot = x[:nj].copy(), x[n:n + nj].copy()
-    z = x[2 * n:].copy()
-    dtau_dy, dtau_dz, dzd_dy, dzd_dz, dtau_dt, dzdt = law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau,
-                                                                   zdot, dt, x[:n].copy())
+    if law.kind == TRUE_JACOBIAN:  # a torque of the full state: forward differences, as _fd_torque
+        dtq, dtv, dtau_dt = _truth_torque_derivatives(plant, law, t, x[:n].copy(), x[n : 2 * n].copy(), tau, dt)
+        return closed_loop_jacobian(
+            M,
+            project(dtau_q, ptr, col, val, n),
+            project(dtau_v, ptr, col, val, n),
+            K,
+            D,
+            dtq,
+            dtv,
+            np.zeros((nj, 0)),
+            dtau_dt,
+            np.zeros((0, n)),
+            np.zeros((0, n)),
+            np.zeros((0, 0)),
+            np.zeros(0),
+        )
+    theta, theta_dot = x[:nj].copy(), x[n : n + nj].copy()
+    z = x[2 * n :].copy()
+    dtau_dy, dtau_dz, dzd_dy, dzd_dz, dtau_dt, dzdt = law_jacobian(
+        law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, x[:n].copy()
+    )
     Jtip, drho_dot_dq = tip_rate_jacobians(rho, R_tip, nu_tip, Jb_tip, dnu_dq, T_csr, n)
     dtq = _chain(dtau_dy, Jtip, drho_dot_dq, nj, True)
     dtv = _chain(dtau_dy, Jtip, drho_dot_dq, nj, False)
     dzq = _chain(dzd_dy, Jtip, drho_dot_dq, nj, True)
     dzv = _chain(dzd_dy, Jtip, drho_dot_dq, nj, False)
-    return closed_loop_jacobian(M, project(dtau_q, ptr, col, val, n), project(dtau_v, ptr, col, val, n), K, D, dtq,
-                                dtv, np.ascontiguousarray(dtau_dz), dtau_dt, dzq, dzv, np.ascontiguousarray(dzd_dz),
-                                dzdt)
+    return closed_loop_jacobian(
+        M,
+        project(dtau_q, ptr, col, val, n),
+        project(dtau_v, ptr, col, val, n),
+        K,
+        D,
+        dtq,
+        dtv,
+        np.ascontiguousarray(dtau_dz),
+        dtau_dt,
+        dzq,
+        dzv,
+        np.ascontiguousarray(dzd_dz),
+        dzdt,
+    )
 
 
 @njit(cache=True)
@@ -152,15 +229,15 @@ def _closed_loop_f(plant, K, D, law, t, x):
     n = plant.nq
     nj = plant.jtype.shape[0]
     q = x[:n].copy()
-    v = x[n:2 * n].copy()
-    z = x[2 * n:].copy()
+    v = x[n : 2 * n].copy()
+    z = x[2 * n :].copy()
     M, nvec, rho, rho_dot = chain_state_terms(plant, K, D, q, v)
     tau, zdot = law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, z, q)
     qdd = accel(M, nvec, tau)
     f = np.empty(x.size)
     f[:n] = v
-    f[n:2 * n] = qdd
-    f[2 * n:] = zdot
+    f[n : 2 * n] = qdd
+    f[2 * n :] = zdot
     return f, M, qdd, tau, zdot, rho, rho_dot
 
 
@@ -176,9 +253,10 @@ def sample_outputs(plant, K, D, law, ts, X):
     for i in range(m):
         x = X[i]
         # the tip state from the chain's forward kinematics, then the law
-        rho, rho_dot = chain_tip_state(plant, x[:n].copy(), x[n:2 * n].copy())[:2]
-        tau, _ = law_output(law, ts[i], x[:nj].copy(), x[n:n + nj].copy(), rho, rho_dot, x[2 * n:].copy(),
-                            x[:n].copy())
+        rho, rho_dot = chain_tip_state(plant, x[:n].copy(), x[n : 2 * n].copy())[:2]
+        tau, _ = law_output(
+            law, ts[i], x[:nj].copy(), x[n : n + nj].copy(), rho, rho_dot, x[2 * n :].copy(), x[:n].copy()
+        )
         taus[i] = tau
         rhos[i] = rho
         rhods[i] = rho_dot
@@ -223,8 +301,24 @@ def mu_tip_signals(law, ts, TH, THD, RHO, RHOD, Z):
     for i in range(m):
         p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat = _mu_tip_inputs(law, ts[i], TH[i].copy(), Z[i])
         rho, rho_dot = RHO[i].copy(), RHOD[i].copy()
-        terms = mu_tip_terms(THD[i].copy(), rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam,
-                             law.Kd, a_hat, law.zero_ff)
+        terms = mu_tip_terms(
+            THD[i].copy(),
+            rho,
+            rho_dot,
+            p,
+            R,
+            Jb,
+            rho_d,
+            rd,
+            rdd,
+            P_d,
+            Pdot_d,
+            law.mu,
+            law.Lam,
+            law.Kd,
+            a_hat,
+            law.zero_ff,
+        )
         F, e, s_mu = terms[0], terms[2], terms[4]
         for c in range(6):
             out[0, i, c] = rho_d[c]
@@ -238,5 +332,3 @@ def mu_tip_signals(law, ts, TH, THD, RHO, RHOD, Z):
             out[5, i, c] = s_mu[c]
             out[6, i, c] = td
     return out
-
-

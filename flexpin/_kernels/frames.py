@@ -4,12 +4,14 @@
 9-tuple in row-major order.  Every function is ``inline="always"``: numba copies it into its
 callers, which then keep their temporaries on the stack.
 """
+
 from __future__ import annotations
 
 import math
 
 import numpy as np
 from numba import njit
+
 
 # ============================================================================ 3-vector helpers
 # 3-vectors are tuples (stack values in numba: no allocation in the inner loops)
@@ -41,9 +43,11 @@ def _scale(s, a):
 @njit(cache=True, inline="always")
 def _mv(R, a):
     """R a for a 3×3 array R (an inertia; rotations are 9-tuples, see :func:`_rv`)."""
-    return (R[0, 0] * a[0] + R[0, 1] * a[1] + R[0, 2] * a[2],
-            R[1, 0] * a[0] + R[1, 1] * a[1] + R[1, 2] * a[2],
-            R[2, 0] * a[0] + R[2, 1] * a[1] + R[2, 2] * a[2])
+    return (
+        R[0, 0] * a[0] + R[0, 1] * a[1] + R[0, 2] * a[2],
+        R[1, 0] * a[0] + R[1, 1] * a[1] + R[1, 2] * a[2],
+        R[2, 0] * a[0] + R[2, 1] * a[1] + R[2, 2] * a[2],
+    )
 
 
 @njit(cache=True, inline="always")
@@ -59,8 +63,7 @@ _I9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 @njit(cache=True, inline="always")
 def _r9(X, i):
     """X[i] of an (n, 3, 3) array as a 9-tuple."""
-    return (X[i, 0, 0], X[i, 0, 1], X[i, 0, 2], X[i, 1, 0], X[i, 1, 1], X[i, 1, 2], X[i, 2, 0], X[i, 2, 1],
-            X[i, 2, 2])
+    return (X[i, 0, 0], X[i, 0, 1], X[i, 0, 2], X[i, 1, 0], X[i, 1, 1], X[i, 1, 2], X[i, 2, 0], X[i, 2, 1], X[i, 2, 2])
 
 
 @njit(cache=True, inline="always")
@@ -72,26 +75,37 @@ def _m9(X):
 @njit(cache=True, inline="always")
 def _rr(A, B):
     """A B."""
-    return (A[0] * B[0] + A[1] * B[3] + A[2] * B[6], A[0] * B[1] + A[1] * B[4] + A[2] * B[7],
-            A[0] * B[2] + A[1] * B[5] + A[2] * B[8],
-            A[3] * B[0] + A[4] * B[3] + A[5] * B[6], A[3] * B[1] + A[4] * B[4] + A[5] * B[7],
-            A[3] * B[2] + A[4] * B[5] + A[5] * B[8],
-            A[6] * B[0] + A[7] * B[3] + A[8] * B[6], A[6] * B[1] + A[7] * B[4] + A[8] * B[7],
-            A[6] * B[2] + A[7] * B[5] + A[8] * B[8])
+    return (
+        A[0] * B[0] + A[1] * B[3] + A[2] * B[6],
+        A[0] * B[1] + A[1] * B[4] + A[2] * B[7],
+        A[0] * B[2] + A[1] * B[5] + A[2] * B[8],
+        A[3] * B[0] + A[4] * B[3] + A[5] * B[6],
+        A[3] * B[1] + A[4] * B[4] + A[5] * B[7],
+        A[3] * B[2] + A[4] * B[5] + A[5] * B[8],
+        A[6] * B[0] + A[7] * B[3] + A[8] * B[6],
+        A[6] * B[1] + A[7] * B[4] + A[8] * B[7],
+        A[6] * B[2] + A[7] * B[5] + A[8] * B[8],
+    )
 
 
 @njit(cache=True, inline="always")
 def _rv(R, a):
     """R a."""
-    return (R[0] * a[0] + R[1] * a[1] + R[2] * a[2], R[3] * a[0] + R[4] * a[1] + R[5] * a[2],
-            R[6] * a[0] + R[7] * a[1] + R[8] * a[2])
+    return (
+        R[0] * a[0] + R[1] * a[1] + R[2] * a[2],
+        R[3] * a[0] + R[4] * a[1] + R[5] * a[2],
+        R[6] * a[0] + R[7] * a[1] + R[8] * a[2],
+    )
 
 
 @njit(cache=True, inline="always")
 def _rtv(R, a):
     """Rᵀ a."""
-    return (R[0] * a[0] + R[3] * a[1] + R[6] * a[2], R[1] * a[0] + R[4] * a[1] + R[7] * a[2],
-            R[2] * a[0] + R[5] * a[1] + R[8] * a[2])
+    return (
+        R[0] * a[0] + R[3] * a[1] + R[6] * a[2],
+        R[1] * a[0] + R[4] * a[1] + R[7] * a[2],
+        R[2] * a[0] + R[5] * a[1] + R[8] * a[2],
+    )
 
 
 @njit(cache=True, inline="always")
@@ -121,9 +135,17 @@ def _axis_rotation(ax, qi):
     c, s = math.cos(qi), math.sin(qi)
     x, y, z = ax[0], ax[1], ax[2]
     t = 1.0 - c
-    return (c + x * x * t, x * y * t - z * s, x * z * t + y * s,
-            y * x * t + z * s, c + y * y * t, y * z * t - x * s,
-            z * x * t - y * s, z * y * t + x * s, c + z * z * t)
+    return (
+        c + x * x * t,
+        x * y * t - z * s,
+        x * z * t + y * s,
+        y * x * t + z * s,
+        c + y * y * t,
+        y * z * t - x * s,
+        z * x * t - y * s,
+        z * y * t + x * s,
+        c + z * z * t,
+    )
 
 
 @njit(cache=True, inline="always")
@@ -153,9 +175,11 @@ def _section_motion(S3, k, off, nm, q, v, a):
     cx_, cy_, dcx_z, dcx_y, dcy_z = _section(tz, ty)
     w = (cx_[0] * dx + cy_[0] * dy, cx_[1] * dx + cy_[1] * dy, cx_[2] * dx + dz)
     # ẇ = ϑ̇_x ċ_x + ϑ̇_y ċ_y + c ϑ̈,  ċ_x = ϑ̇_z ∂c_x/∂ϑ_z + ϑ̇_y ∂c_x/∂ϑ_y,  ċ_y = ϑ̇_z ∂c_y/∂ϑ_z
-    wd = (dx * (dz * dcx_z[0] + dy * dcx_y[0]) + dy * dz * dcy_z[0] + cx_[0] * ax + cy_[0] * ay,
-          dx * (dz * dcx_z[1] + dy * dcx_y[1]) + dy * dz * dcy_z[1] + cx_[1] * ax + cy_[1] * ay,
-          dx * dy * dcx_y[2] + cx_[2] * ax + az)
+    wd = (
+        dx * (dz * dcx_z[0] + dy * dcx_y[0]) + dy * dz * dcy_z[0] + cx_[0] * ax + cy_[0] * ay,
+        dx * (dz * dcx_z[1] + dy * dcx_y[1]) + dy * dz * dcy_z[1] + cx_[1] * ax + cy_[1] * ay,
+        dx * dy * dcx_y[2] + cx_[2] * ax + az,
+    )
     return w, wd, cx_, cy_, (tx, ty, tz)
 
 
@@ -163,9 +187,17 @@ def _section_motion(S3, k, off, nm, q, v, a):
 def _zyx(tx, ty, tz):
     """R_z(tz) R_y(ty) R_x(tx)."""
     cz, sz, cy, sy, cx, sx = math.cos(tz), math.sin(tz), math.cos(ty), math.sin(ty), math.cos(tx), math.sin(tx)
-    return (cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx,
-            sz * cy, sz * sy * sx + cz * cx, sz * sy * cx - cz * sx,
-            -sy, cy * sx, cy * cx)
+    return (
+        cz * cy,
+        cz * sy * sx - sz * cx,
+        cz * sy * cx + sz * sx,
+        sz * cy,
+        sz * sy * sx + cz * cx,
+        sz * sy * cx - cz * sx,
+        -sy,
+        cy * sx,
+        cy * cx,
+    )
 
 
 @njit(cache=True, inline="always")
@@ -173,8 +205,7 @@ def _point_motion(vel, acc, w, al, d, udw, uaw):
     """Velocity and acceleration of a point at d (world offset from a frame origin moving with
     (vel, acc) and angular (w, al)) that moves relative to the frame with udw, uaw (world)."""
     vp = _add(_add(vel, _cross(w, d)), udw)
-    ap = _add(_add(_add(acc, _cross(al, d)), _cross(w, _cross(w, d))),
-              _add(_scale(2.0, _cross(w, udw)), uaw))
+    ap = _add(_add(_add(acc, _cross(al, d)), _cross(w, _cross(w, d))), _add(_scale(2.0, _cross(w, udw)), uaw))
     return vp, ap
 
 
@@ -196,5 +227,3 @@ def _rigid_wrench(R, m, c, Ic, acc, al, w):
 @njit(cache=True, inline="always")
 def _set(X, i, a):
     X[i, 0], X[i, 1], X[i, 2] = a[0], a[1], a[2]
-
-

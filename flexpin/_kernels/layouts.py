@@ -5,6 +5,7 @@ fixes the fields; the layers above fill them: :mod:`flexpin.model.packing` packs
 :class:`~flexpin.model.arm.FlexibleArm` or a rigid Pinocchio model into a :class:`ChainData`, and
 the built-in controllers of :mod:`flexpin.control` pack themselves into a :class:`LawData`.
 """
+
 from __future__ import annotations
 
 from typing import NamedTuple
@@ -25,32 +26,32 @@ STALL_STEPS, STALL_FRACTION = 500, 1e-5
 class ChainData(NamedTuple):
     """Arrays describing the chain (built by :func:`chain_data`; read by the kernels)."""
 
-    jtype: np.ndarray      #: (nj,) 0 revolute, 1 prismatic
-    axis: np.ndarray       #: (nj, 3) joint axis in its frame
-    relR: np.ndarray       #: (nj, 3, 3) joint placement in the parent's outboard frame
-    relp: np.ndarray       #: (nj, 3)
-    bm: np.ndarray         #: (nj,) rigid body mass on joint i (residual for a flexible link)
-    bc: np.ndarray         #: (nj, 3) its centre of mass in joint frame i
-    bI: np.ndarray         #: (nj, 3, 3) its inertia about the centre of mass, joint frame i
-    flex: np.ndarray       #: (nj,) index of the flexible link carried by joint i, or -1
-    B: np.ndarray          #: (nl, 3, 3) beam frame rotation in the joint frame
-    off: np.ndarray        #: (nl,) first elastic coordinate of the link in q
-    nmod: np.ndarray       #: (nl,) number of modes
-    nst: np.ndarray        #: (nl,) number of stations
-    xs: np.ndarray         #: (nl, S) station positions along the beam
-    ms: np.ndarray         #: (nl, S) station masses
-    Js: np.ndarray         #: (nl, S) station polar inertias
-    Phi: np.ndarray        #: (nl, S, 3, NM) displacement shapes at the stations (beam frame)
-    Th: np.ndarray         #: (nl, S, 3, NM) section rotation shapes (about beam x, y, z)
-    Lt: np.ndarray         #: (nl,) beam length (tip station)
-    PhiL: np.ndarray       #: (nl, 3, NM) tip displacement shapes
-    ThL: np.ndarray        #: (nl, 3, NM) tip rotation shapes
-    tm: np.ndarray         #: (nl,) mass of a body attached to the tip frame (usually 0)
-    tc: np.ndarray         #: (nl, 3)
-    tI: np.ndarray         #: (nl, 3, 3)
-    ee: np.ndarray         #: (2,) [joint index carrying the end-effector frame, 1 if on its tip]
-    eeR: np.ndarray        #: (3, 3) end-effector placement in that (joint or tip) frame
-    eep: np.ndarray        #: (3,)
+    jtype: np.ndarray  #: (nj,) 0 revolute, 1 prismatic
+    axis: np.ndarray  #: (nj, 3) joint axis in its frame
+    relR: np.ndarray  #: (nj, 3, 3) joint placement in the parent's outboard frame
+    relp: np.ndarray  #: (nj, 3)
+    bm: np.ndarray  #: (nj,) rigid body mass on joint i (residual for a flexible link)
+    bc: np.ndarray  #: (nj, 3) its centre of mass in joint frame i
+    bI: np.ndarray  #: (nj, 3, 3) its inertia about the centre of mass, joint frame i
+    flex: np.ndarray  #: (nj,) index of the flexible link carried by joint i, or -1
+    B: np.ndarray  #: (nl, 3, 3) beam frame rotation in the joint frame
+    off: np.ndarray  #: (nl,) first elastic coordinate of the link in q
+    nmod: np.ndarray  #: (nl,) number of modes
+    nst: np.ndarray  #: (nl,) number of stations
+    xs: np.ndarray  #: (nl, S) station positions along the beam
+    ms: np.ndarray  #: (nl, S) station masses
+    Js: np.ndarray  #: (nl, S) station polar inertias
+    Phi: np.ndarray  #: (nl, S, 3, NM) displacement shapes at the stations (beam frame)
+    Th: np.ndarray  #: (nl, S, 3, NM) section rotation shapes (about beam x, y, z)
+    Lt: np.ndarray  #: (nl,) beam length (tip station)
+    PhiL: np.ndarray  #: (nl, 3, NM) tip displacement shapes
+    ThL: np.ndarray  #: (nl, 3, NM) tip rotation shapes
+    tm: np.ndarray  #: (nl,) mass of a body attached to the tip frame (usually 0)
+    tc: np.ndarray  #: (nl, 3)
+    tI: np.ndarray  #: (nl, 3, 3)
+    ee: np.ndarray  #: (2,) [joint index carrying the end-effector frame, 1 if on its tip]
+    eeR: np.ndarray  #: (3, 3) end-effector placement in that (joint or tip) frame
+    eep: np.ndarray  #: (3,)
     nq: int
 
 
@@ -81,20 +82,20 @@ MU_TIP, JOINT_PD, TRUE_JACOBIAN = 0, 1, 2
 class LawData(NamedTuple):
     """A built-in torque law packed for the kernels (see the controllers' ``_law_data``)."""
 
-    kind: int              #: MU_TIP, JOINT_PD or TRUE_JACOBIAN
-    rcd: RigidChain        #: the controller's rigid chain (F(θ), Ĵ_θ)
-    tcd: RigidChain        #: the trajectory's rigid chain (ρ_d)
-    th0: np.ndarray        #: cycloidal joint path θ(0), θ(T), T
+    kind: int  #: MU_TIP, JOINT_PD or TRUE_JACOBIAN
+    rcd: RigidChain  #: the controller's rigid chain (F(θ), Ĵ_θ)
+    tcd: RigidChain  #: the trajectory's rigid chain (ρ_d)
+    th0: np.ndarray  #: cycloidal joint path θ(0), θ(T), T
     thT: np.ndarray
     T: float
     mu: float
     Lam: np.ndarray
     Kd: np.ndarray
     Gam: np.ndarray
-    a_fixed: np.ndarray    #: â of a non-adaptive law (zeros for PD)
+    a_fixed: np.ndarray  #: â of a non-adaptive law (zeros for PD)
     zero_ff: bool
     adaptive: bool
     as_printed: bool
-    Kp_joint: np.ndarray   #: joint PD gains
+    Kp_joint: np.ndarray  #: joint PD gains
     Kd_joint: np.ndarray
-    fcd: ChainData         #: the arm's (flexible) chain, for TRUE_JACOBIAN (else any chain, unused)
+    fcd: ChainData  #: the arm's (flexible) chain, for TRUE_JACOBIAN (else any chain, unused)

@@ -19,6 +19,7 @@ loading it ~30 ms.  The entry points see a single argument type signature — ev
 C-contiguous and writeable except R (Pinocchio's, Fortran-ordered) — so nothing recompiles
 mid-run.
 """
+
 from __future__ import annotations
 
 import math
@@ -41,7 +42,7 @@ def _jit(fn=None, **kw):
 #: number of joints (the law needs a square, invertible J_θ) and size of y = col{θ, θ̇, ρ, ρ̇}
 N = 6
 NY = 4 * N
-_TH, _THD, _R, _RD = 0, N, 2 * N, 2 * N + 6    # column offsets of θ, θ̇, ρ, ρ̇ in ∂/∂y
+_TH, _THD, _R, _RD = 0, N, 2 * N, 2 * N + 6  # column offsets of θ, θ̇, ρ, ρ̇ in ∂/∂y
 
 
 # ============================================================================ small linear algebra
@@ -125,7 +126,7 @@ def _mtv(A, x):
     return y
 
 
-@_jit(inline="always")   # inlined: no specialisation per literal offset
+@_jit(inline="always")  # inlined: no specialisation per literal offset
 def _skew_into(X, r, c, w, sign):
     """X[r:r+3, c:c+3] += sign · w^×."""
     X[r, c + 1] -= sign * w[2]
@@ -214,7 +215,7 @@ def P_t_dot(rho, rho_dot):
     w2 = -s1 * d1 + c1 * c2 * d2
     Pd = np.zeros((6, 6))
     for j in range(3):
-        C0j, C1j, C2j = R[j, 0], R[j, 1], R[j, 2]       # column j of C = Rᵀ
+        C0j, C1j, C2j = R[j, 0], R[j, 1], R[j, 2]  # column j of C = Rᵀ
         Pd[0, j] = -(-w2 * C1j + w1 * C2j)
         Pd[1, j] = -(w2 * C0j - w0 * C2j)
         Pd[2, j] = -(-w1 * C0j + w0 * C1j)
@@ -255,7 +256,7 @@ def _wrap_angle(x):
     a, b = -x + np.pi, 2.0 * np.pi
     r = np.fmod(a, b)
     if r != 0.0:
-        if r < 0.0:          # numpy's remainder takes the sign of the divisor b > 0
+        if r < 0.0:  # numpy's remainder takes the sign of the divisor b > 0
             r += b
     else:
         r = 0.0
@@ -325,8 +326,8 @@ def mass_times(nu):
     Y = np.zeros((6, 10))
     for i in range(3):
         Y[i, 0] = nu[i]
-    _skew_into(Y, 0, 1, nu[3:], 1.0)      # −c × ω = ω × c
-    _skew_into(Y, 3, 1, nu[:3], -1.0)     # c × v = −v × c
+    _skew_into(Y, 0, 1, nu[3:], 1.0)  # −c × ω = ω × c
+    _skew_into(Y, 3, 1, nu[:3], -1.0)  # c × v = −v × c
     w0, w1, w2 = nu[3], nu[4], nu[5]
     Y[3, 4], Y[3, 7], Y[3, 8] = w0, w1, w2
     Y[4, 5], Y[4, 7], Y[4, 9] = w1, w0, w2
@@ -396,7 +397,7 @@ def mu_tip_errors(theta_dot, rho, rho_dot, F, Pinv_F, Jb, rho_d, rho_dot_d, mu):
             if i >= 3:
                 a, b = _wrap_angle(a), _wrap_angle(b)
             e[i] = mu * a + (1.0 - mu) * b
-    rho_dot_F = _mv(Pinv_F, _mv(Jb, theta_dot))      # J_θ(θ, 0) θ̇
+    rho_dot_F = _mv(Pinv_F, _mv(Jb, theta_dot))  # J_θ(θ, 0) θ̇
     e_dot = np.empty(6)
     for i in range(6):
         e_dot[i] = mu * rho_dot[i] + (1.0 - mu) * rho_dot_F[i] - rho_dot_d[i]
@@ -404,8 +405,25 @@ def mu_tip_errors(theta_dot, rho, rho_dot, F, Pinv_F, Jb, rho_d, rho_dot_d, mu):
 
 
 @_jit
-def mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
-                 mu, Lam, Kd, a_hat, zero_ff, as_printed=False):
+def mu_tip_terms(
+    theta_dot,
+    rho,
+    rho_dot,
+    p,
+    R,
+    Jb,
+    rho_d,
+    rho_dot_d,
+    rho_ddot_d,
+    P_d,
+    Pdot_d,
+    mu,
+    Lam,
+    Kd,
+    a_hat,
+    zero_ff,
+    as_printed=False,
+):
     """The summary's quantities at one instant (P_t of ρ_d, as in the summary).
 
     ``as_printed``: eq. (30) with the typography of the paper, τ = J_θᵀ W â − Ĵ_θᵀ K_d s_μ
@@ -420,19 +438,19 @@ def mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d
     Pinv_F = P_t_inv(F)
     e, e_dot = mu_tip_errors(theta_dot, rho, rho_dot, F, Pinv_F, Jb, rho_d, rho_dot_d, mu)
     s_mu = e_dot.copy()
-    _gemv(s_mu, Lam, e, 1.0)                                     # s_μ = ρ̃̇_μ + Λ ρ̃_μ     (14)
+    _gemv(s_mu, Lam, e, 1.0)  # s_μ = ρ̃̇_μ + Λ ρ̃_μ     (14)
     P_rho = P_t(rho)
-    nu_t = _mv(P_rho, rho_dot)                                   # ν_t = P_t(ρ) ρ̇      (3)
+    nu_t = _mv(P_rho, rho_dot)  # ν_t = P_t(ρ) ρ̇      (3)
     x = rho_dot_d.copy()
-    _gemv(x, Lam, e, -1.0)                                       # x = ρ̇_d − Λ ρ̃_μ
-    nu_r = _mv(P_d, x)                                           # (13), ρ → ρ_d
+    _gemv(x, Lam, e, -1.0)  # x = ρ̇_d − Λ ρ̃_μ
+    nu_r = _mv(P_d, x)  # (13), ρ → ρ_d
     xd = rho_ddot_d.copy()
-    _gemv(xd, Lam, e_dot, -1.0)                                  # ρ̈_d − Λ ρ̃̇_μ
-    nu_r_dot = _mv(Pdot_d, x)                                    # Ṗ_t P_t⁻¹ ν_r = Ṗ_t x
+    _gemv(xd, Lam, e_dot, -1.0)  # ρ̈_d − Λ ρ̃̇_μ
+    nu_r_dot = _mv(Pdot_d, x)  # Ṗ_t P_t⁻¹ ν_r = Ṗ_t x
     _gemv(nu_r_dot, P_d, xd, 1.0)
     if zero_ff:
         wrench = np.zeros(6)
-    else:                                                        # W â = M̂ ν̇_r + ν_r^⊗ M̂ ν_t
+    else:  # W â = M̂ ν̇_r + ν_r^⊗ M̂ ν_t
         wrench = M_apply(a_hat, nu_r_dot)
         w2 = cross_apply(nu_r, M_apply(a_hat, nu_t))
         for i in range(6):
@@ -455,7 +473,7 @@ def mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d
 def a_hat_dot_of(Gam, P_d, s_mu, nu_r_dot, nu_r, nu_t):
     """â̇ = −Γ Wᵀ(ν̇_r, ν_r, ν_t) u, u = P_t(ρ_d) s_μ (eq. 25), without forming W."""
     u = _mv(P_d, s_mu)
-    Wtu = Yt_apply(nu_r_dot, u)                      # Wᵀ u = Y(ν̇_r)ᵀ u + Y(ν_t)ᵀ (ν_r^⊗)ᵀ u
+    Wtu = Yt_apply(nu_r_dot, u)  # Wᵀ u = Y(ν̇_r)ᵀ u + Y(ν_t)ᵀ (ν_r^⊗)ᵀ u
     W2 = Yt_apply(nu_t, crossT_apply(nu_r, u))
     for m in range(10):
         Wtu[m] += W2[m]
@@ -465,8 +483,27 @@ def a_hat_dot_of(Gam, P_d, s_mu, nu_r_dot, nu_r, nu_t):
 
 
 @_jit
-def mu_tip_output(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
-                  mu, Lam, Kd, Gam, a_hat, zero_ff, adaptive, as_printed=False):
+def mu_tip_output(
+    theta_dot,
+    rho,
+    rho_dot,
+    p,
+    R,
+    Jb,
+    rho_d,
+    rho_dot_d,
+    rho_ddot_d,
+    P_d,
+    Pdot_d,
+    mu,
+    Lam,
+    Kd,
+    Gam,
+    a_hat,
+    zero_ff,
+    adaptive,
+    as_printed=False,
+):
     """(τ, ż) of eqs. (30) and (25) (ż empty unless ``adaptive``).
 
     Parameters
@@ -497,9 +534,25 @@ def mu_tip_output(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_
     tau : ndarray (6,)
     z_dot : ndarray (10,) or (0,)
     """
-    (F, Pinv_F, e, e_dot, s_mu, P_rho, nu_t, nu_r, nu_r_dot, wrench, Ks,
-     tau) = mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
-                         mu, Lam, Kd, a_hat, zero_ff, as_printed)
+    (F, Pinv_F, e, e_dot, s_mu, P_rho, nu_t, nu_r, nu_r_dot, wrench, Ks, tau) = mu_tip_terms(
+        theta_dot,
+        rho,
+        rho_dot,
+        p,
+        R,
+        Jb,
+        rho_d,
+        rho_dot_d,
+        rho_ddot_d,
+        P_d,
+        Pdot_d,
+        mu,
+        Lam,
+        Kd,
+        a_hat,
+        zero_ff,
+        as_printed,
+    )
     if adaptive:
         return tau, a_hat_dot_of(Gam, P_d, s_mu, nu_r_dot, nu_r, nu_t)
     return tau, np.zeros(0)
@@ -537,8 +590,27 @@ def body_jacobian_derivatives(Jb, Jt, F, Pinv_F):
 
 
 @_jit
-def mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
-                    mu, Lam, Kd, Gam, a_hat, zero_ff, adaptive, as_printed=False):
+def mu_tip_jacobian(
+    theta_dot,
+    rho,
+    rho_dot,
+    p,
+    R,
+    Jb,
+    rho_d,
+    rho_dot_d,
+    rho_ddot_d,
+    P_d,
+    Pdot_d,
+    mu,
+    Lam,
+    Kd,
+    Gam,
+    a_hat,
+    zero_ff,
+    adaptive,
+    as_printed=False,
+):
     """Analytic (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z), y = col{θ, θ̇, ρ, ρ̇}; arguments as :func:`mu_tip_output`.
 
     ``as_printed`` (the eq.-30 diagnostic τ = J_θᵀ W â − Ĵ_θᵀ K_d s_μ) swaps the roles of Ĵ_θ and
@@ -549,10 +621,10 @@ def mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddo
     tuple of ndarray
         (6×24, 6×10, 10×24, 10×10) for the adaptive law, else (6×24, 6×0, 0×24, 0×0).
     """
-    (F, Pinv_F, e, e_dot, s_mu, P_rho, nu_t, nu_r, nu_r_dot, wrench, Ks,
-     tau) = mu_tip_terms(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d,
-                         mu, Lam, Kd, a_hat, zero_ff)
-    Jt = _mm(Pinv_F, Jb)                                 # J_θ(θ, 0)
+    (F, Pinv_F, e, e_dot, s_mu, P_rho, nu_t, nu_r, nu_r_dot, wrench, Ks, tau) = mu_tip_terms(
+        theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d, mu, Lam, Kd, a_hat, zero_ff
+    )
+    Jt = _mm(Pinv_F, Jb)  # J_θ(θ, 0)
     dJb, dJt = body_jacobian_derivatives(Jb, Jt, F, Pinv_F)
     # τ = J_ffᵀ W â − J_fbᵀ K_d s_μ: (J_ff, J_fb) = (Ĵ_θ, J_θ) by eq. (30), (J_θ, Ĵ_θ) as printed
     J_ff, J_fb, dJ_ff, dJ_fb = (Jt, Jb, dJt, dJb) if as_printed else (Jb, Jt, dJb, dJt)
@@ -577,9 +649,9 @@ def mu_tip_jacobian(theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddo
     _set_block(dnu_t, 0, _RD, P_rho)
     PL = _mm(P_d, Lam)
     dnu_r = np.zeros((6, NY))
-    _gemm(dnu_r, PL, de, -1.0)                           # −P_t(ρ_d) Λ dρ̃_μ
+    _gemm(dnu_r, PL, de, -1.0)  # −P_t(ρ_d) Λ dρ̃_μ
     dnu_r_dot = np.zeros((6, NY))
-    _gemm(dnu_r_dot, _mm(Pdot_d, Lam), de, -1.0)         # −Ṗ_t Λ dρ̃_μ − P_t Λ dρ̃̇_μ
+    _gemm(dnu_r_dot, _mm(Pdot_d, Lam), de, -1.0)  # −Ṗ_t Λ dρ̃_μ − P_t Λ dρ̃̇_μ
     _gemm(dnu_r_dot, PL, dedot, -1.0)
     # ---- τ = Ĵ_θᵀ w − J_θᵀ K_d s, w = W â = M̂ ν̇_r + ν_r^⊗ M̂ ν_t
     dtau_dy = np.zeros((N, NY))

@@ -9,6 +9,7 @@ computes (tests compare the two); they do no input checking beyond the Euler sin
 
 Compiled on first use and cached on disk (``cache=True``).
 """
+
 from __future__ import annotations
 
 import math
@@ -163,8 +164,11 @@ def cycloid_joint(theta_start, theta_final, T, t):
         return theta_start.copy(), np.zeros(n), np.zeros(n)
     d = theta_final - theta_start
     w = 2.0 * np.pi / T
-    return (theta_start + d * (t / T - np.sin(w * t) / (2.0 * np.pi)), d * ((1.0 - np.cos(w * t)) / T),
-            d * (w * np.sin(w * t) / T))
+    return (
+        theta_start + d * (t / T - np.sin(w * t) / (2.0 * np.pi)),
+        d * ((1.0 - np.cos(w * t)) / T),
+        d * (w * np.sin(w * t) / T),
+    )
 
 
 @njit(cache=True)
@@ -236,7 +240,7 @@ def cholesky_solve(L, B):
 def accel(M, n, tau):
     """q̈ = M⁻¹ (B τ − n), B = [E; 0] (Cholesky: M is symmetric positive definite)."""
     rhs = -n
-    rhs[:tau.size] += tau
+    rhs[: tau.size] += tau
     return cholesky_solve(cholesky(M), rhs)
 
 
@@ -284,8 +288,9 @@ def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T_csr, n):
         Rp, Rm = rotation_321(pp[0], pp[1], pp[2]), rotation_321(pm[0], pm[1], pm[2])
         wp, wm = S_inv_apply(pp, nu[3:]), S_inv_apply(pm, nu[3:])
         for r in range(3):
-            D[r, i] = ((Rp[r, 0] - Rm[r, 0]) * nu[0] + (Rp[r, 1] - Rm[r, 1]) * nu[1]
-                       + (Rp[r, 2] - Rm[r, 2]) * nu[2]) / (2 * h)
+            D[r, i] = (
+                (Rp[r, 0] - Rm[r, 0]) * nu[0] + (Rp[r, 1] - Rm[r, 1]) * nu[1] + (Rp[r, 2] - Rm[r, 2]) * nu[2]
+            ) / (2 * h)
             D[3 + r, i] = (wp[r] - wm[r]) / (2 * h)
     drho_dot_dq = mat_mul(Pinv, times_T(dnu_dq, T_csr, n)) + mat_mul(D, J[3:])
     return J, drho_dot_dq
@@ -295,13 +300,13 @@ def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T_csr, n):
 def _chain(D, Jtip, drho_dot_dq, nj, with_q):
     """∂(·)/∂q (with_q) or ∂(·)/∂q̇ of a function of y = col{θ, θ̇, ρ, ρ̇} with ∂·/∂y = D:
     ∂y/∂q = [E; 0; J; ∂ρ̇/∂q], ∂y/∂q̇ = [0; E; 0; J]."""
-    rd = np.ascontiguousarray(D[:, 2 * nj + 6:2 * nj + 12])
+    rd = np.ascontiguousarray(D[:, 2 * nj + 6 : 2 * nj + 12])
     if with_q:
-        out = mat_mul(D[:, 2 * nj:2 * nj + 6], Jtip) + mat_mul(rd, drho_dot_dq)
+        out = mat_mul(D[:, 2 * nj : 2 * nj + 6], Jtip) + mat_mul(rd, drho_dot_dq)
         out[:, :nj] += D[:, :nj]
     else:
         out = mat_mul(rd, Jtip)
-        out[:, :nj] += D[:, nj:2 * nj]
+        out[:, :nj] += D[:, nj : 2 * nj]
     return out
 
 
@@ -311,7 +316,7 @@ def project(A, ptr, col, val, n):
     val[ptr[r]:ptr[r+1]] in columns col[ptr[r]:ptr[r+1]]): each fine coordinate of the SRMS
     depends on at most two modes, so this is ~10x less arithmetic than the dense product."""
     nf = A.shape[0]
-    C = np.zeros((n, nf))            # Tᵀ A, row by row of A (contiguous)
+    C = np.zeros((n, nf))  # Tᵀ A, row by row of A (contiguous)
     for r in range(nf):
         for k in range(ptr[r], ptr[r + 1]):
             c, w = col[k], val[k]
@@ -354,12 +359,12 @@ def closed_loop_jacobian(M, Rq, Rv, K, D, dtq, dtv, dtz, dtau_dt, dzq, dzv, dzz,
     J = np.zeros((N, N))
     for i in range(n):
         J[i, n + i] = 1.0
-    J[n:2 * n, :] = sol[:, :N]
+    J[n : 2 * n, :] = sol[:, :N]
     dfdt = np.zeros(N)
-    dfdt[n:2 * n] = sol[:, N]
+    dfdt[n : 2 * n] = sol[:, N]
     if nz:
-        J[2 * n:, :n] = dzq
-        J[2 * n:, n:2 * n] = dzv
-        J[2 * n:, 2 * n:] = dzz
-        dfdt[2 * n:] = dzdt
+        J[2 * n :, :n] = dzq
+        J[2 * n :, n : 2 * n] = dzv
+        J[2 * n :, 2 * n :] = dzz
+        dfdt[2 * n :] = dzdt
     return J, dfdt

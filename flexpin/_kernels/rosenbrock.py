@@ -20,6 +20,7 @@ Jacobian's first block row is exactly [0 I 0] (q̇ = v), so each linear system
 an (n + n_z)-square system (28 instead of 46 for the adaptive law), factorised once per attempt by
 Gaussian elimination with partial pivoting.
 """
+
 from __future__ import annotations
 
 import math
@@ -31,6 +32,7 @@ from numba.core.extending import intrinsic
 from .closed_loop import _closed_loop_f, jacobian, tip_divergence
 from .layouts import STALL_FRACTION, STALL_STEPS
 from .plant import mat_mul
+
 
 # ============================================================================ linear algebra
 @njit(cache=True)
@@ -117,8 +119,9 @@ def reduced_solve(LU, piv, J, c, n, r):
 
 # ============================================================================ one step attempt
 @njit(cache=True)
-def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, t, y, f0, J, dfdt,
-                       h, rtol, atol, start):
+def rosenbrock_attempt(
+    plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, t, y, f0, J, dfdt, h, rtol, atol, start
+):
     """One attempted Rosenbrock step of size h from (t, y) (the arithmetic of
     :meth:`flexpin.integrators.Rosenbrock._attempt`); ``start`` is :func:`closed_loop_f`'s output
     at (t, y) (f0 its first item).
@@ -177,9 +180,9 @@ def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, 
         acc += er * er
     err_norm = max(math.sqrt(acc / N), 1e-10) if finite else np.inf
     hk = mat_mul(H, Kst)
-    if err_norm > 1.0:   # rejected: no end point
+    if err_norm > 1.0:  # rejected: no end point
         return True, y_new, err_norm, hk, n_evals, start
-    end = _closed_loop_f(plant, K, D, law, t + h, y_new)   # the next step's first stage
+    end = _closed_loop_f(plant, K, D, law, t + h, y_new)  # the next step's first stage
     return True, y_new, err_norm, hk, n_evals + 1, end
 
 
@@ -187,7 +190,17 @@ def rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, 
 #: status codes of :func:`advance` and :func:`integrate` (EULER, CALLBACK: only from :func:`integrate`;
 #: CALLBACK: the derivative pass raised, the caller re-raises its exception)
 RUNNING, FINISHED, SINGULAR, UNDERFLOW, NOT_FINITE, ELASTIC, TIP_OR_ESTIMATE, EULER, CALLBACK, STALLED = (
-    0, 1, 2, 3, 4, 5, 6, 7, 8, 9)
+    0,
+    1,
+    2,
+    3,
+    4,
+    5,
+    6,
+    7,
+    8,
+    9,
+)
 
 
 @njit(cache=True)
@@ -211,9 +224,49 @@ def _dense_into(out, hk, y_old, y_new, f_old, f_new, h, s):
 
 
 @njit(cache=True)
-def advance(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
-            max_step, t_bound, rtol, atol, t, y, f0, end, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip,
-            dnu_dq, dt, h, t_out, k, X_out, elastic_bound, tip_checks, bounds, est_scale):
+def advance(
+    plant,
+    K,
+    D,
+    law,
+    gamma,
+    alpha,
+    gamma_i,
+    A,
+    C,
+    Mw,
+    E,
+    H,
+    new_f,
+    order,
+    safety,
+    fac_min,
+    fac_max,
+    max_step,
+    t_bound,
+    rtol,
+    atol,
+    t,
+    y,
+    f0,
+    end,
+    dtau_q,
+    dtau_v,
+    T_csr,
+    R_tip,
+    nu_tip,
+    Jb_tip,
+    dnu_dq,
+    dt,
+    h,
+    t_out,
+    k,
+    X_out,
+    elastic_bound,
+    tip_checks,
+    bounds,
+    est_scale,
+):
     """One accepted step of the compiled closed loop, everything :func:`flexpin.simulate.simulate`
     does per step: the Jacobian (from Pinocchio's derivative pass at (t, y), see :func:`jacobian`),
     the attempts of :meth:`flexpin.integrators.Rosenbrock.step` with its step-size control, the
@@ -227,14 +280,16 @@ def advance(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, orde
     n = plant.nq
     nj = plant.jtype.shape[0]
     _, M, qdd, tau, zdot, rho, rho_dot = end
-    J, dfdt = jacobian(plant, K, D, law, t, y, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip,
-                       Jb_tip, dnu_dq, dt)
+    J, dfdt = jacobian(
+        plant, K, D, law, t, y, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq, dt
+    )
     reject_last = False
     n_att = n_rej = n_ev = n_lu = 0
     while True:
         hh = min(h, max_step, t_bound - t)
-        ok, y_new, err, hk, ne, new_end = rosenbrock_attempt(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H,
-                                                            new_f, t, y, f0, J, dfdt, hh, rtol, atol, end)
+        ok, y_new, err, hk, ne, new_end = rosenbrock_attempt(
+            plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, t, y, f0, J, dfdt, hh, rtol, atol, end
+        )
         n_ev += ne
         if not ok:
             return SINGULAR, t, y, f0, end, hh, k, n_att, n_rej, n_ev, n_lu
@@ -263,9 +318,19 @@ def advance(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, orde
             return ELASTIC, t_new, y_new, new_end[0], new_end, h_next, k, n_att, n_rej, n_ev, n_lu
     if tip_checks:
         rho1, rho_dot1 = new_end[5], new_end[6]
-        finite, ep, ea, r_max, _ = tip_divergence(law.tcd, law.th0, law.thT, law.T, t_new, y_new[:nj].copy(),
-                                                  y_new[n:n + nj].copy(), rho1, rho_dot1,
-                                                  y_new[2 * n:].copy() if law.adaptive else np.zeros(0), est_scale)
+        finite, ep, ea, r_max, _ = tip_divergence(
+            law.tcd,
+            law.th0,
+            law.thT,
+            law.T,
+            t_new,
+            y_new[:nj].copy(),
+            y_new[n : n + nj].copy(),
+            rho1,
+            rho_dot1,
+            y_new[2 * n :].copy() if law.adaptive else np.zeros(0),
+            est_scale,
+        )
         if not finite or ep > bounds[0] or ea > bounds[1] or (law.adaptive and r_max > bounds[2]):
             return TIP_OR_ESTIMATE, t_new, y_new, new_end[0], new_end, h_next, k, n_att, n_rej, n_ev, n_lu
     # ---- dense output on [t, t_new]
@@ -317,9 +382,47 @@ def _fine(T_csr, x, start, n):
 
 
 @njit(cache=True)
-def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
-              max_step, t_bound, rtol, atol, T_csr, t, y, end, h, t_out, k, X_out, elastic_bound, tip_checks,
-              bounds, est_scale, callback, handle, io, t_yield, dt_rel, counts):
+def integrate(
+    plant,
+    K,
+    D,
+    law,
+    gamma,
+    alpha,
+    gamma_i,
+    A,
+    C,
+    Mw,
+    E,
+    H,
+    new_f,
+    order,
+    safety,
+    fac_min,
+    fac_max,
+    max_step,
+    t_bound,
+    rtol,
+    atol,
+    T_csr,
+    t,
+    y,
+    end,
+    h,
+    t_out,
+    k,
+    X_out,
+    elastic_bound,
+    tip_checks,
+    bounds,
+    est_scale,
+    callback,
+    handle,
+    io,
+    t_yield,
+    dt_rel,
+    counts,
+):
     """Accepted steps of :func:`advance` from (t, y) — each after Pinocchio's derivative pass at its
     start state — until t ≥ ``t_yield`` (status RUNNING: call again to go on), the end
     (FINISHED), or a stop: a status of :func:`advance`, EULER when the new state's tip (or the
@@ -351,16 +454,55 @@ def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, or
             if t - t_mark < STALL_FRACTION * t_bound:
                 return STALLED, t, y, end, h, k, t_good
             t_mark, s_mark = t, counts[0]
-        fine_in[0] = _fine(T_csr, y, 0, n)        # T q
-        fine_in[1] = _fine(T_csr, y, n, n)        # T q̇
-        fine_in[2] = _fine(T_csr, end[2], 0, n)   # T q̈
+        fine_in[0] = _fine(T_csr, y, 0, n)  # T q
+        fine_in[1] = _fine(T_csr, y, n, n)  # T q̇
+        fine_in[2] = _fine(T_csr, end[2], 0, n)  # T q̈
         done[0] = 0
-        if _call_address(callback, handle) != 0 or done[0] != 1:   # (done: set last by the callback)
+        if _call_address(callback, handle) != 0 or done[0] != 1:  # (done: set last by the callback)
             return CALLBACK, t, y, end, h, k, t_good
         code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = advance(
-            plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order, safety, fac_min, fac_max,
-            max_step, t_bound, rtol, atol, t, y, end[0], end, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip,
-            dnu_dq, dt_rel * max(1.0, abs(t)), h, t_out, k, X_out, elastic_bound, tip_checks, bounds, est_scale)
+            plant,
+            K,
+            D,
+            law,
+            gamma,
+            alpha,
+            gamma_i,
+            A,
+            C,
+            Mw,
+            E,
+            H,
+            new_f,
+            order,
+            safety,
+            fac_min,
+            fac_max,
+            max_step,
+            t_bound,
+            rtol,
+            atol,
+            t,
+            y,
+            end[0],
+            end,
+            dtau_q,
+            dtau_v,
+            T_csr,
+            R_tip,
+            nu_tip,
+            Jb_tip,
+            dnu_dq,
+            dt_rel * max(1.0, abs(t)),
+            h,
+            t_out,
+            k,
+            X_out,
+            elastic_bound,
+            tip_checks,
+            bounds,
+            est_scale,
+        )
         counts[1] += n_ev
         counts[2] += 1
         counts[3] += n_lu
@@ -371,7 +513,7 @@ def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, or
         t, y, end = t1, y1, end1
         if code == NOT_FINITE or code == ELASTIC or code == TIP_OR_ESTIMATE:
             return code, t, y, end, h, k, t_good
-        if not (_all_finite(end[2]) and _all_finite(end[3])):   # q̈, τ
+        if not (_all_finite(end[2]) and _all_finite(end[3])):  # q̈, τ
             return EULER, t, y, end, h, k, t_good
         t_good = t
         if code == FINISHED:
@@ -379,4 +521,3 @@ def integrate(plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, or
         if t >= t_yield:
             return RUNNING, t, y, end, h, k, t_good
     return FINISHED, t, y, end, h, k, t_good
-

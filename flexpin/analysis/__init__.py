@@ -9,6 +9,7 @@
   on a frequency grid, its index and :func:`mu_star` (§2, eqs. 2, 6–7);
 * :mod:`.closed_loop` — frozen-time closed-loop eigenvalues of the laws along the manoeuvre.
 """
+
 from .linearisation import LinearSystem, linearize
 from .modal import Modes, modes
 from .positive_real import PassivityResult, mu_star, passivity

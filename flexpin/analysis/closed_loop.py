@@ -32,6 +32,7 @@ see (10 parameters against 6 rows of W: the null space of A's â-columns) exact 
 their number is the nullity of those columns, and that many eigenvalues nearest 0 are left out of
 the largest real part (``n_zero``).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -85,8 +86,9 @@ class ClosedLoopEigenvalues:
         return f"{self.law} mu={self.mu:g}{extra}, {self.payload_mass:g} kg"
 
 
-def quasi_static_deflection(arm: FlexibleArm, trajectory: CycloidalTrajectory, t: float,
-                            iterations: int = 60) -> np.ndarray:
+def quasi_static_deflection(
+    arm: FlexibleArm, trajectory: CycloidalTrajectory, t: float, iterations: int = 60
+) -> np.ndarray:
     """q_e with the elastic rows of eq. (1) balanced for the rigid motion of the path at time t.
 
     Parameters
@@ -119,8 +121,9 @@ def quasi_static_deflection(arm: FlexibleArm, trajectory: CycloidalTrajectory, t
     return q
 
 
-def path_state(arm: FlexibleArm, trajectory: CycloidalTrajectory, t: float,
-               dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def path_state(
+    arm: FlexibleArm, trajectory: CycloidalTrajectory, t: float, dt: float = 1e-3
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The reference (q, v, q̈) at time t: θ_d(t) and its rates, the quasi-static deflection and its rates.
 
     Parameters
@@ -143,19 +146,27 @@ def path_state(arm: FlexibleArm, trajectory: CycloidalTrajectory, t: float,
     if arm.nq > nj:
         # three points inside [0, T] (the cycloid's jerk jumps at both ends): central, else one-sided
         T = float(trajectory.T)
-        if float(t) <= 0.0 or float(t) >= T:   # at rest before and after the manoeuvre
+        if float(t) <= 0.0 or float(t) >= T:  # at rest before and after the manoeuvre
             return q, v, a
         c = min(max(float(t), dt), T - dt) if T > 2 * dt else float(t)
         qs = [quasi_static_deflection(arm, trajectory, c + k * dt)[nj:] for k in (-1, 0, 1)]
         d1 = (qs[2] - qs[0]) / (2.0 * dt)
-        d2 = (qs[2] - 2.0 * qs[1] + qs[0]) / dt ** 2
+        d2 = (qs[2] - 2.0 * qs[1] + qs[0]) / dt**2
         v[nj:] = d1 + (float(t) - c) * d2
         a[nj:] = d2
     return q, v, a
 
 
-def closed_loop_eigenvalues(arm: FlexibleArm, law: str, mu: float = 0.99, times=None, *, trajectory=None,
-                            a_hat=None, gains: PaperGains | None = None) -> ClosedLoopEigenvalues:
+def closed_loop_eigenvalues(
+    arm: FlexibleArm,
+    law: str,
+    mu: float = 0.99,
+    times=None,
+    *,
+    trajectory=None,
+    a_hat=None,
+    gains: PaperGains | None = None,
+) -> ClosedLoopEigenvalues:
     """Frozen-time eigenvalues of the closed loop along the manoeuvre.
 
     Parameters
@@ -198,7 +209,7 @@ def closed_loop_eigenvalues(arm: FlexibleArm, law: str, mu: float = 0.99, times=
         if ctrl.n_states:
             # the z-columns of A (∂q̈/∂â = M⁻¹B Ĵ_θᵀ W, ∂â̇/∂â = 0) have rank ≤ 6: each direction of â in
             # their null space is an exact zero eigenvalue; leave out that many eigenvalues nearest 0
-            cols = ls.A[:, 2 * arm.nq:]
+            cols = ls.A[:, 2 * arm.nq :]
             sv = np.linalg.svd(cols, compute_uv=False)
             nullity = int(cols.shape[1] - np.sum(sv > ZERO_TOL * max(sv.max(), 1e-300)))
             zero[np.argsort(np.abs(ev))[:nullity]] = True
@@ -211,5 +222,6 @@ def closed_loop_eigenvalues(arm: FlexibleArm, law: str, mu: float = 0.99, times=
     extra = "" if not ctrl.n_states else ("a_hat=a" if a_hat is None else "a_hat given")
     if a_hat is not None and ctrl.n_states and not np.any(np.asarray(a_hat, dtype=float)):
         extra = "a_hat=0"
-    return ClosedLoopEigenvalues(law, float(g.mu), float(arm.payload.mass), times, np.array(mx), evs,
-                                 np.array(nz), np.array(wi), extra)
+    return ClosedLoopEigenvalues(
+        law, float(g.mu), float(arm.payload.mass), times, np.array(mx), evs, np.array(nz), np.array(wi), extra
+    )

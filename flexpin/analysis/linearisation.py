@@ -19,6 +19,7 @@ with the measurement y = col{θ, θ̇, ρ, ρ̇}.  The Jacobians are analytic:
 Outputs, in this order: ρ̇ (6), ρ̇_μ = J_θ θ̇ + μ J_e q̇_e (6, eq. 2), θ̇ (n_joints), q_e (n_modes),
 ρ (6).  D (feedthrough) is zero.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -90,8 +91,20 @@ class LinearSystem:
         if outputs is None:
             return self
         r = self.output_rows(outputs)
-        return LinearSystem(self.A, self.B, self.C[r], self.D[r], list(self.state_names), list(self.input_names),
-                            [self.output_names[i] for i in r], self.x0, self.u0, self.t, self.mu, self.closed_loop)
+        return LinearSystem(
+            self.A,
+            self.B,
+            self.C[r],
+            self.D[r],
+            list(self.state_names),
+            list(self.input_names),
+            [self.output_names[i] for i in r],
+            self.x0,
+            self.u0,
+            self.t,
+            self.mu,
+            self.closed_loop,
+        )
 
     def eigenvalues(self) -> np.ndarray:
         """Eigenvalues of A, sorted by real part (largest last)."""
@@ -113,10 +126,19 @@ class LinearSystem:
         try:
             import control
         except ImportError as exc:
-            raise InputError("to_control: python-control is not installed; install the optional extra with "
-                             "`pip install -e '.[control]'` (or `pip install control`)") from exc
-        return control.ss(self.A, self.B, self.C, self.D, states=list(self.state_names),
-                          inputs=list(self.input_names), outputs=list(self.output_names))
+            raise InputError(
+                "to_control: python-control is not installed; install the optional extra with "
+                "`pip install -e '.[control]'` (or `pip install control`)"
+            ) from exc
+        return control.ss(
+            self.A,
+            self.B,
+            self.C,
+            self.D,
+            states=list(self.state_names),
+            inputs=list(self.input_names),
+            outputs=list(self.output_names),
+        )
 
 
 def _fine_rnea_derivatives(arm: FlexibleArm, q, v, qdd) -> tuple[np.ndarray, np.ndarray]:
@@ -128,8 +150,8 @@ def _fine_rnea_derivatives(arm: FlexibleArm, q, v, qdd) -> tuple[np.ndarray, np.
 
 def _chain(d_dy: np.ndarray, J: np.ndarray, drho_dot_dq: np.ndarray, nj: int) -> tuple[np.ndarray, np.ndarray]:
     """(∂·/∂q, ∂·/∂v) of a function of y = col{θ, θ̇, ρ, ρ̇} whose ∂·/∂y is ``d_dy``."""
-    d_th, d_thd = d_dy[:, :nj], d_dy[:, nj:2 * nj]
-    d_r, d_rd = d_dy[:, 2 * nj:2 * nj + 6], d_dy[:, 2 * nj + 6:2 * nj + 12]
+    d_th, d_thd = d_dy[:, :nj], d_dy[:, nj : 2 * nj]
+    d_r, d_rd = d_dy[:, 2 * nj : 2 * nj + 6], d_dy[:, 2 * nj + 6 : 2 * nj + 12]
     dq = d_r @ J + d_rd @ drho_dot_dq
     dq[:, :nj] += d_th
     dv = d_rd @ J
@@ -144,7 +166,6 @@ def state_names(arm: FlexibleArm, controller: Controller | None = None) -> list[
     if nz:
         labels = None
         if nz == 10 and getattr(controller, "adaptive", False):
-
             labels = list(PARAM_NAMES)
         names += [f"z:{labels[i] if labels else i}" for i in range(nz)]
     return names
@@ -152,9 +173,13 @@ def state_names(arm: FlexibleArm, controller: Controller | None = None) -> list[
 
 def output_names(arm: FlexibleArm) -> list[str]:
     """Names of the outputs ρ̇, ρ̇_μ, θ̇, q_e, ρ."""
-    return ([f"rho_dot:{n}" for n in RHO_NAMES] + [f"rho_dot_mu:{n}" for n in RHO_NAMES]
-            + [f"theta_dot:{j}" for j in arm.joint_names]
-            + [f"q_e:{c}" for c in arm.coordinate_names[arm.n_joints:]] + [f"rho:{n}" for n in RHO_NAMES])
+    return (
+        [f"rho_dot:{n}" for n in RHO_NAMES]
+        + [f"rho_dot_mu:{n}" for n in RHO_NAMES]
+        + [f"theta_dot:{j}" for j in arm.joint_names]
+        + [f"q_e:{c}" for c in arm.coordinate_names[arm.n_joints :]]
+        + [f"rho:{n}" for n in RHO_NAMES]
+    )
 
 
 def output_matrix(arm: FlexibleArm, q: np.ndarray, v: np.ndarray, mu: float) -> np.ndarray:
@@ -172,15 +197,25 @@ def output_matrix(arm: FlexibleArm, q: np.ndarray, v: np.ndarray, mu: float) -> 
     C[0:6, :n], C[0:6, n:] = drd_dq, J
     C[6:12, :n] = drd_dq - (1.0 - mu) * dJe_dq
     C[6:12, n:] = J
-    C[6:12, n + nj:] *= mu
-    C[12:12 + nj, n:n + nj] = np.eye(nj)
-    C[12 + nj:12 + nj + ne, nj:n] = np.eye(ne)
-    C[12 + nj + ne:, :n] = J
+    C[6:12, n + nj :] *= mu
+    C[12 : 12 + nj, n : n + nj] = np.eye(nj)
+    C[12 + nj : 12 + nj + ne, nj:n] = np.eye(ne)
+    C[12 + nj + ne :, :n] = J
     return C
 
 
-def linearize(arm: FlexibleArm, q=None, v=None, tau=None, controller: Controller | None = None, *,
-              t: float = 0.0, z=None, mu: float | None = None, qdd=None) -> LinearSystem:
+def linearize(
+    arm: FlexibleArm,
+    q=None,
+    v=None,
+    tau=None,
+    controller: Controller | None = None,
+    *,
+    t: float = 0.0,
+    z=None,
+    mu: float | None = None,
+    qdd=None,
+) -> LinearSystem:
     """Linearise the truth model about a state, torque-driven or closed by a controller.
 
     Parameters
@@ -243,30 +278,40 @@ def linearize(arm: FlexibleArm, q=None, v=None, tau=None, controller: Controller
     N = 2 * n + nz
     rhs = np.zeros((n, N))
     rhs[:, :n] = -(Rq + K)
-    rhs[:, n:2 * n] = -(Rv + Dm)
+    rhs[:, n : 2 * n] = -(Rv + Dm)
     A = np.zeros((N, N))
-    A[:n, n:2 * n] = np.eye(n)
+    A[:n, n : 2 * n] = np.eye(n)
     if controller is not None:
         _, _, J, drd_dq = arm.tip_state_derivatives(q, v)
         tq, tv = _chain(dtau_dy, J, drd_dq, nj)
         rhs[:nj, :n] += tq
-        rhs[:nj, n:2 * n] += tv
+        rhs[:nj, n : 2 * n] += tv
         if nz:
-            rhs[:nj, 2 * n:] += dtau_dz
+            rhs[:nj, 2 * n :] += dtau_dz
             zq, zv = _chain(dzd_dy, J, drd_dq, nj)
-            A[2 * n:, :n], A[2 * n:, n:2 * n], A[2 * n:, 2 * n:] = zq, zv, dzd_dz
-    A[n:2 * n, :] = np.linalg.solve(M, rhs)
+            A[2 * n :, :n], A[2 * n :, n : 2 * n], A[2 * n :, 2 * n :] = zq, zv, dzd_dz
+    A[n : 2 * n, :] = np.linalg.solve(M, rhs)
     Bm = np.zeros((N, nj))
-    Bm[n:2 * n] = np.linalg.solve(M, arm.B)
+    Bm[n : 2 * n] = np.linalg.solve(M, arm.B)
     Cm = np.zeros((18 + n, N))
-    Cm[:, :2 * n] = output_matrix(arm, q, v, mu)
-    return LinearSystem(A, Bm, Cm, np.zeros((Cm.shape[0], nj)), state_names(arm, controller),
-                        [f"tau:{j}" for j in arm.joint_names], output_names(arm),
-                        np.concatenate([q, v, z]), u0, t, mu, controller is not None)
+    Cm[:, : 2 * n] = output_matrix(arm, q, v, mu)
+    return LinearSystem(
+        A,
+        Bm,
+        Cm,
+        np.zeros((Cm.shape[0], nj)),
+        state_names(arm, controller),
+        [f"tau:{j}" for j in arm.joint_names],
+        output_names(arm),
+        np.concatenate([q, v, z]),
+        u0,
+        t,
+        mu,
+        controller is not None,
+    )
 
 
-def closed_loop_rhs(arm: FlexibleArm, controller: Controller | None, t: float, x: np.ndarray,
-                    tau=None) -> np.ndarray:
+def closed_loop_rhs(arm: FlexibleArm, controller: Controller | None, t: float, x: np.ndarray, tau=None) -> np.ndarray:
     """f(t, x) of the (closed-loop) truth model, the function :func:`linearize` differentiates.
 
     Parameters
@@ -286,7 +331,7 @@ def closed_loop_rhs(arm: FlexibleArm, controller: Controller | None, t: float, x
         ẋ.
     """
     n, nj = arm.nq, arm.n_joints
-    q, v, z = x[:n], x[n:2 * n], x[2 * n:]
+    q, v, z = x[:n], x[n : 2 * n], x[2 * n :]
     u = np.zeros(nj) if tau is None else np.asarray(tau, dtype=float)
     zdot = np.zeros(0)
     if controller is not None:

@@ -12,6 +12,7 @@ Shapes are mass-normalised (φᵢᵀ M φⱼ = δᵢⱼ) columns over the full q
 With structural damping (``arm.damping`` ≠ 0) ``damping_ratios`` are ζᵢ = φᵢᵀ D φᵢ / (2 ωᵢ), the
 modal (first-order) ratios, exact when D is diagonal in the modes (e.g. one clamped beam).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -77,10 +78,19 @@ class Modes:
         """One row per mode: index, rad/s, Hz, ζ, dominant coordinate and link."""
         rows = []
         for i, w in enumerate(self.frequencies):
-            rows.append(dict(mode=i + 1, rad_s=float(w), hz=float(w / (2 * np.pi)),
-                             damping_ratio=None if self.damping_ratios is None or not np.isfinite(
-                                 self.damping_ratios[i]) else float(self.damping_ratios[i]),
-                             rigid=bool(i < self.n_rigid), dominant=self.dominant(i), link=self.dominant_link(i)))
+            rows.append(
+                dict(
+                    mode=i + 1,
+                    rad_s=float(w),
+                    hz=float(w / (2 * np.pi)),
+                    damping_ratio=None
+                    if self.damping_ratios is None or not np.isfinite(self.damping_ratios[i])
+                    else float(self.damping_ratios[i]),
+                    rigid=bool(i < self.n_rigid),
+                    dominant=self.dominant(i),
+                    link=self.dominant_link(i),
+                )
+            )
         return rows
 
 

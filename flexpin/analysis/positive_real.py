@@ -42,6 +42,7 @@ Normalisation.  ν(ω) = λ_min(G + Gᴴ) / (2 ‖G(jω)‖₂) ∈ [−1, 1]: t
 G at ω, scale-free (independent of the payload's size and of units).  The passivity index is
 min_ω ν(ω); the map is declared passive when index ≥ −tol (tol = 1e-9: rounding of the 6 × 6 solve).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -107,16 +108,26 @@ class PassivityResult:
         s = f"mu = {self.mu:g}: {v}, index {self.index:.3e}"
         if self.violations:
             w = min(self.violations, key=lambda b: b["nu_worst"])
-            s += (f"; violated in {len(self.violations)} band(s), worst at {w['omega_worst']:.4g} rad/s "
-                  f"(elastic mode {w['mode']}, {w['mode_rad_s']:.4g} rad/s)")
+            s += (
+                f"; violated in {len(self.violations)} band(s), worst at {w['omega_worst']:.4g} rad/s "
+                f"(elastic mode {w['mode']}, {w['mode_rad_s']:.4g} rad/s)"
+            )
         return s
 
 
 class _Transfer:
     """G(s) = J_θ X_θ(s) + μ J_e X_e(s) on a grid, X = s (s² M + s D + K)⁻¹ B J_θᵀ computed once."""
 
-    def __init__(self, arm: FlexibleArm, q: np.ndarray, damping_ratio: float, sigma: float, omegas=None,
-                 points_per_mode: int = 17, joints_modes=None):
+    def __init__(
+        self,
+        arm: FlexibleArm,
+        q: np.ndarray,
+        damping_ratio: float,
+        sigma: float,
+        omegas=None,
+        points_per_mode: int = 17,
+        joints_modes=None,
+    ):
         n, nj = arm.nq, arm.n_joints
         md = joints_modes if joints_modes is not None else modes(arm, q, "free")
         M = arm.mass_matrix(q)
@@ -146,7 +157,7 @@ class _Transfer:
             Xm[i] = s * np.linalg.solve(s * s * M + s * D + K, Bf)
         self.Xm = Xm
         # rigid residue R0 = lim_{s→0} s G(s) = J_θ M_θθ⁻¹ J_θᵀ (the q_e rows of the rigid modes vanish)
-        Phi_r = md.shapes[:, :md.n_rigid]
+        Phi_r = md.shapes[:, : md.n_rigid]
         self.R0 = Jt @ Phi_r[:nj] @ Phi_r[:nj].T @ Jt.T if md.n_rigid else np.zeros((6, 6))
         self.nj = nj
 
@@ -190,10 +201,18 @@ def _bands(omegas, nu, tol, w_modes) -> list[dict]:
         j = i
         while j + 1 < bad.size and bad[j + 1]:
             j += 1
-        k = i + int(np.argmin(nu[i:j + 1]))
+        k = i + int(np.argmin(nu[i : j + 1]))
         m = int(np.argmin(np.abs(w_modes - omegas[k]))) if w_modes.size else -1
-        out.append(dict(omega_lo=float(omegas[i]), omega_hi=float(omegas[j]), omega_worst=float(omegas[k]),
-                        nu_worst=float(nu[k]), mode=m + 1, mode_rad_s=float(w_modes[m]) if m >= 0 else float("nan")))
+        out.append(
+            dict(
+                omega_lo=float(omegas[i]),
+                omega_hi=float(omegas[j]),
+                omega_worst=float(omegas[k]),
+                nu_worst=float(nu[k]),
+                mode=m + 1,
+                mode_rad_s=float(w_modes[m]) if m >= 0 else float("nan"),
+            )
+        )
         i = j + 1
     return out
 
@@ -219,15 +238,38 @@ def _result(tf: _Transfer, mu: float, damping_ratio: float, sigma: float, tol: f
     _, nu_m = _nu(tf.G(mu, "modes")) if tf.w_modes.size else (None, np.zeros(0))
     R0 = tf.R0
     scale = max(float(np.abs(R0).max()), 1e-300)
-    rigid_ok = bool(np.abs(R0 - R0.T).max() <= 1e-9 * scale and np.linalg.eigvalsh(0.5 * (R0 + R0.T)).min() >= -1e-9 * scale)
+    rigid_ok = bool(
+        np.abs(R0 - R0.T).max() <= 1e-9 * scale and np.linalg.eigvalsh(0.5 * (R0 + R0.T)).min() >= -1e-9 * scale
+    )
     index = float(min(nu.min(), nu_m.min() if nu_m.size else np.inf))
     viol = _bands(tf.omegas, nu, tol, tf.w_modes)
-    return PassivityResult(bool(index >= -tol and rigid_ok), index, viol, tf.omegas, lam, nu, mu, rigid_ok,
-                           tf.w_modes, nu_m, damping_ratio, sigma, tol)
+    return PassivityResult(
+        bool(index >= -tol and rigid_ok),
+        index,
+        viol,
+        tf.omegas,
+        lam,
+        nu,
+        mu,
+        rigid_ok,
+        tf.w_modes,
+        nu_m,
+        damping_ratio,
+        sigma,
+        tol,
+    )
 
 
-def passivity(arm: FlexibleArm, q=None, mu: float = 0.99, omegas=None, *, damping_ratio: float = DAMPING_RATIO,
-              sigma: float = 0.0, tol: float = TOL) -> PassivityResult:
+def passivity(
+    arm: FlexibleArm,
+    q=None,
+    mu: float = 0.99,
+    omegas=None,
+    *,
+    damping_ratio: float = DAMPING_RATIO,
+    sigma: float = 0.0,
+    tol: float = TOL,
+) -> PassivityResult:
     """Evaluate the μ-tip passivity certificate of J_θ⁻ᵀτ ↦ ρ̇_μ at configuration q.
 
     Parameters
@@ -254,8 +296,16 @@ def passivity(arm: FlexibleArm, q=None, mu: float = 0.99, omegas=None, *, dampin
     return _result(_Transfer(arm, q, damping_ratio, sigma, omegas), mu, damping_ratio, sigma, tol)
 
 
-def mu_star(arm: FlexibleArm, q=None, omegas=None, *, damping_ratio: float = DAMPING_RATIO, sigma: float = 0.0,
-            tol: float = TOL, iterations: int = 40) -> tuple[float, PassivityResult]:
+def mu_star(
+    arm: FlexibleArm,
+    q=None,
+    omegas=None,
+    *,
+    damping_ratio: float = DAMPING_RATIO,
+    sigma: float = 0.0,
+    tol: float = TOL,
+    iterations: int = 40,
+) -> tuple[float, PassivityResult]:
     """The largest μ in [0, 1] for which the map is passive (bisection; G is affine in μ).
 
     Parameters
@@ -293,8 +343,9 @@ def mu_star(arm: FlexibleArm, q=None, omegas=None, *, damping_ratio: float = DAM
     return lo, best
 
 
-def index_curve(arm: FlexibleArm, q=None, mus=None, *, damping_ratio: float = DAMPING_RATIO,
-                sigma: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+def index_curve(
+    arm: FlexibleArm, q=None, mus=None, *, damping_ratio: float = DAMPING_RATIO, sigma: float = 0.0
+) -> tuple[np.ndarray, np.ndarray]:
     """The passivity index against μ at one configuration (one transfer evaluation for all μ).
 
     Parameters

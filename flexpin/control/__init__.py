@@ -8,18 +8,48 @@
 * :mod:`.joint_pd` — a joint-space PD (a baseline, and a compiled-path example);
 * :mod:`.approx` — the large-payload approximate model of eqs. (6)–(7), for analysis and tests.
 """
+
 from .approx import ElasticPayloadModel, RigidPayloadModel
 from .base import Controller, Measurement, TorqueFunction
 from .gains import DivergenceBounds, PaperGains, gamma_integral, nu_d_history
 from .joint_pd import JointPDController
-from .mu_tip import (CONTROLLERS, AdaptiveController, FixedParameterController, MuTipController, MuTipTerms,
-                     PDController, make_controller)
+from .mu_tip import (
+    CONTROLLERS,
+    AdaptiveController,
+    FixedParameterController,
+    MuTipController,
+    MuTipTerms,
+    PDController,
+    make_controller,
+)
 from .payload_regressor import cross_op_right, mass_times, regressor
 from .trajectory import TABLE2_PAPER, CycloidalTrajectory, Desired, table2
 from .waypoints import WaypointTrajectory
 
-__all__ = ["ElasticPayloadModel", "RigidPayloadModel", "Controller", "Measurement", "TorqueFunction",
-           "DivergenceBounds", "PaperGains", "gamma_integral", "nu_d_history", "JointPDController", "CONTROLLERS",
-           "AdaptiveController", "FixedParameterController", "MuTipController", "MuTipTerms", "PDController",
-           "make_controller", "cross_op_right", "mass_times", "regressor", "TABLE2_PAPER", "CycloidalTrajectory",
-           "Desired", "table2", "WaypointTrajectory"]
+__all__ = [
+    "ElasticPayloadModel",
+    "RigidPayloadModel",
+    "Controller",
+    "Measurement",
+    "TorqueFunction",
+    "DivergenceBounds",
+    "PaperGains",
+    "gamma_integral",
+    "nu_d_history",
+    "JointPDController",
+    "CONTROLLERS",
+    "AdaptiveController",
+    "FixedParameterController",
+    "MuTipController",
+    "MuTipTerms",
+    "PDController",
+    "make_controller",
+    "cross_op_right",
+    "mass_times",
+    "regressor",
+    "TABLE2_PAPER",
+    "CycloidalTrajectory",
+    "Desired",
+    "table2",
+    "WaypointTrajectory",
+]

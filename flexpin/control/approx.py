@@ -30,6 +30,7 @@ under the adaptive law *exactly as analysed in §3* — ν_r of eq. (13) with P_
 the *true* a: it is an analysis signal (available here because we simulate the model), which the
 implementable summary law removes by setting ρ_μd ≈ ρ_d.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -44,8 +45,13 @@ from ..model.payload import Payload, cross_op
 from .base import Controller, Measurement
 from .payload_regressor import _P, _P_dot, _P_inv, _regressor
 
-__all__ = ["payload_acceleration", "elastic_acceleration", "RigidPayloadModel", "ElasticPayloadModel",
-           "analysis_closed_loop"]
+__all__ = [
+    "payload_acceleration",
+    "elastic_acceleration",
+    "RigidPayloadModel",
+    "ElasticPayloadModel",
+    "analysis_closed_loop",
+]
 
 
 def payload_acceleration(M_t: np.ndarray, nu_t: np.ndarray, wrench: np.ndarray) -> np.ndarray:
@@ -63,14 +69,21 @@ def payload_acceleration(M_t: np.ndarray, nu_t: np.ndarray, wrench: np.ndarray) 
     return np.linalg.solve(M_t, wrench - cross_op(nu_t) @ (M_t @ nu_t))
 
 
-def elastic_acceleration(M_ee_hat: np.ndarray, D_ee: np.ndarray, K_ee: np.ndarray, J_e_hat: np.ndarray,
-                         q_e: np.ndarray, q_e_dot: np.ndarray, wrench: np.ndarray,
-                         C_e: np.ndarray | None = None) -> np.ndarray:
+def elastic_acceleration(
+    M_ee_hat: np.ndarray,
+    D_ee: np.ndarray,
+    K_ee: np.ndarray,
+    J_e_hat: np.ndarray,
+    q_e: np.ndarray,
+    q_e_dot: np.ndarray,
+    wrench: np.ndarray,
+    C_e: np.ndarray | None = None,
+) -> np.ndarray:
     """q̈_e of eq. (7): M̂_ee q̈_e = −Ĵ_eᵀ f − D_ee q̇_e − K_ee q_e + C_e q̇_e, f = Ĵ_θ^{-T} τ."""
     rhs = -J_e_hat.T @ wrench - D_ee @ q_e_dot - K_ee @ q_e
     if C_e is not None:
         rhs = rhs + C_e @ q_e_dot
-    from scipy.linalg import cho_factor, cho_solve   # (imported on use: scipy.linalg costs 0.25 s)
+    from scipy.linalg import cho_factor, cho_solve  # (imported on use: scipy.linalg costs 0.25 s)
 
     return cho_solve(cho_factor(M_ee_hat), rhs)
 
@@ -123,8 +136,16 @@ class RigidPayloadModel:
         nu_dot = payload_acceleration(self.M_t, Jb @ theta_dot, f)
         return np.linalg.solve(Jb, nu_dot - bias)
 
-    def simulate(self, controller: Controller, t_final: float, theta0=None, theta_dot0=None,
-                 dt_out: float = 0.01, rtol: float = 1e-9, atol: float = 1e-11) -> dict:
+    def simulate(
+        self,
+        controller: Controller,
+        t_final: float,
+        theta0=None,
+        theta_dot0=None,
+        dt_out: float = 0.01,
+        rtol: float = 1e-9,
+        atol: float = 1e-11,
+    ) -> dict:
         """Integrate the closed loop (explicit DOP853; this model is not stiff).
 
         Returns
@@ -138,19 +159,19 @@ class RigidPayloadModel:
         x0 = np.concatenate([th0, thd0, controller.initial_state()])
 
         def f(t, x):
-            th, thd, z = x[:n], x[n:2 * n], x[2 * n:]
+            th, thd, z = x[:n], x[n : 2 * n], x[2 * n :]
             tau, zd = controller.output(t, self.measurement(th, thd), z)
             return np.concatenate([thd, self.forward_dynamics(th, thd, tau), zd])
 
         t_out = np.linspace(0.0, t_final, int(round(t_final / dt_out)) + 1)
-        from scipy.integrate import solve_ivp   # (imported on use: 0.4 s)
+        from scipy.integrate import solve_ivp  # (imported on use: 0.4 s)
 
         sol = solve_ivp(f, (0.0, t_final), x0, method="DOP853", t_eval=t_out, rtol=rtol, atol=atol)
         if not sol.success:
             raise RuntimeError(f"approximate-model integration failed: {sol.message}")
         X = sol.y.T
-        taus = [controller.output(t, self.measurement(x[:n], x[n:2 * n]), x[2 * n:])[0] for t, x in zip(sol.t, X)]
-        return dict(t=sol.t, theta=X[:, :n], theta_dot=X[:, n:2 * n], z=X[:, 2 * n:], tau=np.array(taus))
+        taus = [controller.output(t, self.measurement(x[:n], x[n : 2 * n]), x[2 * n :])[0] for t, x in zip(sol.t, X)]
+        return dict(t=sol.t, theta=X[:, :n], theta_dot=X[:, n : 2 * n], z=X[:, 2 * n :], tau=np.array(taus))
 
 
 # ============================================================================ elastic test system
@@ -198,15 +219,31 @@ class ElasticPayloadModel:
     def rhs(self, x: np.ndarray, wrench: np.ndarray) -> np.ndarray:
         """ẋ for state x = col{ρ, ν_t, q_e, q̇_e} under the body wrench f."""
         ne = self.n_e
-        rho, nu, qe, qed = x[:6], x[6:12], x[12:12 + ne], x[12 + ne:12 + 2 * ne]
+        rho, nu, qe, qed = x[:6], x[6:12], x[12 : 12 + ne], x[12 + ne : 12 + 2 * ne]
         J_e_hat = _P(rho) @ self.J_e
-        return np.concatenate([_P_inv(rho) @ nu, payload_acceleration(self.payload.M_t, nu, wrench), qed,
-                               elastic_acceleration(self.M_ee_hat, self.D_ee, self.K_ee, J_e_hat, qe, qed, wrench)])
+        return np.concatenate(
+            [
+                _P_inv(rho) @ nu,
+                payload_acceleration(self.payload.M_t, nu, wrench),
+                qed,
+                elastic_acceleration(self.M_ee_hat, self.D_ee, self.K_ee, J_e_hat, qe, qed, wrench),
+            ]
+        )
 
 
-def analysis_closed_loop(model: ElasticPayloadModel, trajectory, gains, t_final: float, *,
-                         a_hat0=None, rho0=None, nu0=None, dt_out: float = 0.01,
-                         rtol: float = 1e-10, atol: float = 1e-10) -> dict:
+def analysis_closed_loop(
+    model: ElasticPayloadModel,
+    trajectory,
+    gains,
+    t_final: float,
+    *,
+    a_hat0=None,
+    rho0=None,
+    nu0=None,
+    dt_out: float = 0.01,
+    rtol: float = 1e-10,
+    atol: float = 1e-10,
+) -> dict:
     """The adaptive law of §3 on :class:`ElasticPayloadModel`, with the analysis signals.
 
     Controller (on the wrench level, f = Ĵ_θ^{-T} τ)::
@@ -244,7 +281,7 @@ def analysis_closed_loop(model: ElasticPayloadModel, trajectory, gains, t_final:
     mu, Lam, Kd, Gam = gains.mu, gains.Lambda, gains.K_d, gains.Gamma
     Gam_inv = np.linalg.inv(Gam)
     J_e = model.J_e
-    from scipy.linalg import cho_factor, cho_solve   # (imported on use: scipy.linalg costs 0.25 s)
+    from scipy.linalg import cho_factor, cho_solve  # (imported on use: scipy.linalg costs 0.25 s)
 
     Mc = cho_factor(model.M_ee_hat)
     d0 = trajectory(0.0)
@@ -273,8 +310,25 @@ def analysis_closed_loop(model: ElasticPayloadModel, trajectory, gains, t_final:
         W = _regressor(nu_r_dot, nu_r, nu)
         f = W @ a_hat - Pinv.T @ (Kd @ s)
         f_d = W @ a_true
-        return dict(rho=rho, nu=nu, qe=qe, qed=qed, a_hat=a_hat, qD=qD, qDd=qDd, P=P, s=s, e=e, nu_r=nu_r,
-                    W=W, f=f, f_d=f_d, qt=qt, qtd=qtd, rho_tilde=rho - d.rho)
+        return dict(
+            rho=rho,
+            nu=nu,
+            qe=qe,
+            qed=qed,
+            a_hat=a_hat,
+            qD=qD,
+            qDd=qDd,
+            P=P,
+            s=s,
+            e=e,
+            nu_r=nu_r,
+            W=W,
+            f=f,
+            f_d=f_d,
+            qt=qt,
+            qtd=qtd,
+            rho_tilde=rho - d.rho,
+        )
 
     def rhs(t, x):
         g = signals(t, x)
@@ -288,12 +342,12 @@ def analysis_closed_loop(model: ElasticPayloadModel, trajectory, gains, t_final:
         qtd = g["qtd"]
         dx[i_edis] = (1.0 - mu) * qtd @ model.D_ee @ qtd
         dx[i_diss] = s @ Kd @ s + dx[i_edis]
-        dx[i_pass] = s @ (P.T @ (f - f_d))       # s_μᵀ J_θ^{-T} τ̃ = s_μᵀ P_tᵀ f̃
+        dx[i_pass] = s @ (P.T @ (f - f_d))  # s_μᵀ J_θ^{-T} τ̃ = s_μᵀ P_tᵀ f̃
         return dx
 
     x0 = np.concatenate([rho0, nu0, np.zeros(2 * ne), a0, np.zeros(2 * ne), [0.0, 0.0, 0.0]])
     t_out = np.linspace(0.0, t_final, int(round(t_final / dt_out)) + 1)
-    from scipy.integrate import solve_ivp   # (imported on use: 0.4 s)
+    from scipy.integrate import solve_ivp  # (imported on use: 0.4 s)
 
     sol = solve_ivp(rhs, (0.0, t_final), x0, method="DOP853", t_eval=t_out, rtol=rtol, atol=atol)
     if not sol.success:
@@ -304,7 +358,8 @@ def analysis_closed_loop(model: ElasticPayloadModel, trajectory, gains, t_final:
         nu_r_tilde = g["nu"] - g["nu_r"]
         qt, qtd = g["qt"], g["qtd"]
         storage = 0.5 * nu_r_tilde @ M_t @ nu_r_tilde + 0.5 * (1.0 - mu) * (
-            qtd @ model.M_ee_hat @ qtd + qt @ model.K_ee @ qt)
+            qtd @ model.M_ee_hat @ qtd + qt @ model.K_ee @ qt
+        )
         at = g["a_hat"] - a_true
         S_mu.append(storage)
         V.append(storage + 0.5 * at @ Gam_inv @ at)
@@ -312,9 +367,19 @@ def analysis_closed_loop(model: ElasticPayloadModel, trajectory, gains, t_final:
         rt.append(g["rho_tilde"])
         ss.append(g["s"])
         ah.append(g["a_hat"])
-    return dict(t=sol.t, V=np.array(V), storage=np.array(S_mu), V_dot_predicted=np.array(Vdot),
-                dissipated=sol.y[i_diss], passivity=sol.y[i_pass], elastic_dissipated=sol.y[i_edis], rho_tilde=np.array(rt), s_mu=np.array(ss),
-                a_hat=np.array(ah), q_e=sol.y[i_q].T)
+    return dict(
+        t=sol.t,
+        V=np.array(V),
+        storage=np.array(S_mu),
+        V_dot_predicted=np.array(Vdot),
+        dissipated=sol.y[i_diss],
+        passivity=sol.y[i_pass],
+        elastic_dissipated=sol.y[i_edis],
+        rho_tilde=np.array(rt),
+        s_mu=np.array(ss),
+        a_hat=np.array(ah),
+        q_e=sol.y[i_q].T,
+    )
 
 
 def rigid_lyapunov(model: RigidPayloadModel, controller, run: dict) -> dict:

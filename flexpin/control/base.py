@@ -3,6 +3,7 @@
 A controller receives a :class:`Measurement` — θ, θ̇, ρ, ρ̇, exactly what the paper allows it
 to sense — and never the elastic coordinates q_e, which stay inside the truth model.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -35,7 +36,7 @@ class Measurement:
     def from_vector(cls, y: np.ndarray, n_joints: int) -> "Measurement":
         """Inverse of :meth:`as_vector`."""
         n = n_joints
-        return cls(y[:n], y[n:2 * n], y[2 * n:2 * n + 6], y[2 * n + 6:2 * n + 12])
+        return cls(y[:n], y[n : 2 * n], y[2 * n : 2 * n + 6], y[2 * n + 6 : 2 * n + 12])
 
 
 class Controller:

@@ -7,6 +7,7 @@
 payload (the designer's nominal knowledge); :meth:`PaperGains.design` takes the design payload
 explicitly so that the choice is visible.
 """
+
 from __future__ import annotations
 
 import functools
@@ -47,8 +48,13 @@ def _kept_on_path(trajectory, store: str, key, compute):
     duration and rigid kinematics; at most 9 entries); the caller gets copies."""
     if type(trajectory) is not CycloidalTrajectory:
         return compute()
-    full = (trajectory.theta_start.tobytes(), trajectory.theta_final.tobytes(), float(trajectory.T),
-            id(trajectory.kinematics), key)
+    full = (
+        trajectory.theta_start.tobytes(),
+        trajectory.theta_final.tobytes(),
+        float(trajectory.T),
+        id(trajectory.kinematics),
+        key,
+    )
     cache = trajectory.__dict__.setdefault(store, {})
     hit = cache.get(full)
     if hit is None or hit[1] is not trajectory.kinematics:
@@ -147,8 +153,18 @@ class PaperGains:
     overridden: tuple = field(default=())
 
     @classmethod
-    def design(cls, payload: Payload, trajectory, *, Omega_c: float = 1.0, mu: float = 0.99,
-               Lambda=None, K_d=None, Gamma=None, n_nodes: int = 240) -> "PaperGains":
+    def design(
+        cls,
+        payload: Payload,
+        trajectory,
+        *,
+        Omega_c: float = 1.0,
+        mu: float = 0.99,
+        Lambda=None,
+        K_d=None,
+        Gamma=None,
+        n_nodes: int = 240,
+    ) -> "PaperGains":
         """The paper's gains for a design payload and a prescribed trajectory.
 
         Parameters
@@ -192,8 +208,10 @@ class PaperGains:
             dg = np.diag(G)
             if np.any(dg <= 0) or not np.all(np.isfinite(dg)):
                 bad = [i for i in range(10) if not dg[i] > 0]
-                raise InputError(f"gains.Gamma: the trajectory does not excite parameter(s) {bad} "
-                                 f"(zero diagonal of the Gamma integral); give gains.Gamma explicitly")
+                raise InputError(
+                    f"gains.Gamma: the trajectory does not excite parameter(s) {bad} "
+                    f"(zero diagonal of the Gamma integral); give gains.Gamma explicitly"
+                )
             Gam = np.diag(10.0 * Omega_c / dg)
         else:
             Gam, _ = _square(Gamma, 10, "gains.Gamma"), over.append("Gamma")
@@ -201,12 +219,19 @@ class PaperGains:
 
     def to_dict(self) -> dict:
         """A JSON-able record of the gains (matrices as nested lists)."""
-        return dict(Omega_c=self.Omega_c, mu=self.mu, Lambda=self.Lambda.tolist(), K_d=self.K_d.tolist(),
-                    Gamma_diag=np.diag(self.Gamma).tolist(), Gamma=self.Gamma.tolist(),
-                    a_design=self.a_design.tolist(), rho_bar_d=self.rho_bar_d.tolist(),
-                    overridden=list(self.overridden),
-                    design="K_d = Omega_c P_t^T(rho_bar_d) M_t P_t(rho_bar_d), "
-                           "Gamma_mm = 10 Omega_c / [int_0^T W^T Kbar_d^-1 W dt]_mm, M_t of a_design")
+        return dict(
+            Omega_c=self.Omega_c,
+            mu=self.mu,
+            Lambda=self.Lambda.tolist(),
+            K_d=self.K_d.tolist(),
+            Gamma_diag=np.diag(self.Gamma).tolist(),
+            Gamma=self.Gamma.tolist(),
+            a_design=self.a_design.tolist(),
+            rho_bar_d=self.rho_bar_d.tolist(),
+            overridden=list(self.overridden),
+            design="K_d = Omega_c P_t^T(rho_bar_d) M_t P_t(rho_bar_d), "
+            "Gamma_mm = 10 Omega_c / [int_0^T W^T Kbar_d^-1 W dt]_mm, M_t of a_design",
+        )
 
 
 # ============================================================================ divergence
@@ -242,5 +267,3 @@ def _estimate_scale(a_design: np.ndarray) -> np.ndarray:
     c = max(np.abs(a_design[1:4]).max(), m * 1.0)
     J = max(np.abs(a_design[4:]).max(), m * 1.0)
     return np.concatenate([[m], np.full(3, c), np.full(6, J)])
-
-

@@ -6,6 +6,7 @@ It measures only the joint angles and rates (no tip sensing), so with flexible l
 textbook collocated, passive controller; flexpin's benchmark uses it on the SRMS.  Its Jacobian
 is exact and constant: ∂τ/∂θ = −K_p, ∂τ/∂θ̇ = −K_d.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -33,8 +34,10 @@ class JointPDController(Controller):
 
     def __init__(self, trajectory, K_p, K_d):
         if not callable(getattr(trajectory, "joint", None)):
-            raise InputError("trajectory: needs a joint(t) -> (theta, theta_dot, theta_ddot) method, "
-                             f"got {type(trajectory).__name__}")
+            raise InputError(
+                "trajectory: needs a joint(t) -> (theta, theta_dot, theta_ddot) method, "
+                f"got {type(trajectory).__name__}"
+            )
         n = np.asarray(trajectory.joint(0.0)[0]).size
         self.trajectory = trajectory
         self.n = n
@@ -69,14 +72,30 @@ class JointPDController(Controller):
         cd = tr.kinematics._chain
         rigid = rigid_view(cd)
         zero66 = np.zeros((6, 6))
-        return LawData(JOINT_PD, rigid, rigid, np.array(tr.theta_start, dtype=float), np.array(tr.theta_final, dtype=float),
-                       float(tr.T), 0.0, zero66, zero66, zero66, np.zeros(10), True, False, False, self.K_p, self.K_d,
-                       cd)
+        return LawData(
+            JOINT_PD,
+            rigid,
+            rigid,
+            np.array(tr.theta_start, dtype=float),
+            np.array(tr.theta_final, dtype=float),
+            float(tr.T),
+            0.0,
+            zero66,
+            zero66,
+            zero66,
+            np.zeros(10),
+            True,
+            False,
+            False,
+            self.K_p,
+            self.K_d,
+            cd,
+        )
 
     def jacobian(self, t: float, y: Measurement, z: np.ndarray):
         """Exact (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z), y = col{θ, θ̇, ρ, ρ̇}."""
         n = self.n
         dtau_dy = np.zeros((n, 2 * n + 12))
         dtau_dy[:, :n] = -self.K_p
-        dtau_dy[:, n:2 * n] = -self.K_d
+        dtau_dy[:, n : 2 * n] = -self.K_d
         return dtau_dy, np.zeros((n, 0)), np.zeros((0, 2 * n + 12)), np.zeros((0, 0))

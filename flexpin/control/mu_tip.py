@@ -51,6 +51,7 @@ Implementation: in the default configuration (``P_t_of="rho_d"``, ``eq30="hat_on
 (``_output_numpy``, ``_jacobian_numpy``, :meth:`MuTipController.terms`) is the reference they
 are tested against, and serves every other configuration.
 """
+
 from __future__ import annotations
 
 from __future__ import annotations
@@ -69,16 +70,38 @@ from ..model.packing import rigid_view
 from ..model.payload import PARAM_NAMES, cross_op, mass_matrix_from_params
 from .base import Controller, Measurement
 from .gains import DivergenceBounds, PaperGains, _estimate_scale
-from .payload_regressor import (_EMPTY, _P, _P_dot, _P_inv, _ad, _cross_apply, _crossT_apply, _dPx_drho,
-                        _M_apply, _regressor, _sk, _wrap_angles, _Yt_apply, cross_op_right, mass_times)
+from .payload_regressor import (
+    _EMPTY,
+    _P,
+    _P_dot,
+    _P_inv,
+    _ad,
+    _cross_apply,
+    _crossT_apply,
+    _dPx_drho,
+    _M_apply,
+    _regressor,
+    _sk,
+    _wrap_angles,
+    _Yt_apply,
+    cross_op_right,
+    mass_times,
+)
 from .trajectory import CycloidalTrajectory
 
-__all__ = ["MuTipTerms", "MuTipController", "PDController", "FixedParameterController", "AdaptiveController",
-           "make_controller", "CONTROLLERS"]
+__all__ = [
+    "MuTipTerms",
+    "MuTipController",
+    "PDController",
+    "FixedParameterController",
+    "AdaptiveController",
+    "make_controller",
+    "CONTROLLERS",
+]
 
 
 # ============================================================================ numba kernels
-_KERNEL = None      # flexpin._kernels.mu_tip once loaded
+_KERNEL = None  # flexpin._kernels.mu_tip once loaded
 
 
 def _mu_tip_kernel():
@@ -143,8 +166,15 @@ class MuTipController(Controller):
     #: True when â is a state (adaptive law)
     adaptive = False
 
-    def __init__(self, kinematics, trajectory, gains: PaperGains, bounds: DivergenceBounds | None = None,
-                 P_t_of: str = "rho_d", eq30: str = "hat_on_feedforward"):
+    def __init__(
+        self,
+        kinematics,
+        trajectory,
+        gains: PaperGains,
+        bounds: DivergenceBounds | None = None,
+        P_t_of: str = "rho_d",
+        eq30: str = "hat_on_feedforward",
+    ):
         kin = getattr(kinematics, "rigid", kinematics)
         if not isinstance(kin, RigidKinematics):
             raise InputError(f"kinematics: expected a RigidKinematics or FlexibleArm, got {type(kinematics).__name__}")
@@ -166,7 +196,7 @@ class MuTipController(Controller):
         self.bounds = bounds or DivergenceBounds()
         self.P_t_of = P_t_of
         self._model = m
-        self._data = pin.Data(m)   # own Data: the trajectory may share the kinematics object
+        self._data = pin.Data(m)  # own Data: the trajectory may share the kinematics object
         self._ee = kin.ee_id
         mu = gains.mu
         self.mu = mu
@@ -175,19 +205,23 @@ class MuTipController(Controller):
         self._Gam = np.ascontiguousarray(gains.Gamma)
         self._est_scale = _estimate_scale(gains.a_design)
         self._des_cache: dict = {}
-        self._zero_ff = False       # PD: â ≡ 0, no feed-forward
-        _mu_tip_kernel()            # load (or compile once, then cache on disk) the numba kernels
+        self._zero_ff = False  # PD: â ≡ 0, no feed-forward
+        _mu_tip_kernel()  # load (or compile once, then cache on disk) the numba kernels
         # compiled rigid kinematics of the controller's chain and, for the paper's cycloidal path,
         # of the desired motion (one kernel call each instead of several Pinocchio calls)
-        from .._kernels import plant   # (deferred for start-up time, as _mu_tip_kernel)
+        from .._kernels import plant  # (deferred for start-up time, as _mu_tip_kernel)
 
         self._kern = plant
         self._chain = kin._chain
         self._cycloid = None
         if type(trajectory) is CycloidalTrajectory and trajectory.kinematics._chain is not None:
             tr = trajectory
-            self._cycloid = (tr.kinematics._chain, np.array(tr.theta_start, dtype=float),
-                             np.array(tr.theta_final, dtype=float), float(tr.T))
+            self._cycloid = (
+                tr.kinematics._chain,
+                np.array(tr.theta_start, dtype=float),
+                np.array(tr.theta_final, dtype=float),
+                float(tr.T),
+            )
 
     # ------------------------------------------------------------------ pieces
     def _desired(self, t: float):
@@ -195,7 +229,7 @@ class MuTipController(Controller):
         c = self._des_cache.get(t)
         if c is None and self._cycloid is not None:
             c = self._kern.cycloid_desired(*self._cycloid, t)
-            if c[0][4] != c[0][4]:   # NaN: Euler singularity; the generic path below explains it
+            if c[0][4] != c[0][4]:  # NaN: Euler singularity; the generic path below explains it
                 c = None
             else:
                 if len(self._des_cache) > 16:
@@ -286,8 +320,30 @@ class MuTipController(Controller):
             a_hat_dot = -self._Gam @ (_Yt_apply(nu_r_dot, u) + _Yt_apply(nu_t, _crossT_apply(nu_r, u)))
         else:
             u, a_hat_dot = None, _EMPTY
-        cache = (theta, theta_dot, rho, rho_dot, F, Jb, Pinv_F, e, e_dot, s, P_rho, P_r, Pdot_r, x,
-                 nu_t, nu_r, nu_r_dot, a_hat, W, wrench, Ks, u)
+        cache = (
+            theta,
+            theta_dot,
+            rho,
+            rho_dot,
+            F,
+            Jb,
+            Pinv_F,
+            e,
+            e_dot,
+            s,
+            P_rho,
+            P_r,
+            Pdot_r,
+            x,
+            nu_t,
+            nu_r,
+            nu_r_dot,
+            a_hat,
+            W,
+            wrench,
+            Ks,
+            u,
+        )
         return tau, a_hat_dot, cache, (rho_d, rho_dot_d, rho_ddot_d)
 
     def _kernel_args(self, t: float, y: Measurement, z: np.ndarray):
@@ -297,30 +353,71 @@ class MuTipController(Controller):
         rho_dot = np.ascontiguousarray(y.rho_dot, dtype=float)
         a_hat = np.ascontiguousarray(self.a_hat_of(z), dtype=float)
         if theta_dot.shape != (6,) or rho.shape != (6,) or rho_dot.shape != (6,) or a_hat.shape != (10,):
-            raise InputError(f"measurement: expected theta_dot, rho, rho_dot of shape (6,) and a_hat of (10,), "
-                             f"got {theta_dot.shape}, {rho.shape}, {rho_dot.shape}, {a_hat.shape}")
+            raise InputError(
+                f"measurement: expected theta_dot, rho, rho_dot of shape (6,) and a_hat of (10,), "
+                f"got {theta_dot.shape}, {rho.shape}, {rho_dot.shape}, {a_hat.shape}"
+            )
         rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d = self._desired(float(t))
         if self._chain is not None:
-            p, R, J_hat = self._kern.rigid_placement_and_jacobian(self._chain, np.ascontiguousarray(y.theta, dtype=float))
+            p, R, J_hat = self._kern.rigid_placement_and_jacobian(
+                self._chain, np.ascontiguousarray(y.theta, dtype=float)
+            )
         else:
             M, J_hat = self._rigid_placement(np.asarray(y.theta, dtype=float))
             p, R = M.translation, M.rotation
-        return (theta_dot, rho, rho_dot, p, R, J_hat, rho_d, rho_dot_d, rho_ddot_d,
-                P_d, Pdot_d, self.mu, self._Lam, self._Kd, self._Gam, a_hat, self._zero_ff, self.adaptive)
+        return (
+            theta_dot,
+            rho,
+            rho_dot,
+            p,
+            R,
+            J_hat,
+            rho_d,
+            rho_dot_d,
+            rho_ddot_d,
+            P_d,
+            Pdot_d,
+            self.mu,
+            self._Lam,
+            self._Kd,
+            self._Gam,
+            a_hat,
+            self._zero_ff,
+            self.adaptive,
+        )
 
     def _law_data(self):
         """The law packed for :mod:`flexpin._closed_loop_kernel` (the built-in PD, fixed and
         adaptive laws with P_t of ρ_d on a compiled cycloidal path), else None."""
-        if (type(self) not in (PDController, FixedParameterController, AdaptiveController)
-                or not self._output_compiled() or self._chain is None or self._cycloid is None):
+        if (
+            type(self) not in (PDController, FixedParameterController, AdaptiveController)
+            or not self._output_compiled()
+            or self._chain is None
+            or self._cycloid is None
+        ):
             return None
         tcd, th0, thT, T = self._cycloid
         a_fixed = np.zeros(10) if self.adaptive else np.array(self.a_hat_of(np.zeros(0)), dtype=float)
         zero66 = np.zeros((6, 6))
-        return LawData(MU_TIP, rigid_view(self._chain), rigid_view(tcd), th0, thT, T, float(self.mu), self._Lam,
-                       self._Kd, self._Gam,
-                       a_fixed, bool(self._zero_ff), bool(self.adaptive), self.eq30 == "as_printed",
-                       zero66, zero66, self._chain)
+        return LawData(
+            MU_TIP,
+            rigid_view(self._chain),
+            rigid_view(tcd),
+            th0,
+            thT,
+            T,
+            float(self.mu),
+            self._Lam,
+            self._Kd,
+            self._Gam,
+            a_fixed,
+            bool(self._zero_ff),
+            bool(self.adaptive),
+            self.eq30 == "as_printed",
+            zero66,
+            zero66,
+            self._chain,
+        )
 
     def _uses_kernel(self) -> bool:
         """True in the default configuration, which the compiled kernels implement."""
@@ -350,13 +447,19 @@ class MuTipController(Controller):
         """:meth:`signals` at many samples (rows): an array (7, m, 6) of ρ_d, ρ̇_d, ρ − ρ_d, ρ̇ − ρ̇_d,
         ρ̃_μ, s_μ and ρ − F(θ) (angle differences wrapped).  One compiled call for the built-in laws."""
         law = self._law_data()
-        if law is not None:   # (the signals do not depend on the form of eq. 30)
-            from .._kernels import closed_loop   # (deferred for start-up time, as _mu_tip_kernel)
+        if law is not None:  # (the signals do not depend on the form of eq. 30)
+            from .._kernels import closed_loop  # (deferred for start-up time, as _mu_tip_kernel)
 
             c = np.ascontiguousarray
-            return closed_loop.mu_tip_signals(law, c(t, dtype=float), c(theta, dtype=float), c(theta_dot, dtype=float),
-                                  c(rho, dtype=float), c(rho_dot, dtype=float),
-                                  c(z, dtype=float) if self.adaptive else np.zeros((len(t), 0)))
+            return closed_loop.mu_tip_signals(
+                law,
+                c(t, dtype=float),
+                c(theta, dtype=float),
+                c(theta_dot, dtype=float),
+                c(rho, dtype=float),
+                c(rho_dot, dtype=float),
+                c(z, dtype=float) if self.adaptive else np.zeros((len(t), 0)),
+            )
         out = np.empty((7, len(t), 6))
         for i, (ti, th, thd, r, rd, zi) in enumerate(zip(t, theta, theta_dot, rho, rho_dot, z)):
             rho_d, rho_dot_d, e, s_mu, F = self.signals(float(ti), Measurement(th, thd, r, rd), zi)
@@ -388,8 +491,7 @@ class MuTipController(Controller):
         """All the summary's intermediate quantities at one instant (for result files and tests)."""
         tau, zdot, c, des = self._terms(t, y, z, True)
         (_, _, _, _, _, _, _, e, e_dot, s, _, _, _, _, nu_t, nu_r, nu_r_dot, a_hat, W, _, _, _) = c
-        return MuTipTerms(des[0], des[1], des[2], e, e_dot, s, nu_t, nu_r, nu_r_dot, W, a_hat, tau,
-                          zdot)
+        return MuTipTerms(des[0], des[1], des[2], e, e_dot, s, nu_t, nu_r, nu_r_dot, W, a_hat, tau, zdot)
 
     def jacobian(self, t: float, y: Measurement, z: np.ndarray):
         """Analytic (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z), y = col{θ, θ̇, ρ, ρ̇}.
@@ -409,8 +511,30 @@ class MuTipController(Controller):
         if self.P_t_of != "rho_d" or self.eq30 != "hat_on_feedforward":
             return super().jacobian(t, y, z)
         tau, zdot, c, _ = self._terms(t, y, z, True)
-        (theta, theta_dot, rho, rho_dot, F, Jb, Pinv_F, e, e_dot, s, P_rho, P_r, Pdot_r, x,
-         nu_t, nu_r, nu_r_dot, a_hat, W, wrench, Ks, u) = c
+        (
+            theta,
+            theta_dot,
+            rho,
+            rho_dot,
+            F,
+            Jb,
+            Pinv_F,
+            e,
+            e_dot,
+            s,
+            P_rho,
+            P_r,
+            Pdot_r,
+            x,
+            nu_t,
+            nu_r,
+            nu_r_dot,
+            a_hat,
+            W,
+            wrench,
+            Ks,
+            u,
+        ) = c
         Jt = Pinv_F @ Jb
         n = 6
         mu, Lam = self.mu, self._Lam
@@ -458,21 +582,31 @@ class MuTipController(Controller):
         Q[:3, 3:] = _sk(u[:3])
         dg = Q @ dnu_r + cross_op(nu_r).T @ du
         # Y(ν)ᵀ u = Y(u)ᵀ ν (M_t symmetric), so d(Y(ν̇_r)ᵀ u) = Y(u)ᵀ dν̇_r + Y(ν̇_r)ᵀ du
-        dWtu = (mass_times(u).T @ dnu_r_dot + mass_times(nu_r_dot).T @ du
-                + mass_times(g).T @ dnu_t + mass_times(nu_t).T @ dg)
+        dWtu = (
+            mass_times(u).T @ dnu_r_dot
+            + mass_times(nu_r_dot).T @ du
+            + mass_times(g).T @ dnu_t
+            + mass_times(nu_t).T @ dg
+        )
         dzd_dy = -self._Gam @ dWtu
         return dtau_dy, dtau_dz, dzd_dy, np.zeros((10, 10))
 
     def diverged(self, t: float, y: Measurement, z: np.ndarray) -> str | None:
         """A message when ρ̃, â or the measurement leave the bounds of :class:`DivergenceBounds`."""
         z = np.asarray(z, dtype=float)
-        if self._cycloid is not None:   # compiled: one call (runs after every integrator step)
-            from .._kernels import closed_loop   # (deferred for start-up time, as _mu_tip_kernel)
+        if self._cycloid is not None:  # compiled: one call (runs after every integrator step)
+            from .._kernels import closed_loop  # (deferred for start-up time, as _mu_tip_kernel)
 
             finite, ep, ea, r_max, m = closed_loop.tip_divergence(
-                *self._cycloid, float(t), np.asarray(y.theta, dtype=float), np.asarray(y.theta_dot, dtype=float),
-                np.asarray(y.rho, dtype=float), np.asarray(y.rho_dot, dtype=float),
-                z if self.adaptive else np.zeros(0), self._est_scale)
+                *self._cycloid,
+                float(t),
+                np.asarray(y.theta, dtype=float),
+                np.asarray(y.theta_dot, dtype=float),
+                np.asarray(y.rho, dtype=float),
+                np.asarray(y.rho_dot, dtype=float),
+                z if self.adaptive else np.zeros(0),
+                self._est_scale,
+            )
         else:
             finite = bool(np.all(np.isfinite(y.as_vector())) and np.all(np.isfinite(z)))
             if finite:
@@ -490,8 +624,10 @@ class MuTipController(Controller):
             return f"tip attitude error {ea:.3g} rad exceeds {b.attitude_error:g} rad"
         if self.adaptive:
             if r_max > b.estimate_factor:
-                return (f"parameter estimate {PARAM_NAMES[m]} = {z[m]:.3g} exceeds {b.estimate_factor:g} x "
-                        f"its design scale {self._est_scale[m]:.3g}")
+                return (
+                    f"parameter estimate {PARAM_NAMES[m]} = {z[m]:.3g} exceeds {b.estimate_factor:g} x "
+                    f"its design scale {self._est_scale[m]:.3g}"
+                )
         return None
 
 
@@ -512,7 +648,6 @@ class PDController(MuTipController):
 
     def a_hat_of(self, z):
         return np.zeros(10)
-
 
 
 class FixedParameterController(MuTipController):
@@ -562,8 +697,9 @@ class AdaptiveController(MuTipController):
 CONTROLLERS = {"pd": PDController, "fixed": FixedParameterController, "adaptive": AdaptiveController}
 
 
-def make_controller(name: str, kinematics, trajectory, gains: PaperGains, *, a=None, a_hat0=None,
-                    bounds: DivergenceBounds | None = None) -> MuTipController:
+def make_controller(
+    name: str, kinematics, trajectory, gains: PaperGains, *, a=None, a_hat0=None, bounds: DivergenceBounds | None = None
+) -> MuTipController:
     """Build one of the paper's three controllers by name ("pd", "fixed", "adaptive").
 
     Parameters
@@ -591,4 +727,3 @@ def make_controller(name: str, kinematics, trajectory, gains: PaperGains, *, a=N
     if name == "fixed":
         return FixedParameterController(kinematics, trajectory, gains, a=a, bounds=bounds)
     return AdaptiveController(kinematics, trajectory, gains, a_hat0=a_hat0, bounds=bounds)
-

@@ -6,6 +6,7 @@ with a = col{m_t, c_t, j_t} ordered as :attr:`flexpin.Payload.params`.  Besides 
 this module holds the allocation-free products the laws evaluate ~10⁵ times per run (M_t(a) ν,
 Y(ν)ᵀ u, (ν^⊗)ᵀ u, ν^⊗ x) and the small kinematic derivatives of their analytic Jacobian.
 """
+
 from __future__ import annotations
 
 import math
@@ -76,8 +77,8 @@ def mass_times(nu) -> np.ndarray:
     v, w = nu[:3], nu[3:]
     Y = np.zeros((6, 10))
     Y[:3, 0] = v
-    Y[:3, 1:4] = _sk(w)           # −c × ω = ω × c
-    Y[3:, 1:4] = -_sk(v)          # c × v = −v × c
+    Y[:3, 1:4] = _sk(w)  # −c × ω = ω × c
+    Y[3:, 1:4] = -_sk(v)  # c × v = −v × c
     # J ω with j = [J11, J22, J33, J12, J13, J23]
     Y[3, 4], Y[3, 7], Y[3, 8] = w[0], w[1], w[2]
     Y[4, 5], Y[4, 7], Y[4, 9] = w[1], w[0], w[2]
@@ -129,31 +130,52 @@ def _M_apply(a, nu) -> np.ndarray:
     """M_t(a) ν = col{m v − c × ω, c × v + J ω} without forming M_t (hot path)."""
     m, c0, c1, c2, J11, J22, J33, J12, J13, J23 = a
     v0, v1, v2, w0, w1, w2 = nu
-    return np.array([m * v0 - (c1 * w2 - c2 * w1), m * v1 - (c2 * w0 - c0 * w2), m * v2 - (c0 * w1 - c1 * w0),
-                     c1 * v2 - c2 * v1 + J11 * w0 + J12 * w1 + J13 * w2,
-                     c2 * v0 - c0 * v2 + J12 * w0 + J22 * w1 + J23 * w2,
-                     c0 * v1 - c1 * v0 + J13 * w0 + J23 * w1 + J33 * w2])
+    return np.array(
+        [
+            m * v0 - (c1 * w2 - c2 * w1),
+            m * v1 - (c2 * w0 - c0 * w2),
+            m * v2 - (c0 * w1 - c1 * w0),
+            c1 * v2 - c2 * v1 + J11 * w0 + J12 * w1 + J13 * w2,
+            c2 * v0 - c0 * v2 + J12 * w0 + J22 * w1 + J23 * w2,
+            c0 * v1 - c1 * v0 + J13 * w0 + J23 * w1 + J33 * w2,
+        ]
+    )
 
 
 def _Yt_apply(nu, u) -> np.ndarray:
     """Y(ν)ᵀ u (10,) without forming Y: col{v·u₁, u₁ × ω + v × u₂, Ω(ω)ᵀ u₂}."""
     v0, v1, v2, w0, w1, w2 = nu
     a0, a1, a2, b0, b1, b2 = u
-    return np.array([v0 * a0 + v1 * a1 + v2 * a2,
-                     a1 * w2 - a2 * w1 + v1 * b2 - v2 * b1,
-                     a2 * w0 - a0 * w2 + v2 * b0 - v0 * b2,
-                     a0 * w1 - a1 * w0 + v0 * b1 - v1 * b0,
-                     w0 * b0, w1 * b1, w2 * b2, w1 * b0 + w0 * b1, w2 * b0 + w0 * b2, w2 * b1 + w1 * b2])
+    return np.array(
+        [
+            v0 * a0 + v1 * a1 + v2 * a2,
+            a1 * w2 - a2 * w1 + v1 * b2 - v2 * b1,
+            a2 * w0 - a0 * w2 + v2 * b0 - v0 * b2,
+            a0 * w1 - a1 * w0 + v0 * b1 - v1 * b0,
+            w0 * b0,
+            w1 * b1,
+            w2 * b2,
+            w1 * b0 + w0 * b1,
+            w2 * b0 + w0 * b2,
+            w2 * b1 + w1 * b2,
+        ]
+    )
 
 
 def _crossT_apply(nu, u) -> np.ndarray:
     """(ν^⊗)ᵀ u = col{u₂ × v + u₁ × ω, u₂ × ω} for ν = col{v, ω}, u = col{u₁, u₂}."""
     v0, v1, v2, w0, w1, w2 = nu
     a0, a1, a2, b0, b1, b2 = u
-    return np.array([b1 * v2 - b2 * v1 + a1 * w2 - a2 * w1,
-                     b2 * v0 - b0 * v2 + a2 * w0 - a0 * w2,
-                     b0 * v1 - b1 * v0 + a0 * w1 - a1 * w0,
-                     b1 * w2 - b2 * w1, b2 * w0 - b0 * w2, b0 * w1 - b1 * w0])
+    return np.array(
+        [
+            b1 * v2 - b2 * v1 + a1 * w2 - a2 * w1,
+            b2 * v0 - b0 * v2 + a2 * w0 - a0 * w2,
+            b0 * v1 - b1 * v0 + a0 * w1 - a1 * w0,
+            b1 * w2 - b2 * w1,
+            b2 * w0 - b0 * w2,
+            b0 * w1 - b1 * w0,
+        ]
+    )
 
 
 def _cross_apply(nu, x) -> np.ndarray:
@@ -161,11 +183,16 @@ def _cross_apply(nu, x) -> np.ndarray:
     v0, v1, v2, w0, w1, w2 = nu
     f0, f1, f2, n0, n1, n2 = x
     a0, a1, a2 = w1 * f2 - w2 * f1, w2 * f0 - w0 * f2, w0 * f1 - w1 * f0
-    return np.array([a0, a1, a2,
-                     v1 * f2 - v2 * f1 + w1 * n2 - w2 * n1,
-                     v2 * f0 - v0 * f2 + w2 * n0 - w0 * n2,
-                     v0 * f1 - v1 * f0 + w0 * n1 - w1 * n0])
+    return np.array(
+        [
+            a0,
+            a1,
+            a2,
+            v1 * f2 - v2 * f1 + w1 * n2 - w2 * n1,
+            v2 * f0 - v0 * f2 + w2 * n0 - w0 * n2,
+            v0 * f1 - v1 * f0 + w0 * n1 - w1 * n0,
+        ]
+    )
 
 
 _EMPTY = np.zeros(0)
-

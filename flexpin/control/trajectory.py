@@ -4,6 +4,7 @@
 reference comes from the rigid kinematics of that joint path, analytically:
 ρ_d = F(θ), ρ̇_d = J_θ θ̇, ρ̈_d = J_θ θ̈ + J̇_θ θ̇ (no differencing of samples).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -84,28 +85,35 @@ class CycloidalTrajectory:
                 th, thd, thdd = self.joint(t)
                 rest = self.kinematics.rho_derivatives(th, thd, thdd)
                 for a in rest:
-                    a.setflags(write=False)   # shared by every Desired at rest
+                    a.setflags(write=False)  # shared by every Desired at rest
                 self.__dict__[key] = rest
             return Desired(t, *rest)
         th, thd, thdd = self.joint(t)
         rho, rho_dot, rho_ddot = self.kinematics._rho_derivatives(th, thd, thdd)
-        if rho[4] != rho[4]:   # NaN: the kernel's mark of the Euler singularity
-            self.kinematics.rho_derivatives(th, thd, thdd)   # raises SingularityError, explained
+        if rho[4] != rho[4]:  # NaN: the kernel's mark of the Euler singularity
+            self.kinematics.rho_derivatives(th, thd, thdd)  # raises SingularityError, explained
         return Desired(t, rho, rho_dot, rho_ddot)
 
     def sample(self, t) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """ρ_d, ρ̇_d, ρ̈_d at the times ``t`` as (len(t), 6) arrays."""
         ds = [self(ti) for ti in np.atleast_1d(t)]
-        return (np.array([d.rho for d in ds]), np.array([d.rho_dot for d in ds]),
-                np.array([d.rho_ddot for d in ds]))
+        return (np.array([d.rho for d in ds]), np.array([d.rho_dot for d in ds]), np.array([d.rho_ddot for d in ds]))
 
 
 #: Table 2 of the paper: maximum absolute values of the prescribed trajectory.
 TABLE2_PAPER = {
-    "x": (16.2, "m"), "y": (9.18, "m"), "z": (5.30, "m"),
-    "psi1": (0.83, "rad"), "psi2": (0.51, "rad"), "psi3": (1.39, "rad"),
-    "x_dot": (0.637, "m/s"), "y_dot": (0.959, "m/s"), "z_dot": (0.600, "m/s"),
-    "psi1_dot": (9.39, "crad/s"), "psi2_dot": (6.53, "crad/s"), "psi3_dot": (0.14, "rad/s"),
+    "x": (16.2, "m"),
+    "y": (9.18, "m"),
+    "z": (5.30, "m"),
+    "psi1": (0.83, "rad"),
+    "psi2": (0.51, "rad"),
+    "psi3": (1.39, "rad"),
+    "x_dot": (0.637, "m/s"),
+    "y_dot": (0.959, "m/s"),
+    "z_dot": (0.600, "m/s"),
+    "psi1_dot": (9.39, "crad/s"),
+    "psi2_dot": (6.53, "crad/s"),
+    "psi3_dot": (0.14, "rad/s"),
 }
 
 

@@ -4,6 +4,7 @@ Segment k runs from waypoint θ_k to θ_{k+1} in ``durations[k]`` seconds with
 θ(t) = θ_k + (θ_{k+1} − θ_k)·[τ/d − sin(2πτ/d)/(2π)], τ = t − t_k, so the arm is at rest at
 every waypoint; ρ_d, ρ̇_d, ρ̈_d come from the rigid kinematics exactly as for the paper's path.
 """
+
 from __future__ import annotations
 
 import numpy as np

@@ -7,11 +7,28 @@
 * :mod:`.reproduce` — :func:`reproduce`: the whole §4 in parallel processes, ``flexpin reproduce``;
 * :mod:`.plots`, :mod:`.report` — Figs. 4–8 and ``report.md``.
 """
+
 from .cases import COORDS, PAPER_CASES, PAPER_CLAIMS, SWEEP_MASSES, case_name, case_signals, run_case, write_case
 from .diagnostics import DIAGNOSTICS, feedforward_wrench_error, run_diagnostic, static_tip_compliance
 from .reproduction import add_cli, reproduce, unstable_unexpected
 from .summary import case_summary, summarize
 
-__all__ = ["COORDS", "PAPER_CASES", "PAPER_CLAIMS", "SWEEP_MASSES", "case_name", "case_signals", "run_case",
-           "write_case", "DIAGNOSTICS", "feedforward_wrench_error", "run_diagnostic", "static_tip_compliance", "add_cli", "reproduce", "unstable_unexpected",
-           "case_summary", "summarize"]
+__all__ = [
+    "COORDS",
+    "PAPER_CASES",
+    "PAPER_CLAIMS",
+    "SWEEP_MASSES",
+    "case_name",
+    "case_signals",
+    "run_case",
+    "write_case",
+    "DIAGNOSTICS",
+    "feedforward_wrench_error",
+    "run_diagnostic",
+    "static_tip_compliance",
+    "add_cli",
+    "reproduce",
+    "unstable_unexpected",
+    "case_summary",
+    "summarize",
+]

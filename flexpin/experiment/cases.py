@@ -7,6 +7,7 @@
   in ``Result.extra`` and a full description in ``Result.meta``.
 * :func:`write_case` — ``name.npz`` (every time history) and ``name_errors.csv`` (tip errors).
 """
+
 from __future__ import annotations
 
 import csv
@@ -26,8 +27,18 @@ from ..sim.files import atomic_write_text
 from ..sim.result import Result, save_result
 from ..sim.simulation import simulate
 
-__all__ = ["run_case", "write_case", "case_signals", "COORDS", "POS_UNITS", "RATE_UNITS", "PAPER_CLAIMS",
-           "PAPER_CASES", "SWEEP_MASSES", "case_name"]
+__all__ = [
+    "run_case",
+    "write_case",
+    "case_signals",
+    "COORDS",
+    "POS_UNITS",
+    "RATE_UNITS",
+    "PAPER_CLAIMS",
+    "PAPER_CASES",
+    "SWEEP_MASSES",
+    "case_name",
+]
 
 #: Names and units of the six tip coordinates ρ = [x y z ψ1 ψ2 ψ3].
 COORDS = ("x", "y", "z", "psi1", "psi2", "psi3")
@@ -55,8 +66,10 @@ def case_name(controller: str, payload_mass: float) -> str:
 
 
 #: The runs of :func:`reproduce`: (name, controller, payload mass).
-PAPER_CASES = tuple([(case_name(c, 15000.0), c, 15000.0) for c in ("pd", "fixed", "adaptive")]
-                    + [(case_name("adaptive", m), "adaptive", m) for m in SWEEP_MASSES[1:]])
+PAPER_CASES = tuple(
+    [(case_name(c, 15000.0), c, 15000.0) for c in ("pd", "fixed", "adaptive")]
+    + [(case_name("adaptive", m), "adaptive", m) for m in SWEEP_MASSES[1:]]
+)
 
 
 # ============================================================================ one case
@@ -123,12 +136,16 @@ class _DelayedBar:
             if time.perf_counter() - self.start < self.DELAY or t >= self.t_final:
                 return
             tqdm = _tqdm()
-            self.bar = tqdm(total=round(self.t_final, 3), desc=self.name, unit="s", leave=True,
-                            bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s "
-                                       "[{elapsed}<{remaining}]")
+            self.bar = tqdm(
+                total=round(self.t_final, 3),
+                desc=self.name,
+                unit="s",
+                leave=True,
+                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s [{elapsed}<{remaining}]",
+            )
             self.bar.start_t = self.bar.last_print_t = self.start - time.perf_counter() + self.bar._time()
         if t - self.shown >= 0.01 * self.t_final or t >= self.t_final:
-            self.bar.n = round(t, 3)      # set, not accumulate: no rounding drift past the total
+            self.bar.n = round(t, 3)  # set, not accumulate: no rounding drift past the total
             self.bar.refresh()
             self.shown = t
 
@@ -144,10 +161,23 @@ def _progress_bar(enabled: bool, t_final: float, name: str):
     return bar, bar
 
 
-def run_case(controller: str, *, payload: Payload | None = None, payload_mass: float | None = None,
-             t_final: float = 30.0, arm=None, trajectory=None, gains: dict | None = None, a_hat0=None,
-             rtol: float = 1e-6, dt_out: float = 0.01, progress: bool = False,
-             name: str | None = None, progress_callback=None, q0=None) -> Result:
+def run_case(
+    controller: str,
+    *,
+    payload: Payload | None = None,
+    payload_mass: float | None = None,
+    t_final: float = 30.0,
+    arm=None,
+    trajectory=None,
+    gains: dict | None = None,
+    a_hat0=None,
+    rtol: float = 1e-6,
+    dt_out: float = 0.01,
+    progress: bool = False,
+    name: str | None = None,
+    progress_callback=None,
+    q0=None,
+) -> Result:
     """One run of the paper's example on the exact truth model.
 
     Parameters
@@ -197,7 +227,6 @@ def run_case(controller: str, *, payload: Payload | None = None, payload_mass: f
         raise InputError(f"controller: must be one of {sorted(CONTROLLERS)}, got {controller!r}")
     payload = _resolve_payload(payload, payload_mass)
     if arm is None:
-
         payload = payload or Payload.paper()
         arm = srms(payload=payload)
     else:
@@ -222,17 +251,33 @@ def run_case(controller: str, *, payload: Payload | None = None, payload_mass: f
         if progress_callback is not None:
             progress_callback(t)
 
-    meta = dict(name=name, controller=controller, arm=arm.describe(), gains=g.to_dict(),
-                payload=dict(zip(PARAM_NAMES, payload.params.tolist())),
-                design_payload=dict(zip(PARAM_NAMES, g.a_design.tolist())),
-                trajectory=_trajectory_meta(trajectory), t_final=t_final, rtol=rtol, dt_out=dt_out,
-                bounds=dict(vars(ctrl.bounds)),
-                paper="C. J. Damaren, Adaptive control of flexible manipulators carrying large uncertain "
-                      "payloads, J. Robotic Systems 13(4), 1996")
+    meta = dict(
+        name=name,
+        controller=controller,
+        arm=arm.describe(),
+        gains=g.to_dict(),
+        payload=dict(zip(PARAM_NAMES, payload.params.tolist())),
+        design_payload=dict(zip(PARAM_NAMES, g.a_design.tolist())),
+        trajectory=_trajectory_meta(trajectory),
+        t_final=t_final,
+        rtol=rtol,
+        dt_out=dt_out,
+        bounds=dict(vars(ctrl.bounds)),
+        paper="C. J. Damaren, Adaptive control of flexible manipulators carrying large uncertain "
+        "payloads, J. Robotic Systems 13(4), 1996",
+    )
     t0 = time.perf_counter()
     try:
-        res = simulate(arm, ctrl, t_final, q0=q0, dt_out=dt_out, rtol=rtol, meta=meta,
-                       progress=on_step if (cb is not None or progress_callback is not None) else None)
+        res = simulate(
+            arm,
+            ctrl,
+            t_final,
+            q0=q0,
+            dt_out=dt_out,
+            rtol=rtol,
+            meta=meta,
+            progress=on_step if (cb is not None or progress_callback is not None) else None,
+        )
     finally:
         if bar is not None:
             bar.close()
@@ -292,9 +337,12 @@ def write_case(result: Result, out_dir, name: str) -> dict:
     e, ed = _errors_of(result)
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    w.writerow(["t_s"] + [f"e_{c}_{u.replace('/', 'per')}" for c, u in zip(COORDS, POS_UNITS)]
-               + [f"e_{c}_dot_{u.replace('/', 'per')}" for c, u in zip(COORDS, RATE_UNITS)])
-    row = "%.6g" + ",%.9g" * (e.shape[1] + ed.shape[1]) + "\n"   # (what the writer writes, at half the cost)
+    w.writerow(
+        ["t_s"]
+        + [f"e_{c}_{u.replace('/', 'per')}" for c, u in zip(COORDS, POS_UNITS)]
+        + [f"e_{c}_dot_{u.replace('/', 'per')}" for c, u in zip(COORDS, RATE_UNITS)]
+    )
+    row = "%.6g" + ",%.9g" * (e.shape[1] + ed.shape[1]) + "\n"  # (what the writer writes, at half the cost)
     buf.write("".join(row % tuple(r) for r in np.column_stack([np.asarray(result.t, dtype=float), e, ed]).tolist()))
     csvp = atomic_write_text(out_dir / f"{name}_errors.csv", buf.getvalue())
     return {"npz": str(npz), "csv": str(csvp)}

@@ -1,5 +1,6 @@
 """Diagnostics of the reproduction: eq. (30) as printed, the true Jacobian J_θ(θ, q_e), the rigid
 arm, the feed-forward wrench error and the static tip compliance of the booms."""
+
 from __future__ import annotations
 
 import time
@@ -26,7 +27,7 @@ from .summary import _per_coord
 DIAGNOSTICS = {
     "fixed_rigid_arm": "rigid SRMS (same links and payload): no flexibility, unmodelled link inertia only",
     "fixed_true_jacobian": "true J_theta(theta, q_e) in eq. (30) instead of J_theta(theta, 0) (needs q_e: "
-                           "not implementable, diagnostic only)",
+    "not implementable, diagnostic only)",
     "fixed_eq30_as_printed": "eq. (30) with the hat where the paper prints it: J_theta^T W a - Jhat_theta^T K_d s_mu",
 }
 
@@ -60,24 +61,40 @@ class _TrueJacobianFixedLaw:
         return law._replace(kind=TRUE_JACOBIAN, fcd=self.arm._chain)
 
 
-def run_diagnostic(kind: str, *, t_final: float = 30.0, rtol: float = 1e-6, dt_out: float = 0.01,
-                   progress_callback=None) -> Result:
+def run_diagnostic(
+    kind: str, *, t_final: float = 30.0, rtol: float = 1e-6, dt_out: float = 0.01, progress_callback=None
+) -> Result:
     """One of :data:`DIAGNOSTICS` at the paper's 15 000 kg case (a :class:`Result` like run_case's)."""
 
     if kind not in DIAGNOSTICS:
         raise InputError(f"diagnostic: must be one of {sorted(DIAGNOSTICS)}, got {kind!r}")
     payload = Payload.paper()
     if kind == "fixed_rigid_arm":
-        res = run_case("fixed", arm=srms(flexible=False, payload=payload), t_final=t_final, rtol=rtol,
-                       dt_out=dt_out, name=kind, progress_callback=progress_callback)
+        res = run_case(
+            "fixed",
+            arm=srms(flexible=False, payload=payload),
+            t_final=t_final,
+            rtol=rtol,
+            dt_out=dt_out,
+            name=kind,
+            progress_callback=progress_callback,
+        )
     elif kind == "fixed_eq30_as_printed":
         arm = srms(payload=payload)
         traj = CycloidalTrajectory.paper(arm.rigid)
         g = PaperGains.design(payload, traj)
         ctrl = FixedParameterController(arm, traj, g, eq30="as_printed")
-        meta = dict(name=kind, controller="fixed", arm=arm.describe(), gains=g.to_dict(),
-                    payload=dict(zip(PARAM_NAMES, payload.params.tolist())), trajectory=_trajectory_meta(traj),
-                    t_final=t_final, rtol=rtol, dt_out=dt_out)
+        meta = dict(
+            name=kind,
+            controller="fixed",
+            arm=arm.describe(),
+            gains=g.to_dict(),
+            payload=dict(zip(PARAM_NAMES, payload.params.tolist())),
+            trajectory=_trajectory_meta(traj),
+            t_final=t_final,
+            rtol=rtol,
+            dt_out=dt_out,
+        )
         t0 = time.perf_counter()
         res = simulate(arm, ctrl, t_final, dt_out=dt_out, rtol=rtol, progress=progress_callback, meta=meta)
         res.extra.update(case_signals(res, arm, ctrl))
@@ -88,12 +105,27 @@ def run_diagnostic(kind: str, *, t_final: float = 30.0, rtol: float = 1e-6, dt_o
         traj = CycloidalTrajectory.paper(arm.rigid)
         g = PaperGains.design(payload, traj)
         ctrl = make_controller("fixed", arm, traj, g)
-        meta = dict(name=kind, controller="fixed", arm=arm.describe(), gains=g.to_dict(),
-                    payload=dict(zip(PARAM_NAMES, payload.params.tolist())), trajectory=_trajectory_meta(traj),
-                    t_final=t_final, rtol=rtol, dt_out=dt_out)
+        meta = dict(
+            name=kind,
+            controller="fixed",
+            arm=arm.describe(),
+            gains=g.to_dict(),
+            payload=dict(zip(PARAM_NAMES, payload.params.tolist())),
+            trajectory=_trajectory_meta(traj),
+            t_final=t_final,
+            rtol=rtol,
+            dt_out=dt_out,
+        )
         t0 = time.perf_counter()
-        res = simulate(arm, _TrueJacobianFixedLaw(arm, ctrl), t_final, dt_out=dt_out, rtol=rtol,
-                       progress=progress_callback, meta=meta)
+        res = simulate(
+            arm,
+            _TrueJacobianFixedLaw(arm, ctrl),
+            t_final,
+            dt_out=dt_out,
+            rtol=rtol,
+            progress=progress_callback,
+            meta=meta,
+        )
         res.extra.update(case_signals(res, arm, ctrl))
         res.meta["wall_s"] = time.perf_counter() - t0
         res.meta["stability"] = "stable" if res.status == "ok" else "unstable"
@@ -127,7 +159,7 @@ def feedforward_wrench_error(result: Result, every: int = 10, max_cond: float = 
         tau_ff = arm.rigid.body_jacobian(q[:n]).T @ w
         Jt, _ = arm.tip_jacobians(q)
         Jh = P_t(rho) @ Jt
-        if np.linalg.cond(Jh) > max_cond:     # θ(0) = 0 is a singular configuration of the SRMS
+        if np.linalg.cond(Jh) > max_cond:  # θ(0) = 0 is a singular configuration of the SRMS
             continue
         f = np.linalg.solve(Jh.T, tau_ff)
         wa.append(w)
@@ -139,8 +171,12 @@ def feedforward_wrench_error(result: Result, every: int = 10, max_cond: float = 
     for part, sl in (("force", slice(0, 3)), ("moment", slice(3, 6))):
         ref = np.linalg.norm(wa[:, sl], axis=1).max()
         e = np.linalg.norm(err[:, sl], axis=1) / ref
-        out[part] = dict(rms_relative=float(np.sqrt(np.mean(e ** 2))), max_relative=float(e.max()),
-                         max_abs=float(np.linalg.norm(err[:, sl], axis=1).max()), max_reference=float(ref))
+        out[part] = dict(
+            rms_relative=float(np.sqrt(np.mean(e**2))),
+            max_relative=float(e.max()),
+            max_abs=float(np.linalg.norm(err[:, sl], axis=1).max()),
+            max_reference=float(ref),
+        )
     out["samples"] = int(len(wa))
     # translational feedback stiffness of the PD part at ρ̄_d: (K_d Λ)_xx = Ω_c² m_t for the paper's gains
     out["feedback_stiffness_N_per_m"] = float((g.K_d @ g.Lambda)[0, 0])
@@ -152,8 +188,6 @@ def static_tip_compliance(arm=None) -> dict:
 
     arm = arm or srms(payload=Payload.paper())
     _, Je = arm.tip_jacobians(np.zeros(arm.nq))
-    K = arm.stiffness[arm.n_joints:, arm.n_joints:]
+    K = arm.stiffness[arm.n_joints :, arm.n_joints :]
     Cm = Je @ np.linalg.solve(K, Je.T)
     return _per_coord(np.diag(Cm))
-
-

@@ -4,6 +4,7 @@
 figures into the output folder and returns the markdown; every sentence is formatted from the
 numbers it just computed.  The plots of ``flexpin modes`` and ``flexpin passivity`` are here too.
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -52,13 +53,12 @@ def plot_modes(arm, traj, joints: str = "free", path=None, n_modes: int = 8, mas
     matplotlib.figure.Figure
     """
 
-
     T = float(getattr(traj, "T", 20.0))
     ts = np.linspace(0.0, T, 21)
     W = []
     for t in ts:
         md = modes(arm, np.r_[traj.joint(t)[0], np.zeros(arm.n_modes)], joints)
-        W.append(md.frequencies[md.n_rigid:md.n_rigid + n_modes])
+        W.append(md.frequencies[md.n_rigid : md.n_rigid + n_modes])
     W = np.array(W)
     fig = Figure(figsize=(10, 4), layout="constrained")
     a1, a2 = fig.subplots(1, 2)
@@ -75,7 +75,7 @@ def plot_modes(arm, traj, joints: str = "free", path=None, n_modes: int = 8, mas
         p = base.scaled(float(m))
         d["payload"] = dict(mass=p.mass, first_moment=p.first_moment.tolist(), inertia=p.inertia.tolist())
         md = modes(arm_from_description(d), qT, joints)
-        Wm.append(md.frequencies[md.n_rigid:md.n_rigid + n_modes])
+        Wm.append(md.frequencies[md.n_rigid : md.n_rigid + n_modes])
     a2.loglog(masses, np.array(Wm))
     a2.set_xlabel("payload mass (kg)")
     a2.set_title("at θ(T)")
@@ -141,14 +141,33 @@ def measure(masses=MASSES, n_configs: int = 21) -> dict:
         # "passive to within 0.1 %": the largest μ with a normalised index ≥ −1e-3
         ms_practical = np.array([mu_star(arm, q, tol=PRACTICAL_TOL)[0] for q in qs])
         cl = {}
-        for key, law, mu, ah in (("fixed_0.99", "fixed", 0.99, None), ("fixed_1", "fixed", 1.0, None),
-                                 ("adaptive_a", "adaptive", 0.99, None), ("adaptive_0", "adaptive", 0.99, np.zeros(10))):
+        for key, law, mu, ah in (
+            ("fixed_0.99", "fixed", 0.99, None),
+            ("fixed_1", "fixed", 1.0, None),
+            ("adaptive_a", "adaptive", 0.99, None),
+            ("adaptive_0", "adaptive", 0.99, np.zeros(10)),
+        ):
             cl[key] = closed_loop_eigenvalues(arm, law, mu, ts, a_hat=ah)
 
-        open_loop = np.array([linearize(arm, *path_state(arm, traj, t)[:2], qdd=path_state(arm, traj, t)[2])
-                              .eigenvalues().real.max() for t in ts])
-        out[m] = dict(open_loop=open_loop, t=ts, n_rigid=md.n_rigid, w1=float(md.frequencies[md.n_rigid]), clamp=clamp, mu_star=ms,
-                      mu_star_fine=ms_fine, mu_practical=ms_practical, index99=i99, index50=i50, cl=cl)
+        open_loop = np.array(
+            [
+                linearize(arm, *path_state(arm, traj, t)[:2], qdd=path_state(arm, traj, t)[2]).eigenvalues().real.max()
+                for t in ts
+            ]
+        )
+        out[m] = dict(
+            open_loop=open_loop,
+            t=ts,
+            n_rigid=md.n_rigid,
+            w1=float(md.frequencies[md.n_rigid]),
+            clamp=clamp,
+            mu_star=ms,
+            mu_star_fine=ms_fine,
+            mu_practical=ms_practical,
+            index99=i99,
+            index50=i50,
+            cl=cl,
+        )
     return out
 
 
@@ -171,7 +190,6 @@ def passivity_and_modes_section(out_dir, masses=MASSES, n_configs: int = 21) -> 
         The markdown of the "Passivity and modes" section.
     """
 
-
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     data = measure(masses, n_configs)
@@ -190,39 +208,62 @@ def passivity_and_modes_section(out_dir, masses=MASSES, n_configs: int = 21) -> 
     plot_max_real([c for d in data.values() for c in d["cl"].values()], out / "analysis_closed_loop.png")
     L = ["## Passivity and modes", ""]
     for m, d in data.items():
-        L.append(f"- {m:g} kg: {d['n_rigid']} zero-frequency rigid modes with the joints free and the first elastic "
-                 f"mode at {d['w1']:.4g} rad/s at θ(T); the tip moves by {min(d['clamp']):.3g}–{max(d['clamp']):.3g} "
-                 f"of the joint-induced tip motion in the first six elastic modes (0 would be the paper's clamped end).")
+        L.append(
+            f"- {m:g} kg: {d['n_rigid']} zero-frequency rigid modes with the joints free and the first elastic "
+            f"mode at {d['w1']:.4g} rad/s at θ(T); the tip moves by {min(d['clamp']):.3g}–{max(d['clamp']):.3g} "
+            f"of the joint-induced tip motion in the first six elastic modes (0 would be the paper's clamped end)."
+        )
     for m, d in data.items():
         ms = d["mu_star"]
-        L.append(f"- {m:g} kg: the μ-tip map is passive only for μ ≤ μ* = {np.nanmin(ms):.3g} … {np.nanmax(ms):.3g} "
-                 f"along the path (modal damping 0.01; {d['mu_star_fine']:.3g} at θ(T) with 0.001); the normalised "
-                 f"index at μ = 0.99 is {d['index99'].min():.3g} at worst ({d['index99'].max():.3g} at best), "
-                 f"at μ = 0.5 {d['index50'].min():.3g}.")
+        L.append(
+            f"- {m:g} kg: the μ-tip map is passive only for μ ≤ μ* = {np.nanmin(ms):.3g} … {np.nanmax(ms):.3g} "
+            f"along the path (modal damping 0.01; {d['mu_star_fine']:.3g} at θ(T) with 0.001); the normalised "
+            f"index at μ = 0.99 is {d['index99'].min():.3g} at worst ({d['index99'].max():.3g} at best), "
+            f"at μ = 0.5 {d['index50'].min():.3g}."
+        )
     for m, d in data.items():
-        L.append(f"- {m:g} kg: passive to within 0.1 % (normalised index ≥ −{PRACTICAL_TOL:g}) for μ ≤ "
-                 f"{np.nanmin(d['mu_practical']):.3g} on the whole path ({np.nanmax(d['mu_practical']):.3g} at the "
-                 f"most favourable configuration).")
+        L.append(
+            f"- {m:g} kg: passive to within 0.1 % (normalised index ≥ −{PRACTICAL_TOL:g}) for μ ≤ "
+            f"{np.nanmin(d['mu_practical']):.3g} on the whole path ({np.nanmax(d['mu_practical']):.3g} at the "
+            f"most favourable configuration)."
+        )
     ms0 = [np.nanmin(d["mu_star"]) for d in data.values()]
     i99 = [d["index99"].min() for d in data.values()]
     trend = "shrinks" if all(a >= b for a, b in zip(i99, i99[1:])) else "does not shrink monotonically"
-    L.append(f"- From {masses[0]:g} to {masses[-1]:g} kg the worst index at μ = 0.99 goes from {i99[0]:.3g} to "
-             f"{i99[-1]:.3g} (the margin {trend} as the payload gets lighter) and μ* from {ms0[0]:.3g} to {ms0[-1]:.3g}.")
-    names = {"fixed_0.99": "fixed μ = 0.99", "fixed_1": "fixed μ = 1", "adaptive_a": "adaptive (â = a)",
-             "adaptive_0": "adaptive (â = 0)"}
+    L.append(
+        f"- From {masses[0]:g} to {masses[-1]:g} kg the worst index at μ = 0.99 goes from {i99[0]:.3g} to "
+        f"{i99[-1]:.3g} (the margin {trend} as the payload gets lighter) and μ* from {ms0[0]:.3g} to {ms0[-1]:.3g}."
+    )
+    names = {
+        "fixed_0.99": "fixed μ = 0.99",
+        "fixed_1": "fixed μ = 1",
+        "adaptive_a": "adaptive (â = a)",
+        "adaptive_0": "adaptive (â = 0)",
+    }
     for m, d in data.items():
         parts = []
         for key, c in d["cl"].items():
             pos = int(np.sum(c.max_real > MARGINAL))
             marg = int(np.sum(np.abs(c.max_real) <= MARGINAL))
-            parts.append(f"{names[key]} in [{c.max_real.min():.3g}, {c.max_real.max():.3g}], positive at {pos} and "
-                         f"marginal (|Re| ≤ {MARGINAL:g}) at {marg} of {c.t.size} times, {c.max_real[-1]:.3g} at rest "
-                         f"(t = T)")
-        L.append(f"- {m:g} kg, largest real part of the frozen-time closed-loop eigenvalues (1/s): "
-                 + "; ".join(parts) + f"; the uncontrolled arm about the same reference: "
-                 f"[{d['open_loop'].min():.3g}, {d['open_loop'].max():.3g}].")
-    L += ["", "![frequencies](analysis_modes.png)", "![mu*](analysis_passivity.png)", "![nu](analysis_nu.png)",
-          "![closed loop](analysis_closed_loop.png)", ""]
+            parts.append(
+                f"{names[key]} in [{c.max_real.min():.3g}, {c.max_real.max():.3g}], positive at {pos} and "
+                f"marginal (|Re| ≤ {MARGINAL:g}) at {marg} of {c.t.size} times, {c.max_real[-1]:.3g} at rest "
+                f"(t = T)"
+            )
+        L.append(
+            f"- {m:g} kg, largest real part of the frozen-time closed-loop eigenvalues (1/s): "
+            + "; ".join(parts)
+            + f"; the uncontrolled arm about the same reference: "
+            f"[{d['open_loop'].min():.3g}, {d['open_loop'].max():.3g}]."
+        )
+    L += [
+        "",
+        "![frequencies](analysis_modes.png)",
+        "![mu*](analysis_passivity.png)",
+        "![nu](analysis_nu.png)",
+        "![closed loop](analysis_closed_loop.png)",
+        "",
+    ]
     return "\n".join(L)
 
 
@@ -244,11 +285,10 @@ def plot_max_real(curves: list[ClosedLoopEigenvalues], path=None):
     ax = fig.add_subplot()
     masses = sorted({c.payload_mass for c in curves}, reverse=True)
     styles = {}
-    for c in curves:   # colour by payload, line style by law
+    for c in curves:  # colour by payload, line style by law
         key = (c.law, c.mu, c.extra_label)
         styles.setdefault(key, ("-", "--", ":", "-.")[len(styles) % 4])
-        ax.plot(c.t, c.max_real, marker=".", ls=styles[key], color=f"C{masses.index(c.payload_mass)}",
-                label=c.label)
+        ax.plot(c.t, c.max_real, marker=".", ls=styles[key], color=f"C{masses.index(c.payload_mass)}", label=c.label)
     ax.axhline(0.0, color="k", lw=0.6)
     ax.set_yscale("symlog", linthresh=1e-3)
     ax.set_xlabel("t (s)")

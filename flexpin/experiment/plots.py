@@ -9,6 +9,7 @@ Every function takes :class:`flexpin.Result` objects made by :func:`flexpin.expe
 (``extra`` has tip_error, tip_rate_error, a_hat) and returns a ``matplotlib.figure.Figure``;
 :func:`save_figure` writes a PNG atomically.
 """
+
 from __future__ import annotations
 
 import io
@@ -22,8 +23,16 @@ from ..errors import InputError
 from ..model.payload import PARAM_NAMES
 from ..sim.files import atomic_write_bytes
 
-__all__ = ["error_figure", "comparison_figure", "estimates_figure", "sweep_figure", "save_figure",
-           "paper_figure", "paper_figure_runs", "paper_figures"]
+__all__ = [
+    "error_figure",
+    "comparison_figure",
+    "estimates_figure",
+    "sweep_figure",
+    "save_figure",
+    "paper_figure",
+    "paper_figure_runs",
+    "paper_figures",
+]
 
 _POS = (("x", "y", "z"), ("ψ1", "ψ2", "ψ3"))
 _COLORS = ("tab:blue", "tab:orange", "tab:green")
@@ -43,8 +52,9 @@ def _units(kind: str) -> tuple[str, str]:
 
 def _label(res) -> str:
     m = res.meta or {}
-    lab = {"pd": "PD law", "fixed": "fixed parameters", "adaptive": "adaptive"}.get(m.get("controller"),
-                                                                                   str(m.get("controller")))
+    lab = {"pd": "PD law", "fixed": "fixed parameters", "adaptive": "adaptive"}.get(
+        m.get("controller"), str(m.get("controller"))
+    )
     mass = (m.get("payload") or {}).get("m_t")
     s = f"{lab}, m_t = {mass:g} kg" if mass is not None else lab
     if res.status != "ok":
@@ -111,8 +121,11 @@ def estimates_figure(res, title: str | None = None) -> Figure:
     fig = Figure(figsize=(8, 8), constrained_layout=True)
     FigureCanvasAgg(fig)
     axes = fig.subplots(3, 1, sharex=True)
-    groups = (((0,), "mass m̂_t (kg)"), ((1, 2, 3), "first moment ĉ_t (kg m)"),
-              (tuple(range(4, 10)), "inertia Ĵ_t (kg m²)"))
+    groups = (
+        ((0,), "mass m̂_t (kg)"),
+        ((1, 2, 3), "first moment ĉ_t (kg m)"),
+        (tuple(range(4, 10)), "inertia Ĵ_t (kg m²)"),
+    )
     cmap = ("tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown")
     for ax, (idx, lab) in zip(axes, groups):
         for k, i in enumerate(idx):
@@ -140,7 +153,7 @@ def sweep_figure(results: list, title: str | None = None) -> Figure:
     for r in results:
         e = _errors(r, "position")
         t = np.asarray(r.t)[: len(e)]
-        ln, = axes[0].semilogy(t, np.maximum(np.linalg.norm(e[:, :3], axis=1), 1e-12), lw=1.2, label=_label(r))
+        (ln,) = axes[0].semilogy(t, np.maximum(np.linalg.norm(e[:, :3], axis=1), 1e-12), lw=1.2, label=_label(r))
         axes[1].semilogy(t, np.maximum(np.linalg.norm(e[:, 3:], axis=1), 1e-12), lw=1.2, color=ln.get_color())
         if r.status != "ok":
             for ax in axes:
@@ -167,17 +180,33 @@ def save_figure(fig: Figure, path) -> Path:
 
 #: The figures of :func:`paper_figures`: key → (file name, the runs it shows, how it is drawn).
 _PAPER_FIGURES = {
-    "fig4": ("fig4_pd_position_errors.png", ("pd_15000kg",),
-             lambda r: error_figure(r[0], "position", "Fig. 4: tip position tracking errors (PD law)")),
-    "fig5": ("fig5_pd_rate_errors.png", ("pd_15000kg",),
-             lambda r: error_figure(r[0], "rate", "Fig. 5: tip rate tracking errors (PD law)")),
-    "fig6": ("fig6_position_errors.png", ("fixed_15000kg", "adaptive_15000kg"),
-             lambda r: comparison_figure(r, "position", "Fig. 6: tip position tracking errors")),
-    "fig7": ("fig7_rate_errors.png", ("fixed_15000kg", "adaptive_15000kg"),
-             lambda r: comparison_figure(r, "rate", "Fig. 7: tip rate tracking errors")),
-    "fig8": ("fig8_parameter_estimates.png", ("adaptive_15000kg",),
-             lambda r: estimates_figure(r[0], "Fig. 8: payload parameter estimates (adaptive, 15 000 kg; dashed: "
-                                              "true values)")),
+    "fig4": (
+        "fig4_pd_position_errors.png",
+        ("pd_15000kg",),
+        lambda r: error_figure(r[0], "position", "Fig. 4: tip position tracking errors (PD law)"),
+    ),
+    "fig5": (
+        "fig5_pd_rate_errors.png",
+        ("pd_15000kg",),
+        lambda r: error_figure(r[0], "rate", "Fig. 5: tip rate tracking errors (PD law)"),
+    ),
+    "fig6": (
+        "fig6_position_errors.png",
+        ("fixed_15000kg", "adaptive_15000kg"),
+        lambda r: comparison_figure(r, "position", "Fig. 6: tip position tracking errors"),
+    ),
+    "fig7": (
+        "fig7_rate_errors.png",
+        ("fixed_15000kg", "adaptive_15000kg"),
+        lambda r: comparison_figure(r, "rate", "Fig. 7: tip rate tracking errors"),
+    ),
+    "fig8": (
+        "fig8_parameter_estimates.png",
+        ("adaptive_15000kg",),
+        lambda r: estimates_figure(
+            r[0], "Fig. 8: payload parameter estimates (adaptive, 15 000 kg; dashed: true values)"
+        ),
+    ),
     "sweep": ("fig_sweep_adaptive.png", ("adaptive_15000kg", "adaptive_1500kg", "adaptive_375kg"), sweep_figure),
 }
 

@@ -2,6 +2,7 @@
 {15 000, 1 500, 375} kg and the diagnostics, in parallel processes; files, ``summary.json``,
 Figs. 4–8, ``report.md`` and ``report.html``) and ``flexpin reproduce --out DIR``.
 """
+
 from __future__ import annotations
 
 import argparse
@@ -25,8 +26,16 @@ __all__ = ["reproduce", "add_cli", "unstable_unexpected"]
 # ============================================================================ reproduce
 #: relative cost of the runs of :func:`reproduce` (wall s at rtol 1e-6, this machine), to
 #: schedule the longest first; unknown names count 1
-_COST_HINT = {"fixed_eq30_as_printed": 2.6, "fixed_true_jacobian": 2.6, "adaptive_375kg": 1.6, "pd_15000kg": 1.0,
-              "adaptive_15000kg": 0.8, "fixed_15000kg": 0.7, "adaptive_1500kg": 0.5, "fixed_rigid_arm": 0.1}
+_COST_HINT = {
+    "fixed_eq30_as_printed": 2.6,
+    "fixed_true_jacobian": 2.6,
+    "adaptive_375kg": 1.6,
+    "pd_15000kg": 1.0,
+    "adaptive_15000kg": 0.8,
+    "fixed_15000kg": 0.7,
+    "adaptive_1500kg": 0.5,
+    "fixed_rigid_arm": 0.1,
+}
 
 
 def _worker(name: str, controller: str, mass: float, t_final: float, out_dir: str, queue=None) -> dict:
@@ -72,8 +81,9 @@ def _summary_parts(outs: list, diagnostics: bool) -> tuple[dict, dict]:
     return results, summary
 
 
-def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool = True,
-              cases=PAPER_CASES, diagnostics: bool = True) -> dict:
+def reproduce(
+    out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool = True, cases=PAPER_CASES, diagnostics: bool = True
+) -> dict:
     """The paper's §4 end to end: runs, files, summary.json, Figs. 4–8 and report.md.
 
     Parameters
@@ -119,9 +129,13 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     def make_bar():
         if progress:
             tqdm = _tqdm()
-            state["bar"] = tqdm(total=round(len(tasks) * t_final, 3), desc="reproduce", unit="s",
-                                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim-s "
-                                           "[{elapsed}<{remaining}]{postfix}")
+            state["bar"] = tqdm(
+                total=round(len(tasks) * t_final, 3),
+                desc="reproduce",
+                unit="s",
+                bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.1f}/{total:.1f} sim-s "
+                "[{elapsed}<{remaining}]{postfix}",
+            )
 
     def advance(name, t):
         bar = state["bar"]
@@ -138,13 +152,14 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
                     state["drawn"] = now
                     bar.refresh()
 
-
     outs, fig_futs = [], None
     try:
         if jobs == 1:
+
             class _Q:
                 def put(self, item):
                     advance(*item)
+
             make_bar()
             for name, ctl, m in tasks:
                 outs.append(_worker(name, ctl, m, t_final, str(out), _Q()))
@@ -168,13 +183,17 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
                         advance(*q.get_nowait())
                 while not q.empty():
                     advance(*q.get_nowait())
-                outs = sorted((f.result() for f in futs), key=lambda o: listed[o["name"]])   # cases' order
+                outs = sorted((f.result() for f in futs), key=lambda o: listed[o["name"]])  # cases' order
                 # the figures too, one per task (matplotlib's drawing is most of their 4 s)
                 npz = {o["name"]: o["files"]["npz"] for o in outs if not o["diagnostic"]}
-                fig_futs = {key: ex.submit(_figure_worker, key, {n: npz[n] for n in plots.paper_figure_runs(key, npz)},
-                                           str(out))
-                            for key in plots._PAPER_FIGURES if plots.paper_figure_runs(key, npz)}
-                summary_parts = _summary_parts(outs, diagnostics)    # (meanwhile, in this process)
+                fig_futs = {
+                    key: ex.submit(
+                        _figure_worker, key, {n: npz[n] for n in plots.paper_figure_runs(key, npz)}, str(out)
+                    )
+                    for key in plots._PAPER_FIGURES
+                    if plots.paper_figure_runs(key, npz)
+                }
+                summary_parts = _summary_parts(outs, diagnostics)  # (meanwhile, in this process)
                 figs = {key: Path(f.result()) for key, f in fig_futs.items()}
             finally:
                 ex.shutdown(wait=True, cancel_futures=True)
@@ -182,8 +201,8 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     finally:
         if state["bar"] is not None:
             state["bar"].close()
-    if fig_futs is None:   # jobs == 1: the figures in this process
-        outs.sort(key=lambda o: listed[o["name"]])   # back to the order the cases were given in
+    if fig_futs is None:  # jobs == 1: the figures in this process
+        outs.sort(key=lambda o: listed[o["name"]])  # back to the order the cases were given in
         summary_parts = _summary_parts(outs, diagnostics)
         figs = plots.paper_figures(summary_parts[0], out)
     summary = summary_parts[1]
@@ -216,14 +235,18 @@ def unstable_unexpected(summary: dict) -> list[str]:
 
 # ============================================================================ CLI
 def _cli_reproduce(args) -> int:
-    s = reproduce(args.out, t_final=args.t_final, jobs=args.jobs, progress=not args.quiet,
-                  diagnostics=not args.no_diagnostics)
+    s = reproduce(
+        args.out, t_final=args.t_final, jobs=args.jobs, progress=not args.quiet, diagnostics=not args.no_diagnostics
+    )
     print(f"flexpin reproduce: wrote {len(s['files'])} files to {args.out} in {s['wall_s']:.1f} s")
     for k, c in s["cases"].items():
         rp = c.get("rms_position") or {}
         extra = "" if c["verdict"] == "stable" else f" at t = {c['diverged_at']:.3g} s ({c['message']})"
-        print(f"  {k:>18}: {c['verdict']}{extra}; RMS position error x/y/z "
-              + " ".join(f"{rp.get(x, float('nan')):.3g}" for x in COORDS[:3]) + " m")
+        print(
+            f"  {k:>18}: {c['verdict']}{extra}; RMS position error x/y/z "
+            + " ".join(f"{rp.get(x, float('nan')):.3g}" for x in COORDS[:3])
+            + " m"
+        )
     bad = unstable_unexpected(s)
     if bad:
         print(f"flexpin reproduce: unstable although the paper reports them stable: {', '.join(bad)}")
@@ -233,21 +256,25 @@ def _cli_reproduce(args) -> int:
 
 def add_cli(sub) -> None:
     """Register ``flexpin reproduce``."""
-    p = sub.add_parser("reproduce", help="run the paper's §4 (3 controllers, payload sweep) and write files, "
-                                         "figures and report.md",
-                       description="Runs PD, fixed-parameter and adaptive control at 15 000 kg and the adaptive "
-                                   "law at 1 500 and 375 kg on the exact truth model; writes per-run .npz/.csv, "
-                                   "summary.json, Figs. 4-8 (PNG) and report.md. Exit code 0 when every run the "
-                                   "paper reports stable is stable (375 kg is expected to diverge), 1 otherwise, "
-                                   "2 on bad input.",
-                       epilog="example:\n  flexpin reproduce --out results        # ~1 min; results/report.md",
-                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = sub.add_parser(
+        "reproduce",
+        help="run the paper's §4 (3 controllers, payload sweep) and write files, figures and report.md",
+        description="Runs PD, fixed-parameter and adaptive control at 15 000 kg and the adaptive "
+        "law at 1 500 and 375 kg on the exact truth model; writes per-run .npz/.csv, "
+        "summary.json, Figs. 4-8 (PNG) and report.md. Exit code 0 when every run the "
+        "paper reports stable is stable (375 kg is expected to diverge), 1 otherwise, "
+        "2 on bad input.",
+        epilog="example:\n  flexpin reproduce --out results        # ~1 min; results/report.md",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--t-final", type=float, default=30.0, help="end of every run (s), default 30")
     p.add_argument("--jobs", type=int, default=2, help="parallel worker processes (default 2)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--no-diagnostics", action="store_true",
-                   help="skip the three diagnostic runs that report.md uses to explain the deviations from "
-                        "the paper (true flexible Jacobian, eq. (30) as printed, rigid arm)")
+    p.add_argument(
+        "--no-diagnostics",
+        action="store_true",
+        help="skip the three diagnostic runs that report.md uses to explain the deviations from "
+        "the paper (true flexible Jacobian, eq. (30) as printed, rigid arm)",
+    )
     p.set_defaults(func=_cli_reproduce)
-

@@ -4,6 +4,7 @@ RMS values are taken over every output sample of a run, 0 ≤ t ≤ t_end (unifo
 ``dt_out``), per coordinate of ρ̃ = ρ − ρ_d and of ρ̃̇ = ρ̇ − ρ̇_d (angle errors wrapped to
 (−π, π]).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -30,16 +31,22 @@ def case_summary(result: Result) -> dict:
     finite = np.all(np.isfinite(e), axis=1) & np.all(np.isfinite(ed), axis=1)
     e, ed = e[finite], ed[finite]
     d = dict(
-        name=meta.get("name"), controller=meta.get("controller"),
+        name=meta.get("name"),
+        controller=meta.get("controller"),
         payload_mass=(meta.get("payload") or {}).get("m_t"),
-        status=result.status, verdict="stable" if ok else "unstable", message=result.message,
-        diverged_at=None if ok else float(result.t_end), t_end=float(result.t_end),
-        t_final=meta.get("t_final"), n_samples=int(len(e)),
-        rms_position=_per_coord(np.sqrt(np.mean(e ** 2, axis=0))) if len(e) else None,
+        status=result.status,
+        verdict="stable" if ok else "unstable",
+        message=result.message,
+        diverged_at=None if ok else float(result.t_end),
+        t_end=float(result.t_end),
+        t_final=meta.get("t_final"),
+        n_samples=int(len(e)),
+        rms_position=_per_coord(np.sqrt(np.mean(e**2, axis=0))) if len(e) else None,
         max_position=_per_coord(np.abs(e).max(axis=0)) if len(e) else None,
-        rms_rate=_per_coord(np.sqrt(np.mean(ed ** 2, axis=0))) if len(e) else None,
+        rms_rate=_per_coord(np.sqrt(np.mean(ed**2, axis=0))) if len(e) else None,
         max_rate=_per_coord(np.abs(ed).max(axis=0)) if len(e) else None,
-        wall_s=meta.get("wall_s", (result.stats or {}).get("wall_s")), stats=result.stats,
+        wall_s=meta.get("wall_s", (result.stats or {}).get("wall_s")),
+        stats=result.stats,
     )
     t = np.asarray(result.t, dtype=float)[: len(finite)][finite]
     if len(e):
@@ -54,8 +61,9 @@ def case_summary(result: Result) -> dict:
         d["final_joint_deviation"] = (np.abs(th[-1] - th_d[-1])).tolist()
         # sign changes of each joint angle after the start (e.g. the elbow passing straight, θ3 = 0)
         late = t > 0.5
-        d["joint_sign_changes"] = [[float(x) for x in t[late][1:][np.diff(np.sign(th[late, j])) != 0]]
-                                   for j in range(th.shape[1])]
+        d["joint_sign_changes"] = [
+            [float(x) for x in t[late][1:][np.diff(np.sign(th[late, j])) != 0]] for j in range(th.shape[1])
+        ]
     ex = result.extra or {}
     if "tip_deflection" in ex and len(ex["tip_deflection"]):
         dfl = np.asarray(ex["tip_deflection"], dtype=float)[finite]
@@ -119,53 +127,75 @@ def summarize(results: dict) -> dict:
     g = lambda k, f: (cases.get(k) or {}).get(f)  # noqa: E731
     ratios = {
         "pd_over_fixed_rms_position": _ratio(g("pd_15000kg", "rms_position"), g("fixed_15000kg", "rms_position")),
-        "fixed_over_adaptive_rms_position": _ratio(g("fixed_15000kg", "rms_position"),
-                                                   g("adaptive_15000kg", "rms_position")),
+        "fixed_over_adaptive_rms_position": _ratio(
+            g("fixed_15000kg", "rms_position"), g("adaptive_15000kg", "rms_position")
+        ),
         "pd_over_fixed_rms_rate": _ratio(g("pd_15000kg", "rms_rate"), g("fixed_15000kg", "rms_rate")),
         "fixed_over_adaptive_rms_rate": _ratio(g("fixed_15000kg", "rms_rate"), g("adaptive_15000kg", "rms_rate")),
-        "adaptive_1500_over_15000_rms_position": _ratio(g("adaptive_1500kg", "rms_position"),
-                                                        g("adaptive_15000kg", "rms_position")),
+        "adaptive_1500_over_15000_rms_position": _ratio(
+            g("adaptive_1500kg", "rms_position"), g("adaptive_15000kg", "rms_position")
+        ),
     }
     sweep = {}
     for k, c in cases.items():
         if c.get("controller") == "adaptive" and c.get("payload_mass") is not None:
-            sweep[f"{c['payload_mass']:g}"] = dict(verdict=c["verdict"], diverged_at=c["diverged_at"],
-                                                   message=c["message"], name=k)
+            sweep[f"{c['payload_mass']:g}"] = dict(
+                verdict=c["verdict"], diverged_at=c["diverged_at"], message=c["message"], name=k
+            )
     claims = _claims(cases, ratios)
-    return dict(cases=cases, ratios=ratios, sweep=sweep, claims=claims, coords=list(COORDS),
-                units=dict(position=list(POS_UNITS), rate=list(RATE_UNITS)),
-                rms_definition="RMS over all output samples 0 <= t <= t_end of rho - rho_d (angles wrapped)")
+    return dict(
+        cases=cases,
+        ratios=ratios,
+        sweep=sweep,
+        claims=claims,
+        coords=list(COORDS),
+        units=dict(position=list(POS_UNITS), rate=list(RATE_UNITS)),
+        rms_definition="RMS over all output samples 0 <= t <= t_end of rho - rho_d (angles wrapped)",
+    )
 
 
 def _claims(cases: dict, ratios: dict) -> dict:
     out = {}
     r = ratios.get("pd_over_fixed_rms_position")
     if r:
-        out["fixed_vs_pd"] = dict(paper=PAPER_CLAIMS["fixed_vs_pd"], measured=r, min_ratio=min(r.values()),
-                                  criterion="PD/fixed RMS position ratio >= 10 in every coordinate",
-                                  holds=bool(min(r.values()) >= 10.0))
+        out["fixed_vs_pd"] = dict(
+            paper=PAPER_CLAIMS["fixed_vs_pd"],
+            measured=r,
+            min_ratio=min(r.values()),
+            criterion="PD/fixed RMS position ratio >= 10 in every coordinate",
+            holds=bool(min(r.values()) >= 10.0),
+        )
     r = ratios.get("fixed_over_adaptive_rms_position")
     if r:
         gm = float(np.exp(np.mean(np.log(list(r.values())))))
-        out["adaptive_vs_fixed"] = dict(paper=PAPER_CLAIMS["adaptive_vs_fixed"], measured=r, geometric_mean=gm,
-                                        criterion="geometric mean over the coordinates of fixed/adaptive RMS "
-                                                  "position ratio within [2.5, 6]",
-                                        holds=bool(2.5 <= gm <= 6.0))
+        out["adaptive_vs_fixed"] = dict(
+            paper=PAPER_CLAIMS["adaptive_vs_fixed"],
+            measured=r,
+            geometric_mean=gm,
+            criterion="geometric mean over the coordinates of fixed/adaptive RMS position ratio within [2.5, 6]",
+            holds=bool(2.5 <= gm <= 6.0),
+        )
     c = cases.get("adaptive_15000kg")
     if c and c.get("a_hat_final_relative_error"):
         rel = c["a_hat_final_relative_error"]
-        out["estimates"] = dict(paper=PAPER_CLAIMS["estimates"], final_relative_error=rel,
-                                criterion="some final estimate off by more than 5 % of its scale",
-                                holds=bool(max(abs(v) for v in rel.values()) > 0.05))
+        out["estimates"] = dict(
+            paper=PAPER_CLAIMS["estimates"],
+            final_relative_error=rel,
+            criterion="some final estimate off by more than 5 % of its scale",
+            holds=bool(max(abs(v) for v in rel.values()) > 0.05),
+        )
     c = cases.get("adaptive_1500kg")
     if c:
-        out["stable_1500"] = dict(paper=PAPER_CLAIMS["stable_1500"], verdict=c["verdict"],
-                                  holds=c["verdict"] == "stable")
+        out["stable_1500"] = dict(
+            paper=PAPER_CLAIMS["stable_1500"], verdict=c["verdict"], holds=c["verdict"] == "stable"
+        )
     c = cases.get("adaptive_375kg")
     if c:
-        out["unstable_375"] = dict(paper=PAPER_CLAIMS["unstable_375"], verdict=c["verdict"],
-                                   diverged_at=c["diverged_at"], message=c["message"],
-                                   holds=c["verdict"] == "unstable")
+        out["unstable_375"] = dict(
+            paper=PAPER_CLAIMS["unstable_375"],
+            verdict=c["verdict"],
+            diverged_at=c["diverged_at"],
+            message=c["message"],
+            holds=c["verdict"] == "unstable",
+        )
     return out
-
-

@@ -8,12 +8,33 @@
   (:mod:`.packing` packs it for :mod:`flexpin._kernels`);
 * :mod:`.presets` — the SRMS (its URDF is package data: ``flexpin.model.urdf``).
 """
+
 from .arm import DEFAULT_QUADRATURE, FlexibleArm, FlexibleLink
 from .beam import Beam, beta_L, srms_beams
 from .kinematics import P_t, P_t_dot, P_t_inv, RigidKinematics, S, euler_321, rotation_321, skew
 from .payload import PARAM_NAMES, Payload, cross_op, mass_matrix_from_params
 from .presets import arm_from_description, srms, srms_urdf_path
 
-__all__ = ["DEFAULT_QUADRATURE", "FlexibleArm", "FlexibleLink", "Beam", "beta_L", "srms_beams", "P_t", "P_t_dot",
-           "P_t_inv", "RigidKinematics", "S", "euler_321", "rotation_321", "skew", "PARAM_NAMES", "Payload",
-           "cross_op", "mass_matrix_from_params", "arm_from_description", "srms", "srms_urdf_path"]
+__all__ = [
+    "DEFAULT_QUADRATURE",
+    "FlexibleArm",
+    "FlexibleLink",
+    "Beam",
+    "beta_L",
+    "srms_beams",
+    "P_t",
+    "P_t_dot",
+    "P_t_inv",
+    "RigidKinematics",
+    "S",
+    "euler_321",
+    "rotation_321",
+    "skew",
+    "PARAM_NAMES",
+    "Payload",
+    "cross_op",
+    "mass_matrix_from_params",
+    "arm_from_description",
+    "srms",
+    "srms_urdf_path",
+]

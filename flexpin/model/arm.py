@@ -27,6 +27,7 @@ error < 1e-7 of the SRMS cantilever frequencies at the default 8 stations).
 
 Elastic energy is the exact modal ½ q_eᵀ K_ee q_e; no gravity; D = diag{0, D_ee}.
 """
+
 from __future__ import annotations
 from __future__ import annotations
 
@@ -39,8 +40,16 @@ import pinocchio as pin
 from .._checks import vector
 from ..errors import InputError
 from .beam import Beam
-from .fine_model import (DEFAULT_QUADRATURE, FlexibleLink, _add_beam, _field_rows, _rotation_x_to, _zyx,
-                         beam_rigid_inertia, rho_dot_from_twist_unchecked)
+from .fine_model import (
+    DEFAULT_QUADRATURE,
+    FlexibleLink,
+    _add_beam,
+    _field_rows,
+    _rotation_x_to,
+    _zyx,
+    beam_rigid_inertia,
+    rho_dot_from_twist_unchecked,
+)
 from .kinematics import P_t_inv, RigidKinematics, S_inv, rho_from_se3, rotation_321
 from .packing import chain_data
 from .payload import Payload
@@ -93,9 +102,15 @@ class FlexibleArm:
         1-dof joints; False: with the fine Pinocchio model, which the kernels are tested against.
     """
 
-    def __init__(self, urdf_model: pin.Model, ee_frame: str = "ee", flexible: dict | None = None,
-                 payload: Payload | None = None, n_quadrature: int = DEFAULT_QUADRATURE,
-                 urdf_path: str | None = None):
+    def __init__(
+        self,
+        urdf_model: pin.Model,
+        ee_frame: str = "ee",
+        flexible: dict | None = None,
+        payload: Payload | None = None,
+        n_quadrature: int = DEFAULT_QUADRATURE,
+        urdf_path: str | None = None,
+    ):
         flexible = dict(flexible or {})
         if not isinstance(n_quadrature, (int, np.integer)) or n_quadrature < 2:
             raise InputError(f"n_quadrature: must be an integer >= 2, got {n_quadrature!r}")
@@ -128,22 +143,28 @@ class FlexibleArm:
                 raise InputError(f"flexible[{name!r}]: the fixed base link cannot be flexible")
             kids = children[j]
             if len(kids) > 1:
-                raise InputError(f"flexible[{name!r}]: a flexible link must carry at most one outboard joint, "
-                                 f"it carries {[rm.names[c] for c in kids]}")
+                raise InputError(
+                    f"flexible[{name!r}]: a flexible link must carry at most one outboard joint, "
+                    f"it carries {[rm.names[c] for c in kids]}"
+                )
             if kids:
                 d = rm.jointPlacements[kids[0]].translation
                 what = f"the offset of joint {rm.names[kids[0]]!r}"
             else:
                 fid = self.rigid.ee_id
                 if rm.frames[fid].parentJoint != j:
-                    raise InputError(f"flexible[{name!r}]: the link has no outboard joint or end-effector "
-                                     f"frame, so its beam axis is undefined")
+                    raise InputError(
+                        f"flexible[{name!r}]: the link has no outboard joint or end-effector "
+                        f"frame, so its beam axis is undefined"
+                    )
                 d = rm.frames[fid].placement.translation
                 what = f"the offset of frame {ee_frame!r}"
             Ld = float(np.linalg.norm(d))
             if abs(Ld - beam.length) > 1e-6 * max(1.0, Ld):
-                raise InputError(f"flexible[{name!r}].length: {beam.length} m disagrees with {what} in the URDF, "
-                                 f"{Ld:.9g} m: set length={Ld:.9g}")
+                raise InputError(
+                    f"flexible[{name!r}].length: {beam.length} m disagrees with {what} in the URDF, "
+                    f"{Ld:.9g} m: set length={Ld:.9g}"
+                )
             specs.append((j, name, beam, pin.SE3(_rotation_x_to(d / Ld), np.zeros(3))))
         specs.sort(key=lambda s: s[0])
         flex_of_joint = {s[0]: s for s in specs}
@@ -154,7 +175,7 @@ class FlexibleArm:
         fm = pin.Model()
         fm.name = rm.name + "_flexible"
         fine_joint = {0: 0}
-        tip_of = {}              # rigid joint id → (fine tip joint id, tip placement in link frame)
+        tip_of = {}  # rigid joint id → (fine tip joint id, tip placement in link frame)
         links = []
         e0 = self.n_joints
         for j in range(1, rm.njoints):
@@ -164,11 +185,16 @@ class FlexibleArm:
                 pl = tip_pl.inverse() * rm.jointPlacements[j]
             else:
                 parent, pl = fine_joint[pj], rm.jointPlacements[j]
-            jid = fm.addJoint(parent, rm.joints[j], pl, rm.names[j],
-                              rm.effortLimit[rm.idx_vs[j]:rm.idx_vs[j] + 1],
-                              rm.velocityLimit[rm.idx_vs[j]:rm.idx_vs[j] + 1],
-                              rm.lowerPositionLimit[rm.idx_qs[j]:rm.idx_qs[j] + 1],
-                              rm.upperPositionLimit[rm.idx_qs[j]:rm.idx_qs[j] + 1])
+            jid = fm.addJoint(
+                parent,
+                rm.joints[j],
+                pl,
+                rm.names[j],
+                rm.effortLimit[rm.idx_vs[j] : rm.idx_vs[j] + 1],
+                rm.velocityLimit[rm.idx_vs[j] : rm.idx_vs[j] + 1],
+                rm.lowerPositionLimit[rm.idx_qs[j] : rm.idx_qs[j] + 1],
+                rm.upperPositionLimit[rm.idx_qs[j] : rm.idx_qs[j] + 1],
+            )
             fine_joint[j] = jid
             if j in flex_of_joint:
                 _, name, beam, B_pl = flex_of_joint[j]
@@ -176,12 +202,12 @@ class FlexibleArm:
                 if residual.mass < -1e-9 * rm.inertias[j].mass:
                     raise InputError(
                         f"flexible[{name!r}].rho_A: the beam mass rho_A*L = {beam.mass:.6g} kg exceeds the URDF "
-                        f"mass of link {name!r}, {rm.inertias[j].mass:.6g} kg: lower rho_A or fix the URDF")
+                        f"mass of link {name!r}, {rm.inertias[j].mass:.6g} kg: lower rho_A or fix the URDF"
+                    )
                 fm.appendBodyToJoint(jid, residual, pin.SE3.Identity())
                 nodes, (tip_first, tip), xs, ws = _add_beam(fm, jid, B_pl, beam, self.n_quadrature, name)
                 tip_of[j] = (tip, B_pl * pin.SE3(np.eye(3), np.array([beam.length, 0.0, 0.0])))
-                links.append(FlexibleLink(name, beam, j, B_pl, slice(e0, e0 + beam.n_modes),
-                                          nodes, tip_first, xs, ws))
+                links.append(FlexibleLink(name, beam, j, B_pl, slice(e0, e0 + beam.n_modes), nodes, tip_first, xs, ws))
                 e0 += beam.n_modes
             else:
                 fm.appendBodyToJoint(jid, rm.inertias[j], pin.SE3.Identity())
@@ -195,10 +221,11 @@ class FlexibleArm:
             parent = fine_joint[pj]
             if pj in tip_of:
                 tip, tip_pl = tip_of[pj]
-                if np.linalg.norm(pl.translation - tip_pl.translation) < 1e-9 * max(1.0, np.linalg.norm(tip_pl.translation)):
+                if np.linalg.norm(pl.translation - tip_pl.translation) < 1e-9 * max(
+                    1.0, np.linalg.norm(tip_pl.translation)
+                ):
                     parent, pl = tip, tip_pl.inverse() * pl
-            frame_map[fid] = fm.addFrame(
-                pin.Frame(f.name, parent, frame_map.get(f.parentFrame, 0), pl, f.type), False)
+            frame_map[fid] = fm.addFrame(pin.Frame(f.name, parent, frame_map.get(f.parentFrame, 0), pl, f.type), False)
         self.ee_id = fm.getFrameId(ee_frame)
 
         # ---- payload, attached at the ee frame (to the fine model and to a rigid copy)
@@ -212,7 +239,7 @@ class FlexibleArm:
         fm.gravity = pin.Motion.Zero()
         self.rigid_model.gravity = pin.Motion.Zero()
         self.model = fm
-        self.data = pin.Data(fm)   # (Model.createData() costs 15–40 ms here, Data(model) 7 ms)
+        self.data = pin.Data(fm)  # (Model.createData() costs 15–40 ms here, Data(model) 7 ms)
         self.rigid_data = pin.Data(self.rigid_model)
 
         # ---- the linear map q_fine = T q
@@ -221,7 +248,7 @@ class FlexibleArm:
             T[fm.idx_vs[fine_joint[j]], rm.idx_vs[j]] = 1.0
         for lk in links:
             for jid, x in zip(lk.node_joints + (lk.tip_joint,), list(lk.stations) + [lk.beam.length]):
-                T[fm.idx_vs[jid]:fm.idx_vs[jid] + 6, lk.coord_slice] = _field_rows(lk.beam, x)
+                T[fm.idx_vs[jid] : fm.idx_vs[jid] + 6, lk.coord_slice] = _field_rows(lk.beam, x)
         self.T = T
         self._Tt = np.ascontiguousarray(T.T)
         # Pinocchio's Python crba returns the full symmetric matrix in current releases; older
@@ -239,8 +266,11 @@ class FlexibleArm:
         # T by rows (CSR: pointers, columns, values) for the sparse projection Tᵀ A T of the
         # fine-model derivative matrices (flexpin._kernels.plant.project)
         nz = T != 0.0
-        self._T_csr = (np.concatenate([[0], np.cumsum(nz.sum(axis=1))]).astype(np.int64),
-                       np.nonzero(nz)[1].astype(np.int64), np.ascontiguousarray(T[nz]))
+        self._T_csr = (
+            np.concatenate([[0], np.cumsum(nz.sum(axis=1))]).astype(np.int64),
+            np.nonzero(nz)[1].astype(np.int64),
+            np.ascontiguousarray(T[nz]),
+        )
 
         # ---- K, D, B
         K = np.zeros((self.nq, self.nq))
@@ -255,8 +285,14 @@ class FlexibleArm:
 
     # ================================================================== constructors
     @classmethod
-    def from_urdf(cls, path, ee_frame: str = "ee", flexible: dict | None = None,
-                  payload: Payload | None = None, n_quadrature: int = DEFAULT_QUADRATURE) -> "FlexibleArm":
+    def from_urdf(
+        cls,
+        path,
+        ee_frame: str = "ee",
+        flexible: dict | None = None,
+        payload: Payload | None = None,
+        n_quadrature: int = DEFAULT_QUADRATURE,
+    ) -> "FlexibleArm":
         """Load a URDF (through Pinocchio) and declare some of its links flexible.
 
         Parameters
@@ -288,12 +324,22 @@ class FlexibleArm:
         pl = None
         if self.payload is not None:
             p = self.payload
-            pl = dict(mass=p.mass, first_moment=p.first_moment.tolist(), inertia=p.inertia.tolist(),
-                      length=p.length, radius=p.radius)
+            pl = dict(
+                mass=p.mass,
+                first_moment=p.first_moment.tolist(),
+                inertia=p.inertia.tolist(),
+                length=p.length,
+                radius=p.radius,
+            )
         preset = getattr(self, "_preset", None)
-        return dict(preset=preset, urdf=None if preset else self.urdf_path, ee_frame=self.ee_frame,
-                    flexible={lk.name: asdict(lk.beam) for lk in self.links}, payload=pl,
-                    n_quadrature=self.n_quadrature)
+        return dict(
+            preset=preset,
+            urdf=None if preset else self.urdf_path,
+            ee_frame=self.ee_frame,
+            flexible={lk.name: asdict(lk.beam) for lk in self.links},
+            payload=pl,
+            n_quadrature=self.n_quadrature,
+        )
 
     # ================================================================== helpers
     @property
@@ -314,7 +360,7 @@ class FlexibleArm:
 
     def split(self, q) -> tuple[np.ndarray, np.ndarray]:
         """(θ, q_e) of a coordinate vector."""
-        return q[: self.n_joints], q[self.n_joints:]
+        return q[: self.n_joints], q[self.n_joints :]
 
     # ================================================================== dynamics
     @property
@@ -322,7 +368,7 @@ class FlexibleArm:
         """The compiled hot-path kernels (:mod:`flexpin._kernels.plant`; numba is imported on first use)."""
         k = _KERNELS[0]
         if k is None:
-            from .._kernels import plant   # (deferred for start-up time: numba's import costs ~0.3 s)
+            from .._kernels import plant  # (deferred for start-up time: numba's import costs ~0.3 s)
 
             k = _KERNELS[0] = plant
         return k
@@ -369,8 +415,7 @@ class FlexibleArm:
             pin.forwardKinematics(m, d, qf)
         if not self._crba_full:
             Mf = np.triu(Mf) + np.triu(Mf, 1).T
-        M, n = K.modal_terms(Mf, pin.nonLinearEffects(m, d, qf, T @ v), T, self._Tt, self.stiffness,
-                             self.damping, q, v)
+        M, n = K.modal_terms(Mf, pin.nonLinearEffects(m, d, qf, T @ v), T, self._Tt, self.stiffness, self.damping, q, v)
         Mt = pin.updateFramePlacement(m, d, self.ee_id)
         R = Mt.rotation
         rho = K.rho_of(R, Mt.translation)
@@ -551,7 +596,7 @@ class FlexibleArm:
         rho = rho_from_se3(pin.updateFramePlacement(m, d, self.ee_id))
         Jb = pin.getFrameJacobian(m, d, self.ee_id, pin.LOCAL) @ self.T
         J = P_t_inv(rho) @ Jb
-        return J[:, : self.n_joints], J[:, self.n_joints:]
+        return J[:, : self.n_joints], J[:, self.n_joints :]
 
     def link_centreline(self, q, link: str, stations) -> tuple[np.ndarray, np.ndarray]:
         """World positions and rotations of a flexible link's deformed centreline.
@@ -609,8 +654,11 @@ class FlexibleArm:
             if not assembled:
                 out[lk.name] = lk.beam.cantilever_frequencies()
                 continue
-            out[lk.name] = np.sort(np.sqrt(np.linalg.eigvals(
-                np.linalg.solve(self.clamped_modal_mass(lk.name), lk.beam.modal_stiffness())).real))
+            out[lk.name] = np.sort(
+                np.sqrt(
+                    np.linalg.eigvals(np.linalg.solve(self.clamped_modal_mass(lk.name), lk.beam.modal_stiffness())).real
+                )
+            )
         return out
 
     def clamped_modal_mass(self, link: str, n_quadrature: int | None = None) -> np.ndarray:
@@ -621,9 +669,7 @@ class FlexibleArm:
         nodes, (tip, _), xs, _ = _add_beam(m, 0, pin.SE3.Identity(), lk.beam, n, lk.name)
         Tm = np.zeros((m.nv, lk.beam.n_modes))
         for jid, x in zip(nodes + (tip,), list(xs) + [lk.beam.length]):
-            Tm[m.idx_vs[jid]:m.idx_vs[jid] + 6] = _field_rows(lk.beam, x)
+            Tm[m.idx_vs[jid] : m.idx_vs[jid] + 6] = _field_rows(lk.beam, x)
         Mf = pin.crba(m, pin.Data(m), np.zeros(m.nq))
         Mf = np.triu(Mf) + np.triu(Mf, 1).T
         return Tm.T @ Mf @ Tm
-
-

@@ -14,6 +14,7 @@ Bending: exact clamped-free eigenfunctions
 with β_k L the roots of cos βL cosh βL = −1, ω_k = β_k² √(EI/ρA).
 Stretch and torsion: ψ(x) = √2 sin(πx/2L), ω = (π/2L) √(EA/ρA) and (π/2L) √(GJ/ρJ).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -156,10 +157,10 @@ class Beam:
         for k in range(1, nb + 1):
             s, ds = _bending(x, L, k, 0), _bending(x, L, k, 1)
             iv, iw = k - 1, nb + k - 1
-            Phi[:, 1, iv] = s          # v along y
-            Th[:, 2, iv] = ds          # rotation about z = v'
-            Phi[:, 2, iw] = s          # w along z
-            Th[:, 1, iw] = -ds         # rotation about y = -w'
+            Phi[:, 1, iv] = s  # v along y
+            Th[:, 2, iv] = ds  # rotation about z = v'
+            Phi[:, 2, iw] = s  # w along z
+            Th[:, 1, iw] = -ds  # rotation about y = -w'
         i = 2 * nb
         if self.stretch:
             Phi[:, 0, i] = _sine(x, L, 0)
@@ -171,8 +172,8 @@ class Beam:
     # ------------------------------------------------------------------ modal matrices
     def _omegas(self) -> np.ndarray:
         L = self.length
-        w = [beta_L(k) ** 2 / L ** 2 * np.sqrt(self.EI_z / self.rho_A) for k in range(1, self.n_bending + 1)]
-        w += [beta_L(k) ** 2 / L ** 2 * np.sqrt(self.EI_y / self.rho_A) for k in range(1, self.n_bending + 1)]
+        w = [beta_L(k) ** 2 / L**2 * np.sqrt(self.EI_z / self.rho_A) for k in range(1, self.n_bending + 1)]
+        w += [beta_L(k) ** 2 / L**2 * np.sqrt(self.EI_y / self.rho_A) for k in range(1, self.n_bending + 1)]
         a = np.pi / (2.0 * L)
         if self.stretch:
             w.append(a * np.sqrt(self.EA / self.rho_A))
@@ -228,13 +229,14 @@ def srms_beams(**overrides) -> dict[str, Beam]:
 
     unknown = sorted(set(overrides) - {f.name for f in fields(Beam)})
     if unknown:
-        raise InputError(f"srms_beams: unknown Beam field(s) {unknown}; fields are "
-                         f"{[f.name for f in fields(Beam)]}")
+        raise InputError(f"srms_beams: unknown Beam field(s) {unknown}; fields are {[f.name for f in fields(Beam)]}")
     common = dict(n_bending=2, stretch=True, torsion=True)
     props = {
-        "link2": dict(length=6.37, rho_A=25.0782, EI_y=4.61712e6, EI_z=4.61712e6, EA=3.21259e9,
-                      rho_J=7.20845e-2, GJ=2.32679e6),
-        "link3": dict(length=7.06, rho_A=14.1950, EI_y=3.40130e6, EI_z=3.40130e6, EA=1.41832e9,
-                      rho_J=6.80825e-2, GJ=1.71291e6),
+        "link2": dict(
+            length=6.37, rho_A=25.0782, EI_y=4.61712e6, EI_z=4.61712e6, EA=3.21259e9, rho_J=7.20845e-2, GJ=2.32679e6
+        ),
+        "link3": dict(
+            length=7.06, rho_A=14.1950, EI_y=3.40130e6, EI_z=3.40130e6, EA=1.41832e9, rho_J=6.80825e-2, GJ=1.71291e6
+        ),
     }
     return {name: Beam(**{**p, **common, **overrides}) for name, p in props.items()}

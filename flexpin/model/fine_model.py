@@ -5,6 +5,7 @@ A flexible link's kinetic energy is evaluated by Gauss–Legendre quadrature: th
 the section normal), each on a 6-dof joint of the link frame whose coordinates are the modal
 field at x_k, and a massless tip body carrying the outboard joint (see :mod:`flexpin.model.arm`).
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -59,17 +60,16 @@ class FlexibleLink:
 
     name: str
     beam: Beam
-    rigid_joint: int          #: joint index (rigid model) whose body is this link
-    beam_placement: pin.SE3   #: beam frame in that joint's frame (x along the beam)
-    coord_slice: slice        #: its elastic coordinates inside q
-    node_joints: tuple        #: fine-model ids of the first joint of each Gauss station
-    tip_joint: int            #: fine-model id of the first joint of the (massless) tip body
-    stations: np.ndarray      #: Gauss stations x_k (m)
-    weights: np.ndarray       #: Gauss weights w_k (m)
+    rigid_joint: int  #: joint index (rigid model) whose body is this link
+    beam_placement: pin.SE3  #: beam frame in that joint's frame (x along the beam)
+    coord_slice: slice  #: its elastic coordinates inside q
+    node_joints: tuple  #: fine-model ids of the first joint of each Gauss station
+    tip_joint: int  #: fine-model id of the first joint of the (massless) tip body
+    stations: np.ndarray  #: Gauss stations x_k (m)
+    weights: np.ndarray  #: Gauss weights w_k (m)
 
 
-def _add_beam(model: pin.Model, parent: int, placement: pin.SE3, beam: Beam, n_quadrature: int,
-              prefix: str):
+def _add_beam(model: pin.Model, parent: int, placement: pin.SE3, beam: Beam, n_quadrature: int, prefix: str):
     """Add a beam's Gauss-station bodies and tip body under joint ``parent``.
 
     Returns (first joint ids of the stations, (first, last) joint ids of the tip, stations,
@@ -83,8 +83,8 @@ def _add_beam(model: pin.Model, parent: int, placement: pin.SE3, beam: Beam, n_q
         pl = placement * pin.SE3(np.eye(3), np.array([x, 0.0, 0.0]))
         first, last = _add_six_dof(model, parent, pl, f"{prefix}_node{k}")
         model.appendBodyToJoint(
-            last, pin.Inertia(wk * beam.rho_A, np.zeros(3), np.diag([wk * beam.rho_J, 0.0, 0.0])),
-            pin.SE3.Identity())
+            last, pin.Inertia(wk * beam.rho_A, np.zeros(3), np.diag([wk * beam.rho_J, 0.0, 0.0])), pin.SE3.Identity()
+        )
         nodes.append(first)
     tip_pl = placement * pin.SE3(np.eye(3), np.array([L, 0.0, 0.0]))
     tip_first, tip = _add_six_dof(model, parent, tip_pl, f"{prefix}_tip")
@@ -98,8 +98,6 @@ def beam_rigid_inertia(beam: Beam, placement: pin.SE3) -> pin.Inertia:
     return placement.act(I_beam)
 
 
-
-
 def rho_dot_from_twist_unchecked(rho: np.ndarray, nu: np.ndarray, R: np.ndarray) -> np.ndarray:
     """ρ̇ = P_t⁻¹ ν_t with the closed-form S⁻¹ (no checks; R is the frame rotation)."""
     return np.concatenate([R @ nu[:3], S_inv(rho[3:]) @ nu[3:]])
@@ -111,5 +109,3 @@ def _zyx(z: float, y: float, x: float) -> np.ndarray:
     Ry = np.array([[cy, 0, sy], [0, 1.0, 0], [-sy, 0, cy]])
     Rx = np.array([[1.0, 0, 0], [0, cx, -sx], [0, sx, cx]])
     return Rz @ Ry @ Rx
-
-

@@ -9,6 +9,7 @@ so that C_{N+1,0} = Rᵀ.  The body twist ν_t = col{v_t, ω_t} (both in F_{N+1}
 velocity.  Pinocchio does the forward kinematics and Jacobians (C++); this module only
 converts between its SE3/LOCAL quantities and ρ-coordinates.
 """
+
 from __future__ import annotations
 
 import math
@@ -51,11 +52,13 @@ def rotation_321(psi: np.ndarray) -> np.ndarray:
     c1, s1 = math.cos(psi[0]), math.sin(psi[0])
     c2, s2 = math.cos(psi[1]), math.sin(psi[1])
     c3, s3 = math.cos(psi[2]), math.sin(psi[2])
-    return np.array([
-        [c3 * c2, c3 * s2 * s1 - s3 * c1, c3 * s2 * c1 + s3 * s1],
-        [s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1],
-        [-s2, c2 * s1, c2 * c1],
-    ])
+    return np.array(
+        [
+            [c3 * c2, c3 * s2 * s1 - s3 * c1, c3 * s2 * c1 + s3 * s1],
+            [s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1],
+            [-s2, c2 * s1, c2 * c1],
+        ]
+    )
 
 
 def euler_321(R: np.ndarray) -> np.ndarray:
@@ -80,7 +83,8 @@ def euler_321(R: np.ndarray) -> np.ndarray:
     if c2 < EULER_SINGULAR_COS:
         raise SingularityError(
             "tip orientation is at the 3-2-1 Euler singularity |psi2| = pi/2 "
-            "(psi1 and psi3 undefined): choose a trajectory that keeps |psi2| < pi/2")
+            "(psi1 and psi3 undefined): choose a trajectory that keeps |psi2| < pi/2"
+        )
     return np.array([np.arctan2(R[2, 1], R[2, 2]), np.arctan2(s2, c2), np.arctan2(R[1, 0], R[0, 0])])
 
 
@@ -114,11 +118,13 @@ def S_dot(psi: np.ndarray, psi_dot: np.ndarray) -> np.ndarray:
     c1, s1 = math.cos(psi[0]), math.sin(psi[0])
     c2, s2 = math.cos(psi[1]), math.sin(psi[1])
     d1, d2 = psi_dot[0], psi_dot[1]
-    return np.array([
-        [0.0, 0.0, -c2 * d2],
-        [0.0, -s1 * d1, c1 * c2 * d1 - s1 * s2 * d2],
-        [0.0, -c1 * d1, -s1 * c2 * d1 - c1 * s2 * d2],
-    ])
+    return np.array(
+        [
+            [0.0, 0.0, -c2 * d2],
+            [0.0, -s1 * d1, c1 * c2 * d1 - s1 * s2 * d2],
+            [0.0, -c1 * d1, -s1 * c2 * d1 - c1 * s2 * d2],
+        ]
+    )
 
 
 # ---- unchecked kernels: the controllers and the integrator's hot path call these ~10⁵ times a
@@ -167,8 +173,15 @@ def quaternion_321(psi) -> np.ndarray:
     s = np.sin(0.5 * psi)
     c1, c2, c3 = c[..., 0], c[..., 1], c[..., 2]
     s1, s2, s3 = s[..., 0], s[..., 1], s[..., 2]
-    q = np.stack([s1 * c2 * c3 - c1 * s2 * s3, c1 * s2 * c3 + s1 * c2 * s3,
-                  c1 * c2 * s3 - s1 * s2 * c3, c1 * c2 * c3 + s1 * s2 * s3], axis=-1)
+    q = np.stack(
+        [
+            s1 * c2 * c3 - c1 * s2 * s3,
+            c1 * s2 * c3 + s1 * c2 * s3,
+            c1 * c2 * s3 - s1 * s2 * c3,
+            c1 * c2 * c3 + s1 * s2 * s3,
+        ],
+        axis=-1,
+    )
     return np.where(q[..., 3:] < 0, -q, q)
 
 
@@ -177,7 +190,8 @@ def _check_rho(rho, name="rho") -> np.ndarray:
     if abs(np.cos(rho[4])) < EULER_SINGULAR_COS:
         raise SingularityError(
             f"{name}: psi2 = {rho[4]:.6g} rad is at the 3-2-1 Euler singularity |psi2| = pi/2, "
-            "where S(psi) and P_t are not invertible: keep |psi2| < pi/2")
+            "where S(psi) and P_t are not invertible: keep |psi2| < pi/2"
+        )
     return rho
 
 
@@ -307,8 +321,8 @@ class RigidKinematics:
         theta_dot = self._theta(theta_dot, "theta_dot")
         theta_ddot = self._theta(theta_ddot, "theta_ddot")
         rho, rho_dot, rho_ddot = self._rho_derivatives(theta, theta_dot, theta_ddot)
-        if rho[4] != rho[4]:   # NaN: the kernel's mark of the Euler singularity
-            euler_321(self.data.oMf[self.ee_id].rotation)   # raises SingularityError, explained
+        if rho[4] != rho[4]:  # NaN: the kernel's mark of the Euler singularity
+            euler_321(self.data.oMf[self.ee_id].rotation)  # raises SingularityError, explained
         _check_rho(rho)
         return rho, rho_dot, rho_ddot
 
@@ -319,7 +333,7 @@ class RigidKinematics:
         M = pin.updateFramePlacement(m, d, self.ee_id)
         nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
         nu_dot = pin.getFrameAcceleration(m, d, self.ee_id, pin.LOCAL).vector
-        from .._kernels import plant   # (deferred for start-up time: numba's import costs ~0.3 s)
+        from .._kernels import plant  # (deferred for start-up time: numba's import costs ~0.3 s)
 
         # ρ = F(θ), ρ̇ = P_t⁻¹ ν, ρ̈ = P_t⁻¹ (ν̇ − Ṗ_t ρ̇)  (compiled; _rho_derivatives_numpy is the same in numpy)
         return plant.rho_rates_of(M.rotation, M.translation, nu, nu_dot)

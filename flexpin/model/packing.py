@@ -7,6 +7,7 @@ tip attachment); this module reads those stations, shapes and inertias off the a
 serial chains of 1-dof revolute/prismatic joints (any axis); anything else packs to None and the
 arm keeps its Pinocchio path.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -22,9 +23,14 @@ def rigid_view(cd: ChainData) -> RigidChain:
     return RigidChain(cd.jtype, cd.axis, cd.relR, cd.relp, cd.ee, cd.eeR, cd.eep, cd.nq)
 
 
-_REVOLUTE = {"JointModelRX": (0, (1.0, 0.0, 0.0)), "JointModelRY": (0, (0.0, 1.0, 0.0)),
-             "JointModelRZ": (0, (0.0, 0.0, 1.0)), "JointModelPX": (1, (1.0, 0.0, 0.0)),
-             "JointModelPY": (1, (0.0, 1.0, 0.0)), "JointModelPZ": (1, (0.0, 0.0, 1.0))}
+_REVOLUTE = {
+    "JointModelRX": (0, (1.0, 0.0, 0.0)),
+    "JointModelRY": (0, (0.0, 1.0, 0.0)),
+    "JointModelRZ": (0, (0.0, 0.0, 1.0)),
+    "JointModelPX": (1, (1.0, 0.0, 0.0)),
+    "JointModelPY": (1, (0.0, 1.0, 0.0)),
+    "JointModelPZ": (1, (0.0, 0.0, 1.0)),
+}
 
 
 def _joint_kind(jm) -> tuple[int, np.ndarray] | None:
@@ -95,7 +101,7 @@ def _pack(rm: pin.Model, fm: pin.Model, links, ee_id: int, nq: int) -> ChainData
 
     for j in range(1, rm.njoints):
         i = j - 1
-        jp = fm.jointPlacements[fine_id[j]]   # in the parent's outboard frame (tip frame if flexible)
+        jp = fm.jointPlacements[fine_id[j]]  # in the parent's outboard frame (tip frame if flexible)
         relR[i], relp[i] = jp.rotation, jp.translation
         put_inertia(fm.inertias[fine_id[j]], bm, bc, bI, i)
         if j in link_of:
@@ -106,17 +112,17 @@ def _pack(rm: pin.Model, fm: pin.Model, links, ee_id: int, nq: int) -> ChainData
             nmod[l] = lk.beam.n_modes
             nst[l] = len(lk.stations)
             for k, (first, x) in enumerate(zip(lk.node_joints, lk.stations)):
-                body = fm.inertias[first + 3]          # the station body sits on the RX joint
+                body = fm.inertias[first + 3]  # the station body sits on the RX joint
                 xs[l, k], ms[l, k], Js[l, k] = x, body.mass, body.inertia[0, 0]
                 if np.linalg.norm(body.lever) > 0 or abs(body.inertia[1, 1]) + abs(body.inertia[2, 2]) > 0:
                     return None
             P, T = lk.beam.shapes(lk.stations)
-            Phi[l, :len(lk.stations), :, :lk.beam.n_modes] = P
-            Th[l, :len(lk.stations), :, :lk.beam.n_modes] = T
+            Phi[l, : len(lk.stations), :, : lk.beam.n_modes] = P
+            Th[l, : len(lk.stations), :, : lk.beam.n_modes] = T
             Lt[l] = lk.beam.length
             P, T = lk.beam.shapes([lk.beam.length])
-            PhiL[l, :, :lk.beam.n_modes] = P[0]
-            ThL[l, :, :lk.beam.n_modes] = T[0]
+            PhiL[l, :, : lk.beam.n_modes] = P[0]
+            ThL[l, :, : lk.beam.n_modes] = T[0]
             put_inertia(fm.inertias[lk.tip_joint + 3], tm, tc, tI, l)
             tip_pl = fm.jointPlacements[lk.tip_joint]
             expect = lk.beam_placement * pin.SE3(np.eye(3), np.array([lk.beam.length, 0.0, 0.0]))
@@ -133,6 +139,32 @@ def _pack(rm: pin.Model, fm: pin.Model, links, ee_id: int, nq: int) -> ChainData
         if pj not in tips:
             return None
         ee = np.array([tips[pj] - 1, 1], dtype=np.int64)
-    return ChainData(jtype, axis, relR, relp, bm, bc, bI, flex, B, off, nmod, nst, xs, ms, Js, Phi, Th,
-                     Lt, PhiL, ThL, tm, tc, tI, ee, np.ascontiguousarray(ef.placement.rotation),
-                     np.ascontiguousarray(ef.placement.translation), nq)
+    return ChainData(
+        jtype,
+        axis,
+        relR,
+        relp,
+        bm,
+        bc,
+        bI,
+        flex,
+        B,
+        off,
+        nmod,
+        nst,
+        xs,
+        ms,
+        Js,
+        Phi,
+        Th,
+        Lt,
+        PhiL,
+        ThL,
+        tm,
+        tc,
+        tI,
+        ee,
+        np.ascontiguousarray(ef.placement.rotation),
+        np.ascontiguousarray(ef.placement.translation),
+        nq,
+    )

@@ -4,6 +4,7 @@ All moments are taken about the end-effector frame origin and expressed in F_{N+
 c_t = ∫ r dm, J_t = ∫ (rᵀr 1 − r rᵀ) dm.  The parameter vector is
 a = col{m_t, c_t, j_t} with j_t = [J11, J22, J33, J12, J13, J23].
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -95,12 +96,14 @@ class Payload:
             raise InputError(
                 f"payload.inertia: the inertia about the centre of mass must be positive definite, "
                 f"its eigenvalues are {ev}; J_t is taken about the end-effector origin "
-                f"(J_t = I_com + m (|r|^2 1 - r r^T))")
+                f"(J_t = I_com + m (|r|^2 1 - r r^T))"
+            )
         s = np.sort(ev)
         if s[0] + s[1] < s[2] * (1 - 1e-9):
             raise InputError(
                 f"payload.inertia: principal moments about the centre of mass {s} violate the "
-                f"triangle inequality I1 + I2 >= I3: no physical body has them")
+                f"triangle inequality I1 + I2 >= I3: no physical body has them"
+            )
 
     # ------------------------------------------------------------------ constructors
     @classmethod

@@ -1,4 +1,5 @@
 """The SRMS preset (SPEC §2–§4), its packaged URDF, and arms rebuilt from their descriptions."""
+
 from __future__ import annotations
 
 from importlib.resources import files
@@ -23,8 +24,9 @@ def srms_urdf_path() -> Path:
     return Path(str(files("flexpin.model.urdf").joinpath("srms.urdf")))
 
 
-def srms(payload: Payload | None = None, flexible: bool = True, n_quadrature: int = DEFAULT_QUADRATURE,
-         **beam_overrides) -> FlexibleArm:
+def srms(
+    payload: Payload | None = None, flexible: bool = True, n_quadrature: int = DEFAULT_QUADRATURE, **beam_overrides
+) -> FlexibleArm:
     """The Shuttle arm of SPEC §2–§4: links 2–3 flexible with six modes each.
 
     Parameters
@@ -62,15 +64,20 @@ def arm_from_description(d: dict) -> FlexibleArm:
     """
     try:
         pl = d.get("payload")
-        payload = None if pl is None else Payload(pl["mass"], np.array(pl["first_moment"]), np.array(pl["inertia"]),
-                                                  pl.get("length"), pl.get("radius"))
+        payload = (
+            None
+            if pl is None
+            else Payload(
+                pl["mass"], np.array(pl["first_moment"]), np.array(pl["inertia"]), pl.get("length"), pl.get("radius")
+            )
+        )
         flexible = {k: Beam(**v) for k, v in d.get("flexible", {}).items()}
         path = srms_urdf_path() if d.get("preset") == "srms" else d["urdf"]
-        arm = FlexibleArm.from_urdf(path, d.get("ee_frame", "ee"), flexible, payload,
-                                    int(d.get("n_quadrature", DEFAULT_QUADRATURE)))
+        arm = FlexibleArm.from_urdf(
+            path, d.get("ee_frame", "ee"), flexible, payload, int(d.get("n_quadrature", DEFAULT_QUADRATURE))
+        )
     except (KeyError, TypeError) as exc:
         raise InputError(f"arm description: missing or malformed field ({exc})") from exc
     if d.get("preset") == "srms":
         arm._preset = "srms"
     return arm
-

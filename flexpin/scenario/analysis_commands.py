@@ -3,6 +3,7 @@
 Temporary home (moved at merge); registered through :func:`add_cli`.  Exit codes as the other
 commands: 0 ok, 2 bad input (one line naming the field).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -33,8 +34,13 @@ def _setup(args):
         pl = arm.payload.scaled(m) if arm.payload is not None else None
         if pl is None:
             raise InputError("--payload-mass: the scenario's arm carries no payload to scale")
-        d["payload"] = dict(mass=pl.mass, first_moment=pl.first_moment.tolist(), inertia=pl.inertia.tolist(),
-                            length=pl.length, radius=pl.radius)
+        d["payload"] = dict(
+            mass=pl.mass,
+            first_moment=pl.first_moment.tolist(),
+            inertia=pl.inertia.tolist(),
+            length=pl.length,
+            radius=pl.radius,
+        )
         arm = arm_from_description(d)
     return arm, traj
 
@@ -61,8 +67,18 @@ def _modes(args) -> int:
     plot_modes(arm, traj, args.joints, path)
     rows = md.table()
     if args.json:
-        print(json.dumps(dict(joints=args.joints, payload_mass=None if arm.payload is None else arm.payload.mass,
-                              configuration="theta(T)", modes=rows, plot=str(path)), indent=2))
+        print(
+            json.dumps(
+                dict(
+                    joints=args.joints,
+                    payload_mass=None if arm.payload is None else arm.payload.mass,
+                    configuration="theta(T)",
+                    modes=rows,
+                    plot=str(path),
+                ),
+                indent=2,
+            )
+        )
         return 0
     mass = "none" if arm.payload is None else f"{arm.payload.mass:g} kg"
     print(f"Modes at theta(T), joints {args.joints}, payload {mass}")
@@ -87,16 +103,32 @@ def _passivity(args) -> int:
     plot_nu(res[worst], path, f"t = {ts[worst]:.1f} s")
     r = res[worst]
     if args.json:
-        print(json.dumps(dict(mu=mu, passive=all(x.passive for x in res), index=r.index, worst_t=float(ts[worst]),
-                              violations=r.violations, mu_star_min=float(np.nanmin(ms)), damping_ratio=r.damping_ratio,
-                              index_along_path=[x.index for x in res], t=ts.tolist(), plot=str(path)), indent=2))
+        print(
+            json.dumps(
+                dict(
+                    mu=mu,
+                    passive=all(x.passive for x in res),
+                    index=r.index,
+                    worst_t=float(ts[worst]),
+                    violations=r.violations,
+                    mu_star_min=float(np.nanmin(ms)),
+                    damping_ratio=r.damping_ratio,
+                    index_along_path=[x.index for x in res],
+                    t=ts.tolist(),
+                    plot=str(path),
+                ),
+                indent=2,
+            )
+        )
         return 0
     verdict = "passive" if all(x.passive for x in res) else "NOT passive"
     print(f"J_theta^-T tau -> rho_dot_mu, mu = {mu:g}, {len(ts)} configurations of the path: {verdict}")
     print(f"passivity index (min over omega of lambda_min(G+G^H)/(2|G|)): worst {r.index:.3e} at t = {ts[worst]:.1f} s")
     for b in r.violations[:8]:
-        print(f"  violated {b['omega_lo']:.4g}-{b['omega_hi']:.4g} rad/s, worst {b['nu_worst']:.3e} at "
-              f"{b['omega_worst']:.4g} rad/s (elastic mode {b['mode']}, {b['mode_rad_s']:.4g} rad/s)")
+        print(
+            f"  violated {b['omega_lo']:.4g}-{b['omega_hi']:.4g} rad/s, worst {b['nu_worst']:.3e} at "
+            f"{b['omega_worst']:.4g} rad/s (elastic mode {b['mode']}, {b['mode_rad_s']:.4g} rad/s)"
+        )
     print(f"largest passive mu along the path: {np.nanmin(ms):.4g} (evaluated with modal damping {r.damping_ratio:g})")
     print(f"plot: {path}")
     return 0
@@ -104,13 +136,23 @@ def _passivity(args) -> int:
 
 def add_cli(subparsers) -> None:
     """Register ``modes`` and ``passivity`` on the ``flexpin`` parser's subparsers."""
-    for name, fn, hlp in (("modes", _modes, "natural frequencies of the linearised arm"),
-                          ("passivity", _passivity, "passivity certificate of the mu-tip map")):
-        example = ("flexpin modes --payload-mass 1500 --joints locked" if name == "modes"
-                   else "flexpin passivity --mu 0.5 --payload-mass 375 --json")
-        p = subparsers.add_parser(name, help=hlp, description=hlp[0].upper() + hlp[1:] + " at the paper's "
-                                  "configuration (or a scenario's), with a plot written beside the table.",
-                                  epilog=f"example:\n  {example}", formatter_class=argparse.RawDescriptionHelpFormatter)
+    for name, fn, hlp in (
+        ("modes", _modes, "natural frequencies of the linearised arm"),
+        ("passivity", _passivity, "passivity certificate of the mu-tip map"),
+    ):
+        example = (
+            "flexpin modes --payload-mass 1500 --joints locked"
+            if name == "modes"
+            else "flexpin passivity --mu 0.5 --payload-mass 375 --json"
+        )
+        p = subparsers.add_parser(
+            name,
+            help=hlp,
+            description=hlp[0].upper() + hlp[1:] + " at the paper's "
+            "configuration (or a scenario's), with a plot written beside the table.",
+            epilog=f"example:\n  {example}",
+            formatter_class=argparse.RawDescriptionHelpFormatter,
+        )
         p.add_argument("scenario", nargs="?", default=None, help="scenario TOML (the paper's by default)")
         p.add_argument("--payload-mass", type=float, default=None, help="scale the payload to this mass (kg)")
         p.add_argument("--json", action="store_true", help="machine-readable output")

@@ -1,5 +1,6 @@
 """Model-level checks of a scenario, short of simulating: the URDF, the link names, the path
 (singularities, reach), the gains, the output folder; and the prepared runs."""
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -13,6 +14,7 @@ from ..errors import FlexpinError, InputError
 from ..model.payload import Payload
 from . import validate as V
 from .schema import ControllerSpec, Scenario
+
 
 # ============================================================================ model-level checks
 @dataclass
@@ -60,7 +62,7 @@ def _check_gains(ctl: ControllerSpec, payload: Payload, trajectory) -> None:
         PaperGains.design(payload if m is None else payload.scaled(m), trajectory, **g)
     except InputError as exc:
         msg = str(exc)
-        raise InputError(V.one_line("controller." + msg[len("gains."):] if msg.startswith("gains.") else msg)) from exc
+        raise InputError(V.one_line("controller." + msg[len("gains.") :] if msg.startswith("gains.") else msg)) from exc
 
 
 def _initial_q(prep: "Prepared") -> np.ndarray | None:

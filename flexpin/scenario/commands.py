@@ -1,4 +1,5 @@
 """``flexpin run`` and ``flexpin check``: scenario files (or the flags alone) on the command line."""
+
 from __future__ import annotations
 
 import argparse
@@ -17,6 +18,7 @@ from .load import load_scenario, packaged_scenarios, scenario_from_dict
 from .checks import check_scenario, output_dir
 from .runner import RunInterrupted, run
 from .schema import CONTROLLERS, Scenario
+
 
 # ============================================================================ command line
 def _flag_overrides(args) -> dict:
@@ -38,8 +40,10 @@ def scenario_from_args(args) -> Scenario:
         sc = load_scenario(args.scenario, o)
         changed = [f for f, k in (("--controller", "controller"), ("--payload-mass", "payload")) if k in o]
         if sc.cases and changed:
-            raise InputError(f"{changed[0]}: not allowed with a sweep scenario (its cases would keep their "
-                             f"names but not their meaning); edit the [[cases]] instead")
+            raise InputError(
+                f"{changed[0]}: not allowed with a sweep scenario (its cases would keep their "
+                f"names but not their meaning); edit the [[cases]] instead"
+            )
         if changed:  # the file's name no longer says what runs: name the result after the run
             name = f"{sc.name}_{sc.controller.kind}_{sc.payload.mass:g}kg".replace("+", "")
             sc = replace(sc, name=name, output=replace(sc.output, name=None))
@@ -100,7 +104,7 @@ def _cmd_run(args) -> int:
             V.check_port_free(first if args.port is None else args.port, "--port", tries=tries)
         d = output_dir(sc, args.out)
         if d is None:
-            raise InputError("output.dir: not set: give --out DIR or [output] dir = \"...\" in the scenario")
+            raise InputError('output.dir: not set: give --out DIR or [output] dir = "..." in the scenario')
         prepared = check_scenario(sc, args.out)
     except FlexpinError as exc:
         print(f"flexpin: error: {V.one_line(exc)}", file=sys.stderr)
@@ -114,8 +118,10 @@ def _cmd_run(args) -> int:
         print(f"flexpin: {exc}", file=sys.stderr)
         return SIGNAL_EXIT.get(exc.signum, 130)
     except SimulationDiverged as exc:  # a run_case that raises instead of returning status "diverged"
-        print(f"flexpin: UNSTABLE: {V.one_line(exc)} (t = {exc.t:.4g} s; no data returned, nothing written)",
-              file=sys.stderr)
+        print(
+            f"flexpin: UNSTABLE: {V.one_line(exc)} (t = {exc.t:.4g} s; no data returned, nothing written)",
+            file=sys.stderr,
+        )
         return 1
     except FlexpinError as exc:
         print(f"flexpin: error: {V.one_line(exc)}", file=sys.stderr)
@@ -162,8 +168,12 @@ def _positive_float(s: str) -> float:
 
 def _add_overrides(p: argparse.ArgumentParser) -> None:
     p.add_argument("--controller", choices=CONTROLLERS, help="control law (overrides [controller] kind)")
-    p.add_argument("--payload-mass", type=_positive_float, metavar="M",
-                   help="payload mass in kg: the paper's payload scaled linearly (overrides [payload])")
+    p.add_argument(
+        "--payload-mass",
+        type=_positive_float,
+        metavar="M",
+        help="payload mass in kg: the paper's payload scaled linearly (overrides [payload])",
+    )
     p.add_argument("--t-final", type=_positive_float, metavar="T", help="end time in s (overrides t_final)")
     p.add_argument("--out", metavar="DIR", help="output folder (overrides [output] dir)")
 
@@ -171,29 +181,43 @@ def _add_overrides(p: argparse.ArgumentParser) -> None:
 def add_cli(subparsers) -> None:
     """Register ``flexpin run`` and ``flexpin check``."""
     r = subparsers.add_parser(
-        "run", help="run a scenario file, or one controller on the paper's manoeuvre",
-        description="Run SCENARIO.toml (a file, or a packaged name: " + ", ".join(packaged_scenarios())
-                    + "), or with --controller the paper's run with that controller. Flags override the file. "
-                      "Exit 0 ok, 1 unstable/failed run (data kept), 2 bad input (nothing written), "
-                      "130/143 interrupted.",
+        "run",
+        help="run a scenario file, or one controller on the paper's manoeuvre",
+        description="Run SCENARIO.toml (a file, or a packaged name: "
+        + ", ".join(packaged_scenarios())
+        + "), or with --controller the paper's run with that controller. Flags override the file. "
+        "Exit 0 ok, 1 unstable/failed run (data kept), 2 bad input (nothing written), "
+        "130/143 interrupted.",
         epilog="examples:\n  flexpin run --controller adaptive --out out        # the paper's adaptive run\n"
-               "  flexpin run paper.toml --payload-mass 1500 --out out\n"
-               "  flexpin run my.toml --view                          # then animate it in meshcat",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
+        "  flexpin run paper.toml --payload-mass 1500 --out out\n"
+        "  flexpin run my.toml --view                          # then animate it in meshcat",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     r.add_argument("scenario", nargs="?", metavar="SCENARIO.toml")
     _add_overrides(r)
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.add_argument("--view", action="store_true", help="animate the result in meshcat after the run")
-    r.add_argument("--port", type=int, metavar="PORT",
-                   help="first meshcat web port tried by --view (default 7000; a busy one moves on to the next)")
-    r.add_argument("--hold", type=float, metavar="SECONDS",
-                   help="with --view: serve for this long, then exit (default: until Ctrl-C)")
+    r.add_argument(
+        "--port",
+        type=int,
+        metavar="PORT",
+        help="first meshcat web port tried by --view (default 7000; a busy one moves on to the next)",
+    )
+    r.add_argument(
+        "--hold",
+        type=float,
+        metavar="SECONDS",
+        help="with --view: serve for this long, then exit (default: until Ctrl-C)",
+    )
     r.set_defaults(func=_cmd_run)
-    c = subparsers.add_parser("check", help="validate a scenario file without running it",
-                              description="Every check of `flexpin run` (file, keys, values, URDF, names, "
-                                          "singular paths, output folder) without simulating or writing.",
-                              epilog="example:\n  flexpin check my.toml --out out",
-                              formatter_class=argparse.RawDescriptionHelpFormatter)
+    c = subparsers.add_parser(
+        "check",
+        help="validate a scenario file without running it",
+        description="Every check of `flexpin run` (file, keys, values, URDF, names, "
+        "singular paths, output folder) without simulating or writing.",
+        epilog="example:\n  flexpin check my.toml --out out",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     c.add_argument("scenario", nargs="?", metavar="SCENARIO.toml")
     _add_overrides(c)
     c.set_defaults(func=_cmd_check)

@@ -1,4 +1,5 @@
 """Signal handling that makes an interrupted run leave complete files or none."""
+
 from __future__ import annotations
 
 import contextlib
@@ -63,4 +64,3 @@ def deferred_interrupts():
             signal.signal(s, h)
     if got:
         raise Interrupted(got[0])
-

@@ -1,5 +1,6 @@
 """Scenario files → :class:`~flexpin.scenario.schema.Scenario`: TOML tables merged over the defaults,
 every key checked, one-line errors naming the field."""
+
 from __future__ import annotations
 
 from dataclasses import asdict, fields, replace
@@ -17,12 +18,37 @@ except ImportError:  # Python 3.10: the same parser from PyPI (a dependency ther
 from ..errors import InputError
 from ..model.beam import Beam, srms_beams
 from . import validate as V
-from .schema import (_BEAM_FIELDS, _BEAM_REQUIRED, CONTROLLERS, OUTPUT_FILES, PRESETS, TRAJECTORIES, ControllerSpec,
-                     IntegratorSpec, OutputSpec, PayloadSpec, RobotSpec, Scenario, TrajectorySpec, _check_name, _tuplify)
+from .schema import (
+    _BEAM_FIELDS,
+    _BEAM_REQUIRED,
+    CONTROLLERS,
+    OUTPUT_FILES,
+    PRESETS,
+    TRAJECTORIES,
+    ControllerSpec,
+    IntegratorSpec,
+    OutputSpec,
+    PayloadSpec,
+    RobotSpec,
+    Scenario,
+    TrajectorySpec,
+    _check_name,
+    _tuplify,
+)
 
 # ============================================================================ dict/TOML → Scenario
-_TOP_KEYS = ("name", "description", "t_final", "robot", "payload", "trajectory", "controller",
-             "integrator", "output", "cases")
+_TOP_KEYS = (
+    "name",
+    "description",
+    "t_final",
+    "robot",
+    "payload",
+    "trajectory",
+    "controller",
+    "integrator",
+    "output",
+    "cases",
+)
 _ROBOT_KEYS = ("preset", "urdf", "ee_frame", "rigid", "flexible", "n_quadrature")
 _PAYLOAD_KEYS = ("mass", "first_moment", "inertia", "length", "radius")
 _TRAJ_KEYS = tuple(f.name for f in fields(TrajectorySpec))
@@ -114,8 +140,15 @@ def _beam(d: dict, base: Beam | None, where: str) -> Beam:
         elif k == "damping_ratio":
             kw[k] = V.in_range(v, f"{where}.{k}", 0.0, 1.0)
         else:
-            unit = {"length": "m", "rho_A": "kg/m", "EI_y": "N m^2", "EI_z": "N m^2", "EA": "N",
-                    "rho_J": "kg m", "GJ": "N m^2"}[k]
+            unit = {
+                "length": "m",
+                "rho_A": "kg/m",
+                "EI_y": "N m^2",
+                "EI_z": "N m^2",
+                "EA": "N",
+                "rho_J": "kg m",
+                "GJ": "N m^2",
+            }[k]
             kw[k] = V.positive(v, f"{where}.{k}", unit)
     required = list(_BEAM_REQUIRED)
     if kw.get("stretch", True):
@@ -124,13 +157,17 @@ def _beam(d: dict, base: Beam | None, where: str) -> Beam:
         required += ["rho_J", "GJ"]
     for k in required:
         if k not in kw:
-            raise InputError(f"{where}.{k}: missing; a flexible link needs {', '.join(required)} "
-                             f"(EA with stretch = true, rho_J and GJ with torsion = true)")
+            raise InputError(
+                f"{where}.{k}: missing; a flexible link needs {', '.join(required)} "
+                f"(EA with stretch = true, rho_J and GJ with torsion = true)"
+            )
     try:
         return Beam(**kw)
     except InputError as exc:
         msg = str(exc)
-        raise InputError(V.one_line(msg.replace("Beam.", f"{where}.", 1) if msg.startswith("Beam") else f"{where}: {msg}")) from exc
+        raise InputError(
+            V.one_line(msg.replace("Beam.", f"{where}.", 1) if msg.startswith("Beam") else f"{where}: {msg}")
+        ) from exc
 
 
 def _payload(d: dict) -> PayloadSpec:
@@ -142,13 +179,21 @@ def _payload(d: dict) -> PayloadSpec:
     if not given:
         return PayloadSpec(**draw) if draw else PayloadSpec()
     if given == ["mass"]:
-        return PayloadSpec.scaled_paper(float(d["mass"]), **draw) if draw else PayloadSpec.scaled_paper(float(d["mass"]))
+        return (
+            PayloadSpec.scaled_paper(float(d["mass"]), **draw) if draw else PayloadSpec.scaled_paper(float(d["mass"]))
+        )
     missing = [k for k in ("mass", "first_moment", "inertia") if k not in d]
     if missing:
-        raise InputError(f"payload.{missing[0]}: missing: give mass, first_moment and inertia together "
-                         f"(or mass alone for the paper's payload scaled linearly)")
-    return PayloadSpec(float(d["mass"]), V.vec(d["first_moment"], 3, "payload.first_moment"),
-                       V.mat(d["inertia"], 3, "payload.inertia"), **draw)
+        raise InputError(
+            f"payload.{missing[0]}: missing: give mass, first_moment and inertia together "
+            f"(or mass alone for the paper's payload scaled linearly)"
+        )
+    return PayloadSpec(
+        float(d["mass"]),
+        V.vec(d["first_moment"], 3, "payload.first_moment"),
+        V.mat(d["inertia"], 3, "payload.inertia"),
+        **draw,
+    )
 
 
 def _trajectory(d: dict) -> TrajectorySpec:
@@ -170,9 +215,12 @@ def _trajectory(d: dict) -> TrajectorySpec:
     if "waypoints" in d:
         w = d["waypoints"]
         if not isinstance(w, list) or not all(isinstance(r, list) for r in w):
-            raise InputError("trajectory.waypoints: expected a list of joint-angle lists, e.g. [[0.1, 0.2, ...], [...]]")
-        kw["waypoints"] = tuple(tuple(V.number(x, f"trajectory.waypoints[{i}][{j}]") for j, x in enumerate(r))
-                                for i, r in enumerate(w))
+            raise InputError(
+                "trajectory.waypoints: expected a list of joint-angle lists, e.g. [[0.1, 0.2, ...], [...]]"
+            )
+        kw["waypoints"] = tuple(
+            tuple(V.number(x, f"trajectory.waypoints[{i}][{j}]") for j, x in enumerate(r)) for i, r in enumerate(w)
+        )
     if "durations" in d:
         ds = d["durations"]
         if not isinstance(ds, list):
@@ -222,8 +270,13 @@ def _single(d: dict, base_dir: Path, source: str | None, default_name: str) -> S
         kw["description"] = V.string(d["description"], "description")
     if "t_final" in d:
         kw["t_final"] = V.positive(d["t_final"], "t_final", "s")
-    for key, fn in (("payload", _payload), ("trajectory", _trajectory), ("controller", _controller),
-                    ("integrator", _integrator), ("output", _output)):
+    for key, fn in (
+        ("payload", _payload),
+        ("trajectory", _trajectory),
+        ("controller", _controller),
+        ("integrator", _integrator),
+        ("output", _output),
+    ):
         if key in d:
             kw[key] = fn(_table(d, key, key))
     if "robot" in d:

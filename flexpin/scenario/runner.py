@@ -1,5 +1,6 @@
 """Running a scenario (each case of a sweep in turn) and writing its files; interrupted runs
 leave complete files or none."""
+
 from __future__ import annotations
 
 import signal
@@ -14,6 +15,7 @@ from .interrupts import Interrupted, deferred_interrupts, interrupt_on_signals
 from ..experiment import cases
 from .checks import Prepared, _initial_q, check_scenario, output_dir
 from .schema import OUTPUT_FILES, Scenario
+
 
 # ============================================================================ running
 class RunInterrupted(Interrupted):
@@ -67,8 +69,11 @@ def write_outputs(result, out_dir, name: str, files=OUTPUT_FILES) -> list[Path]:
     out_dir = Path(out_dir)
     if "csv" in files:
         written = cases.write_case(result, out_dir, name)
-        paths = [Path(v) for v in (written.values() if isinstance(written, Mapping) else written or [])
-                 if isinstance(v, (str, Path))]
+        paths = [
+            Path(v)
+            for v in (written.values() if isinstance(written, Mapping) else written or [])
+            if isinstance(v, (str, Path))
+        ]
         return paths or sorted(out_dir.glob(f"{name}*"))
     return [save_result(result, out_dir / f"{name}.npz")]
 
@@ -117,10 +122,20 @@ def run(scenario: Scenario, *, out=None, progress: bool = False, prepared: list[
                 t0 = time.perf_counter()
                 q0 = _initial_q(prep)
                 extra = {} if q0 is None else {"q0": q0}  # the arm starts at rest on the path
-                res = cases.run_case(ctl.kind, payload=prep.payload, t_final=float(c.t_final), arm=prep.arm,
-                                   trajectory=prep.trajectory, gains=ctl.gains(), a_hat0=a0,
-                                   rtol=float(c.integrator.rtol), dt_out=float(c.integrator.dt_out),
-                                   progress=progress, name=c.file_name, **extra)
+                res = cases.run_case(
+                    ctl.kind,
+                    payload=prep.payload,
+                    t_final=float(c.t_final),
+                    arm=prep.arm,
+                    trajectory=prep.trajectory,
+                    gains=ctl.gains(),
+                    a_hat0=a0,
+                    rtol=float(c.integrator.rtol),
+                    dt_out=float(c.integrator.dt_out),
+                    progress=progress,
+                    name=c.file_name,
+                    **extra,
+                )
                 res.meta = dict(res.meta or {})
                 res.meta.setdefault("name", c.file_name)
                 res.meta["scenario"] = c.to_dict()

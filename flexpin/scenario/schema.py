@@ -29,6 +29,7 @@ Python API: :func:`load_scenario`, :func:`check_scenario`, :func:`run`; command 
 and ``flexpin check`` (:func:`add_cli`).  Bad input raises :class:`~flexpin.errors.InputError`
 with a one-line message naming the field, before anything is simulated or written.
 """
+
 from __future__ import annotations
 
 import difflib
@@ -61,8 +62,10 @@ _BEAM_REQUIRED = ("length", "rho_A", "EI_y", "EI_z")
 def _check_name(x: Any, field_: str) -> str:
     s = V.string(x, field_)
     if not _NAME_RE.match(s):
-        raise InputError(f"{field_}: {s!r} is not a usable file name: use letters, digits, '.', '_' and '-' "
-                         f"(starting with a letter or digit)")
+        raise InputError(
+            f"{field_}: {s!r} is not a usable file name: use letters, digits, '.', '_' and '-' "
+            f"(starting with a letter or digit)"
+        )
     return s
 
 
@@ -72,7 +75,6 @@ def _tuplify(x):
     if isinstance(x, (list, tuple)):
         return tuple(_tuplify(v) for v in x)
     return x
-
 
 
 # ============================================================================ the typed scenario
@@ -132,10 +134,14 @@ class RobotSpec:
             arm = FlexibleArm(model, self.ee_frame, self.beams, payload, self.n_quadrature, urdf_path=path)
         except InputError as exc:
             msg = str(exc)
-            for a, b in (("flexible[", "robot.flexible["), ("ee_frame:", "robot.ee_frame:"),
-                         ("n_quadrature:", "robot.n_quadrature:"), ("model:", "robot.urdf:")):
+            for a, b in (
+                ("flexible[", "robot.flexible["),
+                ("ee_frame:", "robot.ee_frame:"),
+                ("n_quadrature:", "robot.n_quadrature:"),
+                ("model:", "robot.urdf:"),
+            ):
                 if msg.startswith(a):
-                    msg = b + msg[len(a):]
+                    msg = b + msg[len(a) :]
             raise InputError(V.one_line(msg)) from exc
         if self.preset == "srms":
             arm._preset = "srms"  # describe() then names the packaged URDF
@@ -170,13 +176,23 @@ class PayloadSpec:
         """The paper's payload scaled linearly to ``mass`` (c_t and J_t ∝ m_t)."""
         s = V.positive(mass, "payload.mass", "kg") / 15000.0
         p = cls()
-        return cls(float(mass), tuple(s * c for c in p.first_moment),
-                   tuple(tuple(s * v for v in row) for row in p.inertia), length, radius)
+        return cls(
+            float(mass),
+            tuple(s * c for c in p.first_moment),
+            tuple(tuple(s * v for v in row) for row in p.inertia),
+            length,
+            radius,
+        )
 
     def build(self) -> Payload:
         """The :class:`~flexpin.payload.Payload`."""
-        return Payload(float(self.mass), np.array(self.first_moment, dtype=float),
-                       np.array(self.inertia, dtype=float), self.length, self.radius)
+        return Payload(
+            float(self.mass),
+            np.array(self.first_moment, dtype=float),
+            np.array(self.inertia, dtype=float),
+            self.length,
+            self.radius,
+        )
 
 
 @dataclass(frozen=True)
@@ -204,12 +220,16 @@ class TrajectorySpec:
             if not self.waypoints:
                 raise InputError("trajectory.waypoints: give at least one waypoint (a list of joint-angle lists)")
             if len(self.durations) != len(self.waypoints):
-                raise InputError(f"trajectory.durations: expected one duration (s) per waypoint "
-                                 f"({len(self.waypoints)}), got {len(self.durations)}")
+                raise InputError(
+                    f"trajectory.durations: expected one duration (s) per waypoint "
+                    f"({len(self.waypoints)}), got {len(self.durations)}"
+                )
             for i, d in enumerate(self.durations):
                 V.positive(d, f"trajectory.durations[{i}]", "s")
             if self.theta_final not in (None, 0.4):
-                raise InputError("trajectory.theta_final: not used with kind = 'waypoints' (the last waypoint is the end)")
+                raise InputError(
+                    "trajectory.theta_final: not used with kind = 'waypoints' (the last waypoint is the end)"
+                )
             object.__setattr__(self, "theta_final", None)
 
     @property
@@ -224,10 +244,13 @@ class TrajectorySpec:
         start = None if self.theta_start is None else V.vec(self.theta_start, n, "trajectory.theta_start", True)
         if self.kind == "cycloid":
             fin = V.vec(0.4 if self.theta_final is None else self.theta_final, n, "trajectory.theta_final", True)
-            return CycloidalTrajectory(kinematics, np.array(fin), float(self.T), None if start is None else np.array(start))
+            return CycloidalTrajectory(
+                kinematics, np.array(fin), float(self.T), None if start is None else np.array(start)
+            )
         wps = [V.vec(w, n, f"trajectory.waypoints[{i}]") for i, w in enumerate(self.waypoints)]
-        return WaypointTrajectory(kinematics, np.array(wps), np.array(self.durations, dtype=float),
-                                  None if start is None else np.array(start))
+        return WaypointTrajectory(
+            kinematics, np.array(wps), np.array(self.durations, dtype=float), None if start is None else np.array(start)
+        )
 
 
 def _pd_matrix(x, n: int, field_: str, scalar_ok: bool = True):
@@ -235,8 +258,11 @@ def _pd_matrix(x, n: int, field_: str, scalar_ok: bool = True):
     if scalar_ok and isinstance(x, (int, float)) and not isinstance(x, bool):
         V.positive(x, field_)
         return
-    if isinstance(x, (list, tuple)) and len(x) == n and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in x):
+    if (
+        isinstance(x, (list, tuple))
+        and len(x) == n
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x)
+    ):
         for i, v in enumerate(x):
             V.positive(v, f"{field_}[{i}]")
         return
@@ -302,7 +328,9 @@ class ControllerSpec:
         if self.kind != "adaptive":
             for k in ("Gamma", "a_hat0"):
                 if getattr(self, k) is not None:
-                    raise InputError(f"controller.{k}: only used by kind = 'adaptive' (this controller is {self.kind!r})")
+                    raise InputError(
+                        f"controller.{k}: only used by kind = 'adaptive' (this controller is {self.kind!r})"
+                    )
         if self.Gamma is not None:
             _pd_matrix(self.Gamma, 10, "controller.Gamma", scalar_ok=False)
         if self.a_hat0 is not None:
@@ -394,7 +422,9 @@ class Scenario:
         V.string(self.description, "description")
         V.positive(self.t_final, "t_final", "s")
         if self.integrator.dt_out > self.t_final:
-            raise InputError(f"integrator.dt_out: {self.integrator.dt_out:g} s is longer than t_final = {self.t_final:g} s")
+            raise InputError(
+                f"integrator.dt_out: {self.integrator.dt_out:g} s is longer than t_final = {self.t_final:g} s"
+            )
         seen = set()
         for c in self.cases:
             n = c.file_name
@@ -414,14 +444,24 @@ class Scenario:
     def to_dict(self) -> dict:
         """A plain (TOML/JSON-able) dict that :func:`scenario_from_dict` turns back into this scenario."""
         r = self.robot
-        robot: dict[str, Any] = {"ee_frame": r.ee_frame, "rigid": r.rigid, "n_quadrature": r.n_quadrature,
-                                 "flexible": {k: asdict(b) for k, b in r.flexible}}
+        robot: dict[str, Any] = {
+            "ee_frame": r.ee_frame,
+            "rigid": r.rigid,
+            "n_quadrature": r.n_quadrature,
+            "flexible": {k: asdict(b) for k, b in r.flexible},
+        }
         robot["preset" if r.preset else "urdf"] = r.preset or r.urdf
-        d: dict[str, Any] = {"name": self.name, "description": self.description, "t_final": self.t_final,
-                             "robot": robot, "payload": _drop_none(asdict(self.payload)),
-                             "trajectory": _drop_none(asdict(self.trajectory)),
-                             "controller": _drop_none(asdict(self.controller)),
-                             "integrator": asdict(self.integrator), "output": _drop_none(asdict(self.output))}
+        d: dict[str, Any] = {
+            "name": self.name,
+            "description": self.description,
+            "t_final": self.t_final,
+            "robot": robot,
+            "payload": _drop_none(asdict(self.payload)),
+            "trajectory": _drop_none(asdict(self.trajectory)),
+            "controller": _drop_none(asdict(self.controller)),
+            "integrator": asdict(self.integrator),
+            "output": _drop_none(asdict(self.output)),
+        }
         d["payload"] = _listify(d["payload"])
         d["trajectory"] = _listify(d["trajectory"])
         unused = ("waypoints", "durations") if self.trajectory.kind == "cycloid" else ("T", "theta_final")
@@ -439,11 +479,14 @@ class Scenario:
         arm = r.preset or Path(r.urdf).name
         flex = "rigid" if r.rigid or not r.flexible else "flexible " + "+".join(k for k, _ in r.flexible)
         tr = self.trajectory
-        path = (f"cycloid T = {tr.T:g} s" if tr.kind == "cycloid"
-                else f"{len(tr.waypoints)} waypoints in {tr.duration:g} s")
-        return (f"{self.file_name}: {arm} ({flex}), payload {self.payload.mass:g} kg, {path}, "
-                f"{self.controller.kind} (Omega_c = {self.controller.Omega_c:g}, mu = {self.controller.mu:g}), "
-                f"t_final = {self.t_final:g} s")
+        path = (
+            f"cycloid T = {tr.T:g} s" if tr.kind == "cycloid" else f"{len(tr.waypoints)} waypoints in {tr.duration:g} s"
+        )
+        return (
+            f"{self.file_name}: {arm} ({flex}), payload {self.payload.mass:g} kg, {path}, "
+            f"{self.controller.kind} (Omega_c = {self.controller.Omega_c:g}, mu = {self.controller.mu:g}), "
+            f"t_final = {self.t_final:g} s"
+        )
 
 
 def _drop_none(d: dict) -> dict:
@@ -492,7 +535,7 @@ def _parse_urdf(path: str, field_: str):
         cap.seek(0)
         chatter = cap.read().decode("utf-8", "replace")
     if model is None:
-        lines = [ln.strip()[len("Error:"):].strip() for ln in chatter.splitlines() if ln.strip().startswith("Error:")]
+        lines = [ln.strip()[len("Error:") :].strip() for ln in chatter.splitlines() if ln.strip().startswith("Error:")]
         why = lines[0] if lines else V.one_line(err)
         raise InputError(f"{field_}: {p.name} is not a valid URDF: {V.one_line(why)}")
     return model
@@ -507,13 +550,17 @@ def _check_names(model, robot: RobotSpec, path: str) -> None:
     if robot.ee_frame not in frames:
         close = difflib.get_close_matches(robot.ee_frame, frames, n=1)
         hint = f"did you mean {close[0]!r}? " if close else ""
-        raise InputError(f"robot.ee_frame: no frame named {robot.ee_frame!r} in {name}; {hint}"
-                         f"frames: {', '.join(frames[1:])}")
+        raise InputError(
+            f"robot.ee_frame: no frame named {robot.ee_frame!r} in {name}; {hint}frames: {', '.join(frames[1:])}"
+        )
     for link in robot.beams:
         if link not in links:
             close = difflib.get_close_matches(link, links, n=1)
             hint = f"did you mean {close[0]!r}? " if close else ""
-            raise InputError(f"robot.flexible.{link}: no link named {link!r} in {name}; {hint}links: {', '.join(links)}")
+            raise InputError(
+                f"robot.flexible.{link}: no link named {link!r} in {name}; {hint}links: {', '.join(links)}"
+            )
     if model.nv < 6:
-        raise InputError(f"robot: the mu-tip controller needs at least 6 actuated joints (a 6-dof tip pose); "
-                         f"{name} has {model.nv}")
+        raise InputError(
+            f"robot: the mu-tip controller needs at least 6 actuated joints (a 6-dof tip pose); {name} has {model.nv}"
+        )

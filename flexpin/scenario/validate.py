@@ -6,6 +6,7 @@ Every check raises :class:`~flexpin.errors.InputError` (or
 offending field, e.g. ``controller.mu: must be in [0, 1), got 1.2``.  Nothing here writes a
 file: the output-folder check probes with a temporary file that it removes again.
 """
+
 from __future__ import annotations
 
 import difflib
@@ -143,8 +144,11 @@ def vec(x: Any, n: int, field: str, broadcast: bool = False) -> tuple[float, ...
 
 def mat(x: Any, n: int, field: str, allow_diagonal: bool = True) -> tuple[tuple[float, ...], ...]:
     """``x`` as an n×n tuple-of-tuples; a list of n numbers is its diagonal if ``allow_diagonal``."""
-    if isinstance(x, (list, tuple)) and len(x) == n and all(
-            isinstance(v, (int, float)) and not isinstance(v, bool) for v in x):
+    if (
+        isinstance(x, (list, tuple))
+        and len(x) == n
+        and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x)
+    ):
         if not allow_diagonal:
             raise InputError(f"{field}: expected a {n}x{n} matrix (list of {n} rows)")
         d = vec(x, n, field)
@@ -244,7 +248,8 @@ def check_path(kinematics, joint_path, duration: float, where: str = "trajectory
             raise SingularityError(
                 f"{where}: the tip reaches the 3-2-1 Euler singularity |psi2| = pi/2 at t = {t_star:.4g} s "
                 f"(theta = {_fmt(th)} rad), where psi1, psi3 "
-                f"and P_t^-1 are undefined: choose a path that keeps |psi2| < pi/2")
+                f"and P_t^-1 are undefined: choose a path that keeps |psi2| < pi/2"
+            )
     speeds = np.array([np.linalg.norm(joint_path(float(t))[1]) for t in ts])
     moving = 1e-3 * max(float(speeds.max()), 1e-12)
     r = np.array([ratio(t) for t in ts])
@@ -255,7 +260,8 @@ def check_path(kinematics, joint_path, duration: float, where: str = "trajectory
                 f"{where}: the path passes through a kinematic singularity at t = {t_star:.4g} s "
                 f"(theta = {_fmt(th)} rad, "
                 f"sigma_min/sigma_max of J_theta = {v:.2g} < {SINGULAR_RATIO:g}), where J_theta is rank-deficient: "
-                f"choose waypoints that avoid it (a path may only start or stop at rest at a singular pose)")
+                f"choose waypoints that avoid it (a path may only start or stop at rest at a singular pose)"
+            )
 
 
 def _fmt(x) -> str:
@@ -327,5 +333,6 @@ def check_port_free(port: Any, field: str = "--port", host: str = "127.0.0.1", t
         finally:
             s.close()
     span = f"port {port} is" if last == port else f"ports {port}..{last} are all"
-    raise InputError(f"{field}: {span} in use on {host} (other meshcat servers?): stop them or give "
-                     f"--port with a free port")
+    raise InputError(
+        f"{field}: {span} in use on {host} (other meshcat servers?): stop them or give --port with a free port"
+    )

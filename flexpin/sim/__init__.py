@@ -7,6 +7,7 @@
 * :mod:`.simulate` — :func:`simulate`: divergence checks, failure reasons, output samples;
 * :mod:`.result`, :mod:`.files` — :class:`Result`, its ``.npz`` file, atomic writes.
 """
+
 from .integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
 from .result import Result, load_result, save_result
 from .simulation import simulate

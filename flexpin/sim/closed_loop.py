@@ -5,6 +5,7 @@ is the arm's compiled chain (or its fine Pinocchio model), the law a :class:`~fl
 (or a plain torque callable); the Jacobian is Pinocchio's RNEA and frame-velocity derivatives for
 the plant and the controller's own Jacobian, chained through the measurement.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -44,7 +45,7 @@ class _ClosedLoop:
     def use_compiled(self, law) -> tuple:
         """Evaluate with the compiled closed loop (:mod:`flexpin._closed_loop_kernel`) of the packed
         law; returns its kernel arguments (plant, K, D, law)."""
-        from .._kernels import closed_loop   # (deferred for start-up time: numba's import costs ~0.3 s)
+        from .._kernels import closed_loop  # (deferred for start-up time: numba's import costs ~0.3 s)
 
         self._ck = closed_loop
         arm = self.arm
@@ -53,7 +54,7 @@ class _ClosedLoop:
 
     def split(self, x):
         n = self.n
-        return x[:n], x[n:2 * n], x[2 * n:]
+        return x[:n], x[n : 2 * n], x[2 * n :]
 
     def measurement(self, q, v) -> Measurement:
         rho, rho_dot = self.arm._tip_state(q, v)
@@ -79,7 +80,7 @@ class _ClosedLoop:
             _, M, qdd, tau, zdot, rho, rho_dot = self._ck.closed_loop_f(*self._kargs, float(t), x)
             if np.all(np.isfinite(qdd)) and np.all(np.isfinite(tau)):
                 n, nj = self.n, self.nj
-                y = Measurement(x[:nj].copy(), x[n:n + nj].copy(), rho, rho_dot)
+                y = Measurement(x[:nj].copy(), x[n : n + nj].copy(), rho, rho_dot)
                 self._last = (t, x.copy(), M, qdd, tau, zdot, y)
                 return M, qdd, tau, zdot, y
             # not finite: the Python path explains an Euler singularity (or returns the same NaN)
@@ -93,10 +94,12 @@ class _ClosedLoop:
             tau, zdot = self.ctrl.output(t, y, z)
         if tau.shape != (nj,):
             what = "torque function" if self._plain else f"controller {type(self.ctrl).__name__}"
-            raise InputError(f"torque: the {what} returned an array of shape {np.shape(tau)} at t = {t:.6g} s; "
-                             f"expected ({nj},), one torque per joint")
+            raise InputError(
+                f"torque: the {what} returned an array of shape {np.shape(tau)} at t = {t:.6g} s; "
+                f"expected ({nj},), one torque per joint"
+            )
         qdd = self.arm._kernels.accel(M, nvec, tau)
-        self._last = (t, x.copy(), M, qdd, tau, zdot, y)   # a copy: callers may reuse x
+        self._last = (t, x.copy(), M, qdd, tau, zdot, y)  # a copy: callers may reuse x
         return M, qdd, tau, zdot, y
 
     def __call__(self, t, x):
@@ -104,9 +107,9 @@ class _ClosedLoop:
         _, qdd, _, zdot, _ = self._evaluate(t, x)
         n = self.n
         out = np.empty(x.size)
-        out[:n] = x[n:2 * n]
-        out[n:2 * n] = qdd
-        out[2 * n:] = zdot
+        out[:n] = x[n : 2 * n]
+        out[n : 2 * n] = qdd
+        out[2 * n :] = zdot
         return out
 
     def jacobian(self, t, x):
@@ -132,8 +135,9 @@ class _ClosedLoop:
         kern = arm._kernels
         if self._kargs is not None:
             # compiled closed loop: Pinocchio's derivative pass, then one compiled call
-            return self._ck.jacobian(*self._kargs, float(t), x, M, tau, zdot, y.rho, y.rho_dot,
-                                     *_fine_derivatives(arm, q, v, qdd), dt)
+            return self._ck.jacobian(
+                *self._kargs, float(t), x, M, tau, zdot, y.rho, y.rho_dot, *_fine_derivatives(arm, q, v, qdd), dt
+            )
         # user code first (torque functions and controllers may use Pinocchio on arm.data,
         # which would overwrite the RNEA-derivative matrices Pinocchio returns by reference)
         if self._plain:
@@ -158,12 +162,21 @@ class _ClosedLoop:
             dzv = kern._chain(dzd_dy, Jtip, drho_dot_dq, nj, False)
             dtz, dzz = dtau_dz, dzd_dz
         ptr, col, val = arm._T_csr
-        return kern.closed_loop_jacobian(M, kern.project(dtau_q, ptr, col, val, n), kern.project(dtau_v, ptr, col, val, n),
-                                         arm.stiffness, arm.damping,
-                                         np.ascontiguousarray(dtq), np.ascontiguousarray(dtv),
-                                         np.ascontiguousarray(dtz, dtype=float), dtau_dt,
-                                         np.ascontiguousarray(dzq), np.ascontiguousarray(dzv),
-                                         np.ascontiguousarray(dzz, dtype=float), dzdt)
+        return kern.closed_loop_jacobian(
+            M,
+            kern.project(dtau_q, ptr, col, val, n),
+            kern.project(dtau_v, ptr, col, val, n),
+            arm.stiffness,
+            arm.damping,
+            np.ascontiguousarray(dtq),
+            np.ascontiguousarray(dtv),
+            np.ascontiguousarray(dtz, dtype=float),
+            dtau_dt,
+            np.ascontiguousarray(dzq),
+            np.ascontiguousarray(dzv),
+            np.ascontiguousarray(dzz, dtype=float),
+            dzdt,
+        )
 
     def euler_explanation(self, t: float, y, near: float | None = None) -> str | None:
         """Why a run stopped at the 3-2-1 Euler singularity, or None if it is not there.
@@ -187,29 +200,37 @@ class _ClosedLoop:
         str or None
         """
         try:
-            self._evaluate(t, y)        # raises at the singularity itself (tip or desired path)
+            self._evaluate(t, y)  # raises at the singularity itself (tip or desired path)
         except SingularityError as exc:
             return str(exc)
         arm = self.arm
-        R = arm.tip_placement(y[:arm.nq]).rotation
+        R = arm.tip_placement(y[: arm.nq]).rotation
         c2 = float(np.hypot(R[0, 0], R[1, 0]))
         if c2 < 10 * EULER_SINGULAR_COS:
-            return ("tip orientation is at the 3-2-1 Euler singularity |psi2| = pi/2 (psi1 and psi3 undefined): "
-                    "choose a trajectory that keeps |psi2| < pi/2")
+            return (
+                "tip orientation is at the 3-2-1 Euler singularity |psi2| = pi/2 (psi1 and psi3 undefined): "
+                "choose a trajectory that keeps |psi2| < pi/2"
+            )
         if near is not None and c2 < near:
-            return (f"the tip approaches the 3-2-1 Euler singularity |psi2| = pi/2 (cos psi2 = {c2:.3g}), where "
-                    "S(psi)^-1 and P_t^-1 grow as 1/cos psi2 and the step size collapsed: choose a trajectory "
-                    "that keeps |psi2| away from pi/2")
+            return (
+                f"the tip approaches the 3-2-1 Euler singularity |psi2| = pi/2 (cos psi2 = {c2:.3g}), where "
+                "S(psi)^-1 and P_t^-1 grow as 1/cos psi2 and the step size collapsed: choose a trajectory "
+                "that keeps |psi2| away from pi/2"
+            )
         trajectory = getattr(self.ctrl, "trajectory", None)
-        uses_rho_d = (self._kargs[3].kind == MU_TIP) if self._kargs is not None else isinstance(self.ctrl, MuTipController)
+        uses_rho_d = (
+            (self._kargs[3].kind == MU_TIP) if self._kargs is not None else isinstance(self.ctrl, MuTipController)
+        )
         if trajectory is not None and uses_rho_d:
             try:
                 psi2 = float(trajectory(float(t)).rho[4])
             except SingularityError as exc:
                 return str(exc)
             if abs(np.cos(psi2)) < (10 * EULER_SINGULAR_COS if near is None else near):
-                return (f"the desired path reaches the 3-2-1 Euler singularity |psi2| = pi/2 (psi2 = {psi2:.6g} rad), "
-                        "where S(psi) and P_t are not invertible: keep |psi2| < pi/2")
+                return (
+                    f"the desired path reaches the 3-2-1 Euler singularity |psi2| = pi/2 (psi2 = {psi2:.6g} rad), "
+                    "where S(psi) and P_t are not invertible: keep |psi2| < pi/2"
+                )
         return None
 
     def _fd_torque(self, t, q, v):

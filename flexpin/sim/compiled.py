@@ -1,6 +1,7 @@
 """The compiled integration of a built-in law: Pinocchio's derivative pass called back from the
 kernel's step loop (:func:`flexpin._kernels.rosenbrock.integrate`), and the loop around it.
 """
+
 from __future__ import annotations
 
 import ctypes
@@ -26,15 +27,21 @@ class _DerivativeIO:
         nf = arm.T.shape[0]
         n = arm.nq
         fine_in = np.empty((3, nf))
-        fine_in[0], fine_in[1], fine_in[2] = arm.T @ x0[:n], arm.T @ x0[n:2 * n], arm.T @ qdd0
-        out = _pinocchio_derivatives_fine(arm, fine_in[0], fine_in[1], fine_in[2])   # (the shapes)
+        fine_in[0], fine_in[1], fine_in[2] = arm.T @ x0[:n], arm.T @ x0[n : 2 * n], arm.T @ qdd0
+        out = _pinocchio_derivatives_fine(arm, fine_in[0], fine_in[1], fine_in[2])  # (the shapes)
         self.arm = arm
         # ∂RNEA/∂q and ∂RNEA/∂q̇ are views of arm.data's own matrices, which every pass rewrites in
         # place: shared as they are (no 2 × 114² copy per step) when they are plain C arrays
         dq, dv = out[0], out[1]
         self.shared = None
-        if all(type(a) is np.ndarray and a.dtype == np.float64 and a.flags.c_contiguous and a.flags.writeable
-               and a.flags.aligned for a in (dq, dv)):
+        if all(
+            type(a) is np.ndarray
+            and a.dtype == np.float64
+            and a.flags.c_contiguous
+            and a.flags.writeable
+            and a.flags.aligned
+            for a in (dq, dv)
+        ):
             self.shared = (dq.ctypes.data, dv.ctypes.data)
         copies = [np.ascontiguousarray(a, dtype=np.float64).copy() for a in out]
         if self.shared is not None:
@@ -59,15 +66,17 @@ def _derivative_pass(handle: int) -> int:
         fine_in = io[0]
         res = _pinocchio_derivatives_fine(ent.arm, fine_in[0], fine_in[1], fine_in[2])
         first = 1
-        if ent.shared is not None:   # (written in place by Pinocchio: io[1], io[2] are these matrices)
+        if ent.shared is not None:  # (written in place by Pinocchio: io[1], io[2] are these matrices)
             if (res[0].ctypes.data, res[1].ctypes.data) != ent.shared:
-                raise RuntimeError("flexpin: Pinocchio moved its RNEA-derivative matrices during a compiled "
-                                   "integration (another pass on the arm's data?)")
+                raise RuntimeError(
+                    "flexpin: Pinocchio moved its RNEA-derivative matrices during a compiled "
+                    "integration (another pass on the arm's data?)"
+                )
             first = 3
-        for dst, src in zip(io[first:7], res[first - 1:]):
+        for dst, src in zip(io[first:7], res[first - 1 :]):
             dst[...] = src
         io[7][0] = 1
-    except BaseException as exc:   # (KeyboardInterrupt, RunInterrupted included: re-raised by the caller)
+    except BaseException as exc:  # (KeyboardInterrupt, RunInterrupted included: re-raised by the caller)
         ent.error = exc
     return 0
 
@@ -92,7 +101,7 @@ def _escaped_from_callback(u) -> bool:
 
 _HOOK_LOCK = threading.Lock()
 _HOOK_STATE = {"users": 0, "previous": None}
-_ACTIVE = threading.local()   # .ent: the _DerivativeIO of the run in this thread
+_ACTIVE = threading.local()  # .ent: the _DerivativeIO of the run in this thread
 
 
 def _unraisable_hook(u) -> None:
@@ -151,18 +160,31 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
 
     Returns (samples X, status, message, last good time, counters).
     """
-    from .._kernels import rosenbrock as ck   # (deferred for start-up time: numba's import costs ~0.3 s)
+    from .._kernels import rosenbrock as ck  # (deferred for start-up time: numba's import costs ~0.3 s)
 
     kargs, arm, ctrl = loop._kargs, loop.arm, loop.ctrl
     law = kargs[3]
     n, nj = arm.nq, arm.n_joints
     c = np.ascontiguousarray
-    tab_args = (tab.gamma, c(tab.alpha, dtype=float), c(tab.gamma_i, dtype=float), c(tab.A, dtype=float),
-                c(tab.C, dtype=float), c(tab.M, dtype=float), c(tab.E, dtype=float),
-                c(tab.H if tab.H is not None else np.zeros((0, tab.M.size)), dtype=float),
-                np.array(tab.new_f, dtype=np.bool_), float(tab.order),
-                Rosenbrock.safety, Rosenbrock.fac_min, Rosenbrock.fac_max, float(max_step), float(t_final), float(rtol),
-                np.broadcast_to(np.asarray(atol, dtype=float), x0.shape).copy())
+    tab_args = (
+        tab.gamma,
+        c(tab.alpha, dtype=float),
+        c(tab.gamma_i, dtype=float),
+        c(tab.A, dtype=float),
+        c(tab.C, dtype=float),
+        c(tab.M, dtype=float),
+        c(tab.E, dtype=float),
+        c(tab.H if tab.H is not None else np.zeros((0, tab.M.size)), dtype=float),
+        np.array(tab.new_f, dtype=np.bool_),
+        float(tab.order),
+        Rosenbrock.safety,
+        Rosenbrock.fac_min,
+        Rosenbrock.fac_max,
+        float(max_step),
+        float(t_final),
+        float(rtol),
+        np.broadcast_to(np.asarray(atol, dtype=float), x0.shape).copy(),
+    )
     tip_checks = law.kind == MU_TIP
     if tip_checks:
         b = ctrl.bounds
@@ -176,30 +198,60 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     end = loop._ck.closed_loop_f(*kargs, 0.0, y)
     if not (np.all(np.isfinite(end[2])) and np.all(np.isfinite(end[3]))):
         why = loop.euler_explanation(0.0, y) or "the closed loop is not finite at the initial state"
-        return X[:1], "failed", f"integrator failed at t = 0 s: {why}", 0.0, dict(
-            n_steps=0, nfev=1, njev=0, nlu=0, n_rejected=0)
-    h = 1e-4 * max(1.0, abs(t_final))    # Rosenbrock's default first step
+        return (
+            X[:1],
+            "failed",
+            f"integrator failed at t = 0 s: {why}",
+            0.0,
+            dict(n_steps=0, nfev=1, njev=0, nlu=0, n_rejected=0),
+        )
+    h = 1e-4 * max(1.0, abs(t_final))  # Rosenbrock's default first step
     k, t_good, status, message = 1, 0.0, "ok", ""
-    counts = np.zeros(5, dtype=np.int64)    # steps, f-evaluations, Jacobians, LUs, rejected attempts
+    counts = np.zeros(5, dtype=np.int64)  # steps, f-evaluations, Jacobians, LUs, rejected attempts
     counts[1] = 1
-    chunk = t_final / 100 if progress is not None else np.inf   # (a return to Python costs ~0.1 ms)
+    chunk = t_final / 100 if progress is not None else np.inf  # (a return to Python costs ~0.1 ms)
     handle = id(loop)
     ent = _DERIVATIVE_PASSES[handle] = _DerivativeIO(arm, y, end[2])
     gc_was = gc.isenabled()
     try:
         with _CallbackErrors(ent):
             while True:
-                args = (*kargs, *tab_args, arm._T_csr, t, y, end, h, t_out, k, X, elastic_bound, tip_checks,
-                        bounds, est_scale, _CALLBACK_ADDRESS, handle, ent.io, t + chunk, _ClosedLoop.dt_rel, counts)
-                gc.disable()   # (during the steps only: they make no cycles; collections were 2–3 % of a PD run)
+                args = (
+                    *kargs,
+                    *tab_args,
+                    arm._T_csr,
+                    t,
+                    y,
+                    end,
+                    h,
+                    t_out,
+                    k,
+                    X,
+                    elastic_bound,
+                    tip_checks,
+                    bounds,
+                    est_scale,
+                    _CALLBACK_ADDRESS,
+                    handle,
+                    ent.io,
+                    t + chunk,
+                    _ClosedLoop.dt_rel,
+                    counts,
+                )
+                gc.disable()  # (during the steps only: they make no cycles; collections were 2–3 % of a PD run)
                 try:
                     code, t, y, end, h, k, t_good = ck.integrate(*args)
                 finally:
                     if gc_was:
                         gc.enable()
                 if code == ck.CALLBACK:
-                    raise ent.error if ent.error is not None else RuntimeError(
-                        "flexpin: the derivative pass of the compiled integration failed without an exception")
+                    raise (
+                        ent.error
+                        if ent.error is not None
+                        else RuntimeError(
+                            "flexpin: the derivative pass of the compiled integration failed without an exception"
+                        )
+                    )
                 if code != ck.RUNNING:
                     break
                 if progress is not None:
@@ -208,27 +260,36 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
         del _DERIVATIVE_PASSES[handle]
     near = STALL_NEAR_EULER if code in (ck.UNDERFLOW, ck.STALLED) else None
     euler = loop.euler_explanation(t, y, near) if code in (ck.SINGULAR, ck.UNDERFLOW, ck.STALLED, ck.EULER) else None
-    if euler is not None:   # the stages crossed it (NaN, rejected) until h collapsed: say why
+    if euler is not None:  # the stages crossed it (NaN, rejected) until h collapsed: say why
         status, message = "failed", f"integrator failed at t = {t:.6g} s: {euler}"
     elif code == ck.SINGULAR:
-        status, message = "failed", (f"integrator failed at t = {t:.6g} s: Rosenbrock matrix 1/(h gamma) - J "
-                                     f"is singular (h = {h:.3g} s)")
+        status, message = (
+            "failed",
+            (f"integrator failed at t = {t:.6g} s: Rosenbrock matrix 1/(h gamma) - J is singular (h = {h:.3g} s)"),
+        )
     elif code == ck.UNDERFLOW:
-        status, message = "failed", (f"integrator failed at t = {t:.6g} s: step size underflow at "
-                                     f"t = {t:.6g} s (h = {h:.3g} s)")
+        status, message = (
+            "failed",
+            (f"integrator failed at t = {t:.6g} s: step size underflow at t = {t:.6g} s (h = {h:.3g} s)"),
+        )
     elif code == ck.STALLED:
         status, message = "failed", (f"integrator failed at t = {t:.6g} s: {stall_message(h, t_final)}")
     elif code == ck.EULER:
-        status, message = "failed", (f"integrator failed at t = {t:.6g} s: the closed loop is not finite there "
-                                     f"(torque or acceleration NaN/inf)")
+        status, message = (
+            "failed",
+            (
+                f"integrator failed at t = {t:.6g} s: the closed loop is not finite there "
+                f"(torque or acceleration NaN/inf)"
+            ),
+        )
     elif code in (ck.NOT_FINITE, ck.ELASTIC, ck.TIP_OR_ESTIMATE):
         if code == ck.NOT_FINITE:
             why = "state became NaN/inf"
         elif code == ck.ELASTIC:
             why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
-        else:   # the controller words it (the same bounds, checked in numpy)
-            y_meas = Measurement(y[:nj].copy(), y[n:n + nj].copy(), end[5], end[6])
-            why = ctrl.diverged(t, y_meas, y[2 * n:]) or "tip error or estimate bound exceeded"
+        else:  # the controller words it (the same bounds, checked in numpy)
+            y_meas = Measurement(y[:nj].copy(), y[n : n + nj].copy(), end[5], end[6])
+            why = ctrl.diverged(t, y_meas, y[2 * n :]) or "tip error or estimate bound exceeded"
         status, message = "diverged", f"diverged at t = {t:.4g} s: {why}"
     elif progress is not None:
         progress(t)

@@ -1,4 +1,5 @@
 """Pinocchio's derivative pass on the arm's fine model, as the Jacobian of the closed loop takes it."""
+
 from __future__ import annotations
 
 import pinocchio as pin

@@ -1,4 +1,5 @@
 """Files written atomically: a complete file or none, even when the run is interrupted."""
+
 from __future__ import annotations
 
 import os
@@ -41,12 +42,9 @@ def atomic_write_text(path, text: str) -> Path:
     return atomic_write_bytes(path, text.encode("utf-8"))
 
 
-
 def _jsonable(o):
     if isinstance(o, np.ndarray):
         return o.tolist()
     if isinstance(o, (np.floating, np.integer)):
         return o.item()
     return str(o)
-
-

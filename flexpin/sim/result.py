@@ -1,4 +1,5 @@
 """The :class:`Result` of a simulation and its ``.npz`` file (all time histories + JSON metadata)."""
+
 from __future__ import annotations
 
 import json
@@ -96,8 +97,9 @@ def save_result(result: Result, path) -> Path:
 
     path = result_path(result, path)
 
-    header = dict(status=result.status, message=result.message, t_end=result.t_end,
-                  stats=result.stats, meta=result.meta)
+    header = dict(
+        status=result.status, message=result.message, t_end=result.t_end, stats=result.stats, meta=result.meta
+    )
     arrays = {k: np.asarray(getattr(result, k)) for k in _ARRAYS}
     if result.tip_quaternion is not None:
         arrays["tip_quaternion"] = np.asarray(result.tip_quaternion)
@@ -136,14 +138,20 @@ def load_result(path) -> Result:
             if missing:
                 raise InputError(f"result: {path} is not a flexpin result file (missing {missing})")
             data = {k: f[k] for k in _ARRAYS}
-            quat = f["tip_quaternion"] if "tip_quaternion" in f.files else None   # (absent in older files)
+            quat = f["tip_quaternion"] if "tip_quaternion" in f.files else None  # (absent in older files)
             extra = {k[6:]: f[k] for k in f.files if k.startswith("extra_")}
             header = json.loads(str(f["header_json"]))
     except InputError:
         raise
     except Exception as exc:  # zipfile.BadZipFile, ValueError, OSError, json errors
         raise InputError(f"result: cannot read {path}: {exc}") from exc
-    return Result(**data, status=header["status"], message=header["message"], t_end=header["t_end"],
-                  stats=header["stats"], meta=header["meta"], extra=extra, tip_quaternion=quat)
-
-
+    return Result(
+        **data,
+        status=header["status"],
+        message=header["message"],
+        t_end=header["t_end"],
+        stats=header["stats"],
+        meta=header["meta"],
+        extra=extra,
+        tip_quaternion=quat,
+    )

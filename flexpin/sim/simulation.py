@@ -6,6 +6,7 @@ RODAS4 (:mod:`flexpin.sim.integrators`) with the exact Jacobian of the closed lo
 (:mod:`flexpin.sim.closed_loop`; compiled for the built-in laws, :mod:`flexpin.sim.compiled`);
 scipy's Radau IIA is available as ``method="radau"``.
 """
+
 from __future__ import annotations
 
 import time
@@ -33,10 +34,22 @@ def _as_controller(torque) -> Controller:
     raise InputError("torque: expected a callable torque(t, q, v) -> tau or a flexpin Controller")
 
 
-def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out: float = 0.01,
-             rtol: float = 1e-6, atol: float | None = None, max_step: float = np.inf,
-             elastic_bound: float | None = None, progress=None, meta: dict | None = None,
-             method: str = "rodas4", compiled: bool = True) -> Result:
+def simulate(
+    arm: FlexibleArm,
+    torque,
+    t_final: float,
+    q0=None,
+    v0=None,
+    dt_out: float = 0.01,
+    rtol: float = 1e-6,
+    atol: float | None = None,
+    max_step: float = np.inf,
+    elastic_bound: float | None = None,
+    progress=None,
+    meta: dict | None = None,
+    method: str = "rodas4",
+    compiled: bool = True,
+) -> Result:
     """Integrate the truth model under a torque law.
 
     Parameters
@@ -106,20 +119,30 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     tableaus = {"rodas4": RODAS4, "rodas5p": RODAS5P, "ros4": ROS4}
     law = ctrl._law_data() if compiled and method in tableaus and arm._chain is not None else None
     if law is not None and law.fcd is not arm._chain and law.kind == TRUE_JACOBIAN:
-        law = None   # a truth-side law packed for another arm: the Python path (and its shape checks)
+        law = None  # a truth-side law packed for another arm: the Python path (and its shape checks)
     if law is not None:
         loop.use_compiled(law)
     if law is not None:
-        X, status, message, t_good, counts = _integrate_compiled(loop, x0, t_out, t_final, rtol, atol, max_step,
-                                                             tableaus[method], elastic_bound, progress)
+        X, status, message, t_good, counts = _integrate_compiled(
+            loop, x0, t_out, t_final, rtol, atol, max_step, tableaus[method], elastic_bound, progress
+        )
         xs = list(X)
     elif method in tableaus:
-        solver = Rosenbrock(loop, loop.jacobian_and_time_derivative, 0.0, x0, t_final, rtol=rtol, atol=atol,
-                            max_step=max_step, jac_gives_dfdt=True,
-                            tableau=tableaus[method])
+        solver = Rosenbrock(
+            loop,
+            loop.jacobian_and_time_derivative,
+            0.0,
+            x0,
+            t_final,
+            rtol=rtol,
+            atol=atol,
+            max_step=max_step,
+            jac_gives_dfdt=True,
+            tableau=tableaus[method],
+        )
         dense_of = lambda s: s.dense  # noqa: E731
     elif method == "radau":
-        from scipy.integrate import Radau   # (imported here: scipy.integrate costs 0.4 s to import)
+        from scipy.integrate import Radau  # (imported here: scipy.integrate costs 0.4 s to import)
 
         solver = Radau(loop, 0.0, x0, t_final, rtol=rtol, atol=atol, jac=loop.jacobian, max_step=max_step)
         dense_of = lambda s: s.dense_output()  # noqa: E731
@@ -133,11 +156,15 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         try:
             msg = solver.step()
         except InputError:
-            raise   # bad input (e.g. a torque of the wrong shape): an error, not a failed run
+            raise  # bad input (e.g. a torque of the wrong shape): an error, not a failed run
         except (np.linalg.LinAlgError, FloatingPointError, FlexpinError) as exc:
             # a flexpin error in the law or the plant (the Euler singularity, a law's own
             # SimulationDiverged), a singular matrix, a collapsed or stalled step size: a failed run
-            why = None if isinstance(exc, SingularityError) else loop.euler_explanation(solver.t, solver.y, STALL_NEAR_EULER)
+            why = (
+                None
+                if isinstance(exc, SingularityError)
+                else loop.euler_explanation(solver.t, solver.y, STALL_NEAR_EULER)
+            )
             status, message = "failed", f"integrator failed at t = {solver.t:.6g} s: {why or exc}"
             break
         if solver.status == "failed":
@@ -149,7 +176,7 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         why = None
         if not np.all(np.isfinite(x)):
             why = "state became NaN/inf"
-        elif arm.n_modes and np.abs(q[arm.n_joints:]).max() > elastic_bound:
+        elif arm.n_modes and np.abs(q[arm.n_joints :]).max() > elastic_bound:
             why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
         elif not isinstance(ctrl, TorqueFunction):
             why = ctrl.diverged(solver.t, loop.measurement_of(solver.t, x), z)
@@ -169,9 +196,9 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
     wall = time.perf_counter() - wall0
     X = np.array(xs)
     T = t_out[: len(X)]
-    Q, V, Z = X[:, :n], X[:, n:2 * n], X[:, 2 * n:]
+    Q, V, Z = X[:, :n], X[:, n : 2 * n], X[:, 2 * n :]
     taus, rhos, rhods = [], [], []
-    if law is not None:   # compiled, one call; rows that are not finite are redone below (explained)
+    if law is not None:  # compiled, one call; rows that are not finite are redone below (explained)
         st, sr, srd = loop._ck.sample_outputs(*loop._kargs, np.ascontiguousarray(T), np.ascontiguousarray(X))
         good = np.isfinite(st).all(axis=1) & np.isfinite(sr).all(axis=1)
     nj = arm.n_joints
@@ -187,8 +214,11 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         except SingularityError:
             rho, rho_dot = arm._tip_state_at_singularity(qi, vi)
         try:
-            tau = (np.asarray(ctrl.fn(ti, qi, vi), dtype=float) if loop._plain
-                   else ctrl.output(ti, Measurement(qi[:nj].copy(), vi[:nj].copy(), rho, rho_dot), zi)[0])
+            tau = (
+                np.asarray(ctrl.fn(ti, qi, vi), dtype=float)
+                if loop._plain
+                else ctrl.output(ti, Measurement(qi[:nj].copy(), vi[:nj].copy(), rho, rho_dot), zi)[0]
+            )
         except FlexpinError:
             tau = np.full(nj, np.nan)
         taus.append(tau)
@@ -196,19 +226,47 @@ def simulate(arm: FlexibleArm, torque, t_final: float, q0=None, v0=None, dt_out:
         rhods.append(rho_dot)
     rosenbrock = method in tableaus
     if law is not None:
-        stats = dict(method=method, rtol=rtol, n_steps=counts["n_steps"], nfev=counts["nfev"], njev=counts["njev"],
-                     nlu=counts["nlu"], wall_s=wall, compiled=True, n_rejected=counts["n_rejected"])
+        stats = dict(
+            method=method,
+            rtol=rtol,
+            n_steps=counts["n_steps"],
+            nfev=counts["nfev"],
+            njev=counts["njev"],
+            nlu=counts["nlu"],
+            wall_s=wall,
+            compiled=True,
+            n_rejected=counts["n_rejected"],
+        )
     else:
         nlu = solver.stats.nlu if rosenbrock else int(getattr(solver, "nlu", 0))
-        stats = dict(method=method, rtol=rtol, n_steps=n_steps, nfev=loop.nfev, njev=loop.njev, nlu=nlu,
-                     wall_s=wall, compiled=law is not None)
+        stats = dict(
+            method=method,
+            rtol=rtol,
+            n_steps=n_steps,
+            nfev=loop.nfev,
+            njev=loop.njev,
+            nlu=nlu,
+            wall_s=wall,
+            compiled=law is not None,
+        )
         if rosenbrock:
             stats["n_rejected"] = solver.stats.n_rejected
     rho_all = np.array(rhos).reshape(len(T), 6)
-    return Result(T, Q, V, Z, np.array(taus).reshape(len(T), arm.n_joints), rho_all,
-                  np.array(rhods).reshape(len(T), 6), status, message,
-                  float(T[-1]) if status == "ok" else float(t_good), stats, dict(meta or {}),
-                  tip_quaternion=_tip_quaternions(arm, Q, rho_all))
+    return Result(
+        T,
+        Q,
+        V,
+        Z,
+        np.array(taus).reshape(len(T), arm.n_joints),
+        rho_all,
+        np.array(rhods).reshape(len(T), 6),
+        status,
+        message,
+        float(T[-1]) if status == "ok" else float(t_good),
+        stats,
+        dict(meta or {}),
+        tip_quaternion=_tip_quaternions(arm, Q, rho_all),
+    )
 
 
 def _tip_quaternions(arm: FlexibleArm, Q: np.ndarray, rho: np.ndarray) -> np.ndarray:
@@ -221,4 +279,3 @@ def _tip_quaternions(arm: FlexibleArm, Q: np.ndarray, rho: np.ndarray) -> np.nda
             if quat[i, 3] < 0:
                 quat[i] = -quat[i]
     return quat
-

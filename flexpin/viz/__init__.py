@@ -18,9 +18,21 @@ self-contained HTML file.
 The viewer reads a :class:`~flexpin.sim.Result` (or its file) and a model description; it knows
 nothing of control.
 """
+
 from .scene import default_magnification
 from .commands import add_cli
 from .viewer import DEFAULT_FPS, DEFAULT_SEGMENTS, Frames, LiveView, SceneInfo, draw, export_html, play, prepare
 
-__all__ = ["Frames", "SceneInfo", "LiveView", "prepare", "draw", "export_html", "play",
-           "default_magnification", "add_cli", "DEFAULT_FPS", "DEFAULT_SEGMENTS"]
+__all__ = [
+    "Frames",
+    "SceneInfo",
+    "LiveView",
+    "prepare",
+    "draw",
+    "export_html",
+    "play",
+    "default_magnification",
+    "add_cli",
+    "DEFAULT_FPS",
+    "DEFAULT_SEGMENTS",
+]

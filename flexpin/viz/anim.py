@@ -7,6 +7,7 @@ the same ``set_animation`` command, but each track carries ``times`` and ``value
 arrays (msgpack ext 0x17, which meshcat's viewer decodes into ``Float32Array``), the form
 ``THREE.KeyframeTrack.parse`` accepts directly.  The viewer sees the same clips and tracks.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -34,21 +35,25 @@ def quaternions_xyzw(R: np.ndarray) -> np.ndarray:
     q = np.empty((len(R), 4))
     # w largest
     s = np.sqrt(np.maximum(1.0 + tr, 1e-300)) * 2.0
-    q0 = np.stack([(R[:, 2, 1] - R[:, 1, 2]) / s, (R[:, 0, 2] - R[:, 2, 0]) / s, (R[:, 1, 0] - R[:, 0, 1]) / s,
-                   0.25 * s], axis=1)
+    q0 = np.stack(
+        [(R[:, 2, 1] - R[:, 1, 2]) / s, (R[:, 0, 2] - R[:, 2, 0]) / s, (R[:, 1, 0] - R[:, 0, 1]) / s, 0.25 * s], axis=1
+    )
     s = np.sqrt(np.maximum(1.0 + m00 - m11 - m22, 1e-300)) * 2.0
-    q1 = np.stack([0.25 * s, (R[:, 0, 1] + R[:, 1, 0]) / s, (R[:, 0, 2] + R[:, 2, 0]) / s,
-                   (R[:, 2, 1] - R[:, 1, 2]) / s], axis=1)
+    q1 = np.stack(
+        [0.25 * s, (R[:, 0, 1] + R[:, 1, 0]) / s, (R[:, 0, 2] + R[:, 2, 0]) / s, (R[:, 2, 1] - R[:, 1, 2]) / s], axis=1
+    )
     s = np.sqrt(np.maximum(1.0 + m11 - m00 - m22, 1e-300)) * 2.0
-    q2 = np.stack([(R[:, 0, 1] + R[:, 1, 0]) / s, 0.25 * s, (R[:, 1, 2] + R[:, 2, 1]) / s,
-                   (R[:, 0, 2] - R[:, 2, 0]) / s], axis=1)
+    q2 = np.stack(
+        [(R[:, 0, 1] + R[:, 1, 0]) / s, 0.25 * s, (R[:, 1, 2] + R[:, 2, 1]) / s, (R[:, 0, 2] - R[:, 2, 0]) / s], axis=1
+    )
     s = np.sqrt(np.maximum(1.0 + m22 - m00 - m11, 1e-300)) * 2.0
-    q3 = np.stack([(R[:, 0, 2] + R[:, 2, 0]) / s, (R[:, 1, 2] + R[:, 2, 1]) / s, 0.25 * s,
-                   (R[:, 1, 0] - R[:, 0, 1]) / s], axis=1)
+    q3 = np.stack(
+        [(R[:, 0, 2] + R[:, 2, 0]) / s, (R[:, 1, 2] + R[:, 2, 1]) / s, 0.25 * s, (R[:, 1, 0] - R[:, 0, 1]) / s], axis=1
+    )
     for i, qi in enumerate((q0, q1, q2, q3)):
         q[k == i] = qi[k == i]
     q /= np.linalg.norm(q, axis=1, keepdims=True)
-    if len(q) > 1:   # continuous signs: flip where the dot product with the previous one is < 0
+    if len(q) > 1:  # continuous signs: flip where the dot product with the previous one is < 0
         flips = np.cumsum(np.concatenate([[0], (np.sum(q[1:] * q[:-1], axis=1) < 0).astype(int)])) % 2
         q[flips == 1] *= -1.0
     return q
@@ -96,8 +101,11 @@ class TrackAnimation:
         """
         times = np.asarray(times, dtype=float)
         if jstype == "boolean":
-            track = {"name": "." + prop, "type": jstype,
-                     "keys": [{"time": float(t), "value": bool(v)} for t, v in zip(times, values)]}
+            track = {
+                "name": "." + prop,
+                "type": jstype,
+                "keys": [{"time": float(t), "value": bool(v)} for t, v in zip(times, values)],
+            }
         else:
             track = {"name": "." + prop, "type": jstype, "times": _f32(times), "values": _f32(np.ravel(values))}
         self.clips.setdefault(path, []).append(track)
@@ -118,5 +126,7 @@ class TrackAnimation:
 
     def lower(self) -> list[dict]:
         """The ``animations`` field of meshcat's ``set_animation`` command."""
-        return [{"path": path, "clip": {"fps": self.default_framerate, "name": "default", "tracks": tracks}}
-                for path, tracks in self.clips.items()]
+        return [
+            {"path": path, "clip": {"fps": self.default_framerate, "name": "default", "tracks": tracks}}
+            for path, tracks in self.clips.items()
+        ]

@@ -9,6 +9,7 @@ that writes meshcat's static HTML without any server.
   built on it records commands into meshcat's own ``SceneTree``, and ``Visualizer.static_html()``
   returns one self-contained page (viewer JavaScript inlined, every command embedded).
 """
+
 from __future__ import annotations
 
 import argparse
@@ -61,8 +62,9 @@ class RecordingWindow:
         HTML shown over the bottom-left corner of the page (e.g. a colour legend); empty for none.
     """
 
-    def __init__(self, title: str = "flexpin", caption: str = "", float_precision: str = "single",
-                 overlay_html: str = ""):
+    def __init__(
+        self, title: str = "flexpin", caption: str = "", float_precision: str = "single", overlay_html: str = ""
+    ):
         import_meshcat()
         from meshcat.servers.tree import SceneTree
 
@@ -124,11 +126,10 @@ class RecordingWindow:
         animations last), and ``window.viewer`` is the ``MeshCat.Viewer``.
         """
         commands = ",\n".join('"' + c + '"' for c in self.commands())
-        caption = (f'<div id="flexpin-caption">{html.escape(self.caption)}</div>' if self.caption else "")
+        caption = f'<div id="flexpin-caption">{html.escape(self.caption)}</div>' if self.caption else ""
         if self.overlay_html:
             caption += f'<div id="flexpin-overlay">{self.overlay_html}</div>'
-        return _PAGE.format(title=html.escape(self.title), mainminjs=viewer_js(), commands=commands,
-                            caption=caption)
+        return _PAGE.format(title=html.escape(self.title), mainminjs=viewer_js(), commands=commands, caption=caption)
 
     def connect_zmq(self):  # the Visualizer API never needs these offline
         pass
@@ -206,10 +207,19 @@ class LiveServer:
         requested = DEFAULT_PORT if port is None else _port(port)
         self.requested_port = requested
         self._stderr = tempfile.TemporaryFile()
-        cmd = [sys.executable, "-u", "-m", "flexpin.viz.meshcat_server", "--port", str(requested),
-               "--tries", str(int(PORT_TRIES))]
-        self.process = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self._stderr,
-                                        stdin=subprocess.DEVNULL, start_new_session=True)
+        cmd = [
+            sys.executable,
+            "-u",
+            "-m",
+            "flexpin.viz.meshcat_server",
+            "--port",
+            str(requested),
+            "--tries",
+            str(int(PORT_TRIES)),
+        ]
+        self.process = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=self._stderr, stdin=subprocess.DEVNULL, start_new_session=True
+        )
         atexit.register(self.close)
         try:
             info = self._read_startup(timeout)

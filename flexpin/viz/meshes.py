@@ -7,6 +7,7 @@ each visual whose mesh is still missing by a cylinder from the link origin to it
 joint (a 5 cm box when the link has no child), warns once per missing file, and hands the edited
 XML to ``pinocchio.buildGeomFromUrdfString``.
 """
+
 from __future__ import annotations
 
 import os
@@ -19,8 +20,16 @@ import numpy as np
 
 from ..errors import InputError
 
-__all__ = ["collision_lib", "package_dirs", "resolve_uri", "resolved_urdf_xml", "build_visual_model", "meshcat_object", "set_visual",
-           "MissingMeshWarning"]
+__all__ = [
+    "collision_lib",
+    "package_dirs",
+    "resolve_uri",
+    "resolved_urdf_xml",
+    "build_visual_model",
+    "meshcat_object",
+    "set_visual",
+    "MissingMeshWarning",
+]
 
 
 class MissingMeshWarning(UserWarning):
@@ -85,9 +94,9 @@ def resolve_uri(uri: str, urdf_path, dirs: list[Path] | None = None) -> Path | N
     Path or None
     """
     if uri.startswith("package://"):
-        rest = uri[len("package://"):]
+        rest = uri[len("package://") :]
         name, _, sub = rest.partition("/")
-        for d in (package_dirs(urdf_path) if dirs is None else dirs):
+        for d in package_dirs(urdf_path) if dirs is None else dirs:
             for cand in (d / name / sub, d / sub if d.name == name else None):
                 if cand is not None and cand.is_file():
                     return cand.resolve()
@@ -212,9 +221,13 @@ def build_visual_model(model, urdf_path):
 
     xml, missing = resolved_urdf_xml(urdf_path)
     for uri in missing:
-        warnings.warn(f"flexpin.viz: mesh {uri} (in {urdf_path}) could not be found in the package folders "
-                      "(the URDF's folder and its parents, ROS_PACKAGE_PATH, example-robot-data); that link is "
-                      "drawn as a plain cylinder/box", MissingMeshWarning, stacklevel=3)
+        warnings.warn(
+            f"flexpin.viz: mesh {uri} (in {urdf_path}) could not be found in the package folders "
+            "(the URDF's folder and its parents, ROS_PACKAGE_PATH, example-robot-data); that link is "
+            "drawn as a plain cylinder/box",
+            MissingMeshWarning,
+            stacklevel=3,
+        )
     try:
         return pin.buildGeomFromUrdfString(model, xml, pin.GeometryType.VISUAL)
     except Exception as exc:  # parser errors
@@ -239,7 +252,6 @@ def meshcat_object(geom_obj):
         None for a geometry meshcat cannot show (with Pinocchio's warning).
     """
     import meshcat.geometry as mg
-
 
     coal = collision_lib()
     g = geom_obj.geometry

@@ -17,6 +17,7 @@ Layouts
 All runs share one deflection magnification (the smallest of their defaults), so the bending
 compares, and with ``strain`` one colour scale (the largest peak |M| of all the runs).
 """
+
 from __future__ import annotations
 
 from pathlib import Path
@@ -52,7 +53,7 @@ def _load_all(results, fps: float, magnification: float | None, n_segments: int,
         res = load_result(r) if isinstance(r, (str, Path)) else r
         name = Path(r).stem if isinstance(r, (str, Path)) else f"run{len(loaded) + 1}"
         arm = viz._arm_for(res, None)
-        short = run_label(res, name, with_name=False).replace("payload ", "")    # scene text: short
+        short = run_label(res, name, with_name=False).replace("payload ", "")  # scene text: short
         loaded.append((res, arm, run_label(res, name), f"{(res.meta or {}).get('name') or name}: {short}"))
     if len(loaded) < 1:
         raise InputError("results: give at least one result file")
@@ -67,7 +68,7 @@ def _load_all(results, fps: float, magnification: float | None, n_segments: int,
         if res.status != "ok":
             label += f" ({res.status} at t = {res.t_end:.3g} s)"
             short += f", {res.status} at {res.t_end:.3g} s"
-        drawing.short_label = short      # for the scene's text (the full label goes on the page)
+        drawing.short_label = short  # for the scene's text (the full label goes on the page)
         runs.append((drawing, frames, label, field))
     fields = [f for *_, f in runs if f is not None]
     if fields:
@@ -102,7 +103,6 @@ def draw_many(vis, runs: list, layout: str = "offset", speed: float = 1.0) -> di
     """
     import meshcat.geometry as mg
 
-
     if layout not in LAYOUTS:
         raise InputError(f"layout: must be one of {', '.join(LAYOUTS)}, got {layout!r}")
     speed = viz._positive(speed, "speed", 1000.0)
@@ -110,11 +110,14 @@ def draw_many(vis, runs: list, layout: str = "offset", speed: float = 1.0) -> di
     cam_d = viz.CAMERA_DIRECTION / np.linalg.norm(viz.CAMERA_DIRECTION)
     right_w = np.cross(-cam_d, [0.0, 0.0, 1.0])
     right_w /= np.linalg.norm(right_w)
-    right = VIEW_ROTATION.T @ right_w                      # screen-right in the arm base frame
+    right = VIEW_ROTATION.T @ right_w  # screen-right in the arm base frame
     extents = []
     for drawing, frames, _, _ in runs:
-        pts = np.vstack([drawing.extent_points(p) for p in frames.poses[:: max(1, len(frames.poses) // 100)]]
-                        + [frames.tip] + ([frames.desired] if frames.desired is not None else []))
+        pts = np.vstack(
+            [drawing.extent_points(p) for p in frames.poses[:: max(1, len(frames.poses) // 100)]]
+            + [frames.tip]
+            + ([frames.desired] if frames.desired is not None else [])
+        )
         extents.append(pts)
     width = max(float(np.ptp(p @ right)) for p in extents)
     offsets = [(i * 1.15 * width * right if layout == "offset" else np.zeros(3)) for i in range(len(runs))]
@@ -153,23 +156,28 @@ def draw_many(vis, runs: list, layout: str = "offset", speed: float = 1.0) -> di
                 node["booms"][b.link][f"seg{k}"].set_object(seg, mg.MeshPhongMaterial(color=c, **extra))
         if drawing.payload is not None:
             L, r = drawing.payload
-            node["payload"].set_object(viz._cylinder_along_x(L, r, start_at_origin=True),
-                                       mg.MeshPhongMaterial(color=0xC8CCD8, opacity=0.85 if not faded
-                                                            else OVERLAY_OPACITY, transparent=True))
-        mine = {p: "flexpin/" + f"run{i}/" + p[len("flexpin/"):] for p in frames.poses[0]}
+            node["payload"].set_object(
+                viz._cylinder_along_x(L, r, start_at_origin=True),
+                mg.MeshPhongMaterial(color=0xC8CCD8, opacity=0.85 if not faded else OVERLAY_OPACITY, transparent=True),
+            )
+        mine = {p: "flexpin/" + f"run{i}/" + p[len("flexpin/") :] for p in frames.poses[0]}
         for p, T in frames.poses[0].items():
             vis[mine[p]].set_transform(T)
         if frames.desired is not None and len(frames.desired) > 1 and (layout == "offset" or not desired_drawn):
-            node["desired_path"].set_object(mg.Line(mg.PointsGeometry(frames.desired.T.astype(np.float32)),
-                                                    mg.LineBasicMaterial(color=0x22DD55)))
+            node["desired_path"].set_object(
+                mg.Line(mg.PointsGeometry(frames.desired.T.astype(np.float32)), mg.LineBasicMaterial(color=0x22DD55))
+            )
             desired_drawn = True
-        trail = [f"flexpin/run{i}/{p[len('flexpin/'):]}" for p in viz._draw_trail(node, frames)]
+        trail = [f"flexpin/run{i}/{p[len('flexpin/') :]}" for p in viz._draw_trail(node, frames)]
         node["base_axes"].set_object(mg.triad(min(2.0, 0.1 * float(np.ptp(world, axis=0).max()))))  # 2 m on the SRMS
         if layout == "offset":
             # above the run's own centre: _draw_label centres its text at the world origin of the
             # frame it is given, so hand it one moved there (W_s: world shift to this run's centre)
-            c = 0.5 * ((extents[i] + off) @ VIEW_ROTATION.T).min(axis=0) + 0.5 * ((extents[i] + off)
-                                                                             @ VIEW_ROTATION.T).max(axis=0) - centre
+            c = (
+                0.5 * ((extents[i] + off) @ VIEW_ROTATION.T).min(axis=0)
+                + 0.5 * ((extents[i] + off) @ VIEW_ROTATION.T).max(axis=0)
+                - centre
+            )
             W_s = np.eye(4)
             W_s[:2, 3] = c[:2]
             viz._draw_label(node, frames, _short(drawing, label), np.linalg.inv(W_s) @ root @ T_off, hi - centre, cam)
@@ -178,14 +186,24 @@ def draw_many(vis, runs: list, layout: str = "offset", speed: float = 1.0) -> di
         for p in frames.poses[0]:
             anim.add_poses(vis[mine[p]].path.lower(), kt, np.array([ps[p] for ps in frames.poses]))
         for path, (t_on, _) in zip(trail, viz._trail_pieces(frames)):
-            anim.add_track(vis[path].path.lower(), "visible", "boolean", [0.0, t_on - t0, frames.duration],
-                           [bool(t_on <= t0 + 1e-12), True, True])
+            anim.add_track(
+                vis[path].path.lower(),
+                "visible",
+                "boolean",
+                [0.0, t_on - t0, frames.duration],
+                [bool(t_on <= t0 + 1e-12), True, True],
+            )
         if field is not None:
             for b in drawing.booms:
                 rgb = field.colors(b.link)
                 for k in range(b.n_segments):
-                    anim.add_track(vis[f"flexpin/run{i}/booms/{b.link}/seg{k}/<object>"].path.lower(),
-                                   "material.color", "color", kt, rgb[:, k])
+                    anim.add_track(
+                        vis[f"flexpin/run{i}/booms/{b.link}/seg{k}/<object>"].path.lower(),
+                        "material.color",
+                        "color",
+                        kt,
+                        rgb[:, k],
+                    )
     if layout == "overlay":
         names = [f"{'solid' if i == 0 else 'faded'}: {_short(d, lab)}" for i, (d, _, lab, _) in enumerate(runs)]
         viz._draw_label(fl, runs[0][1], "\n".join(names), root, hi - centre, cam)
@@ -199,13 +217,26 @@ def draw_many(vis, runs: list, layout: str = "offset", speed: float = 1.0) -> di
     camera.set_property("far", float(far))
     vis.set_animation(anim, play=True, repetitions=1)
     fields = [f for *_, f in runs if f is not None]
-    return dict(offsets=offsets, n_tracks=anim.n_tracks, labels=labels,
-                duration=max(fr.duration for _, fr, _, _ in runs) / speed,
-                magnification=runs[0][1].magnification, vmax=fields[0].vmax if fields else None)
+    return dict(
+        offsets=offsets,
+        n_tracks=anim.n_tracks,
+        labels=labels,
+        duration=max(fr.duration for _, fr, _, _ in runs) / speed,
+        magnification=runs[0][1].magnification,
+        vmax=fields[0].vmax if fields else None,
+    )
 
 
-def export_html_many(results, path, layout: str = "offset", fps: float = 30.0, magnification: float | None = None,
-                     n_segments: int = 10, speed: float = 1.0, strain: bool = False) -> dict:
+def export_html_many(
+    results,
+    path,
+    layout: str = "offset",
+    fps: float = 30.0,
+    magnification: float | None = None,
+    n_segments: int = 10,
+    speed: float = 1.0,
+    strain: bool = False,
+) -> dict:
     """Write one self-contained HTML page playing several runs in one scene.
 
     Parameters
@@ -234,19 +265,29 @@ def export_html_many(results, path, layout: str = "offset", fps: float = 30.0, m
     vmax = next((f.vmax for *_, f in runs if f is not None), None)
     legend = ""
     if vmax is not None:
-
         legend = legend_html(vmax)
-    window = RecordingWindow(title="flexpin: " + ", ".join(Path(str(r)).stem for r in results),
-                             caption=f"{caption} — deflections ×{runs[0][1].magnification:g}", overlay_html=legend)
+    window = RecordingWindow(
+        title="flexpin: " + ", ".join(Path(str(r)).stem for r in results),
+        caption=f"{caption} — deflections ×{runs[0][1].magnification:g}",
+        overlay_html=legend,
+    )
     vis = vis_cls(window=window)
     info = draw_many(vis, runs, layout=layout, speed=speed)
     out = atomic_write_text(path, vis.static_html())
     return dict(path=str(out), bytes=out.stat().st_size, **info)
 
 
-def play_many(results, layout: str = "offset", port: int | None = None, fps: float = 30.0,
-              magnification: float | None = None, n_segments: int = 10, speed: float = 1.0,
-              strain: bool = False, open_browser: bool = False):
+def play_many(
+    results,
+    layout: str = "offset",
+    port: int | None = None,
+    fps: float = 30.0,
+    magnification: float | None = None,
+    n_segments: int = 10,
+    speed: float = 1.0,
+    strain: bool = False,
+    open_browser: bool = False,
+):
     """Serve several runs in one scene on a loopback meshcat server.
 
     Parameters
@@ -294,29 +335,40 @@ def view_many_cli(args) -> int:
     import sys
     import time
 
-
     for r in args.result:
         res = load_result(r)
         if res.status != "ok":
-            print(f"flexpin view: note: {r} is {res.status} at t = {res.t_end:.4g} s; drawing it up to there",
-                  file=sys.stderr)
-    kw = dict(layout=args.layout, fps=args.fps, magnification=args.magnification, n_segments=args.segments,
-              speed=args.speed, strain=args.strain)
+            print(
+                f"flexpin view: note: {r} is {res.status} at t = {res.t_end:.4g} s; drawing it up to there",
+                file=sys.stderr,
+            )
+    kw = dict(
+        layout=args.layout,
+        fps=args.fps,
+        magnification=args.magnification,
+        n_segments=args.segments,
+        speed=args.speed,
+        strain=args.strain,
+    )
     if args.html:
         out = export_html_many(args.result, args.html, **kw)
-        print(f"wrote {out['path']} ({out['bytes'] / 1e6:.2f} MB, {len(args.result)} runs, {args.layout}, "
-              f"deflections ×{out['magnification']:g}, plays {out['duration']:.2f} s)")
+        print(
+            f"wrote {out['path']} ({out['bytes'] / 1e6:.2f} MB, {len(args.result)} runs, {args.layout}, "
+            f"deflections ×{out['magnification']:g}, plays {out['duration']:.2f} s)"
+        )
         return EXIT_OK
     import signal
-
 
     signal.signal(signal.SIGTERM, _raise_interrupt)
     live = play_many(args.result, port=args.port, open_browser=args.open, **kw)
     try:
         if live.server.moved:
             print(f"port {live.server.requested_port} is in use; using {live.server.port}")
-        print(f"flexpin view: open {live.url}  ({len(args.result)} runs, {args.layout}, plays "
-              f"{live.info['duration']:.2f} s; Ctrl-C to stop)", flush=True)
+        print(
+            f"flexpin view: open {live.url}  ({len(args.result)} runs, {args.layout}, plays "
+            f"{live.info['duration']:.2f} s; Ctrl-C to stop)",
+            flush=True,
+        )
         if args.hold is not None:
             time.sleep(args.hold)
         else:

@@ -17,6 +17,7 @@ self-contained HTML file: no network, no server; it opens from a ``file://`` URL
 This module knows nothing of control or of the experiment: it reads result files (``t``, ``q``,
 ``tip_pose``, ``extra["rho_d"]``, ``meta``).
 """
+
 from __future__ import annotations
 
 import base64
@@ -129,8 +130,11 @@ def markdown_to_html(md: str, image=None, after_image=None) -> str:
                 cap = lines[j].strip()[1:-1]
                 i = j
             href = image(src) if image else src
-            out.append(f'<figure class="fig"><img src="{html.escape(href)}" alt="{html.escape(alt)}">'
-                       + (f"<figcaption>{_inline(cap)}</figcaption>" if cap else "") + "</figure>")
+            out.append(
+                f'<figure class="fig"><img src="{html.escape(href)}" alt="{html.escape(alt)}">'
+                + (f"<figcaption>{_inline(cap)}</figcaption>" if cap else "")
+                + "</figure>"
+            )
             if after_image:
                 out.append(after_image(src))
             i += 1
@@ -199,12 +203,14 @@ def error_svg(result, plot_id: str) -> tuple[str, dict]:
     def Y(v):
         return y0 + h * (0.5 - 0.5 * v / lim)
 
-    parts = [f'<svg id="{plot_id}" class="errplot" viewBox="0 0 {_PLOT_W:g} {_PLOT_H:g}" '
-             f'preserveAspectRatio="none" xmlns="http://www.w3.org/2000/svg">',
-             f'<rect x="{x0:g}" y="{y0:g}" width="{w:g}" height="{h:g}" fill="#fff" stroke="#999"/>',
-             f'<line x1="{x0:g}" x2="{x0 + w:g}" y1="{Y(0):.1f}" y2="{Y(0):.1f}" stroke="#ccc"/>']
+    parts = [
+        f'<svg id="{plot_id}" class="errplot" viewBox="0 0 {_PLOT_W:g} {_PLOT_H:g}" '
+        f'preserveAspectRatio="none" xmlns="http://www.w3.org/2000/svg">',
+        f'<rect x="{x0:g}" y="{y0:g}" width="{w:g}" height="{h:g}" fill="#fff" stroke="#999"/>',
+        f'<line x1="{x0:g}" x2="{x0 + w:g}" y1="{Y(0):.1f}" y2="{Y(0):.1f}" stroke="#ccc"/>',
+    ]
     for v in (lim, -lim):
-        txt = f"{v:+.3g}" if 1e-2 <= abs(v) < 1e3 else f"{v:+.2e}"       # fits in the left margin
+        txt = f"{v:+.3g}" if 1e-2 <= abs(v) < 1e3 else f"{v:+.2e}"  # fits in the left margin
         parts.append(f'<text x="{x0 - 4:g}" y="{Y(v) + 4:.1f}" text-anchor="end" font-size="11">{txt}</text>')
     step = 5.0 if t1 - t0 > 12 else 1.0 if t1 - t0 > 2 else 0.25
     for tk in np.arange(np.ceil(t0 / step) * step, t1 + 1e-9, step):
@@ -213,16 +219,20 @@ def error_svg(result, plot_id: str) -> tuple[str, dict]:
         pts = " ".join(f"{X(a):.1f},{Y(b):.1f}" for a, b in zip(ts, es[:, j]) if np.isfinite(b))
         parts.append(f'<polyline fill="none" stroke="{c}" stroke-width="1.2" points="{pts}"/>')
         parts.append(f'<text x="{x0 + 8 + 22 * j:g}" y="{y0 + 14:g}" fill="{c}" font-size="12">{name}</text>')
-    parts.append(f'<text x="{x0 + w - 4:g}" y="{y0 + 14:g}" text-anchor="end" font-size="11">'
-                 f'{html.escape(what)}, t (s)</text>')
-    parts.append(f'<line class="cursor" x1="{x0:g}" x2="{x0:g}" y1="{y0:g}" y2="{y0 + h:g}" '
-                 'stroke="#000" stroke-width="1.5"/></svg>')
+    parts.append(
+        f'<text x="{x0 + w - 4:g}" y="{y0 + 14:g}" text-anchor="end" font-size="11">{html.escape(what)}, t (s)</text>'
+    )
+    parts.append(
+        f'<line class="cursor" x1="{x0:g}" x2="{x0:g}" y1="{y0:g}" y2="{y0 + h:g}" '
+        'stroke="#000" stroke-width="1.5"/></svg>'
+    )
     return "".join(parts), dict(t0=t0, t1=t1, x0=x0, w=w)
 
 
 # ====================================================================== replays
-def record_replay(result, fps: float = REPORT_FPS, strain: bool = True, title: str = "",
-                  cache: dict | None = None) -> tuple[list[str], dict]:
+def record_replay(
+    result, fps: float = REPORT_FPS, strain: bool = True, title: str = "", cache: dict | None = None
+) -> tuple[list[str], dict]:
     """A run's meshcat scene as base64 commands (no page), and what was drawn.
 
     Parameters
@@ -257,33 +267,46 @@ def record_replay(result, fps: float = REPORT_FPS, strain: bool = True, title: s
     _, frames = viz.prepare(res, arm, fps=fps, n_segments=viz.DEFAULT_SEGMENTS)
     field = None
     if strain and drawing.booms:
-
         field = strain_field(arm, res.t, res.q, frames.times, viz.DEFAULT_SEGMENTS)
     window = RecordingWindow()
     vis = import_meshcat().Visualizer(window=window)
     info = viz.draw(vis, drawing, frames, speed=1.0, title=title, strain=field)
-    return window.commands(), dict(duration=frames.duration, t0=float(frames.times[0]),
-                                   magnification=frames.magnification, n_tracks=info.n_tracks,
-                                   vmax=None if field is None else field.vmax,
-                                   peak="" if field is None else field.label().replace("\n", ", "))
+    return window.commands(), dict(
+        duration=frames.duration,
+        t0=float(frames.times[0]),
+        magnification=frames.magnification,
+        n_tracks=info.n_tracks,
+        vmax=None if field is None else field.vmax,
+        peak="" if field is None else field.label().replace("\n", ", "),
+    )
 
 
 def _replay_block(i: int, label: str, info: dict, svg: str) -> str:
 
     legend = legend_html(info["vmax"]) if info["vmax"] is not None else ""
     peak = f" — {html.escape(info['peak'])}" if info["peak"] else ""
-    return (f'<section class="replay" id="replay-{i}">'
-            f'<div class="replay-head"><b>Replay</b> {html.escape(label)} — deflections ×{info["magnification"]:g}'
-            f'{peak}</div>'
-            f'<div class="replay-pane"><div class="meshcat-pane"></div>'
-            f'<div class="replay-legend">{legend}</div></div>'
-            f'<div class="replay-controls"><button class="play">play</button>'
-            f'<input class="time" type="range" min="0" max="{info["duration"]:.6g}" step="0.01" value="0">'
-            f'<span class="tlabel">t = 0.00 s</span></div>{svg}</section>')
+    return (
+        f'<section class="replay" id="replay-{i}">'
+        f'<div class="replay-head"><b>Replay</b> {html.escape(label)} — deflections ×{info["magnification"]:g}'
+        f"{peak}</div>"
+        f'<div class="replay-pane"><div class="meshcat-pane"></div>'
+        f'<div class="replay-legend">{legend}</div></div>'
+        f'<div class="replay-controls"><button class="play">play</button>'
+        f'<input class="time" type="range" min="0" max="{info["duration"]:.6g}" step="0.01" value="0">'
+        f'<span class="tlabel">t = 0.00 s</span></div>{svg}</section>'
+    )
 
 
-def write_report_html(path, markdown: str, figures_dir, replays: dict | None = None, *,
-                      title: str = "flexpin report", fps: float = REPORT_FPS, strain: bool = True) -> dict:
+def write_report_html(
+    path,
+    markdown: str,
+    figures_dir,
+    replays: dict | None = None,
+    *,
+    title: str = "flexpin report",
+    fps: float = REPORT_FPS,
+    strain: bool = True,
+) -> dict:
     """Write ``report.html``: the Markdown report with inline figures and a replay per run.
 
     Parameters
@@ -335,8 +358,13 @@ def write_report_html(path, markdown: str, figures_dir, replays: dict | None = N
         except OSError as exc:
             raise InputError(f"figure {src}: cannot read {p}: {exc}") from exc
         n_fig[0] += 1
-        mime = "image/png" if p.suffix.lower() == ".png" else "image/svg+xml" if p.suffix.lower() == ".svg" \
+        mime = (
+            "image/png"
+            if p.suffix.lower() == ".png"
+            else "image/svg+xml"
+            if p.suffix.lower() == ".svg"
             else "image/jpeg"
+        )
         return f"data:{mime};base64," + base64.b64encode(data).decode("ascii")
 
     def after(src: str) -> str:
@@ -348,27 +376,32 @@ def write_report_html(path, markdown: str, figures_dir, replays: dict | None = N
             label = run_label(res, rp.stem)
             if res.status != "ok":
                 label += f" ({res.status} at t = {res.t_end:.3g} s)"
-            cmds, info = record_replay(res, fps=fps, strain=strain, cache=cache)   # label: in the page
+            cmds, info = record_replay(res, fps=fps, strain=strain, cache=cache)  # label: in the page
             svg, axis = error_svg(res, f"errplot-{i}")
-            specs.append(dict(id=f"replay-{i}", commands=cmds, duration=info["duration"], t0=info["t0"],
-                              axis=axis))
+            specs.append(dict(id=f"replay-{i}", commands=cmds, duration=info["duration"], t0=info["t0"], axis=axis))
             blocks.append(_replay_block(i, label, info, svg))
-            stats.append(dict(name=rp.stem, label=label, bytes=sum(len(c) for c in cmds) + len(svg),
-                              seconds=time.perf_counter() - t0))
+            stats.append(
+                dict(
+                    name=rp.stem,
+                    label=label,
+                    bytes=sum(len(c) for c in cmds) + len(svg),
+                    seconds=time.perf_counter() - t0,
+                )
+            )
         return "\n".join(blocks)
 
     body = markdown_to_html(markdown, image=image, after_image=after)
     leftovers = [str(p) for v in order.values() for p in v]
-    if leftovers:   # runs whose figure is not in the report: replay them at the end
+    if leftovers:  # runs whose figure is not in the report: replay them at the end
         body += "\n<h2>Replays</h2>\n"
         for key in list(order):
             body += after(key)
     data = ",\n".join(json.dumps(s) for s in specs)
-    page = _PAGE.format(title=html.escape(title), body=body, mainminjs=viewer_js() if specs else "",
-                        specs=data, js=_JS)
+    page = _PAGE.format(title=html.escape(title), body=body, mainminjs=viewer_js() if specs else "", specs=data, js=_JS)
     out = atomic_write_text(path, page)
-    return dict(path=str(out), bytes=out.stat().st_size, seconds=time.perf_counter() - t_start,
-                replays=stats, figures=n_fig[0])
+    return dict(
+        path=str(out), bytes=out.stat().st_size, seconds=time.perf_counter() - t_start, replays=stats, figures=n_fig[0]
+    )
 
 
 _JS = r"""

@@ -29,6 +29,7 @@ The drawn configuration is q_draw = col{θ, M·q_e}: the elastic coordinates are
 and the whole chain (booms, outboard links, payload, tip trail) follows from the exact kinematics
 of q_draw, so the picture stays connected.  M = 1 draws the true configuration.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
@@ -54,10 +55,10 @@ TRAIL_PIECE_SECONDS = 0.5
 class RigidVisual:
     """One URDF visual, fixed to a link frame."""
 
-    link: str                 #: URDF link (body frame) name
-    index: int                #: k in ``links/<link>/visual<k>``
-    geometry: object          #: pinocchio.GeometryObject
-    offset: np.ndarray        #: 4×4 placement of the visual in the link frame
+    link: str  #: URDF link (body frame) name
+    index: int  #: k in ``links/<link>/visual<k>``
+    geometry: object  #: pinocchio.GeometryObject
+    offset: np.ndarray  #: 4×4 placement of the visual in the link frame
 
 
 @dataclass(frozen=True)
@@ -68,7 +69,7 @@ class BoomDrawing:
     length: float
     n_segments: int
     radius: float
-    color: tuple              #: rgba in [0, 1]
+    color: tuple  #: rgba in [0, 1]
 
     @property
     def stations(self) -> np.ndarray:
@@ -84,10 +85,10 @@ class ArmDrawing:
     """
 
     arm: FlexibleArm
-    links: dict               #: link name → fine-model frame id of its body frame
-    visuals: list             #: [RigidVisual]
-    booms: list               #: [BoomDrawing]
-    payload: tuple | None     #: (length, radius) of the payload cylinder, or None
+    links: dict  #: link name → fine-model frame id of its body frame
+    visuals: list  #: [RigidVisual]
+    booms: list  #: [BoomDrawing]
+    payload: tuple | None  #: (length, radius) of the payload cylinder, or None
     _data: object = field(default=None, repr=False)
     _beam_cache: dict = field(default=None, repr=False)
 
@@ -210,7 +211,7 @@ class ArmDrawing:
         lk, jid, Phi, Th = self._beam(b)
         root = self._data.oMi[jid] * lk.beam_placement
         qe = q_draw[lk.coord_slice]
-        u, r = Phi @ qe, Th @ qe                         # (S, 3): displacement, (φ, −w′, v′)
+        u, r = Phi @ qe, Th @ qe  # (S, 3): displacement, (φ, −w′, v′)
         local = u.copy()
         local[:, 0] += b.stations
         p = local @ root.rotation.T + root.translation
@@ -284,7 +285,7 @@ def _is_beam_picture(geom_obj, beam_axis: np.ndarray, length: float) -> bool:
     g = geom_obj.geometry
     if not isinstance(g, coal.Cylinder):
         return False
-    axis = geom_obj.placement.rotation[:, 2]          # coal cylinders lie along their z axis
+    axis = geom_obj.placement.rotation[:, 2]  # coal cylinders lie along their z axis
     return abs(abs(axis @ beam_axis) - 1.0) < 1e-6 and 2.0 * g.halfLength >= 0.5 * length
 
 
@@ -308,11 +309,13 @@ def arm_drawing(arm: FlexibleArm, n_segments: int = 10) -> ArmDrawing:
     if not isinstance(arm, FlexibleArm):
         raise InputError(f"arm: expected a flexpin.FlexibleArm, got {type(arm).__name__}")
     if not arm.urdf_path:
-        raise InputError("arm.urdf_path: the arm was not built from a URDF file, so it has no visual "
-                         "geometry to draw; build it with FlexibleArm.from_urdf or flexpin.srms")
+        raise InputError(
+            "arm.urdf_path: the arm was not built from a URDF file, so it has no visual "
+            "geometry to draw; build it with FlexibleArm.from_urdf or flexpin.srms"
+        )
     rm = arm.urdf_model
 
-    gm = build_visual_model(rm, arm.urdf_path)   # package:// resolved; a missing mesh → a stand-in shape
+    gm = build_visual_model(rm, arm.urdf_path)  # package:// resolved; a missing mesh → a stand-in shape
     flex = {lk.name: lk for lk in arm.links}
     links, visuals, counts = {}, [], {}
     boom_style = {}
@@ -349,7 +352,7 @@ def arm_drawing(arm: FlexibleArm, n_segments: int = 10) -> ArmDrawing:
 def magnified(arm: FlexibleArm, q, magnification: float) -> np.ndarray:
     """q_draw = col{θ, M q_e} for one configuration or a stack of them (rows)."""
     q = np.array(q, dtype=float, copy=True)
-    q[..., arm.n_joints:] *= magnification
+    q[..., arm.n_joints :] *= magnification
     return q
 
 
@@ -361,7 +364,7 @@ def peak_deflection(arm: FlexibleArm, q) -> float:
         Phi, _ = lk.beam.shapes(np.linspace(0.0, lk.beam.length, 21))
         u = np.einsum("sij,tj->tsi", Phi, q[:, lk.coord_slice])
         if u.size:
-            peak = max(peak, float(np.sqrt((u ** 2).sum(axis=-1)).max()))
+            peak = max(peak, float(np.sqrt((u**2).sum(axis=-1)).max()))
     return peak
 
 
@@ -390,9 +393,9 @@ def default_magnification(arm: FlexibleArm, q, fraction: float = DEFAULT_DEFLECT
     if raw <= 1.0:
         return 1.0
     e = np.floor(np.log10(raw))
-    mant = raw / 10 ** e
+    mant = raw / 10**e
     nice = 5.0 if mant >= 5 else 2.0 if mant >= 2 else 1.0
-    return float(min(nice * 10 ** e, 1e4))
+    return float(min(nice * 10**e, 1e4))
 
 
 def frame_times(t0: float, t_end: float, fps: float) -> np.ndarray:

@@ -12,6 +12,7 @@ x = (k + ½) L / N, on one colour scale 0 … max over the whole run, so colours
 time; the peak over the run (finer stations, every output sample) is reported with its link,
 station x and time t.
 """
+
 from __future__ import annotations
 
 import html
@@ -21,15 +22,25 @@ import numpy as np
 
 from ..model.beam import Beam, _bending
 
-__all__ = ["curvature_shapes", "bending_moment", "StrainField", "strain_field", "colormap",
-           "format_moment", "legend_html", "add_strain_tracks", "PEAK_STATIONS"]
+__all__ = [
+    "curvature_shapes",
+    "bending_moment",
+    "StrainField",
+    "strain_field",
+    "colormap",
+    "format_moment",
+    "legend_html",
+    "add_strain_tracks",
+    "PEAK_STATIONS",
+]
 
 #: Stations per link at which the run's peak |M| is searched (both ends included).
 PEAK_STATIONS = 41
 
 #: The colour scale: viridis at five stops (dark violet = 0 … yellow = the run's peak |M|).
-_STOPS = np.array([[0.267, 0.005, 0.329], [0.229, 0.322, 0.546], [0.128, 0.567, 0.551],
-                   [0.369, 0.789, 0.383], [0.993, 0.906, 0.144]])
+_STOPS = np.array(
+    [[0.267, 0.005, 0.329], [0.229, 0.322, 0.546], [0.128, 0.567, 0.551], [0.369, 0.789, 0.383], [0.993, 0.906, 0.144]]
+)
 
 
 def curvature_shapes(beam: Beam, x) -> np.ndarray:
@@ -108,8 +119,9 @@ class StrainField:
 
     def label(self) -> str:
         """Two lines for the scene's label: the peak value, then where and when."""
-        return (f"peak |M| {format_moment(self.peak)}\n"
-                f"{self.peak_link}  x = {self.peak_x:.2f} m  t = {self.peak_t:.2f} s")
+        return (
+            f"peak |M| {format_moment(self.peak)}\n{self.peak_link}  x = {self.peak_x:.2f} m  t = {self.peak_t:.2f} s"
+        )
 
 
 def strain_field(arm, t, q, frame_times, n_segments: int) -> StrainField:
@@ -139,8 +151,11 @@ def strain_field(arm, t, q, frame_times, n_segments: int) -> StrainField:
     for lk in arm.links:
         L = lk.beam.length
         qe = q[:, lk.coord_slice]
-        qf = (np.column_stack([np.interp(frame_times, t, qe[:, j]) for j in range(qe.shape[1])])
-              if len(t) > 1 else np.repeat(qe, len(frame_times), axis=0))
+        qf = (
+            np.column_stack([np.interp(frame_times, t, qe[:, j]) for j in range(qe.shape[1])])
+            if len(t) > 1
+            else np.repeat(qe, len(frame_times), axis=0)
+        )
         mid = (np.arange(n_segments) + 0.5) * L / n_segments
         values[lk.name] = bending_moment(lk.beam, qf, mid)[2]
         xs = np.linspace(0.0, L, PEAK_STATIONS)
@@ -198,15 +213,21 @@ def legend_html(vmax: float, title: str = "bending moment |M|") -> str:
     str
         A ``<div class="flexpin-legend">``.
     """
-    grad = ", ".join(f"rgb({int(255 * r)},{int(255 * g)},{int(255 * b)}) {100 * k / (len(_STOPS) - 1):.0f}%"
-                     for k, (r, g, b) in enumerate(_STOPS))
-    ticks = "".join(f'<span style="position:absolute;left:{50 * k:.0f}%;transform:translateX(-50%);'
-                    f'white-space:nowrap">{html.escape(format_moment(vmax * k / 2) if k else "0")}</span>'
-                    for k in range(3))
-    return ('<div class="flexpin-legend" style="font:12px sans-serif;width:240px;padding:4px 30px 18px 14px;">'
-            f"<div>{html.escape(title)}</div>"
-            f'<div style="height:12px;background:linear-gradient(to right, {grad});border:1px solid #555"></div>'
-            f'<div style="position:relative;height:14px">{ticks}</div></div>')
+    grad = ", ".join(
+        f"rgb({int(255 * r)},{int(255 * g)},{int(255 * b)}) {100 * k / (len(_STOPS) - 1):.0f}%"
+        for k, (r, g, b) in enumerate(_STOPS)
+    )
+    ticks = "".join(
+        f'<span style="position:absolute;left:{50 * k:.0f}%;transform:translateX(-50%);'
+        f'white-space:nowrap">{html.escape(format_moment(vmax * k / 2) if k else "0")}</span>'
+        for k in range(3)
+    )
+    return (
+        '<div class="flexpin-legend" style="font:12px sans-serif;width:240px;padding:4px 30px 18px 14px;">'
+        f"<div>{html.escape(title)}</div>"
+        f'<div style="height:12px;background:linear-gradient(to right, {grad});border:1px solid #555"></div>'
+        f'<div style="position:relative;height:14px">{ticks}</div></div>'
+    )
 
 
 def add_strain_tracks(anim, vis, drawing, times, field: StrainField) -> int:

@@ -25,6 +25,7 @@ trail (``flexpin/tip_trail/piece<k>``) and a label with the deflection magnifica
 second of simulated time (default 30) and linearly interpolated; it plays ``speed`` times faster
 than real time, so it lasts ``t_end / speed`` seconds.
 """
+
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -41,11 +42,29 @@ from .anim import TrackAnimation
 from .meshcat_server import LiveServer, RecordingWindow, import_meshcat
 from .meshes import meshcat_object, set_visual
 from .strain import add_strain_tracks, legend_html, strain_field
-from .scene import (TRAIL_PIECE_SECONDS, VIEW_ROTATION, ArmDrawing, arm_drawing, default_magnification,
-                        frame_times, interpolate_rows, magnified)
+from .scene import (
+    TRAIL_PIECE_SECONDS,
+    VIEW_ROTATION,
+    ArmDrawing,
+    arm_drawing,
+    default_magnification,
+    frame_times,
+    interpolate_rows,
+    magnified,
+)
 
-__all__ = ["Frames", "SceneInfo", "LiveView", "prepare", "draw", "export_html", "play",
-           "default_magnification", "DEFAULT_FPS", "DEFAULT_SEGMENTS"]
+__all__ = [
+    "Frames",
+    "SceneInfo",
+    "LiveView",
+    "prepare",
+    "draw",
+    "export_html",
+    "play",
+    "default_magnification",
+    "DEFAULT_FPS",
+    "DEFAULT_SEGMENTS",
+]
 
 #: Keyframes per second of simulated time.
 DEFAULT_FPS = 30.0
@@ -70,8 +89,10 @@ def _arm_for(result: Result, arm: FlexibleArm | None) -> FlexibleArm:
     if arm is None:
         d = (result.meta or {}).get("arm")
         if not isinstance(d, dict):
-            raise InputError("result.meta['arm']: missing, so the file does not say which arm made it; "
-                             "pass arm=... (or write runs with meta={'arm': arm.describe()})")
+            raise InputError(
+                "result.meta['arm']: missing, so the file does not say which arm made it; "
+                "pass arm=... (or write runs with meta={'arm': arm.describe()})"
+            )
         arm = arm_from_description(d)
     q = np.asarray(result.q)
     if q.ndim != 2 or q.shape[1] != arm.nq:
@@ -123,8 +144,13 @@ class Frames:
         return float(self.times[-1] - self.times[0])
 
 
-def prepare(result, arm: FlexibleArm | None = None, fps: float = DEFAULT_FPS,
-            magnification: float | None = None, n_segments: int = DEFAULT_SEGMENTS) -> tuple[ArmDrawing, Frames]:
+def prepare(
+    result,
+    arm: FlexibleArm | None = None,
+    fps: float = DEFAULT_FPS,
+    magnification: float | None = None,
+    n_segments: int = DEFAULT_SEGMENTS,
+) -> tuple[ArmDrawing, Frames]:
     """Sample a run for drawing.
 
     Parameters
@@ -178,8 +204,7 @@ def prepare(result, arm: FlexibleArm | None = None, fps: float = DEFAULT_FPS,
         if rho_d.ndim == 2 and rho_d.shape[1] >= 3 and len(rho_d) == len(t) and np.all(np.isfinite(rho_d[:, :3])):
             desired = rho_d[:, :3].copy()
         else:
-            raise InputError(f"result.extra['rho_d']: expected shape ({len(t)}, 6) of finite values, "
-                             f"got {rho_d.shape}")
+            raise InputError(f"result.extra['rho_d']: expected shape ({len(t)}, 6) of finite values, got {rho_d.shape}")
     return drawing, Frames(times, q_draw, poses, np.array(tips), desired, magnification, fps)
 
 
@@ -268,8 +293,7 @@ def _plane(width: float, height: float):
     return Plane()
 
 
-def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: str = "",
-         strain=None) -> SceneInfo:
+def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: str = "", strain=None) -> SceneInfo:
     """Put the arm, its run and an ``Animation`` into a meshcat visualizer.
 
     Parameters
@@ -295,9 +319,11 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
 
     speed = _positive(speed, "speed", 1000.0)
     # ---- framing: scene centre → origin, arm +y up
-    pts = np.vstack([drawing.extent_points(p) for p in frames.poses[:: max(1, len(frames.poses) // 200)]]
-                    + [drawing.extent_points(frames.poses[-1]), frames.tip]
-                    + ([frames.desired] if frames.desired is not None else []))
+    pts = np.vstack(
+        [drawing.extent_points(p) for p in frames.poses[:: max(1, len(frames.poses) // 200)]]
+        + [drawing.extent_points(frames.poses[-1]), frames.tip]
+        + ([frames.desired] if frames.desired is not None else [])
+    )
     world = pts @ VIEW_ROTATION.T
     lo, hi = world.min(axis=0), world.max(axis=0)
     centre = 0.5 * (lo + hi)
@@ -319,18 +345,20 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
     for b in drawing.booms:
         seg = _cylinder_along_x(b.length / b.n_segments, b.radius)
         mat = mg.MeshPhongMaterial(color=_color(b.color))
-        for k in range(b.n_segments):   # with strain colours: a material of its own per segment
+        for k in range(b.n_segments):  # with strain colours: a material of its own per segment
             m = mat if strain is None else mg.MeshPhongMaterial(color=_color(strain.colors(b.link)[0, k]))
             fl["booms"][b.link][f"seg{k}"].set_object(seg, m)
     if drawing.payload is not None:
         L, r = drawing.payload
-        fl["payload"].set_object(_cylinder_along_x(L, r, start_at_origin=True),
-                                 mg.MeshPhongMaterial(color=0xC8CCD8, opacity=0.85))
+        fl["payload"].set_object(
+            _cylinder_along_x(L, r, start_at_origin=True), mg.MeshPhongMaterial(color=0xC8CCD8, opacity=0.85)
+        )
     for path, T in frames.poses[0].items():
         vis[path].set_transform(T)
     if frames.desired is not None and len(frames.desired) > 1:
-        fl["desired_path"].set_object(mg.Line(mg.PointsGeometry(frames.desired.T.astype(np.float32)),
-                                              mg.LineBasicMaterial(color=0x22DD55)))
+        fl["desired_path"].set_object(
+            mg.Line(mg.PointsGeometry(frames.desired.T.astype(np.float32)), mg.LineBasicMaterial(color=0x22DD55))
+        )
     trail_paths = _draw_trail(fl, frames)
     fl["base_axes"].set_object(mg.triad(min(2.0, 0.1 * float(np.ptp(world, axis=0).max()))))  # 2 m on the SRMS
     if strain is not None:
@@ -348,22 +376,34 @@ def draw(vis, drawing: ArmDrawing, frames: Frames, speed: float = 1.0, title: st
     camera.set_property("far", float(far))
 
     # ---- animation: keyframe "frame" = simulated time, clip fps = speed
-    anim = TrackAnimation(default_framerate=speed)      # whole-array tracks (see flexpin.viz.anim)
+    anim = TrackAnimation(default_framerate=speed)  # whole-array tracks (see flexpin.viz.anim)
     t0 = frames.times[0]
     kt = frames.times - t0
     for path in frames.poses[0]:
         anim.add_poses(vis[path].path.lower(), kt, np.array([p[path] for p in frames.poses]))
     for path, (t_on, _) in zip(trail_paths, _trail_pieces(frames)):
-        anim.add_track(vis[path].path.lower(), "visible", "boolean", [0.0, t_on - t0, frames.duration],
-                       [bool(t_on <= t0 + 1e-12), True, True])
+        anim.add_track(
+            vis[path].path.lower(),
+            "visible",
+            "boolean",
+            [0.0, t_on - t0, frames.duration],
+            [bool(t_on <= t0 + 1e-12), True, True],
+        )
     if strain is not None:
-
         add_strain_tracks(anim, vis, drawing, frames.times, strain)
     vis.set_animation(anim, play=True, repetitions=1)
     animated = drawing.animated_paths
-    return SceneInfo(root, ["meshcat/" + p for p in animated], ["meshcat/" + p for p in trail_paths],
-                     anim.n_tracks, frames.duration / speed,
-                     frames.magnification, frames.fps, speed, cam)
+    return SceneInfo(
+        root,
+        ["meshcat/" + p for p in animated],
+        ["meshcat/" + p for p in trail_paths],
+        anim.n_tracks,
+        frames.duration / speed,
+        frames.magnification,
+        frames.fps,
+        speed,
+        cam,
+    )
 
 
 def _trail_pieces(frames: Frames) -> list[tuple[float, np.ndarray]]:
@@ -407,7 +447,7 @@ def _draw_label(fl, frames: Frames, title: str, root: np.ndarray, top: np.ndarra
     h = np.array([cam[0], cam[1], 0.0])
     h = h / np.linalg.norm(h)
     up = np.array([0.0, 0.0, 1.0])
-    R_world = np.column_stack([np.cross(up, h), up, h])      # box x right, y up, z → camera
+    R_world = np.column_stack([np.cross(up, h), up, h])  # box x right, y up, z → camera
     size = 8.0
     names = ["title" if i == 0 else f"title{i + 1}" for i in range(len(lines) - 1)] + ["label"]
     for i, (name, line) in enumerate(zip(names, lines)):
@@ -420,13 +460,21 @@ def _draw_label(fl, frames: Frames, title: str, root: np.ndarray, top: np.ndarra
         T_world[:3, 3] += 0.25 * (len(lines) - 1 - i) * h
         node = fl[name]
         node.set_object(_plane(size, size), mg.MeshBasicMaterial(map=tex, transparent=True, side=0))
-        node.set_transform(np.linalg.inv(root) @ T_world)   # given in the flexpin frame
+        node.set_transform(np.linalg.inv(root) @ T_world)  # given in the flexpin frame
 
 
 # ====================================================================== outputs
-def export_html(result, path, arm: FlexibleArm | None = None, fps: float = DEFAULT_FPS,
-                magnification: float | None = None, n_segments: int = DEFAULT_SEGMENTS,
-                speed: float = 1.0, title: str | None = None, strain: bool = False) -> dict:
+def export_html(
+    result,
+    path,
+    arm: FlexibleArm | None = None,
+    fps: float = DEFAULT_FPS,
+    magnification: float | None = None,
+    n_segments: int = DEFAULT_SEGMENTS,
+    speed: float = 1.0,
+    title: str | None = None,
+    strain: bool = False,
+) -> dict:
     """Write one self-contained HTML file that replays the run (no server, no network).
 
     Parameters
@@ -454,15 +502,18 @@ def export_html(result, path, arm: FlexibleArm | None = None, fps: float = DEFAU
     res, stem = _result(result)
     title = stem if title is None else str(title)
     drawing, frames = prepare(res, arm, fps, magnification, n_segments)
-    caption = (f"{title} — elastic deflections ×{frames.magnification:g} — "
-               f"{frames.duration:.2f} s at {speed:g}× — {frames.fps:g} keyframes/s")
+    caption = (
+        f"{title} — elastic deflections ×{frames.magnification:g} — "
+        f"{frames.duration:.2f} s at {speed:g}× — {frames.fps:g} keyframes/s"
+    )
     field = None
     if strain:
-
-        field = strain_field(drawing.arm, res.t, res.q, frames.times, drawing.booms[0].n_segments if drawing.booms
-                             else n_segments)
-    window = RecordingWindow(title=f"flexpin: {title}", caption=caption,
-                             overlay_html=legend_html(field.vmax) if field is not None else "")
+        field = strain_field(
+            drawing.arm, res.t, res.q, frames.times, drawing.booms[0].n_segments if drawing.booms else n_segments
+        )
+    window = RecordingWindow(
+        title=f"flexpin: {title}", caption=caption, overlay_html=legend_html(field.vmax) if field is not None else ""
+    )
     vis = Visualizer(window=window)
     info = draw(vis, drawing, frames, speed=speed, strain=field)
     page = vis.static_html()
@@ -472,8 +523,15 @@ def export_html(result, path, arm: FlexibleArm | None = None, fps: float = DEFAU
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(out, 0o666 & ~umask)  # a page for anyone to open, not a private temp file
-    return dict(path=str(out), bytes=out.stat().st_size, frames=len(frames.times), fps=frames.fps,
-                magnification=frames.magnification, duration=info.duration, n_tracks=info.n_tracks)
+    return dict(
+        path=str(out),
+        bytes=out.stat().st_size,
+        frames=len(frames.times),
+        fps=frames.fps,
+        magnification=frames.magnification,
+        duration=info.duration,
+        n_tracks=info.n_tracks,
+    )
 
 
 @dataclass
@@ -503,9 +561,17 @@ class LiveView:
         self.close()
 
 
-def play(result, arm: FlexibleArm | None = None, speed: float = 1.0, port: int | None = None,
-         fps: float = DEFAULT_FPS, magnification: float | None = None, n_segments: int = DEFAULT_SEGMENTS,
-         open_browser: bool = False, title: str = "") -> LiveView:
+def play(
+    result,
+    arm: FlexibleArm | None = None,
+    speed: float = 1.0,
+    port: int | None = None,
+    fps: float = DEFAULT_FPS,
+    magnification: float | None = None,
+    n_segments: int = DEFAULT_SEGMENTS,
+    open_browser: bool = False,
+    title: str = "",
+) -> LiveView:
     """Start a meshcat server on 127.0.0.1 and play the run in it.
 
     The animation starts when a browser opens :attr:`LiveView.url` (and again on reload); it

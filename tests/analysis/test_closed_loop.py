@@ -1,4 +1,5 @@
 """Closed-loop eigenvalues along the path, the quasi-static reference, the CLI and the report."""
+
 from __future__ import annotations
 
 import json
@@ -25,7 +26,10 @@ def test_rest_eigenvalues_match_differenced_closed_loop(arm, paper_trajectory):
     for i in range(x0.size):
         e = np.zeros(x0.size)
         e[i] = h
-        f = lambda x: closed_loop_rhs(arm, ctrl, T, x)
+
+        def f(x):
+            return closed_loop_rhs(arm, ctrl, T, x)
+
         cols.append((8 * (f(x0 + e) - f(x0 - e)) - (f(x0 + 2 * e) - f(x0 - 2 * e))) / (12 * h))
     ev = np.linalg.eigvals(np.array(cols).T)
     np.testing.assert_allclose(c.max_real[0], ev.real.max(), rtol=1e-5)
@@ -43,7 +47,7 @@ def test_quasi_static_reference_balances_the_booms(arm, paper_trajectory):
     v0[nj:] = 0.0
     r = arm.mass_matrix(q) @ acc + arm.bias(q, v0) + arm.stiffness @ q
     np.testing.assert_allclose(r[nj:], 0.0, atol=1e-9 * np.abs(arm.stiffness @ q).max())
-    assert np.abs(q[nj:]).max() > 1e-3   # a real deflection under the 15 t payload
+    assert np.abs(q[nj:]).max() > 1e-3  # a real deflection under the 15 t payload
 
 
 def test_adaptive_structural_zeros(arm, paper_trajectory):

@@ -1,4 +1,5 @@
 """linearize(): analytic A, B, C against central differences of f and of the outputs."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -12,8 +13,9 @@ from tests.conftest import random_state
 
 def _fd(f, x, h):
     """Fourth-order central differences, column by column."""
-    return np.array([(8 * (f(x + e) - f(x - e)) - (f(x + 2 * e) - f(x - 2 * e))) / (12 * e[i])
-                     for i, e in enumerate(np.diag(h))]).T
+    return np.array(
+        [(8 * (f(x + e) - f(x - e)) - (f(x + 2 * e) - f(x - 2 * e))) / (12 * e[i]) for i, e in enumerate(np.diag(h))]
+    ).T
 
 
 def _steps(arm, nz=0):
@@ -39,7 +41,7 @@ def test_open_loop_A_B_C_match_finite_differences(arm, rng):
     h = _steps(arm)
     A_fd = _fd(lambda x: closed_loop_rhs(arm, None, 0.0, x, tau), x0, h)
     blocks = [(slice(n, 2 * n), slice(0, n)), (slice(n, 2 * n), slice(n, 2 * n))]
-    assert _blockwise(ls.A, A_fd, blocks) < 3e-6   # measured 2.9e-7 (difference error)
+    assert _blockwise(ls.A, A_fd, blocks) < 3e-6  # measured 2.9e-7 (difference error)
     np.testing.assert_array_equal(ls.A[:n, n:], np.eye(n))
     B_fd = _fd(lambda u: closed_loop_rhs(arm, None, 0.0, x0, u), tau, np.full(arm.n_joints, 1.0))
     np.testing.assert_allclose(ls.B, B_fd, rtol=0, atol=1e-8 * np.abs(B_fd).max())
@@ -61,7 +63,7 @@ def test_closed_loop_adaptive_matches_finite_differences(arm, paper_trajectory, 
     A_fd = _fd(lambda x: closed_loop_rhs(arm, ctrl, t, x), x0, steps)
     rows = [slice(n, 2 * n), slice(2 * n, 2 * n + 10)]
     cols = [slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + 10)]
-    assert _blockwise(ls.A, A_fd, [(r, c) for r in rows for c in cols]) < 3e-6   # measured 2.1e-7
+    assert _blockwise(ls.A, A_fd, [(r, c) for r in rows for c in cols]) < 3e-6  # measured 2.1e-7
     assert ls.state_names[-10] == "z:m_t" and ls.closed_loop
 
 
@@ -73,7 +75,7 @@ def test_rest_state_eigenvalues_are_the_modes(arm):
     ev = linearize(arm, q).eigenvalues()
     w = np.sort(np.abs(ev.imag))[::2]
     md = modes(arm, q)
-    np.testing.assert_allclose(w[md.n_rigid:], md.frequencies[md.n_rigid:], rtol=1e-7)
+    np.testing.assert_allclose(w[md.n_rigid :], md.frequencies[md.n_rigid :], rtol=1e-7)
 
 
 def test_ur5_flexible_forearm(ur5_flex, rng):
@@ -119,12 +121,14 @@ def test_reference_acceleration_linearisation(arm, paper_trajectory, rng):
         return np.linalg.solve(M0, r)
 
     J = _fd(phi, np.concatenate([q, v]), _steps(arm))
-    assert _blockwise(ls.A[n:2 * n], J, [(slice(None), slice(0, n)), (slice(None), slice(n, 2 * n))]) < 1e-9  # 2.6e-12
+    assert (
+        _blockwise(ls.A[n : 2 * n], J, [(slice(None), slice(0, n)), (slice(None), slice(n, 2 * n))]) < 1e-9
+    )  # 2.6e-12
 
 
 def test_to_control_without_python_control_names_the_extra(arm, monkeypatch):
     import sys
 
-    monkeypatch.setitem(sys.modules, "control", None)   # import control → ImportError
+    monkeypatch.setitem(sys.modules, "control", None)  # import control → ImportError
     with pytest.raises(flexpin.InputError, match=r"\.\[control\]"):
         linearize(arm).to_control()

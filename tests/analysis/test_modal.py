@@ -1,4 +1,5 @@
 """modes(): beam theory (clamped-free, pinned-free with a tip mass) and the SRMS rigid modes."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -27,10 +28,12 @@ def test_clamped_free_beam_euler_bernoulli():
     """Joint locked: a cantilever; ω_k = (β_k L)² √(EI / ρA L⁴), β_k L roots of cos cosh = −1."""
     beam = flexpin.Beam(length=L, rho_A=RHO_A, EI_y=EI, EI_z=EI, n_bending=4, stretch=False, torsion=False)
     md = modes(_one_link_arm(beam), joints="locked")
-    roots = [brentq(lambda b: np.cos(b) * np.cosh(b) + 1.0, (k - 0.5) * np.pi - 0.6, (k - 0.5) * np.pi + 0.6)
-             for k in range(1, 5)]
-    w_eb = np.array(roots) ** 2 * np.sqrt(EI / (RHO_A * L ** 4))
-    np.testing.assert_allclose(md.frequencies, np.repeat(w_eb, 2), rtol=1e-7)   # both planes
+    roots = [
+        brentq(lambda b: np.cos(b) * np.cosh(b) + 1.0, (k - 0.5) * np.pi - 0.6, (k - 0.5) * np.pi + 0.6)
+        for k in range(1, 5)
+    ]
+    w_eb = np.array(roots) ** 2 * np.sqrt(EI / (RHO_A * L**4))
+    np.testing.assert_allclose(md.frequencies, np.repeat(w_eb, 2), rtol=1e-7)  # both planes
     assert md.n_rigid == 0
 
 
@@ -38,8 +41,12 @@ def _pinned_free_tip_mass(r: float, k: int) -> float:
     """k-th root λ = βL of the pinned-free beam with a tip point mass m = r ρA L:
     w = A sin βx + C sinh βx (w(0) = w''(0) = 0), w''(L) = 0 and EI w'''(L) = −m ω² w(L) give
     sin λ cosh λ − cos λ sinh λ + 2 r λ sin λ sinh λ = 0."""
-    f = lambda lam: (np.sin(lam) * np.cosh(lam) - np.cos(lam) * np.sinh(lam)
-                     + 2 * r * lam * np.sin(lam) * np.sinh(lam)) / np.cosh(lam)
+
+    def f(lam):
+        return (
+            np.sin(lam) * np.cosh(lam) - np.cos(lam) * np.sinh(lam) + 2 * r * lam * np.sin(lam) * np.sinh(lam)
+        ) / np.cosh(lam)
+
     grid = np.linspace(0.5, 20.0, 4000)
     vals = f(grid)
     brackets = [(a, b) for a, b, fa, fb in zip(grid[:-1], grid[1:], vals[:-1], vals[1:]) if fa * fb < 0]
@@ -48,7 +55,12 @@ def _pinned_free_tip_mass(r: float, k: int) -> float:
 
 def _clamped_free_tip_mass(r: float, k: int) -> float:
     """k-th root of 1 + cos λ cosh λ + r λ (cos λ sinh λ − sin λ cosh λ) = 0 (cantilever + tip mass)."""
-    f = lambda lam: (1 + np.cos(lam) * np.cosh(lam) + r * lam * (np.cos(lam) * np.sinh(lam) - np.sin(lam) * np.cosh(lam))) / np.cosh(lam)
+
+    def f(lam):
+        return (
+            1 + np.cos(lam) * np.cosh(lam) + r * lam * (np.cos(lam) * np.sinh(lam) - np.sin(lam) * np.cosh(lam))
+        ) / np.cosh(lam)
+
     grid = np.linspace(0.3, 20.0, 4000)
     vals = f(grid)
     brackets = [(a, b) for a, b, fa, fb in zip(grid[:-1], grid[1:], vals[:-1], vals[1:]) if fa * fb < 0]
@@ -68,7 +80,7 @@ def test_pinned_free_beam_with_tip_mass():
     payload = flexpin.Payload(m_tip, np.zeros(3), np.eye(3) * 1e-9 * m_tip * L * L)
     md = modes(_one_link_arm(beam, payload), joints="free")
     assert md.n_rigid == 1 and md.frequencies[0] == 0.0
-    scale = np.sqrt(EI / (RHO_A * L ** 4))
+    scale = np.sqrt(EI / (RHO_A * L**4))
     # in-plane modes: bending about z = the bend_y coordinates (deflection along y)
     inplane = [i for i in range(1, len(md.frequencies)) if md.dominant(i).split(".")[1].startswith("bend_y")]
     out = [i for i in range(1, len(md.frequencies)) if md.dominant(i).split(".")[1].startswith("bend_z")]
@@ -94,13 +106,13 @@ def test_srms_six_rigid_modes_and_state_space(arm):
     M = arm.mass_matrix(q)
     np.testing.assert_allclose(md.shapes.T @ M @ md.shapes, np.eye(arm.nq), atol=1e-9)
     K = arm.stiffness
-    np.testing.assert_allclose(K @ md.shapes, M @ md.shapes * md.frequencies ** 2, rtol=0,
-                               atol=1e-8 * np.abs(K).max())
+    np.testing.assert_allclose(K @ md.shapes, M @ md.shapes * md.frequencies**2, rtol=0, atol=1e-8 * np.abs(K).max())
 
 
 def test_cantilever_damping_ratio():
-    beam = flexpin.Beam(length=L, rho_A=RHO_A, EI_y=EI, EI_z=EI, n_bending=2, stretch=False, torsion=False,
-                        damping_ratio=0.03)
+    beam = flexpin.Beam(
+        length=L, rho_A=RHO_A, EI_y=EI, EI_z=EI, n_bending=2, stretch=False, torsion=False, damping_ratio=0.03
+    )
     md = modes(_one_link_arm(beam), joints="locked")
     np.testing.assert_allclose(md.damping_ratios, 0.03, rtol=1e-6)
 

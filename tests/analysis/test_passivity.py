@@ -1,4 +1,5 @@
 """passivity(): the transfer G against its modal expansion and python-control's LMI verdict."""
+
 from __future__ import annotations
 
 import numpy as np

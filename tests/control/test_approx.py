@@ -1,4 +1,5 @@
 """The approximate model (eqs. 6–7) and the theory of §3 on it: V̇ ≤ 0 and passivity."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -41,8 +42,9 @@ def test_eq6_is_massless_links_newton_euler(setup):
         M = pin.crba(m, d, th)
         M = np.triu(M) + np.triu(M, 1).T
         expect = np.linalg.solve(M, tau - pin.nonLinearEffects(m, d, th, thd))
-        np.testing.assert_allclose(mod.forward_dynamics(th, thd, tau), expect, rtol=1e-9,
-                                   atol=1e-9 * np.abs(expect).max())
+        np.testing.assert_allclose(
+            mod.forward_dynamics(th, thd, tau), expect, rtol=1e-9, atol=1e-9 * np.abs(expect).max()
+        )
 
 
 def test_fixed_law_is_exact_inverse_of_eq6(setup):
@@ -76,7 +78,7 @@ def _elastic_model(pl, damping=0.02):
     ne = 4
     Mee = np.diag([200.0, 300.0, 150.0, 250.0])
     wn = np.array([5.0, 8.0, 12.0, 20.0])
-    return A.ElasticPayloadModel(pl, Mee, damping * 2 * Mee * wn, Mee * wn ** 2, rng.normal(size=(6, ne)) * 0.02)
+    return A.ElasticPayloadModel(pl, Mee, damping * 2 * Mee * wn, Mee * wn**2, rng.normal(size=(6, ne)) * 0.02)
 
 
 @pytest.mark.parametrize("damping", [0.02, 0.0])
@@ -96,9 +98,10 @@ def test_lyapunov_and_passivity_elastic(setup, damping):
     np.testing.assert_allclose(V - V[0], -r["dissipated"], atol=1e-8 * scale)
     beta = r["storage"][0]
     assert r["passivity"].min() >= -beta
-    np.testing.assert_allclose(r["passivity"], r["storage"] - r["storage"][0] + r["elastic_dissipated"],
-                               atol=1e-8 * scale)
-    assert np.abs(r["q_e"]).max() > 1e-3   # the elastic part is really excited
+    np.testing.assert_allclose(
+        r["passivity"], r["storage"] - r["storage"][0] + r["elastic_dissipated"], atol=1e-8 * scale
+    )
+    assert np.abs(r["q_e"]).max() > 1e-3  # the elastic part is really excited
 
 
 def test_elastic_model_validation(setup):

@@ -1,4 +1,5 @@
 """Joint-space PD baseline: its exact Jacobian and its equivalence with the torque-callable form."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -28,7 +29,7 @@ def test_output_and_jacobian(setup):
     assert_allclose(tau, Kp * (th - y.theta) + Kd * (thd - y.theta_dot), rtol=1e-14)
     assert zd.size == 0
     exact = c.jacobian(7.0, y, np.zeros(0))
-    numeric = Controller.jacobian(c, 7.0, y, np.zeros(0))   # central differences of output
+    numeric = Controller.jacobian(c, 7.0, y, np.zeros(0))  # central differences of output
     for a, b in zip(exact, numeric):
         assert a.shape == b.shape
         if b.size:

@@ -1,4 +1,5 @@
 """Controllers: regressor identities, gains, analytic vs finite-difference Jacobians, signs."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -29,8 +30,9 @@ def test_regressor_identity_random():
         a = rng.normal(size=10) * rng.uniform(0.1, 1e4)
         n1, n2, n3 = rng.normal(size=(3, 6))
         M = mass_matrix_from_params(a)
-        np.testing.assert_allclose(C.regressor(n1, n2, n3) @ a, M @ n1 + cross_op(n2) @ M @ n3,
-                                   rtol=1e-12, atol=1e-12 * np.abs(a).max())
+        np.testing.assert_allclose(
+            C.regressor(n1, n2, n3) @ a, M @ n1 + cross_op(n2) @ M @ n3, rtol=1e-12, atol=1e-12 * np.abs(a).max()
+        )
 
 
 def test_mass_times_and_transpose_identities():
@@ -110,7 +112,7 @@ def test_gamma_integral_is_kept_per_path_and_weight(setup):
     _, _, traj, g = setup
     Kbar = np.diag(np.diag(g.K_d))
     G1 = C.gamma_integral(traj, Kbar)
-    G1[0, 0] = -1.0                      # the caller's copy: the kept one is unharmed
+    G1[0, 0] = -1.0  # the caller's copy: the kept one is unharmed
     G2 = C.gamma_integral(traj, Kbar)
     fresh = C.gamma_integral(traj, Kbar.copy(), n_nodes=241)
     np.testing.assert_allclose(G2, fresh, rtol=1e-9, atol=1e-12 * np.abs(G2).max())
@@ -152,8 +154,9 @@ def test_gain_overrides_and_errors(setup):
 def _measurement(arm, rng):
     th = rng.normal(size=6) * 0.4
     thd = rng.normal(size=6) * 0.1
-    return Measurement(th, thd, arm.rigid.F(th) + rng.normal(size=6) * 0.02,
-                       arm.rigid.J_theta(th) @ thd + rng.normal(size=6) * 0.02)
+    return Measurement(
+        th, thd, arm.rigid.F(th) + rng.normal(size=6) * 0.02, arm.rigid.J_theta(th) @ thd + rng.normal(size=6) * 0.02
+    )
 
 
 @pytest.mark.parametrize("name", ["pd", "fixed", "adaptive"])
@@ -168,8 +171,8 @@ def test_torque_is_eq30_term_by_term(setup, name):
     tau, zd = c.output(t, y, z)
     d = traj(t)
     mu, kin = g.mu, arm.rigid
-    e = mu * y.rho + (1 - mu) * kin.F(y.theta) - d.rho                                   # (29)
-    ed = mu * y.rho_dot + (1 - mu) * kin.J_theta(y.theta) @ y.theta_dot - d.rho_dot       # (28)
+    e = mu * y.rho + (1 - mu) * kin.F(y.theta) - d.rho  # (29)
+    ed = mu * y.rho_dot + (1 - mu) * kin.J_theta(y.theta) @ y.theta_dot - d.rho_dot  # (28)
     s = ed + g.Lambda @ e
     nu_t = flexpin.P_t(y.rho) @ y.rho_dot
     Pd = flexpin.P_t(d.rho)
@@ -197,7 +200,7 @@ def test_analytic_jacobian_matches_finite_differences(setup, name):
     pl, arm, traj, g = setup
     rng = np.random.default_rng(5)
     if name.endswith("_as_printed"):
-        name = name[:-len("_as_printed")]
+        name = name[: -len("_as_printed")]
         cls = C.FixedParameterController if name == "fixed" else C.AdaptiveController
         c = cls(arm, traj, g, eq30="as_printed")
     else:
@@ -209,7 +212,7 @@ def test_analytic_jacobian_matches_finite_differences(setup, name):
         # ~ 1e-16·|τ|/1e-7 ≈ 1e-3 of the sensitivity
         z = G._estimate_scale(pl.params) * rng.uniform(0.5, 1.5, 10) if name == "adaptive" else np.zeros(0)
         A = c.jacobian(4.1, y, z)
-        B = Controller.jacobian(c, 4.1, y, z)   # the base class's central differences
+        B = Controller.jacobian(c, 4.1, y, z)  # the base class's central differences
         for a_, b_ in zip(A, B):
             assert a_.shape == b_.shape
             if b_.size:
@@ -222,7 +225,7 @@ def test_controller_never_needs_q_e(setup):
     c = C.make_controller("adaptive", arm, traj, g)
     y = Measurement(np.zeros(6), np.zeros(6), arm.rigid.F(np.zeros(6)), np.zeros(6))
     tau, zd = c.output(0.0, y, c.initial_state())
-    np.testing.assert_allclose(tau, 0.0, atol=1e-9)   # on the path at rest with â = 0
+    np.testing.assert_allclose(tau, 0.0, atol=1e-9)  # on the path at rest with â = 0
     np.testing.assert_allclose(zd, 0.0, atol=1e-12)
 
 

@@ -1,4 +1,5 @@
 """The paper's prescribed motion (§4) and Table 2 (SPEC §6–§7)."""
+
 from __future__ import annotations
 
 from decimal import Decimal
@@ -14,16 +15,34 @@ from conftest import rel_err
 
 # Table 2 exactly as printed in the paper (strings keep the printed digits: "5.30" has three).
 TABLE2_PRINTED = {
-    "x": "16.2", "y": "9.18", "z": "5.30", "psi1": "0.83", "psi2": "0.51", "psi3": "1.39",
-    "x_dot": "0.637", "y_dot": "0.959", "z_dot": "0.600",
-    "psi1_dot": "9.39", "psi2_dot": "6.53", "psi3_dot": "0.14",
+    "x": "16.2",
+    "y": "9.18",
+    "z": "5.30",
+    "psi1": "0.83",
+    "psi2": "0.51",
+    "psi3": "1.39",
+    "x_dot": "0.637",
+    "y_dot": "0.959",
+    "z_dot": "0.600",
+    "psi1_dot": "9.39",
+    "psi2_dot": "6.53",
+    "psi3_dot": "0.14",
 }
 # SPEC §7: the values this geometry and Euler convention give (rad/s for the rates, which is
 # how SPEC lists them; Table 2 prints ψ̇1, ψ̇2 in crad/s).
 TABLE2_SPEC_EXPECTED = {
-    "x": "16.200", "y": "9.185", "z": "5.300", "psi1": "0.829", "psi2": "0.511", "psi3": "1.391",
-    "x_dot": "0.6366", "y_dot": "0.9593", "z_dot": "0.6003",
-    "psi1_dot": "0.0939", "psi2_dot": "0.0653", "psi3_dot": "0.1419",
+    "x": "16.200",
+    "y": "9.185",
+    "z": "5.300",
+    "psi1": "0.829",
+    "psi2": "0.511",
+    "psi3": "1.391",
+    "x_dot": "0.6366",
+    "y_dot": "0.9593",
+    "z_dot": "0.6003",
+    "psi1_dot": "0.0939",
+    "psi2_dot": "0.0653",
+    "psi3_dot": "0.1419",
 }
 
 
@@ -87,7 +106,7 @@ def test_joint_path_is_cycloidal(paper_trajectory):
         s = t / T - np.sin(2 * np.pi * t / T) / (2 * np.pi)
         np.testing.assert_allclose(th, 0.4 * s, rtol=0, atol=1e-15)
         np.testing.assert_allclose(thd, 0.4 * (1 - np.cos(2 * np.pi * t / T)) / T, rtol=0, atol=1e-15)
-        np.testing.assert_allclose(thdd, 0.4 * 2 * np.pi / T ** 2 * np.sin(2 * np.pi * t / T), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(thdd, 0.4 * 2 * np.pi / T**2 * np.sin(2 * np.pi * t / T), rtol=0, atol=1e-15)
     np.testing.assert_allclose(paper_trajectory.joint(T)[0], 0.4, rtol=0, atol=1e-15)
 
 
@@ -155,12 +174,15 @@ def test_theta_start_offsets_the_path(kin):
     np.testing.assert_allclose(tr.joint(2.5)[0], th0 + 0.1 * 0.5, rtol=0, atol=1e-15)
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    (dict(theta_final=np.zeros(5)), "theta_final"),
-    (dict(theta_final=np.zeros(6), T=0.0), "trajectory.T"),
-    (dict(theta_final=np.zeros(6), T=-3.0), "trajectory.T"),
-    (dict(theta_final=np.zeros(6), theta_start=np.zeros(7)), "theta_start"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(theta_final=np.zeros(5)), "theta_final"),
+        (dict(theta_final=np.zeros(6), T=0.0), "trajectory.T"),
+        (dict(theta_final=np.zeros(6), T=-3.0), "trajectory.T"),
+        (dict(theta_final=np.zeros(6), theta_start=np.zeros(7)), "theta_start"),
+    ],
+)
 def test_bad_trajectory_inputs(kin, kwargs, field):
     with pytest.raises(InputError, match=rf"^{field}"):
         CycloidalTrajectory(kin, **kwargs)

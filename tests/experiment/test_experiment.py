@@ -1,4 +1,5 @@
 """The experiment: run_case/write_case files, summaries, divergence reporting, reproduce + CLI."""
+
 from __future__ import annotations
 
 import csv
@@ -55,7 +56,7 @@ def test_write_case_files_complete_and_loadable(short_adaptive, tmp_path):
     assert rows[0][0] == "t_s" and len(rows[0]) == 13 and rows[0][1] == "e_x_m"
     assert len(rows) == len(r.t) + 1
     np.testing.assert_allclose(np.array(rows[1:], float)[:, 1:7], r.extra["tip_error"], rtol=1e-8, atol=1e-15)
-    assert not list(tmp_path.glob(".*tmp"))   # atomic: no temporary left behind
+    assert not list(tmp_path.glob(".*tmp"))  # atomic: no temporary left behind
 
 
 def test_summary_of_short_runs(short_adaptive):
@@ -64,7 +65,7 @@ def test_summary_of_short_runs(short_adaptive):
     s = E.summarize({"pd_15000kg": pd, "fixed_15000kg": fx, "adaptive_15000kg": short_adaptive})
     c = s["cases"]["pd_15000kg"]
     e = pd.extra["tip_error"]
-    np.testing.assert_allclose([c["rms_position"][k] for k in E.COORDS], np.sqrt((e ** 2).mean(axis=0)))
+    np.testing.assert_allclose([c["rms_position"][k] for k in E.COORDS], np.sqrt((e**2).mean(axis=0)))
     np.testing.assert_allclose([c["max_position"][k] for k in E.COORDS], np.abs(e).max(axis=0))
     r = s["ratios"]["pd_over_fixed_rms_position"]
     assert r["y"] == pytest.approx(c["rms_position"]["y"] / s["cases"]["fixed_15000kg"]["rms_position"]["y"])
@@ -105,8 +106,7 @@ def test_run_case_bad_input():
 
 
 def test_payload_mass_scaling_and_design_payload():
-    r = E.run_case("fixed", payload_mass=1500.0, t_final=0.05, dt_out=0.05,
-                   gains={"design_payload_mass": 15000.0})
+    r = E.run_case("fixed", payload_mass=1500.0, t_final=0.05, dt_out=0.05, gains={"design_payload_mass": 15000.0})
     assert r.meta["payload"]["m_t"] == 1500.0 and r.meta["payload"]["c_x"] == pytest.approx(7500.0)
     assert r.meta["design_payload"]["m_t"] == 15000.0
 
@@ -119,9 +119,16 @@ def test_reproduce_tiny(tmp_path):
         assert f"{name}.npz" in names and f"{name}_errors.csv" in names
     for k in E.DIAGNOSTICS:
         assert f"diag_{k}.npz" in names
-    for f in ("fig4_pd_position_errors.png", "fig5_pd_rate_errors.png", "fig6_position_errors.png",
-              "fig7_rate_errors.png", "fig8_parameter_estimates.png", "fig_sweep_adaptive.png",
-              "summary.json", "report.md"):
+    for f in (
+        "fig4_pd_position_errors.png",
+        "fig5_pd_rate_errors.png",
+        "fig6_position_errors.png",
+        "fig7_rate_errors.png",
+        "fig8_parameter_estimates.png",
+        "fig_sweep_adaptive.png",
+        "summary.json",
+        "report.md",
+    ):
         assert f in names, f
         assert (tmp_path / f).stat().st_size > 1000
     js = json.loads((tmp_path / "summary.json").read_text())
@@ -143,7 +150,7 @@ def test_cli_reproduce_parallel(tmp_path, capsys):
     js = json.loads((tmp_path / "summary.json").read_text())
     assert list(js["cases"]) == [c[0] for c in E.PAPER_CASES]
     lines = [ln.strip().split(":")[0] for ln in out.splitlines() if ln.startswith("  ")]
-    assert lines[:len(E.PAPER_CASES)] == [c[0] for c in E.PAPER_CASES]
+    assert lines[: len(E.PAPER_CASES)] == [c[0] for c in E.PAPER_CASES]
 
 
 def test_reproduce_without_diagnostics(tmp_path):
@@ -173,6 +180,8 @@ def test_feedforward_wrench_error_vanishes_on_rigid_arm():
 
 
 def test_cli_reproduce_no_diagnostics_flag(tmp_path, capsys):
-    assert main(["reproduce", "--out", str(tmp_path), "--t-final", "0.1", "--jobs", "1", "--quiet",
-                 "--no-diagnostics"]) == 0
+    assert (
+        main(["reproduce", "--out", str(tmp_path), "--t-final", "0.1", "--jobs", "1", "--quiet", "--no-diagnostics"])
+        == 0
+    )
     assert not any(p.name.startswith("diag_") for p in tmp_path.iterdir())

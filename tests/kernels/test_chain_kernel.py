@@ -5,6 +5,7 @@ chains, the outboard joint on the deformed tip), one by Pinocchio's RNEA/CRBA on
 fine model projected by T, the other by a world-frame Newton–Euler pass in the modal
 coordinates: they must agree to rounding, at large elastic deflections too.
 """
+
 import numpy as np
 import pinocchio as pin
 import pytest
@@ -47,8 +48,9 @@ CHAIN_URDF = """<?xml version="1.0"?>
 def chain_arm(tmp_path_factory):
     path = tmp_path_factory.mktemp("chain") / "chain.urdf"
     path.write_text(CHAIN_URDF)
-    beam = flexpin.Beam(length=1.5, rho_A=3.0, EI_y=2e4, EI_z=3e4, EA=1e7, rho_J=0.01, GJ=1e4,
-                        n_bending=2, stretch=True, torsion=True)
+    beam = flexpin.Beam(
+        length=1.5, rho_A=3.0, EI_y=2e4, EI_z=3e4, EA=1e7, rho_J=0.01, GJ=1e4, n_bending=2, stretch=True, torsion=True
+    )
     payload = flexpin.Payload(20.0, np.array([4.0, 1.0, -0.5]), np.diag([2.0, 3.0, 4.0]) + 0.1)
     return flexpin.FlexibleArm.from_urdf(path, "ee", {"l3": beam}, payload, n_quadrature=6)
 
@@ -88,7 +90,7 @@ def _check(arm, rng, n_states, elastic_energy):
         assert rel_err(J, J_r) < TOL
         np.testing.assert_allclose(R_j, R_r, rtol=0, atol=1e-14)
         np.testing.assert_allclose(p_j, p_r, rtol=0, atol=1e-13 * max(1.0, np.abs(p_r).max()))
-        np.testing.assert_allclose(J @ v, nu_r, rtol=0, atol=TOL * np.abs(nu_r).max())   # ν = J q̇
+        np.testing.assert_allclose(J @ v, nu_r, rtol=0, atol=TOL * np.abs(nu_r).max())  # ν = J q̇
         # the kinematics-only tip pass (the tip state of the measurement and the output samples)
         R_m, p_m, nu_m = ck.tip_motion(cd, q, v)
         np.testing.assert_allclose(R_m, R_r, rtol=0, atol=1e-14)
@@ -101,7 +103,7 @@ def test_srms_with_payload_matches_the_fine_model(arm, rng):
     """SRMS, 15 t payload: RNEA (with accelerations), M, h, tip placement, twist and Jacobian, 1e-12."""
     q = _check(arm, rng, 6, elastic_energy=1e4)
     # the states exercised the section-rotation trigonometry (slopes of order 1e-2 rad or more)
-    assert np.abs(q[arm.n_joints:]).max() > 1e-2
+    assert np.abs(q[arm.n_joints :]).max() > 1e-2
 
 
 def test_ur5_flexible_forearm_matches_the_fine_model(ur5_flex, rng):
@@ -113,7 +115,7 @@ def test_generic_chain_with_prismatic_joint_and_flexible_tip(chain_arm, rng):
     """Unaligned prismatic joint, rotated placements, ee frame and payload on a flexible tip."""
     cd = chain_data(chain_arm)
     assert list(cd.jtype) == [0, 1, 0]
-    assert tuple(cd.ee) == (2, 1)      # the ee frame rides on the tip of the flexible link
+    assert tuple(cd.ee) == (2, 1)  # the ee frame rides on the tip of the flexible link
     assert cd.tm[0] == pytest.approx(20.0)
     _check(chain_arm, rng, 6, elastic_energy=5.0)
 
@@ -148,8 +150,10 @@ def test_chain_state_terms_include_stiffness_and_damping(arm_damped, rng):
 def test_branched_tree_keeps_the_pinocchio_path(tmp_path):
     """A tree (two children on one link) is not a chain: no compiled description."""
     urdf = CHAIN_URDF.replace('<link name="ee"/>', '<link name="ee"/><link name="side"/>').replace(
-        "</robot>", '<joint name="js" type="revolute"><parent link="l1"/><child link="side"/>'
-        '<axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>')
+        "</robot>",
+        '<joint name="js" type="revolute"><parent link="l1"/><child link="side"/>'
+        '<axis xyz="1 0 0"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>',
+    )
     path = tmp_path / "tree.urdf"
     path.write_text(urdf)
     arm = flexpin.FlexibleArm.from_urdf(path, "ee")

@@ -3,6 +3,7 @@
 The compiled path must be the same arithmetic: f(t, x) and ∂f/∂x equal to rounding, the
 q-eliminated linear solve equal to a dense solve, and whole runs equal step for step.
 """
+
 from types import SimpleNamespace
 
 import numpy as np
@@ -29,8 +30,10 @@ def setup(arm):
     kin = arm.rigid
     traj = flexpin.CycloidalTrajectory.paper(kin)
     gains = flexpin.PaperGains.design(arm.payload, traj)
-    laws = {name: flexpin.make_controller(name, kin, traj, gains, a=arm.payload.params)
-            for name in ("pd", "fixed", "adaptive")}
+    laws = {
+        name: flexpin.make_controller(name, kin, traj, gains, a=arm.payload.params)
+        for name in ("pd", "fixed", "adaptive")
+    }
     laws["joint_pd"] = flexpin.JointPDController(traj, 2e5, 2e6)
     laws["as_printed"] = flexpin.AdaptiveController(kin, traj, gains, eq30="as_printed")
     # the truth-side diagnostic (a torque callable that reads q_e), compiled as kind TRUE_JACOBIAN
@@ -41,7 +44,7 @@ def setup(arm):
 def _state(arm, nz, rng):
     """Joints near the manoeuvre's mid-point, elastic states of 10 J per mode (conftest.random_state)."""
     q, v = random_state(arm, rng, theta_scale=0.05, elastic_energy=10.0, rate=0.02)
-    q[:arm.n_joints] += 0.2
+    q[: arm.n_joints] += 0.2
     return np.concatenate([q, v, arm.payload.params * 0.5 if nz else np.zeros(0)])
 
 
@@ -102,10 +105,10 @@ def test_euler_singularity_is_explained_on_both_paths(setup, law):
     rigid = flexpin.srms(flexible=False, payload=flexpin.Payload.paper())
     kin, traj, gains, laws = setup
     q0, v0 = np.zeros(rigid.nq), np.zeros(rigid.nq)
-    if law == "fixed":     # the desired path crosses it at t = 10 s (θ1 = π/2 mid-way)
+    if law == "fixed":  # the desired path crosses it at t = 10 s (θ1 = π/2 mid-way)
         through = flexpin.CycloidalTrajectory(kin, [np.pi, 0, 0, 0, 0, 0], 20.0)
         ctrl, t_final, t_max = flexpin.FixedParameterController(kin, through, gains, a=rigid.payload.params), 12.0, 10.0
-    else:                  # the tip itself, thrown through it (the truth-side law follows it)
+    else:  # the tip itself, thrown through it (the truth-side law follows it)
         ctrl = sim._as_controller(_TrueJacobianFixedLaw(rigid, laws["fixed"]))
         q0[0], v0[0] = np.pi / 2 - 0.02, 0.5
         t_final, t_max = 0.2, 0.1
@@ -123,7 +126,7 @@ def test_q_eliminated_solve_equals_a_dense_solve(arm, setup):
     cl(3.0, x)
     J, _ = cl.jacobian_and_time_derivative(3.0, x)
     n = arm.nq
-    assert np.array_equal(J[:n, :n], np.zeros((n, n))) and np.array_equal(J[:n, n:2 * n], np.eye(n))
+    assert np.array_equal(J[:n, :n], np.zeros((n, n))) and np.array_equal(J[:n, n : 2 * n], np.eye(n))
     r = np.random.default_rng(6).normal(size=J.shape[0])
     for h in (1e-5, 1e-3, 0.05):
         c = 1.0 / (h * RODAS4.gamma)
@@ -152,14 +155,32 @@ def test_attempt_equals_the_python_attempt(arm, setup):
     atol = np.full(x.size, 1e-6)
     f0 = py(t, x)
     J, dfdt = py.jacobian_and_time_derivative(t, x)
-    for h in (1e-4, 3e-4, 1e-3):   # (larger steps blow this random state's stages up to NaN on both paths)
+    for h in (1e-4, 3e-4, 1e-3):  # (larger steps blow this random state's stages up to NaN on both paths)
         ref = Rosenbrock(py, py.jacobian_and_time_derivative, t, x, 30.0, rtol=1e-6, atol=atol, jac_gives_dfdt=True)
         y_py, err_py, hk_py = ref._attempt(t, x, f0, J, dfdt, h)
         tab = RODAS4
         start = CK.closed_loop_f(*cl._kargs, t, x)
         ok, y_cl, err_cl, hk_cl, ne, end = RB.rosenbrock_attempt(
-            *cl._kargs, tab.gamma, tab.alpha, tab.gamma_i, tab.A, tab.C, tab.M, tab.E, tab.H,
-            np.array(tab.new_f), t, x, f0, J, dfdt, h, 1e-6, atol, start)
+            *cl._kargs,
+            tab.gamma,
+            tab.alpha,
+            tab.gamma_i,
+            tab.A,
+            tab.C,
+            tab.M,
+            tab.E,
+            tab.H,
+            np.array(tab.new_f),
+            t,
+            x,
+            f0,
+            J,
+            dfdt,
+            h,
+            1e-6,
+            atol,
+            start,
+        )
         assert ok
         dy_py = y_py - x
         assert np.all(np.isfinite(dy_py)) and np.isfinite(err_py)
@@ -167,18 +188,36 @@ def test_attempt_equals_the_python_attempt(arm, setup):
         cond = np.linalg.cond(np.eye(x.size) / (h * RODAS4.gamma) - J)
         assert np.abs((y_cl - x) - dy_py).max() <= 10 * cond * np.finfo(float).eps * np.abs(dy_py).max(), h
         assert err_cl == pytest.approx(err_py, rel=1e-6)
-        if err_cl <= 1.0:   # accepted: the end point evaluated (the next step's first stage)
+        if err_cl <= 1.0:  # accepted: the end point evaluated (the next step's first stage)
             assert ne == sum(tab.new_f[1:]) + 1
             for a, b in zip(end, CK.closed_loop_f(*cl._kargs, t + h, y_cl)):
                 assert_array_equal(a, b)
-        else:               # rejected: the start handed back, nothing evaluated for it
+        else:  # rejected: the start handed back, nothing evaluated for it
             assert ne == sum(tab.new_f[1:])
             for a, b in zip(end, start):
                 assert_array_equal(a, b)
     # a step far too long for this state: rejected, the start handed back, no end point evaluated
     ok, _, err, _, ne, end = RB.rosenbrock_attempt(
-        *cl._kargs, tab.gamma, tab.alpha, tab.gamma_i, tab.A, tab.C, tab.M, tab.E, tab.H,
-        np.array(tab.new_f), t, x, f0, J, dfdt, 0.5, 1e-6, atol, start)
+        *cl._kargs,
+        tab.gamma,
+        tab.alpha,
+        tab.gamma_i,
+        tab.A,
+        tab.C,
+        tab.M,
+        tab.E,
+        tab.H,
+        np.array(tab.new_f),
+        t,
+        x,
+        f0,
+        J,
+        dfdt,
+        0.5,
+        1e-6,
+        atol,
+        start,
+    )
     assert ok and not err <= 1.0 and ne == sum(tab.new_f[1:])
     for a, b in zip(end, start):
         assert_array_equal(a, b)
@@ -215,7 +254,7 @@ def test_other_laws_keep_the_python_path(arm, setup):
     assert not flexpin.simulate(arm, rho, 0.05).stats["compiled"]
     assert not flexpin.simulate(arm, pd, 0.05, method="radau").stats["compiled"]
 
-    class Subclassed(flexpin.PDController):   # may change output(): never compiled
+    class Subclassed(flexpin.PDController):  # may change output(): never compiled
         pass
 
     assert Subclassed(kin, traj, gains)._law_data() is None
@@ -238,8 +277,9 @@ def test_signals_and_divergence_checks_equal_the_python_path(arm, setup, law):
         np.testing.assert_allclose(sig[2, i], res.tip_pose[i] - rho_d, rtol=0, atol=1e-12)
         np.testing.assert_allclose(sig[6, i, :3], res.tip_pose[i, :3] - F[:3], rtol=0, atol=1e-12)
     # divergence: a displaced tip trips the same bound on both paths, with the same message
-    y = flexpin.Measurement(res.q[-1, :n], res.v[-1, :n], res.tip_pose[-1] + np.r_[2.5, 0, 0, 0, 0, 0],
-                            res.tip_velocity[-1])
+    y = flexpin.Measurement(
+        res.q[-1, :n], res.v[-1, :n], res.tip_pose[-1] + np.r_[2.5, 0, 0, 0, 0, 0], res.tip_velocity[-1]
+    )
     z = res.z[-1] * (500.0 if ctrl.adaptive else 1.0)
     msg = ctrl.diverged(1.0, y, z)
     cyc, ctrl._cycloid = ctrl._cycloid, None
@@ -264,8 +304,11 @@ def test_compiled_divergence_stops_where_the_python_loop_does(arm, setup, how):
         ctrl = flexpin.make_controller("adaptive", kin, traj, gains)
         kw["elastic_bound"] = 2e-4
     else:
-        bounds = (flexpin.control.DivergenceBounds(position_error=5e-3) if how == "tip_bound"
-                  else flexpin.control.DivergenceBounds(estimate_factor=1e-3))
+        bounds = (
+            flexpin.control.DivergenceBounds(position_error=5e-3)
+            if how == "tip_bound"
+            else flexpin.control.DivergenceBounds(estimate_factor=1e-3)
+        )
         ctrl = flexpin.make_controller("adaptive", kin, traj, gains, bounds=bounds)
     a = flexpin.simulate(arm, ctrl, 3.0, compiled=True, **kw)
     b = flexpin.simulate(arm, ctrl, 3.0, compiled=False, **kw)
@@ -277,8 +320,11 @@ def test_compiled_divergence_stops_where_the_python_loop_does(arm, setup, how):
     # factorisations (it is a difference of large stages), and the check runs once per step: the
     # time of divergence is defined to within a step
     assert abs(a.t_end - b.t_end) <= 0.1 * a.t_end / a.stats["n_steps"]
-    assert {"tip_bound": "tip position error", "elastic_bound": "elastic coordinate",
-            "estimate_bound": "parameter estimate"}[how] in a.message
+    assert {
+        "tip_bound": "tip position error",
+        "elastic_bound": "elastic coordinate",
+        "estimate_bound": "parameter estimate",
+    }[how] in a.message
     assert a.stats["n_steps"] == b.stats["n_steps"]
     # within 1 % of the absolute tolerance the integrator works to (atol = rtol = 1e-6 m, rad)
     assert np.abs(a.q - b.q).max() <= 1e-2 * 1e-6

@@ -1,4 +1,5 @@
 """numba's cache is cleared when any kernel module's source changes (flexpin._kernels._cache)."""
+
 from pathlib import Path
 
 from flexpin._kernels import _cache as jc
@@ -14,11 +15,14 @@ def _package(tmp_path: Path) -> Path:
 
 def _cache_files(pkg: Path):
     c = pkg / "__pycache__"
-    files = [c / "plant.chain_state_terms-93.py311.nbi", c / "plant.chain_state_terms-93.py311.1.nbc",
-             c / "rosenbrock.advance-405.py311.nbi"]
+    files = [
+        c / "plant.chain_state_terms-93.py311.nbi",
+        c / "plant.chain_state_terms-93.py311.1.nbc",
+        c / "rosenbrock.advance-405.py311.nbi",
+    ]
     for f in files:
         f.write_text("x")
-    other = c / "arm.cpython-311.pyc"   # not numba's: never touched
+    other = c / "arm.cpython-311.pyc"  # not numba's: never touched
     other.write_text("x")
     return files, other
 
@@ -26,12 +30,12 @@ def _cache_files(pkg: Path):
 def test_edit_of_one_kernel_module_clears_every_kernel_cache(tmp_path):
     pkg = _package(tmp_path)
     files, other = _cache_files(pkg)
-    assert jc.ensure_fresh(pkg)                         # no stamp yet: cleared, stamp written
+    assert jc.ensure_fresh(pkg)  # no stamp yet: cleared, stamp written
     assert not any(f.exists() for f in files) and other.exists()
     assert (pkg / "__pycache__" / jc.STAMP).read_text() == jc.sources_digest(pkg)
     files, _ = _cache_files(pkg)
     jc._checked.discard(pkg)
-    assert not jc.ensure_fresh(pkg)                     # unchanged sources: cache kept
+    assert not jc.ensure_fresh(pkg)  # unchanged sources: cache kept
     assert all(f.exists() for f in files)
     (pkg / "chain.py").write_text("# edited\n")  # a callee changed in another module
     jc._checked.discard(pkg)
@@ -41,10 +45,10 @@ def test_edit_of_one_kernel_module_clears_every_kernel_cache(tmp_path):
 
 def test_checked_once_per_process(tmp_path):
     pkg = _package(tmp_path)
-    jc.ensure_fresh(pkg)                                # first check of this process
+    jc.ensure_fresh(pkg)  # first check of this process
     files, _ = _cache_files(pkg)
     (pkg / "plant.py").write_text("# edited\n")
-    assert not jc.ensure_fresh(pkg)   # the same process: files it may have loaded stay
+    assert not jc.ensure_fresh(pkg)  # the same process: files it may have loaded stay
     assert all(f.exists() for f in files)
 
 

@@ -5,6 +5,7 @@ The controllers are built the way ``flexpin.experiment.run_case`` builds them; `
 ``_jacobian_numpy`` to rounding, at random flexible-arm states, at times inside and outside the
 manoeuvre [0, T] and with attitude errors beyond π (the angle-wrapping branch).
 """
+
 from __future__ import annotations
 
 import math
@@ -90,7 +91,7 @@ def test_kernel_matches_numpy_with_attitude_error_beyond_pi(arm, design, name):
         y = loop.measurement(q, v)
         y = Measurement(y.theta, y.theta_dot, y.rho + np.r_[0.0, 0.0, 0.0, jump], y.rho_dot)
         e = ctrl.mu * y.rho + (1 - ctrl.mu) * arm.rigid.F(y.theta) - ctrl._desired(t)[0]
-        assert np.abs(e[3:]).max() > math.pi            # the branch is exercised
+        assert np.abs(e[3:]).max() > math.pi  # the branch is exercised
         _compare(ctrl, t, y, _z(name, arm, rng))
         tm = ctrl.terms(t, y, _z(name, arm, rng))
         assert np.abs(tm.rho_tilde_mu[3:]).max() <= math.pi * (1 + 1e-12)
@@ -153,7 +154,7 @@ def test_no_recompilation_at_rest_or_for_a_slice_of_the_state(arm, design):
     q, v = random_state(arm, rng, theta_scale=0.5)
     y = _ClosedLoop(arm, ctrl).measurement(q, v)
     x = np.concatenate([q, v, _z("adaptive", arm, rng)])
-    z = x[2 * arm.nq:]
+    z = x[2 * arm.nq :]
     ctrl.output(5.0, y, z)
     ctrl.jacobian(5.0, y, z)
     n_out, n_jac = len(MK.mu_tip_output.signatures), len(MK.mu_tip_jacobian.signatures)
@@ -179,8 +180,25 @@ def test_import_flexpin_does_not_load_the_kernels():
 
 # ---------------------------------------------------------------- the kernels' pieces
 def test_wrap_angle_is_numpys_remainder_bit_for_bit():
-    x = np.array([0.0, -0.0, math.pi, -math.pi, 2 * math.pi, -2 * math.pi, 3 * math.pi, -3 * math.pi,
-                  1e-300, -1e-17, 7.5, -7.5, 1e6 + 0.1, -1e6 - 0.1, math.nextafter(math.pi, 4.0)])
+    x = np.array(
+        [
+            0.0,
+            -0.0,
+            math.pi,
+            -math.pi,
+            2 * math.pi,
+            -2 * math.pi,
+            3 * math.pi,
+            -3 * math.pi,
+            1e-300,
+            -1e-17,
+            7.5,
+            -7.5,
+            1e6 + 0.1,
+            -1e6 - 0.1,
+            math.nextafter(math.pi, 4.0),
+        ]
+    )
     x = np.concatenate([x, np.random.default_rng(16).uniform(-50, 50, 200)])
     e = np.zeros((x.size, 6))
     e[:, 3] = x

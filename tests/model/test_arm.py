@@ -1,6 +1,7 @@
 """The truth model FlexibleArm (paper eq. 1, SPEC §4–§5): every check compares two independent
 computations — identities of Lagrangian mechanics by finite differences, the rigid limit against
 Pinocchio models built here, a hand-composed flexible forward kinematics, linear modal analysis."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -98,8 +99,9 @@ def test_lagrange_identity_for_the_bias(arm, arm_light, rng):
     for a in (arm, arm_light):
         for q, v in states(a, rng):
             h = 1e-6
-            grad = np.array([(v @ a.mass_matrix(q + h * e) @ v - v @ a.mass_matrix(q - h * e) @ v) / (2 * h)
-                             for e in np.eye(a.nq)])
+            grad = np.array(
+                [(v @ a.mass_matrix(q + h * e) @ v - v @ a.mass_matrix(q - h * e) @ v) / (2 * h) for e in np.eye(a.nq)]
+            )
             h_fd = Mdot_fd(a, q, v) @ v - 0.5 * grad
             b = a.bias(q, v)
             assert rel_err(b, h_fd) < 1e-7
@@ -199,8 +201,11 @@ def test_rigid_srms_is_the_urdf(rigid_srms, srms_urdf, rng):
 # ============================================================================ flexible kinematics
 def _rot(axis, a):
     c, s = np.cos(a), np.sin(a)
-    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]), "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
-            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+    return {
+        "x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
+        "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+        "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]),
+    }[axis]
 
 
 def _H(R=np.eye(3), p=(0, 0, 0)):
@@ -220,7 +225,7 @@ def flexible_fk_independent(q):
     for i, name in enumerate(["link2", "link3"]):
         b = beams[name]
         Phi, Th = b.shapes([b.length])
-        u, r = Phi[0] @ qe[6 * i:6 * i + 6], Th[0] @ qe[6 * i:6 * i + 6]
+        u, r = Phi[0] @ qe[6 * i : 6 * i + 6], Th[0] @ qe[6 * i : 6 * i + 6]
         tips[name] = _H(_rot("z", r[2]) @ _rot("y", r[1]) @ _rot("x", r[0]), np.array([b.length, 0, 0]) + u)
     H = _H(_rot("y", th[0]))
     H = H @ _H(p=(0.9, 0, 0)) @ _H(_rot("z", th[1]))
@@ -302,7 +307,7 @@ def test_tip_jacobians_do_not_depend_on_call_history(arm, rng):
     q, _ = random_state(arm, rng)
     arm.tip_pose(q)
     J_ref = np.hstack(arm.tip_jacobians(q))
-    arm.tip_pose(-q)          # leave other placements in arm.data
+    arm.tip_pose(-q)  # leave other placements in arm.data
     np.testing.assert_allclose(np.hstack(arm.tip_jacobians(q)), J_ref, rtol=0, atol=1e-12 * np.abs(J_ref).max())
 
 
@@ -374,7 +379,7 @@ def test_linear_modes_have_six_rigid_modes(payload_sweep):
     a, q, w2, X, _ = payload_sweep[15e3]
     assert np.abs(w2[:6]).max() < 1e-9 * w2[6]
     assert np.abs(X[6:, :6]).max() < 1e-9 * np.abs(X[:6, :6]).max()
-    assert w2[6] > (10.0) ** 2       # lowest vibration mode ~17 rad/s
+    assert w2[6] > (10.0) ** 2  # lowest vibration mode ~17 rad/s
 
 
 def test_large_payload_clamps_the_tip(payload_sweep):
@@ -398,7 +403,7 @@ def test_large_payload_frequencies_are_the_clamped_tip_ones(payload_sweep):
         errs[m] = np.abs(w / wc - 1)
         # Rayleigh interlacing for 6 constraints: ω_k(free, zeros included) ≤ ω_c,k ≤ ω_{k+6}(free)
         w_all = np.sqrt(np.maximum(w2, 0))
-        assert np.all(wc <= w * (1 + 1e-9)) and np.all(wc >= w_all[:a.n_modes] * (1 - 1e-9))
+        assert np.all(wc <= w * (1 + 1e-9)) and np.all(wc >= w_all[: a.n_modes] * (1 - 1e-9))
     assert errs[15e3].max() < 0.02, errs[15e3]
     assert errs[150e3].max() < 0.003, errs[150e3]
     assert errs[15.0][0] > 0.15, errs[15.0]
@@ -417,7 +422,7 @@ def test_ur5_flexible_forearm_builds(ur5_flex, ur5_urdf):
     np.testing.assert_allclose(a.links[0].beam_placement.rotation @ [1, 0, 0], d / np.linalg.norm(d), atol=1e-15)
     b = ur5_beam()
     w = a.cantilever_frequencies()["forearm_link"]
-    assert w[0] == pytest.approx(beta_sq(1) / b.length ** 2 * np.sqrt(b.EI_z / b.rho_A), rel=1e-12)
+    assert w[0] == pytest.approx(beta_sq(1) / b.length**2 * np.sqrt(b.EI_z / b.rho_A), rel=1e-12)
     np.testing.assert_allclose(a.cantilever_frequencies(assembled=True)["forearm_link"], np.sort(w), rtol=1e-6)
 
 
@@ -450,8 +455,9 @@ def test_ur5_lagrange_and_spd(ur5_flex, rng):
         M = a.mass_matrix(q)
         assert np.linalg.eigvalsh(M).min() > 0
         h = 1e-6
-        grad = np.array([(v @ a.mass_matrix(q + h * e) @ v - v @ a.mass_matrix(q - h * e) @ v) / (2 * h)
-                         for e in np.eye(a.nq)])
+        grad = np.array(
+            [(v @ a.mass_matrix(q + h * e) @ v - v @ a.mass_matrix(q - h * e) @ v) / (2 * h) for e in np.eye(a.nq)]
+        )
         assert rel_err(a.bias(q, v), Mdot_fd(a, q, v) @ v - 0.5 * grad) < 1e-7
 
 
@@ -482,7 +488,7 @@ def test_beam_length_must_match_the_urdf_offset(srms_urdf, beams):
 
 
 def test_beam_heavier_than_the_urdf_link(srms_urdf, beams):
-    bad = dataclasses.replace(beams["link3"], rho_A=20.0)       # 141 kg > 100.2 kg
+    bad = dataclasses.replace(beams["link3"], rho_A=20.0)  # 141 kg > 100.2 kg
     with pytest.raises(InputError, match=r"flexible\['link3'\]\.rho_A"):
         flexpin.FlexibleArm.from_urdf(srms_urdf, flexible={"link3": bad})
 
@@ -502,23 +508,37 @@ def test_bad_payload_and_builder_arguments(srms_urdf, beams):
         flexpin.FlexibleArm.from_urdf(srms_urdf, flexible={"link2": dict(length=6.37)})
 
 
-@pytest.mark.parametrize("method, args, field", [
-    ("mass_matrix", ("q17",), "q"),
-    ("bias", ("q", "v5"), "v"),
-    ("bias", ("q17", "v"), "q"),
-    ("forward_dynamics", ("q", "v", "tau5"), "tau"),
-    ("forward_dynamics", ("q", "v19", "tau"), "v"),
-    ("inverse_dynamics", ("q", "v", "a6"), "a"),
-    ("energy", ("q", "v6"), "v"),
-    ("tip_pose", ("q6",), "q"),
-    ("tip_velocity", ("q", "v17"), "v"),
-    ("tip_jacobians", ("qnan",), "q"),
-])
+@pytest.mark.parametrize(
+    "method, args, field",
+    [
+        ("mass_matrix", ("q17",), "q"),
+        ("bias", ("q", "v5"), "v"),
+        ("bias", ("q17", "v"), "q"),
+        ("forward_dynamics", ("q", "v", "tau5"), "tau"),
+        ("forward_dynamics", ("q", "v19", "tau"), "v"),
+        ("inverse_dynamics", ("q", "v", "a6"), "a"),
+        ("energy", ("q", "v6"), "v"),
+        ("tip_pose", ("q6",), "q"),
+        ("tip_velocity", ("q", "v17"), "v"),
+        ("tip_jacobians", ("qnan",), "q"),
+    ],
+)
 def test_wrong_sized_state_raises(arm, method, args, field):
     """Wrong-sized or non-finite q / v / τ / a: InputError naming the argument."""
-    vals = {"q": np.zeros(18), "v": np.zeros(18), "tau": np.zeros(6), "q17": np.zeros(17), "v5": np.zeros(5),
-            "tau5": np.zeros(5), "v19": np.zeros(19), "a6": np.zeros(6), "v6": np.zeros(6), "q6": np.zeros(6),
-            "v17": np.zeros(17), "qnan": np.r_[np.zeros(17), np.nan]}
+    vals = {
+        "q": np.zeros(18),
+        "v": np.zeros(18),
+        "tau": np.zeros(6),
+        "q17": np.zeros(17),
+        "v5": np.zeros(5),
+        "tau5": np.zeros(5),
+        "v19": np.zeros(19),
+        "a6": np.zeros(6),
+        "v6": np.zeros(6),
+        "q6": np.zeros(6),
+        "v17": np.zeros(17),
+        "qnan": np.r_[np.zeros(17), np.nan],
+    }
     with pytest.raises(InputError, match=rf"^{field}\b"):
         getattr(arm, method)(*[vals[a] for a in args])
 

@@ -1,5 +1,6 @@
 """Assumed modes of the booms (SPEC §4, Table 1): shapes, boundary conditions, orthogonality,
 modal mass and stiffness, cantilever frequencies and their convergence in the assembled model."""
+
 from __future__ import annotations
 
 import dataclasses
@@ -67,9 +68,10 @@ def test_cantilever_frequencies_equal_table1(link):
     np.testing.assert_allclose(w, expected, rtol=1e-3)
     ours, plane_z = table1_order(b)
     np.testing.assert_allclose(ours, TABLE1[link], rtol=1e-3)
-    np.testing.assert_allclose(plane_z, TABLE1[link][:2], rtol=1e-3)      # EI_y = EI_z
-    np.testing.assert_allclose(b.cantilever_frequencies(), np.sqrt(np.diag(b.modal_stiffness())
-                                                                    / np.diag(b.modal_mass())), rtol=1e-15)
+    np.testing.assert_allclose(plane_z, TABLE1[link][:2], rtol=1e-3)  # EI_y = EI_z
+    np.testing.assert_allclose(
+        b.cantilever_frequencies(), np.sqrt(np.diag(b.modal_stiffness()) / np.diag(b.modal_mass())), rtol=1e-15
+    )
 
 
 @pytest.mark.parametrize("link", ["link2", "link3"])
@@ -78,7 +80,7 @@ def test_frequencies_from_the_closed_forms(link):
     printed (4-digit) values to half a unit of the last digit (rel 2e-4)."""
     b = BEAMS[link]
     L = b.length
-    wb = [beta_L(k) ** 2 / L ** 2 * np.sqrt(b.EI_z / b.rho_A) for k in (1, 2)]
+    wb = [beta_L(k) ** 2 / L**2 * np.sqrt(b.EI_z / b.rho_A) for k in (1, 2)]
     ws = np.pi / (2 * L) * np.sqrt(b.EA / b.rho_A)
     wt = np.pi / (2 * L) * np.sqrt(b.GJ / b.rho_J)
     np.testing.assert_allclose([*wb, ws, wt], TABLE1[link], rtol=2e-4)
@@ -99,12 +101,12 @@ def test_bending_boundary_conditions(link, plane, k):
     assert abs(psi(0.0)[0]) < 1e-15 and abs(dpsi(0.0)[0]) < 1e-15
     h = 1e-4 * L
     d2_L = (dpsi(L + h) - dpsi(L - h))[0] / (2 * h)
-    d3_L = (dpsi(L + h) - 2 * dpsi(L) + dpsi(L - h))[0] / h ** 2
+    d3_L = (dpsi(L + h) - 2 * dpsi(L) + dpsi(L - h))[0] / h**2
     d2_0 = (dpsi(h) - dpsi(-h))[0] / (2 * h)
-    assert d2_0 == pytest.approx(2 * beta ** 2, rel=1e-6)       # ψ''(0) = 2β² of the closed form
-    assert abs(d2_L) / (2 * beta ** 2) < 1e-6
-    assert abs(d3_L) / (2 * beta ** 3) < 1e-6
-    assert abs(psi(L)[0]) == pytest.approx(2.0, rel=1e-12)      # the normalisation |ψ(L)| = 2
+    assert d2_0 == pytest.approx(2 * beta**2, rel=1e-6)  # ψ''(0) = 2β² of the closed form
+    assert abs(d2_L) / (2 * beta**2) < 1e-6
+    assert abs(d3_L) / (2 * beta**3) < 1e-6
+    assert abs(psi(L)[0]) == pytest.approx(2.0, rel=1e-12)  # the normalisation |ψ(L)| = 2
 
 
 @pytest.mark.parametrize("link", ["link2", "link3"])
@@ -120,9 +122,9 @@ def test_slopes_are_derivatives_of_displacements(link):
     nb = b.n_bending
     scale = np.abs(Th).max()
     np.testing.assert_allclose(Th[:, 2, :nb], dPhi[:, 1, :nb], rtol=0, atol=1e-7 * scale)
-    np.testing.assert_allclose(Th[:, 1, nb:2 * nb], -dPhi[:, 2, nb:2 * nb], rtol=0, atol=1e-7 * scale)
+    np.testing.assert_allclose(Th[:, 1, nb : 2 * nb], -dPhi[:, 2, nb : 2 * nb], rtol=0, atol=1e-7 * scale)
     # bending shapes are planar; stretch is axial only; torsion only twists
-    assert not Phi[:, 0, :2 * nb].any() and not Phi[:, 2, :nb].any() and not Phi[:, 1, nb:2 * nb].any()
+    assert not Phi[:, 0, : 2 * nb].any() and not Phi[:, 2, :nb].any() and not Phi[:, 1, nb : 2 * nb].any()
     assert not Phi[:, 1:, 2 * nb].any() and not Th[:, :, 2 * nb].any()
     assert not Phi[:, :, 2 * nb + 1].any() and not Th[:, 1:, 2 * nb + 1].any()
 
@@ -134,8 +136,8 @@ def test_stretch_and_torsion_boundary_conditions(link):
     b = BEAMS[link]
     L = b.length
     nb = b.n_bending
-    st = lambda x: b.shapes(x)[0][:, 0, 2 * nb]        # noqa: E731
-    tw = lambda x: b.shapes(x)[1][:, 0, 2 * nb + 1]    # noqa: E731
+    st = lambda x: b.shapes(x)[0][:, 0, 2 * nb]  # noqa: E731
+    tw = lambda x: b.shapes(x)[1][:, 0, 2 * nb + 1]  # noqa: E731
     h = 1e-4 * L
     slope = np.sqrt(2) * np.pi / (2 * L)
     for f in (st, tw):
@@ -156,7 +158,8 @@ def test_orthonormality(link):
     np.testing.assert_allclose(G, L * np.eye(b.n_modes), rtol=0, atol=1e-12 * L)
     # the modal mass ∫ρA|u|² + ∫ρJ φ² equals Beam.modal_mass()
     Mq = b.rho_A * np.einsum("k,kai,kaj->ij", w, Phi, Phi) + b.rho_J * np.einsum(
-        "k,ki,kj->ij", w, Th[:, 0, :], Th[:, 0, :])
+        "k,ki,kj->ij", w, Th[:, 0, :], Th[:, 0, :]
+    )
     np.testing.assert_allclose(Mq, b.modal_mass(), rtol=0, atol=1e-12 * b.modal_mass().max())
 
 
@@ -172,18 +175,22 @@ def test_modal_stiffness_is_the_strain_energy_integral(link):
     h = 1e-5 * L
     Thp, Thm = b.shapes(x + h)[1], b.shapes(x - h)[1]
     Php, Phm = b.shapes(x + h)[0], b.shapes(x - h)[0]
-    curv_v = (Thp[:, 2, :] - Thm[:, 2, :]) / (2 * h)     # v'' from Θ_z = v'
-    curv_w = -(Thp[:, 1, :] - Thm[:, 1, :]) / (2 * h)    # w'' from Θ_y = −w'
-    strain = (Php[:, 0, :] - Phm[:, 0, :]) / (2 * h)     # u'
-    twist = (Thp[:, 0, :] - Thm[:, 0, :]) / (2 * h)      # φ'
-    K = (b.EI_z * np.einsum("k,ki,kj->ij", w, curv_v, curv_v) + b.EI_y * np.einsum("k,ki,kj->ij", w, curv_w, curv_w)
-         + b.EA * np.einsum("k,ki,kj->ij", w, strain, strain) + b.GJ * np.einsum("k,ki,kj->ij", w, twist, twist))
+    curv_v = (Thp[:, 2, :] - Thm[:, 2, :]) / (2 * h)  # v'' from Θ_z = v'
+    curv_w = -(Thp[:, 1, :] - Thm[:, 1, :]) / (2 * h)  # w'' from Θ_y = −w'
+    strain = (Php[:, 0, :] - Phm[:, 0, :]) / (2 * h)  # u'
+    twist = (Thp[:, 0, :] - Thm[:, 0, :]) / (2 * h)  # φ'
+    K = (
+        b.EI_z * np.einsum("k,ki,kj->ij", w, curv_v, curv_v)
+        + b.EI_y * np.einsum("k,ki,kj->ij", w, curv_w, curv_w)
+        + b.EA * np.einsum("k,ki,kj->ij", w, strain, strain)
+        + b.GJ * np.einsum("k,ki,kj->ij", w, twist, twist)
+    )
     K0 = b.modal_stiffness()
     np.testing.assert_allclose(K, K0, rtol=0, atol=1e-7 * np.abs(K0).max())
     np.testing.assert_allclose(np.diag(K), np.diag(K0), rtol=1e-7)
     # bending: EI β⁴ L exactly
-    assert K0[0, 0] == pytest.approx(b.EI_z * beta_L(1) ** 4 / L ** 3, rel=1e-14)
-    assert K0[nb + 1, nb + 1] == pytest.approx(b.EI_y * beta_L(2) ** 4 / L ** 3, rel=1e-14)
+    assert K0[0, 0] == pytest.approx(b.EI_z * beta_L(1) ** 4 / L**3, rel=1e-14)
+    assert K0[nb + 1, nb + 1] == pytest.approx(b.EI_y * beta_L(2) ** 4 / L**3, rel=1e-14)
 
 
 # --------------------------------------------------------------------------- the assembled model
@@ -207,8 +214,9 @@ def test_assembled_cantilever_frequencies_converge(arm):
         assert errs[2] < 1e-6, errs
         assert errs[3] < 1e-10, errs
         np.testing.assert_allclose(np.sort(assembled[lk.name]), w0, rtol=1e-6)
-        np.testing.assert_allclose(np.sort(assembled[lk.name]), np.sort(TABLE1[lk.name] + TABLE1[lk.name][:2]),
-                                   rtol=1e-3)
+        np.testing.assert_allclose(
+            np.sort(assembled[lk.name]), np.sort(TABLE1[lk.name] + TABLE1[lk.name][:2]), rtol=1e-3
+        )
 
 
 def test_assembled_modal_mass_equals_analytic(arm):
@@ -229,21 +237,22 @@ def test_modal_damping_ratio():
         zeta = -lam.real / np.abs(lam)
         np.testing.assert_allclose(zeta, 0.03, rtol=1e-12)
         np.testing.assert_allclose(np.abs(lam), np.sqrt(k / m), rtol=1e-12)
-    assert not BEAMS["link2"].modal_damping().any()            # the paper: D_ee = 0
+    assert not BEAMS["link2"].modal_damping().any()  # the paper: D_ee = 0
 
 
 def test_mode_selection_options():
-    b = Beam(length=2.0, rho_A=3.0, EI_y=10.0, EI_z=20.0, EA=1e3, rho_J=0.1, GJ=5.0, n_bending=3,
-             stretch=False, torsion=True)
+    b = Beam(
+        length=2.0, rho_A=3.0, EI_y=10.0, EI_z=20.0, EA=1e3, rho_J=0.1, GJ=5.0, n_bending=3, stretch=False, torsion=True
+    )
     assert b.n_modes == 7 and len(b.mode_labels()) == 7
     assert b.mode_labels()[-1] == "torsion" and "stretch" not in b.mode_labels()
     Phi, Th = b.shapes([0.3, 1.0])
     assert Phi.shape == Th.shape == (2, 3, 7)
     w = b.cantilever_frequencies()
-    np.testing.assert_allclose(w[:3] / w[3:6], np.sqrt(20.0 / 10.0), rtol=1e-14)   # EI_z vs EI_y planes
+    np.testing.assert_allclose(w[:3] / w[3:6], np.sqrt(20.0 / 10.0), rtol=1e-14)  # EI_z vs EI_y planes
     assert b.mass == 6.0
     x, wq = gauss(2.0)
-    P = b.shapes(x)[0][:, 1, :3]   # three v-bending modes stay orthonormal
+    P = b.shapes(x)[0][:, 1, :3]  # three v-bending modes stay orthonormal
     np.testing.assert_allclose(np.einsum("k,ki,kj->ij", wq, P, P), 2.0 * np.eye(3), atol=1e-12)
 
 
@@ -257,11 +266,17 @@ def test_non_positive_beam_property_raises(field, value):
         Beam(**good)
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    (dict(n_bending=7), "n_bending"), (dict(n_bending=-1), "n_bending"), (dict(n_bending=1.5), "n_bending"),
-    (dict(damping_ratio=-0.1), "damping_ratio"), (dict(damping_ratio=1.0), "damping_ratio"),
-    (dict(n_bending=0, stretch=False, torsion=False), "no elastic modes"),
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(n_bending=7), "n_bending"),
+        (dict(n_bending=-1), "n_bending"),
+        (dict(n_bending=1.5), "n_bending"),
+        (dict(damping_ratio=-0.1), "damping_ratio"),
+        (dict(damping_ratio=1.0), "damping_ratio"),
+        (dict(n_bending=0, stretch=False, torsion=False), "no elastic modes"),
+    ],
+)
 def test_bad_mode_selection_raises(kwargs, field):
     with pytest.raises(InputError, match=field):
         Beam(length=1.0, rho_A=1.0, EI_y=1.0, EI_z=1.0, **kwargs)
@@ -269,8 +284,22 @@ def test_bad_mode_selection_raises(kwargs, field):
 
 def test_srms_beams_are_spec_section_4():
     b2, b3 = BEAMS["link2"], BEAMS["link3"]
-    assert (b2.length, b2.rho_A, b2.EI_y, b2.EA, b2.rho_J, b2.GJ) == (6.37, 25.0782, 4.61712e6, 3.21259e9, 7.20845e-2, 2.32679e6)
-    assert (b3.length, b3.rho_A, b3.EI_z, b3.EA, b3.rho_J, b3.GJ) == (7.06, 14.1950, 3.40130e6, 1.41832e9, 6.80825e-2, 1.71291e6)
+    assert (b2.length, b2.rho_A, b2.EI_y, b2.EA, b2.rho_J, b2.GJ) == (
+        6.37,
+        25.0782,
+        4.61712e6,
+        3.21259e9,
+        7.20845e-2,
+        2.32679e6,
+    )
+    assert (b3.length, b3.rho_A, b3.EI_z, b3.EA, b3.rho_J, b3.GJ) == (
+        7.06,
+        14.1950,
+        3.40130e6,
+        1.41832e9,
+        6.80825e-2,
+        1.71291e6,
+    )
     assert b2.EI_y == b2.EI_z and b3.EI_y == b3.EI_z
     assert all(b.n_modes == 6 and b.damping_ratio == 0 for b in BEAMS.values())
     assert srms_beams(damping_ratio=0.01)["link3"].damping_ratio == 0.01

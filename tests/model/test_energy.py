@@ -15,6 +15,7 @@ A state whose stretch modes happen to carry little energy needs ~1.1 M evaluatio
 drift grows with time (roughly as a random walk at these tolerances).  The work W = ∫τᵀθ̇ dt and
 the dissipation ∫q̇ᵀDq̇ dt are integrated as extra states of the same ODE.
 """
+
 from __future__ import annotations
 
 import time
@@ -39,24 +40,27 @@ def integrate(arm, q0, v0, t_final, tau=None, rtol=1e-10, n_out=41):
     D = arm.damping
 
     def f(t, x):
-        q, v = x[:n], x[n:2 * n]
+        q, v = x[:n], x[n : 2 * n]
         u = zero if tau is None else tau(t)
         a = arm.forward_dynamics(q, v, u)
         return np.concatenate([v, a, [u @ v[:nj], v @ D @ v]])
 
     t_eval = np.linspace(0.0, t_final, n_out)
     wall = time.perf_counter()
-    sol = solve_ivp(f, (0.0, t_final), np.concatenate([q0, v0, [0.0, 0.0]]), method="DOP853",
-                    rtol=rtol, atol=rtol, t_eval=t_eval)
+    sol = solve_ivp(
+        f, (0.0, t_final), np.concatenate([q0, v0, [0.0, 0.0]]), method="DOP853", rtol=rtol, atol=rtol, t_eval=t_eval
+    )
     wall = time.perf_counter() - wall
     assert sol.success, sol.message
-    E = np.array([sum(arm.energy(x[:n], x[n:2 * n])) for x in sol.y.T])
+    E = np.array([sum(arm.energy(x[:n], x[n : 2 * n])) for x in sol.y.T])
     return sol, E, wall
 
 
 def report(label, sol, wall, drift):
-    print(f"\n{label}: nfev={sol.nfev} wall={wall:.1f}s ({1e6 * wall / sol.nfev:.0f} us/eval) "
-          f"max relative energy error={drift:.2e}")
+    print(
+        f"\n{label}: nfev={sol.nfev} wall={wall:.1f}s ({1e6 * wall / sol.nfev:.0f} us/eval) "
+        f"max relative energy error={drift:.2e}"
+    )
 
 
 @pytest.mark.slow
@@ -77,9 +81,9 @@ def test_srms_energy_change_equals_work(arm, rng):
     err = np.abs(E - E[0] - W).max() / np.abs(W).max()
     report("SRMS work 20 s", sol, wall, err)
     n = arm.nq
-    V = np.array([arm.energy(x[:n], x[n:2 * n])[1] for x in sol.y.T])
+    V = np.array([arm.energy(x[:n], x[n : 2 * n])[1] for x in sol.y.T])
     print(f"  max|W| = {np.abs(W).max():.1f} J, max elastic energy = {V.max():.2f} J")
-    assert np.abs(W).max() > 100.0 and V.max() > 5.0     # a real energy flow, booms excited
+    assert np.abs(W).max() > 100.0 and V.max() > 5.0  # a real energy flow, booms excited
     assert err < 1e-8
 
 
@@ -100,7 +104,7 @@ def test_srms_damped_energy_balance(arm_damped, rng):
     scale = max(E0, np.abs(W).max(), Q.max())
     err = np.abs(E - E0 - W + Q).max() / scale
     report("SRMS damped 0.5 s", sol, wall, err)
-    assert Q[-1] > 5.0                         # of the 24 J elastic energy
+    assert Q[-1] > 5.0  # of the 24 J elastic energy
     assert np.all(np.diff(Q) >= 0)
     assert err < 1e-8
 
@@ -151,8 +155,15 @@ def test_srms_free_motion_conserves_energy(arm, rng):
 
     q0, v0 = random_state(arm, rng, elastic_energy=1.0, rigid_energy=12.0)
     wall = time.perf_counter()
-    sol = solve_ivp(f, (0.0, 6.0), np.concatenate([q0, v0]), method="DOP853", rtol=RTOL_FREE, atol=RTOL_FREE,
-                    t_eval=np.linspace(0.0, 6.0, 31))
+    sol = solve_ivp(
+        f,
+        (0.0, 6.0),
+        np.concatenate([q0, v0]),
+        method="DOP853",
+        rtol=RTOL_FREE,
+        atol=RTOL_FREE,
+        t_eval=np.linspace(0.0, 6.0, 31),
+    )
     wall = time.perf_counter() - wall
     assert sol.success, sol.message
     E = np.array([energy(x) for x in sol.y.T])
@@ -160,7 +171,7 @@ def test_srms_free_motion_conserves_energy(arm, rng):
     report("SRMS free motion 6 s, compiled plant", sol, wall, drift)
     assert 30.0 < E[0] < 50.0
     assert drift < 1e-8
-    assert np.abs(sol.y[:6, -1] - q0[:6]).max() > 1e-3   # the joints move
+    assert np.abs(sol.y[:6, -1] - q0[:6]).max() > 1e-3  # the joints move
     # the motion is not trivial: elastic energy is exchanged with the joints
     V = np.array([0.5 * x[:n] @ K @ x[:n] for x in sol.y.T])
     assert np.ptp(V) > 0.1 * V[0]

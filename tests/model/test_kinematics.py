@@ -4,6 +4,7 @@ Every quantity is compared with an independent computation: a hand-written produ
 elementary transforms from the SPEC §2 table, central finite differences, or Pinocchio's own
 frame velocity.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -41,9 +42,11 @@ def fk_independent(theta):
 def elementary(axis, a):
     """Rx, Ry or Rz written out element by element."""
     c, s = np.cos(a), np.sin(a)
-    return {"x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
-            "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
-            "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+    return {
+        "x": np.array([[1, 0, 0], [0, c, -s], [0, s, c]]),
+        "y": np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+        "z": np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]),
+    }[axis]
 
 
 def wrap(a):
@@ -70,8 +73,12 @@ def test_rotation_321_is_Rz_Ry_Rx(rng):
         R = elementary("z", psi[2]) @ elementary("y", psi[1]) @ elementary("x", psi[0])
         np.testing.assert_allclose(rotation_321(psi), R, rtol=0, atol=1e-14)
         # C_{N+1,0} = R^T = R1(ψ1) R2(ψ2) R3(ψ3) with R_i the principal (frame) rotations
-        np.testing.assert_allclose(rotation_321(psi).T, elementary("x", psi[0]).T @ elementary("y", psi[1]).T
-                                   @ elementary("z", psi[2]).T, rtol=0, atol=1e-14)
+        np.testing.assert_allclose(
+            rotation_321(psi).T,
+            elementary("x", psi[0]).T @ elementary("y", psi[1]).T @ elementary("z", psi[2]).T,
+            rtol=0,
+            atol=1e-14,
+        )
 
 
 def test_euler_321_inverts_rotation_321(rng):
@@ -148,8 +155,9 @@ def test_P_t_maps_rho_dot_to_pinocchio_local_twist(kin, rng):
 def test_P_t_inv_is_inverse(rng):
     """Closed-form P_t⁻¹ · P_t = 1 (round-off, cond(S) ≤ 1/cos ψ2 ≈ 6 for |ψ2| ≤ 1.4)."""
     for _ in range(20):
-        rho = np.concatenate([rng.standard_normal(3), rng.uniform(-3, 3, 1), rng.uniform(-1.4, 1.4, 1),
-                              rng.uniform(-3, 3, 1)])
+        rho = np.concatenate(
+            [rng.standard_normal(3), rng.uniform(-3, 3, 1), rng.uniform(-1.4, 1.4, 1), rng.uniform(-3, 3, 1)]
+        )
         np.testing.assert_allclose(P_t_inv(rho) @ P_t(rho), np.eye(6), rtol=0, atol=1e-13)
 
 
@@ -218,17 +226,20 @@ def test_singular_pose_of_the_arm_raises(kin):
         kin.F(np.array([0, 0, 0, 0, np.pi / 2, 0]))
 
 
-@pytest.mark.parametrize("call, field", [
-    (lambda k: k.F(np.zeros(5)), "theta"),
-    (lambda k: k.F(np.zeros((6, 1))), "theta"),
-    (lambda k: k.J_theta([0.0] * 7), "theta"),
-    (lambda k: k.F([0, 0, 0, 0, 0, np.nan]), "theta"),
-    (lambda k: k.body_jacobian("abc"), "theta"),
-    (lambda k: k.rho_derivatives(np.zeros(6), np.zeros(5), np.zeros(6)), "theta_dot"),
-    (lambda k: k.rho_derivatives(np.zeros(6), np.zeros(6), np.zeros(3)), "theta_ddot"),
-    (lambda k: P_t(np.zeros(5)), "rho"),
-    (lambda k: P_t_dot(np.zeros(6), np.zeros(7)), "rho_dot"),
-])
+@pytest.mark.parametrize(
+    "call, field",
+    [
+        (lambda k: k.F(np.zeros(5)), "theta"),
+        (lambda k: k.F(np.zeros((6, 1))), "theta"),
+        (lambda k: k.J_theta([0.0] * 7), "theta"),
+        (lambda k: k.F([0, 0, 0, 0, 0, np.nan]), "theta"),
+        (lambda k: k.body_jacobian("abc"), "theta"),
+        (lambda k: k.rho_derivatives(np.zeros(6), np.zeros(5), np.zeros(6)), "theta_dot"),
+        (lambda k: k.rho_derivatives(np.zeros(6), np.zeros(6), np.zeros(3)), "theta_ddot"),
+        (lambda k: P_t(np.zeros(5)), "rho"),
+        (lambda k: P_t_dot(np.zeros(6), np.zeros(7)), "rho_dot"),
+    ],
+)
 def test_wrong_sized_inputs_raise_input_error(kin, call, field):
     """Wrong shapes / non-finite / non-numeric inputs: InputError naming the argument."""
     with pytest.raises(InputError, match=rf"^{field}\b"):
@@ -246,7 +257,7 @@ def test_J_theta_does_not_depend_on_call_history(kin, rng):
     theta = rng.uniform(-0.8, 0.8, 6)
     kin.F(theta)
     J_ref = kin.J_theta(theta).copy()
-    kin.F(-theta)          # leave other placements in kin.data
+    kin.F(-theta)  # leave other placements in kin.data
     np.testing.assert_array_equal(kin.J_theta(theta), J_ref)
     kin.rho_derivatives(theta + 0.3, np.ones(6), np.ones(6))
     np.testing.assert_array_equal(kin.J_theta(theta), J_ref)

@@ -1,4 +1,5 @@
 """The payload (SPEC §3, paper eqs. 4–5): mass properties ↔ a, M_t, ν^⊗."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -32,8 +33,11 @@ def test_paper_payload_is_the_uniform_cylinder():
     np.testing.assert_array_equal(p.params, [15000, 75000, 0, 0, 30e3, 515e3, 515e3, 0, 0, 0])
     np.testing.assert_allclose(p.com, [5, 0, 0], rtol=0, atol=1e-15)
     m, r, ell = 15000.0, 2.0, 10.0
-    np.testing.assert_allclose(p.inertia_about_com, np.diag([m * r * r / 2, m * (3 * r * r + ell ** 2) / 12,
-                                                            m * (3 * r * r + ell ** 2) / 12]), rtol=1e-14)
+    np.testing.assert_allclose(
+        p.inertia_about_com,
+        np.diag([m * r * r / 2, m * (3 * r * r + ell**2) / 12, m * (3 * r * r + ell**2) / 12]),
+        rtol=1e-14,
+    )
     np.testing.assert_allclose(p.inertia_about_com, np.diag([30e3, 140e3, 140e3]), rtol=1e-14)
     assert (p.length, p.radius) == (10.0, 2.0)
     assert len(PARAM_NAMES) == 10
@@ -76,8 +80,9 @@ def test_cross_operator(rng):
         np.testing.assert_allclose(X @ f, pin.Motion(nu).cross(pin.Force(f)).vector, rtol=0, atol=1e-14)
         Ipin = p.pinocchio_inertia()
         wrench = Ipin * pin.Motion(a) + pin.Motion(nu).cross(Ipin * pin.Motion(nu))
-        np.testing.assert_allclose(p.M_t @ a + X @ p.M_t @ nu, wrench.vector, rtol=1e-12,
-                                   atol=1e-12 * np.abs(wrench.vector).max())
+        np.testing.assert_allclose(
+            p.M_t @ a + X @ p.M_t @ nu, wrench.vector, rtol=1e-12, atol=1e-12 * np.abs(wrench.vector).max()
+        )
 
 
 def test_params_round_trip_and_linearity(rng):
@@ -87,8 +92,11 @@ def test_params_round_trip_and_linearity(rng):
     q = Payload.from_params(p.params)
     np.testing.assert_allclose(q.params, p.params, rtol=1e-15)
     a1, a2 = rng.standard_normal(10), rng.standard_normal(10)
-    np.testing.assert_allclose(mass_matrix_from_params(2 * a1 - 3 * a2),
-                               2 * mass_matrix_from_params(a1) - 3 * mass_matrix_from_params(a2), atol=1e-14)
+    np.testing.assert_allclose(
+        mass_matrix_from_params(2 * a1 - 3 * a2),
+        2 * mass_matrix_from_params(a1) - 3 * mass_matrix_from_params(a2),
+        atol=1e-14,
+    )
 
 
 def test_scaled_is_the_paper_sweep():
@@ -99,18 +107,23 @@ def test_scaled_is_the_paper_sweep():
     np.testing.assert_allclose(s.com, p.com, rtol=1e-15)
 
 
-@pytest.mark.parametrize("kwargs, field", [
-    (dict(mass=0.0), "payload.mass"),
-    (dict(mass=-5.0), "payload.mass"),
-    (dict(mass=np.nan), "payload.mass"),
-    (dict(first_moment=[1.0, 2.0]), "payload.first_moment"),
-    (dict(inertia=np.eye(2)), "payload.inertia"),
-    (dict(inertia=np.diag([-1.0, 1.0, 1.0])), "payload.inertia"),                 # not positive definite
-    (dict(mass=15e3, first_moment=[75e3, 0, 0], inertia=np.diag([30e3, 51.5e3, 51.5e3])),
-     "payload.inertia"),  # J_t PD, but I_com = J_t − m(|r|²1 − rrᵀ) is not
-    (dict(inertia=np.diag([1e3, 1e3, 5e3])), "payload.inertia"),                  # triangle inequality
-    (dict(inertia=np.array([[1.0, 0.5, 0], [0, 1.0, 0], [0, 0, 1.0]])), "payload.inertia"),  # asymmetric
-])
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        (dict(mass=0.0), "payload.mass"),
+        (dict(mass=-5.0), "payload.mass"),
+        (dict(mass=np.nan), "payload.mass"),
+        (dict(first_moment=[1.0, 2.0]), "payload.first_moment"),
+        (dict(inertia=np.eye(2)), "payload.inertia"),
+        (dict(inertia=np.diag([-1.0, 1.0, 1.0])), "payload.inertia"),  # not positive definite
+        (
+            dict(mass=15e3, first_moment=[75e3, 0, 0], inertia=np.diag([30e3, 51.5e3, 51.5e3])),
+            "payload.inertia",
+        ),  # J_t PD, but I_com = J_t − m(|r|²1 − rrᵀ) is not
+        (dict(inertia=np.diag([1e3, 1e3, 5e3])), "payload.inertia"),  # triangle inequality
+        (dict(inertia=np.array([[1.0, 0.5, 0], [0, 1.0, 0], [0, 0, 1.0]])), "payload.inertia"),  # asymmetric
+    ],
+)
 def test_bad_payload_raises(kwargs, field):
     """Non-physical mass properties: InputError naming the field."""
     base = dict(mass=10.0, first_moment=np.zeros(3), inertia=np.eye(3))

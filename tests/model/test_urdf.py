@@ -1,4 +1,5 @@
 """urdf/srms.urdf against SPEC §2–§4, parsed independently by yourdfpy and by Pinocchio."""
+
 from __future__ import annotations
 
 import importlib.util
@@ -23,7 +24,7 @@ SPEC_RIGID = {  # mass, principal inertia about the COM
     "link5": (52.66, (0.47, 5.37, 5.37)),
     "link6": (51.83, (2.18, 4.37, 3.24)),
 }
-SPEC_COM_X = {"link1": 0.45, "link5": 0.0, "link6": 1.397 / 2}   # "COM at mid-link", "zero length"
+SPEC_COM_X = {"link1": 0.45, "link5": 0.0, "link6": 1.397 / 2}  # "COM at mid-link", "zero length"
 
 
 @pytest.fixture(scope="module")
@@ -85,7 +86,7 @@ def test_pinocchio_and_yourdfpy_agree_on_joint_axes_and_offsets(yurdf, pmodel):
     q0 = np.zeros(pmodel.nq)
     for k, name in enumerate(JOINTS):
         j = pmodel.getJointId(name)
-        J = pin.computeJointJacobian(pmodel, data, q0, j)          # LOCAL frame of joint j
+        J = pin.computeJointJacobian(pmodel, data, q0, j)  # LOCAL frame of joint j
         axis_pin = J[3:, pmodel.idx_vs[j]]
         np.testing.assert_allclose(J[:3, pmodel.idx_vs[j]], 0.0, atol=1e-15)
         Y = yurdf.joint_map[name]

@@ -1,5 +1,6 @@
 """Every bad input of issue 6: a one-line error naming the field, exit code 2, nothing run, nothing
 written.  All of these fail in validation, so none simulates anything."""
+
 from __future__ import annotations
 
 import socket
@@ -107,7 +108,8 @@ def test_malformed_urdf_not_xml(tmp_path, capsys, fake):
 def test_malformed_urdf_invalid_robot(tmp_path, capfd, fake):
     (tmp_path / "bad.urdf").write_text(
         "<?xml version='1.0'?><robot name='x'><link name='a'/><link name='b'/>"
-        "<joint name='j' type='revolute'><parent link='a'/><child link='b'/></joint></robot>")
+        "<joint name='j' type='revolute'><parent link='a'/><child link='b'/></joint></robot>"
+    )
     # capfd sees the C-level stderr too: urdfdom's own chatter must be swallowed
     code, err, out = _run(tmp_path, capfd, "[robot]\nurdf = 'bad.urdf'\n")
     _assert_bad(code, err, out, "robot.urdf: bad.urdf is not a valid URDF", "does not specify limits")
@@ -245,14 +247,17 @@ def test_t_final_not_positive_flag(tmp_path, capsys, fake):
     _assert_bad(code, err, out, "t_final: must be > 0 s")
 
 
-@pytest.mark.parametrize("text, field", [
-    ("[controller]\nmu = nan\n", "controller.mu"),
-    ("t_final = inf\n", "t_final"),
-    ("[payload]\nmass = 1.0\nfirst_moment = [0, 0, 0]\ninertia = [1.0, -inf, 1.0]\n", "payload.inertia[1]"),
-    ("[trajectory]\ntheta_final = [0.4, 0.4, nan, 0.4, 0.4, 0.4]\n", "trajectory.theta_final[2]"),
-    ("[robot.flexible.link2]\nEI_y = -nan\n", "robot.flexible.link2.EI_y"),
-    ("[[cases]]\nname = 'a'\npayload.mass = inf\n", "cases[0].payload.mass"),
-])
+@pytest.mark.parametrize(
+    "text, field",
+    [
+        ("[controller]\nmu = nan\n", "controller.mu"),
+        ("t_final = inf\n", "t_final"),
+        ("[payload]\nmass = 1.0\nfirst_moment = [0, 0, 0]\ninertia = [1.0, -inf, 1.0]\n", "payload.inertia[1]"),
+        ("[trajectory]\ntheta_final = [0.4, 0.4, nan, 0.4, 0.4, 0.4]\n", "trajectory.theta_final[2]"),
+        ("[robot.flexible.link2]\nEI_y = -nan\n", "robot.flexible.link2.EI_y"),
+        ("[[cases]]\nname = 'a'\npayload.mass = inf\n", "cases[0].payload.mass"),
+    ],
+)
 def test_nan_inf_anywhere(tmp_path, capsys, fake, text, field):
     code, err, out = _run(tmp_path, capsys, text)
     _assert_bad(code, err, out, f"{field}: ", "is not allowed: every number must be finite")
@@ -272,8 +277,10 @@ def test_kinematic_singularity(tmp_path, capsys, fake):
 
 def test_kinematic_singularity_between_samples(tmp_path, capsys, fake):
     # the crossing falls between the path samples; the refinement still finds it
-    text = ("[trajectory]\nkind = 'waypoints'\ntheta_start = [0.1, 0.1, -0.3, 0.1, 0.1, 0.1]\n"
-            "waypoints = [[0.1, 0.1, 0.47, 0.1, 0.1, 0.1]]\ndurations = [7.3]\n")
+    text = (
+        "[trajectory]\nkind = 'waypoints'\ntheta_start = [0.1, 0.1, -0.3, 0.1, 0.1, 0.1]\n"
+        "waypoints = [[0.1, 0.1, 0.47, 0.1, 0.1, 0.1]]\ndurations = [7.3]\n"
+    )
     code, err, out = _run(tmp_path, capsys, text)
     _assert_bad(code, err, out, "kinematic singularity")
 
@@ -371,4 +378,3 @@ def test_path_that_does_not_excite_the_adaptation(tmp_path, capsys, monkeypatch)
     text = "[trajectory]\ntheta_start = [0, 0, 0.5, 0, 0, 0]\ntheta_final = [0, 0, 0.5, 0, 0, 0.4]\n"
     code, err, out = _run(tmp_path, capsys, text)
     _assert_bad(code, err, out, "controller.Gamma:", "does not excite")
-

@@ -1,4 +1,5 @@
 """Scenario files → typed dataclasses, defaults in code, the run path, the packaged scenarios."""
+
 from __future__ import annotations
 
 import argparse
@@ -12,8 +13,18 @@ import flexpin
 from flexpin import Payload, load_result
 from flexpin.cli import main
 from flexpin.errors import InputError
-from flexpin.scenario import (ControllerSpec, PayloadSpec, Scenario, TrajectorySpec, load_scenario,
-                              packaged_scenarios, prepare, run, scenario_from_args, scenario_from_dict)
+from flexpin.scenario import (
+    ControllerSpec,
+    PayloadSpec,
+    Scenario,
+    TrajectorySpec,
+    load_scenario,
+    packaged_scenarios,
+    prepare,
+    run,
+    scenario_from_args,
+    scenario_from_dict,
+)
 from flexpin.control.waypoints import WaypointTrajectory
 
 import _scenario_fakes as fakes
@@ -76,8 +87,9 @@ def test_payload_forms(tmp_path):
     scaled = scenario_from_dict({"payload": {"mass": 1500}}).payload.build()
     np.testing.assert_allclose(scaled.params, Payload.paper().scaled(1500).params)
     diag = scenario_from_dict({"payload": {"mass": 10, "first_moment": [1, 0, 0], "inertia": [1, 2, 2]}}).payload
-    full = scenario_from_dict({"payload": {"mass": 10, "first_moment": [1, 0, 0],
-                                           "inertia": [[1, 0, 0], [0, 2, 0], [0, 0, 2]]}}).payload
+    full = scenario_from_dict(
+        {"payload": {"mass": 10, "first_moment": [1, 0, 0], "inertia": [[1, 0, 0], [0, 2, 0], [0, 0, 2]]}}
+    ).payload
     assert diag == full
     assert full.build().mass == 10.0
 
@@ -91,12 +103,17 @@ def test_theta_final_broadcasts_and_lists(tmp_path):
 
 
 def test_round_trip_through_dict():
-    for s in (load_scenario("paper"), load_scenario("payload-sweep"),
-              scenario_from_dict({"controller": {"kind": "adaptive", "Gamma": [1.0] * 10, "Lambda": 2.0,
-                                                 "a_hat0": [1.0] * 10},
-                                  "trajectory": {"kind": "waypoints", "waypoints": [[0.1] * 6, [0.2] * 6],
-                                                 "durations": [3, 4]},
-                                  "robot": {"rigid": True}})):
+    for s in (
+        load_scenario("paper"),
+        load_scenario("payload-sweep"),
+        scenario_from_dict(
+            {
+                "controller": {"kind": "adaptive", "Gamma": [1.0] * 10, "Lambda": 2.0, "a_hat0": [1.0] * 10},
+                "trajectory": {"kind": "waypoints", "waypoints": [[0.1] * 6, [0.2] * 6], "durations": [3, 4]},
+                "robot": {"rigid": True},
+            }
+        ),
+    ):
         back = scenario_from_dict(s.to_dict(), source=s.source)
         assert back == s
 
@@ -120,8 +137,10 @@ def test_urdf_robot_with_explicit_booms(tmp_path):
     beams = flexpin.srms_beams()
     lines = [f"[robot]\nurdf = '{SRMS_URDF.name}'\nee_frame = 'ee'\n"]
     for name, b in beams.items():
-        lines.append(f"[robot.flexible.{name}]\n" + "".join(
-            f"{k} = {getattr(b, k)!r}\n" for k in ("length", "rho_A", "EI_y", "EI_z", "EA", "rho_J", "GJ")))
+        lines.append(
+            f"[robot.flexible.{name}]\n"
+            + "".join(f"{k} = {getattr(b, k)!r}\n" for k in ("length", "rho_A", "EI_y", "EI_z", "EA", "rho_J", "GJ"))
+        )
     f = tmp_path / "arm.toml"
     f.write_text("".join(lines).replace("True", "true"))
     (tmp_path / SRMS_URDF.name).write_bytes(SRMS_URDF.read_bytes())  # relative to the scenario file
@@ -179,9 +198,14 @@ def test_paper_path_starts_at_rest_at_a_singularity_and_passes():
 
 # ---------------------------------------------------------------------------- the run path
 def test_run_calls_run_case_with_the_scenario(tmp_path, fake):
-    s = scenario_from_dict({"t_final": 2.0, "controller": {"kind": "adaptive", "Omega_c": 2.0,
-                                                           "a_hat0": list(range(10))},
-                            "integrator": {"rtol": 1e-5, "dt_out": 0.05}, "name": "x"})
+    s = scenario_from_dict(
+        {
+            "t_final": 2.0,
+            "controller": {"kind": "adaptive", "Omega_c": 2.0, "a_hat0": list(range(10))},
+            "integrator": {"rtol": 1e-5, "dt_out": 0.05},
+            "name": "x",
+        }
+    )
     res = run(s, out=tmp_path)
     (kw,) = fake.calls
     assert kw["controller"] == "adaptive" and kw["t_final"] == 2.0 and kw["name"] == "x"
@@ -255,8 +279,9 @@ def test_view_plays_each_result(tmp_path, capsys, fake, monkeypatch):
         return Live()
 
     monkeypatch.setattr(viz, "play", play)
-    code = main(["run", "--controller", "pd", "--t-final", "1", "--out", str(tmp_path), "--quiet",
-                 "--view", "--hold", "0"])
+    code = main(
+        ["run", "--controller", "pd", "--t-final", "1", "--out", str(tmp_path), "--quiet", "--view", "--hold", "0"]
+    )
     assert code == 0, capsys.readouterr().err
     assert played == [("pd_15000kg", 18, None), "closed"]
     assert "view pd_15000kg: open http://127.0.0.1:7000/static/" in capsys.readouterr().out
@@ -274,8 +299,10 @@ def test_result_save_to_a_folder(tmp_path):
 
 
 def test_mass_override_scales_a_full_base_payload():
-    base = {"payload": {"mass": 100.0, "first_moment": [200.0, 0, 0], "inertia": [10.0, 500.0, 500.0]},
-            "cases": [{"name": "half", "payload": {"mass": 50.0}}]}
+    base = {
+        "payload": {"mass": 100.0, "first_moment": [200.0, 0, 0], "inertia": [10.0, 500.0, 500.0]},
+        "cases": [{"name": "half", "payload": {"mass": 50.0}}],
+    }
     (c,) = scenario_from_dict(base).expand()
     p = c.payload.build()
     assert p.mass == 50.0
@@ -296,7 +323,9 @@ def test_flags_that_change_a_sweep_are_refused():
     with pytest.raises(InputError, match="--controller: not allowed with a sweep scenario"):
         scenario_from_args(argparse.Namespace(scenario="payload-sweep", **ns))
     ns.update(controller=None, t_final=2.0)
-    assert all(c.t_final == 2.0 for c in scenario_from_args(argparse.Namespace(scenario="payload-sweep", **ns)).expand())
+    assert all(
+        c.t_final == 2.0 for c in scenario_from_args(argparse.Namespace(scenario="payload-sweep", **ns)).expand()
+    )
 
 
 def test_result_files_get_ordinary_permissions(tmp_path):
@@ -325,9 +354,11 @@ def test_arm_starts_on_the_path(tmp_path, fake):
 @pytest.mark.skipif(not fakes.has_experiment(), reason="flexpin.experiment not written yet")
 def test_real_waypoint_run(tmp_path, capsys):
     f = tmp_path / "wp.toml"
-    f.write_text("t_final = 0.3\n[trajectory]\nkind = 'waypoints'\n"
-                 "waypoints = [[0.3, 0.2, 0.5, 0.2, 0.1, 0.3], [0.2, 0.4, 0.6, 0.1, 0.2, 0.2]]\n"
-                 "durations = [8.0, 6.0]\n[controller]\nkind = 'fixed'\n")
+    f.write_text(
+        "t_final = 0.3\n[trajectory]\nkind = 'waypoints'\n"
+        "waypoints = [[0.3, 0.2, 0.5, 0.2, 0.1, 0.3], [0.2, 0.4, 0.6, 0.1, 0.2, 0.2]]\n"
+        "durations = [8.0, 6.0]\n[controller]\nkind = 'fixed'\n"
+    )
     assert main(["run", str(f), "--out", str(tmp_path / "o"), "--quiet"]) == 0, capsys.readouterr().err
     r = load_result(tmp_path / "o" / "wp.npz")
     assert r.ok and r.meta["scenario"]["trajectory"]["durations"] == [8.0, 6.0]

@@ -1,6 +1,7 @@
 """The derivative-pass callback of the compiled integration (flexpin.sim.compiled): exceptions
 raised in it reach the caller, Pinocchio's matrices are shared not copied, the garbage collector
 is off only inside the compiled steps."""
+
 from __future__ import annotations
 
 import gc
@@ -58,18 +59,20 @@ def test_the_derivative_matrices_are_shared_not_copied(monkeypatch):
     with pytest.raises(RuntimeError, match="moved its RNEA-derivative matrices"):
         flexpin.simulate(arm, flexpin.JointPDController(traj, 2e5, 2e6), 1.0)
     assert not S._DERIVATIVE_PASSES
-    assert gc.isenabled()   # (off during the compiled steps only)
+    assert gc.isenabled()  # (off during the compiled steps only)
 
 
 def test_the_collector_is_off_only_inside_the_compiled_steps():
     arm = flexpin.srms(payload=flexpin.Payload.paper())
     traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
     seen = []
-    res = flexpin.simulate(arm, flexpin.JointPDController(traj, 2e5, 2e6), 1.0, progress=lambda t: seen.append(gc.isenabled()))
+    res = flexpin.simulate(
+        arm, flexpin.JointPDController(traj, 2e5, 2e6), 1.0, progress=lambda t: seen.append(gc.isenabled())
+    )
     assert res.stats["compiled"] and res.status == "ok"
     assert seen and all(seen) and gc.isenabled()
     gc.disable()
-    try:   # a caller's choice is kept
+    try:  # a caller's choice is kept
         flexpin.simulate(arm, flexpin.JointPDController(traj, 2e5, 2e6), 0.2)
         assert not gc.isenabled()
     finally:
@@ -82,13 +85,19 @@ def test_an_escaped_exception_is_recognised_by_its_traceback():
 
     S = compiled
     try:
-        S._derivative_pass(-12345)   # (no such run: raises before the function's try)
+        S._derivative_pass(-12345)  # (no such run: raises before the function's try)
     except KeyError as exc:
         err = exc
     ent = SimpleNamespace(error=None)
     with S._CallbackErrors(ent):
-        sys.unraisablehook(SimpleNamespace(object=None, exc_value=err, exc_traceback=err.__traceback__,
-                                           err_msg="Exception ignored on calling ctypes callback function"))
+        sys.unraisablehook(
+            SimpleNamespace(
+                object=None,
+                exc_value=err,
+                exc_traceback=err.__traceback__,
+                err_msg="Exception ignored on calling ctypes callback function",
+            )
+        )
     assert ent.error is err
 
 
@@ -115,4 +124,4 @@ def test_an_exception_that_escaped_the_callback_is_kept():
     finally:
         sys.unraisablehook = prev
     assert isinstance(ent.error, KeyboardInterrupt)
-    assert len(seen) == 1 and isinstance(seen[0].exc_value, ValueError)   # others: the previous hook
+    assert len(seen) == 1 and isinstance(seen[0].exc_value, ValueError)  # others: the previous hook

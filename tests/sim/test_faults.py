@@ -4,6 +4,7 @@ A diverged or failed run keeps its data up to the last good time and exits 1; an
 leaves complete files or none and says which.  The plumbing is tested with a fake run_case; the
 real controllers are exercised on a short horizon when flexpin.experiment exists.
 """
+
 from __future__ import annotations
 
 import signal
@@ -23,7 +24,7 @@ from flexpin.errors import SimulationDiverged
 
 import _scenario_fakes as fakes
 
-TESTS = Path(__file__).resolve().parents[1]   # (where _scenario_fakes.py lives)
+TESTS = Path(__file__).resolve().parents[1]  # (where _scenario_fakes.py lives)
 
 
 @pytest.fixture
@@ -37,8 +38,12 @@ def _files(d: Path) -> list[str]:
 
 def test_divergence_keeps_data_and_exits_1(tmp_path, capsys, fake):
     fake.behaviour = lambda kw: fakes.fake_result(
-        kw["arm"], 12.3, "diverged", "diverged at t = 12.3 s: parameter estimates exceeded 1e3 x their scale",
-        name=kw["name"])
+        kw["arm"],
+        12.3,
+        "diverged",
+        "diverged at t = 12.3 s: parameter estimates exceeded 1e3 x their scale",
+        name=kw["name"],
+    )
     out = tmp_path / "out"
     code = main(["run", "--controller", "adaptive", "--payload-mass", "375", "--out", str(out), "--quiet"])
     cap = capsys.readouterr()
@@ -56,8 +61,8 @@ def test_divergence_keeps_data_and_exits_1(tmp_path, capsys, fake):
 
 def test_integrator_failure_reports_last_good_time(tmp_path, capsys, fake):
     fake.behaviour = lambda kw: fakes.fake_result(
-        kw["arm"], 3.1, "failed", "integrator failed at t = 3.1 s: step size fell below the minimum",
-        name=kw["name"])
+        kw["arm"], 3.1, "failed", "integrator failed at t = 3.1 s: step size fell below the minimum", name=kw["name"]
+    )
     out = tmp_path / "out"
     code = main(["run", "--controller", "fixed", "--out", str(out), "--quiet"])
     cap = capsys.readouterr()
@@ -159,7 +164,10 @@ def test_signal_during_run_writes_nothing(tmp_path, signum, exit_code):
             p.kill()
     assert p.returncode == exit_code, stderr
     name = signal.Signals(signum).name
-    assert f"interrupted by {name} while running case 'adaptive_15000kg': no file written for it; no files written" in stderr
+    assert (
+        f"interrupted by {name} while running case 'adaptive_15000kg': no file written for it; no files written"
+        in stderr
+    )
     assert stderr.strip().count("\n") == 0, stderr
     assert _files(out) == []  # no result and no temporary file either
 
@@ -194,7 +202,8 @@ def test_api_interrupt_lists_complete_files(tmp_path, monkeypatch, fake):
     e = ei.value
     assert e.case == "adaptive_375kg" and not e.during_write
     assert sorted(p.name for p in e.written) == sorted(
-        f"adaptive_{m}kg{s}" for m in (15000, 1500) for s in (".npz", "_errors.csv"))
+        f"adaptive_{m}kg{s}" for m in (15000, 1500) for s in (".npz", "_errors.csv")
+    )
     assert len(e.results) == 2
     assert "while running case 'adaptive_375kg': no file written for it; complete files:" in str(e)
     assert _files(tmp_path) == sorted(p.name for p in e.written)
@@ -245,8 +254,10 @@ def test_real_divergence_stops_keeps_data_exits_1(tmp_path, capsys):
     p = flexpin.Payload.paper().scaled(375.0)
     G = np.diag(PaperGains.design(p, CycloidalTrajectory.paper(flexpin.srms(flexible=False).rigid)).Gamma)
     f = tmp_path / "blowup.toml"
-    f.write_text(f"t_final = 1.0\n[payload]\nmass = 375.0\n[controller]\nGamma = {[float(g) * 1e7 for g in G]}\n"
-                 f"[integrator]\nrtol = 1e-4\n")
+    f.write_text(
+        f"t_final = 1.0\n[payload]\nmass = 375.0\n[controller]\nGamma = {[float(g) * 1e7 for g in G]}\n"
+        f"[integrator]\nrtol = 1e-4\n"
+    )
     out = tmp_path / "out"
     code = main(["run", str(f), "--out", str(out), "--quiet"])
     cap = capsys.readouterr()

@@ -5,6 +5,7 @@ the tip derivatives read from the RNEA-derivatives pass, numba kernels for the m
 and the 3-2-1 angles, the controller-only ∂f/∂t, the cached evaluation reused by the Jacobian —
 is compared here with the slow, independent path it replaces.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -51,7 +52,7 @@ def test_state_terms_equal_the_public_dynamics(arm):
 def test_tip_derivatives_from_the_rnea_pass_equal_the_kinematics_derivatives(arm):
     T = arm.T
     for q, v in _states(arm, 3, seed=1):
-        rho, rho_dot, J, drd = arm.tip_state_derivatives(q, v)   # forward-kinematics derivatives
+        rho, rho_dot, J, drd = arm.tip_state_derivatives(q, v)  # forward-kinematics derivatives
         pin.forwardKinematics(arm.model, arm.data, np.zeros(arm.model.nq), np.ones(arm.model.nv))
         pin.computeRNEADerivatives(arm.model, arm.data, T @ q, T @ v, T @ np.ones(arm.nq))
         J2, drd2 = arm._tip_derivatives_after_rnea(rho)
@@ -80,18 +81,18 @@ def test_trajectory_at_rest_is_the_rest_pose_and_read_only(arm):
     assert_allclose(d2.rho_dot, 0.0, atol=1e-15)
     assert_allclose(d2.rho_ddot, 0.0, atol=1e-15)
     with pytest.raises(ValueError):
-        d1.rho[0] = 1.0          # shared between instants: must not be writable
+        d1.rho[0] = 1.0  # shared between instants: must not be writable
     assert_allclose(traj(-1.0).rho, arm.rigid.F(np.zeros(6)), atol=1e-15)
 
 
 def test_fused_pass_still_reports_the_euler_singularity():
     from flexpin._kernels import plant as _kernels
 
-    R = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])   # ψ2 = π/2
+    R = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # ψ2 = π/2
     assert np.all(np.isnan(_kernels.rho_of(R, np.zeros(3))[3:]))
     rigid = flexpin.srms(flexible=False)
     q = np.zeros(rigid.nq)
-    q[0] = np.pi / 2          # at the zero pose the first joint pitches the tip: ψ2 = θ1
+    q[0] = np.pi / 2  # at the zero pose the first joint pitches the tip: ψ2 = θ1
     with pytest.raises(SingularityError):
         rigid.tip_pose(q)
     with pytest.raises(SingularityError, match="singularity"):
@@ -110,8 +111,13 @@ def adaptive_loop(arm):
 
 def _x(arm, loop, seed):
     rng = np.random.default_rng(seed)
-    return np.concatenate([rng.normal(size=arm.nq) * 0.02 + np.r_[np.full(6, 0.1), np.zeros(arm.n_modes)],
-                           rng.normal(size=arm.nq) * 0.02, arm.payload.params * 0.5])
+    return np.concatenate(
+        [
+            rng.normal(size=arm.nq) * 0.02 + np.r_[np.full(6, 0.1), np.zeros(arm.n_modes)],
+            rng.normal(size=arm.nq) * 0.02,
+            arm.payload.params * 0.5,
+        ]
+    )
 
 
 def test_time_derivative_of_the_closed_loop_by_central_differences(arm, adaptive_loop):
@@ -130,9 +136,9 @@ def test_time_derivative_of_the_closed_loop_by_central_differences(arm, adaptive
 def test_jacobian_reusing_the_cached_evaluation_equals_a_fresh_one(arm, adaptive_loop):
     loop = adaptive_loop
     x = _x(arm, loop, 4)
-    loop(2.0, x)                                  # cache the evaluation at (2, x)
+    loop(2.0, x)  # cache the evaluation at (2, x)
     J1, d1 = loop.jacobian_and_time_derivative(2.0, x)
-    loop(2.0, x + 1e-3)                           # cache something else
+    loop(2.0, x + 1e-3)  # cache something else
     J2, d2 = loop.jacobian_and_time_derivative(2.0, x.copy())
     assert_allclose(J1, J2, rtol=0, atol=1e-12 * np.abs(J2).max())
     assert_allclose(d1, d2, rtol=0, atol=1e-12 * max(1.0, np.abs(d2).max()))
@@ -143,7 +149,7 @@ def test_cache_is_not_fooled_by_a_state_array_modified_in_place(arm, adaptive_lo
     x = _x(arm, loop, 5)
     x_other = _x(arm, loop, 6)
     loop(2.0, x)
-    x[:] = x_other                 # the caller reuses its buffer
+    x[:] = x_other  # the caller reuses its buffer
     J1, _ = loop.jacobian_and_time_derivative(2.0, x)
     loop._last = None
     J2, _ = loop.jacobian_and_time_derivative(2.0, x_other.copy())
@@ -163,22 +169,27 @@ def _laws(arm):
 
     def meddling(t, q, v):
         # a torque law that uses Pinocchio on the arm's own data (a truth-side law may)
-        pin.computeRNEADerivatives(arm.model, arm.data, np.zeros(arm.model.nq), np.ones(arm.model.nv),
-                                   np.ones(arm.model.nv))
+        pin.computeRNEADerivatives(
+            arm.model, arm.data, np.zeros(arm.model.nq), np.ones(arm.model.nv), np.ones(arm.model.nv)
+        )
         return callable_pd(t, q, v)
 
-    out = {name: flexpin.make_controller(name, arm.rigid, traj, gains, a=arm.payload.params)
-           for name in ("pd", "fixed", "adaptive")}
-    out["fixed_as_printed"] = flexpin.FixedParameterController(arm.rigid, traj, gains, a=arm.payload.params,
-                                                               eq30="as_printed")
+    out = {
+        name: flexpin.make_controller(name, arm.rigid, traj, gains, a=arm.payload.params)
+        for name in ("pd", "fixed", "adaptive")
+    }
+    out["fixed_as_printed"] = flexpin.FixedParameterController(
+        arm.rigid, traj, gains, a=arm.payload.params, eq30="as_printed"
+    )
     out["joint_pd"] = flexpin.JointPDController(traj, 2e5, 2e6)
     out["callable"] = callable_pd
     out["meddling_callable"] = meddling
     return out
 
 
-@pytest.mark.parametrize("law", ["pd", "fixed", "adaptive", "fixed_as_printed", "joint_pd", "callable",
-                                 "meddling_callable"])
+@pytest.mark.parametrize(
+    "law", ["pd", "fixed", "adaptive", "fixed_as_printed", "joint_pd", "callable", "meddling_callable"]
+)
 def test_closed_loop_jacobian_blocks_against_central_differences(arm, law):
     """Each block of ∂f/∂x (rows q̈, ż; columns q, q̇, z) and ∂f/∂t against central differences,
     each relative to its own size, for every kind of torque law."""
@@ -187,8 +198,13 @@ def test_closed_loop_jacobian_blocks_against_central_differences(arm, law):
     loop = _ClosedLoop(arm, _as_controller(_laws(arm)[law]))
     rng = np.random.default_rng(8)
     n, nz = arm.nq, loop.nz
-    x = np.concatenate([rng.normal(size=n) * 0.02 + np.r_[np.full(6, 0.1), np.zeros(arm.n_modes)],
-                        rng.normal(size=n) * 0.02, arm.payload.params * 0.5 if nz else np.zeros(0)])
+    x = np.concatenate(
+        [
+            rng.normal(size=n) * 0.02 + np.r_[np.full(6, 0.1), np.zeros(arm.n_modes)],
+            rng.normal(size=n) * 0.02,
+            arm.payload.params * 0.5 if nz else np.zeros(0),
+        ]
+    )
     t = 6.0
     loop(t, x)
     J, dfdt = loop.jacobian_and_time_derivative(t, x)
@@ -212,7 +228,7 @@ def test_closed_loop_jacobian_blocks_against_central_differences(arm, law):
                 continue
             # analytic against central differences with h = 1e-4: truncation ~1e-8 relative
             assert np.abs(A - B).max() <= 1e-5 * np.abs(B).max(), (rn, cn, np.abs(A - B).max() / np.abs(B).max())
-    assert_allclose(J[:n, n:2 * n], np.eye(n), atol=0)
+    assert_allclose(J[:n, n : 2 * n], np.eye(n), atol=0)
     assert np.abs(dfdt - dfdt_fd).max() <= 1e-5 * max(np.abs(dfdt_fd).max(), 1e-12)
 
 
@@ -227,7 +243,7 @@ def test_wrong_sized_torque_is_a_clear_error(arm):
 def test_trajectory_through_the_euler_singularity_raises(arm):
     traj = flexpin.CycloidalTrajectory(flexpin.srms(flexible=False).rigid, [np.pi, 0, 0, 0, 0, 0], 20.0)
     with pytest.raises(SingularityError):
-        traj(10.0)             # θ1 = π/2 mid-way: ψ2 = π/2
+        traj(10.0)  # θ1 = π/2 mid-way: ψ2 = π/2
 
 
 def test_hot_path_without_the_world_convention_matches(arm):

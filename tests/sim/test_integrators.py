@@ -1,4 +1,5 @@
 """The stiff integrators against problems with known answers (issue 7)."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -24,15 +25,14 @@ def test_stiff_linear_oscillator_matches_matrix_exponential(tableau):
     the spectrum of flexpin's closed loop — against expm(A t) y0."""
     w1, w2, lam = 3000.0, 35.0, -1.0e4
     A = np.zeros((5, 5))
-    A[0, 1], A[1, 0] = 1.0, -w1 ** 2
-    A[2, 3], A[3, 2] = 1.0, -w2 ** 2
+    A[0, 1], A[1, 0] = 1.0, -(w1**2)
+    A[2, 3], A[3, 2] = 1.0, -(w2**2)
     A[4, 4] = lam
     A[4, 2] = 50.0  # couple the pole to the slow mode
     y0 = np.array([1e-6, 0.0, 0.1, 0.0, 1.0])
     t_end = 2.0
     exact = expm(A * t_end) @ y0
-    s = _run(Rosenbrock(lambda t, y: A @ y, lambda t, y: A, 0.0, y0, t_end, rtol=1e-9, atol=1e-12,
-                        tableau=tableau))
+    s = _run(Rosenbrock(lambda t, y: A @ y, lambda t, y: A, 0.0, y0, t_end, rtol=1e-9, atol=1e-12, tableau=tableau))
     # slow mode to the tolerance; the unresolved 3 000 rad/s mode is damped (L-stability), never amplified
     np.testing.assert_allclose(s.y[2:], exact[2:], rtol=0, atol=1e-7)
     assert np.hypot(s.y[0], s.y[1] / w1) <= 1.0001 * np.hypot(y0[0], y0[1] / w1)
@@ -42,8 +42,9 @@ def test_stiff_linear_oscillator_matches_matrix_exponential(tableau):
 def test_observed_order_on_a_nonlinear_nonautonomous_problem(tableau):
     """Fixed steps h, h/2, h/4: the error falls by ≈ 2^p per halving (observed order in
     [p − 0.4, p + 1]; RODAS4 and ROS4 p = 4, Rodas5P p = 5)."""
+
     def f(t, y):
-        return np.array([-y[0] ** 2 * np.sin(t) + y[1], -y[1] + np.cos(3 * t)])
+        return np.array([-(y[0] ** 2) * np.sin(t) + y[1], -y[1] + np.cos(3 * t)])
 
     def jac(t, y):
         return np.array([[-2 * y[0] * np.sin(t), 1.0], [0.0, -1.0]])
@@ -74,8 +75,13 @@ def test_closed_loop_jacobian_matches_finite_differences(closed_loop):
     ctrl = flexpin.make_controller("adaptive", arm.rigid, traj, gains, a=arm.payload.params)
     loop = _ClosedLoop(arm, ctrl)
     rng = np.random.default_rng(0)
-    x = np.concatenate([rng.normal(size=arm.nq) * 0.02 + np.r_[np.full(6, 0.1), np.zeros(arm.n_modes)],
-                        rng.normal(size=arm.nq) * 0.02, arm.payload.params * 0.5])
+    x = np.concatenate(
+        [
+            rng.normal(size=arm.nq) * 0.02 + np.r_[np.full(6, 0.1), np.zeros(arm.n_modes)],
+            rng.normal(size=arm.nq) * 0.02,
+            arm.payload.params * 0.5,
+        ]
+    )
     J = loop.jacobian(5.0, x)
     Jfd = np.zeros_like(J)
     for i in range(x.size):
@@ -104,13 +110,23 @@ def test_rodas4_agrees_with_scipy_radau_on_the_closed_loop(closed_loop):
 @pytest.mark.parametrize("tableau", [RODAS4, RODAS5P, ROS4], ids=lambda t: t.name)
 def test_dense_output_is_third_order_accurate_inside_steps(tableau):
     """y' = −y + sin t: the interpolant between accepted steps against the exact solution."""
+
     def exact(t):
         return 1.5 * np.exp(-t) + 0.5 * (np.sin(t) - np.cos(t))
 
     errs = []
     for N in (10, 20, 40):
-        s = Rosenbrock(lambda t, y: -y + np.sin(t), lambda t, y: -np.eye(1), 0.0, [1.0], 2.0,
-                       rtol=1.0, atol=1e6, h0=2.0 / N, tableau=tableau)
+        s = Rosenbrock(
+            lambda t, y: -y + np.sin(t),
+            lambda t, y: -np.eye(1),
+            0.0,
+            [1.0],
+            2.0,
+            rtol=1.0,
+            atol=1e6,
+            h0=2.0 / N,
+            tableau=tableau,
+        )
         s.fac_max, s.safety = 1.0, 1e9
         e = 0.0
         while s.status == "running":

@@ -2,6 +2,7 @@
 the 3-2-1 Euler singularity and a flexpin error in the law end it as "failed"; the output samples
 never stop a run (NaN angles where they are undefined, the orientation kept as a quaternion); a
 user's own bug propagates unchanged."""
+
 from __future__ import annotations
 
 import numpy as np
@@ -25,16 +26,17 @@ def test_quaternion_of_the_321_angles_is_the_rotation(rng):
     assert_allclose(np.linalg.norm(q, axis=1), 1.0, rtol=0, atol=1e-15)
     assert np.all(q[:, 3] >= 0)
     for p, qi in zip(psi, q):
-        R = pin.Quaternion(qi[3], qi[0], qi[1], qi[2]).toRotationMatrix()   # (w, x, y, z) constructor
+        R = pin.Quaternion(qi[3], qi[0], qi[1], qi[2]).toRotationMatrix()  # (w, x, y, z) constructor
         assert_allclose(R, rotation_321(p), rtol=0, atol=1e-14)
 
 
 def test_a_torque_function_at_the_euler_singularity_gives_a_failed_result(rigid):
     """The issue's case: a plain torque function that refuses the tip near the Euler singularity
     (as arm.tip_pose does at it), the rigid SRMS thrown through θ1 = π/2 at 0.5 rad/s."""
+
     def torque(t, q, v):
         R = rigid.tip_placement(q).rotation
-        if np.hypot(R[0, 0], R[1, 0]) < 1e-2:     # |ψ2| within 0.01 rad of π/2
+        if np.hypot(R[0, 0], R[1, 0]) < 1e-2:  # |ψ2| within 0.01 rad of π/2
             raise flexpin.SingularityError("my law needs the 3-2-1 angles: the tip is near the Euler singularity")
         return np.zeros(6)
 
@@ -55,17 +57,21 @@ def test_samples_at_the_singularity_have_nan_angles_and_a_quaternion(rigid):
     there carry NaN angles and a finite orientation that matches the kinematics."""
     q0, v0 = np.zeros(rigid.nq), np.zeros(rigid.nq)
     q0[0] = np.pi / 2 - 0.05
-    v0[0] = 0.05 / 0.5      # through π/2 at exactly t = 0.5 s, a sample time
+    v0[0] = 0.05 / 0.5  # through π/2 at exactly t = 0.5 s, a sample time
     r = flexpin.simulate(rigid, lambda t, q, v: np.zeros(6), 1.0, q0=q0, v0=v0, dt_out=0.01)
     assert r.status == "ok", r.message
     i = int(np.argmin(np.abs(r.t - 0.5)))
     R = rigid.tip_placement(r.q[i]).rotation
-    if np.hypot(R[0, 0], R[1, 0]) < 1e-6:         # (the sample is at the singularity itself)
+    if np.hypot(R[0, 0], R[1, 0]) < 1e-6:  # (the sample is at the singularity itself)
         assert np.all(np.isnan(r.tip_pose[i, 3:])) and np.all(np.isfinite(r.tip_pose[i, :3]))
     for j in (0, i, len(r.t) - 1):
         qj = r.tip_quaternion[j]
-        assert_allclose(pin.Quaternion(qj[3], qj[0], qj[1], qj[2]).toRotationMatrix(),
-                        rigid.tip_placement(r.q[j]).rotation, rtol=0, atol=1e-9)
+        assert_allclose(
+            pin.Quaternion(qj[3], qj[0], qj[1], qj[2]).toRotationMatrix(),
+            rigid.tip_placement(r.q[j]).rotation,
+            rtol=0,
+            atol=1e-9,
+        )
 
 
 def test_a_stalled_run_ends_in_bounded_time():

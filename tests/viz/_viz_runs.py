@@ -1,5 +1,6 @@
 """Runs for the tests of tests/viz: a short SRMS run under joint PD (tests/test_viz.py) and a
 synthetic UR5 run (the viewer only needs t, q and meta; no simulation of the 3 000 rad/s forearm)."""
+
 from __future__ import annotations
 
 import os
@@ -10,8 +11,17 @@ import numpy as np
 import flexpin
 
 CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if os.path.exists("/usr/bin/chromium") else None)
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic",
-         "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
 
 
 def browser_missing() -> str | None:
@@ -38,11 +48,19 @@ def ur5_run(urdf_path: str, t_final: float = 2.0, n: int = 41) -> flexpin.Result
     t = np.linspace(0.0, t_final, n)
     q = np.zeros((n, arm.nq))
     s = t / t_final
-    q[:, :arm.n_joints] = 0.6 * (s - np.sin(2 * np.pi * s) / (2 * np.pi))[:, None] * np.array([1, -0.5, 0.8, 0, 1, 0])
-    q[:, arm.n_joints] = 2e-3 * np.sin(2 * np.pi * 2.0 * t)          # v_1
-    q[:, arm.n_joints + 2] = 1e-3 * np.cos(2 * np.pi * 2.0 * t)      # w_1
+    q[:, : arm.n_joints] = 0.6 * (s - np.sin(2 * np.pi * s) / (2 * np.pi))[:, None] * np.array([1, -0.5, 0.8, 0, 1, 0])
+    q[:, arm.n_joints] = 2e-3 * np.sin(2 * np.pi * 2.0 * t)  # v_1
+    q[:, arm.n_joints + 2] = 1e-3 * np.cos(2 * np.pi * 2.0 * t)  # w_1
     z = np.zeros((n, 2 * arm.nq))
     tip = np.array([arm.tip_pose(qq) for qq in q])
-    return flexpin.Result(t=t, q=q, v=np.zeros_like(q), z=z, tau=np.zeros((n, arm.n_joints)), tip_pose=tip,
-                          tip_velocity=np.zeros((n, 6)), t_end=float(t[-1]),
-                          meta={"arm": arm.describe(), "name": "ur5-synthetic", "controller": "none (kinematic)"})
+    return flexpin.Result(
+        t=t,
+        q=q,
+        v=np.zeros_like(q),
+        z=z,
+        tau=np.zeros((n, arm.n_joints)),
+        tip_pose=tip,
+        tip_velocity=np.zeros((n, 6)),
+        t_end=float(t[-1]),
+        meta={"arm": arm.describe(), "name": "ur5-synthetic", "controller": "none (kinematic)"},
+    )

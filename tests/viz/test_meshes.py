@@ -1,5 +1,6 @@
 """flexpin.viz.meshes: package:// URIs resolved like Pinocchio / example-robot-data; a missing mesh
 becomes a stand-in shape with one warning naming the file (no browser; see test_ur5_browser.py)."""
+
 from __future__ import annotations
 
 import re
@@ -86,4 +87,4 @@ def test_view_of_a_ur5_run_writes_a_page(ur5_urdf, tmp_path, capsys):
     run = flexpin.save_result(ur5_run(ur5_urdf), tmp_path / "ur5.npz")
     assert main(["view", str(run), "--html", str(tmp_path / "ur5.html"), "--strain"]) == 0
     assert "wrote" in capsys.readouterr().out
-    assert (tmp_path / "ur5.html").stat().st_size > 1_000_000      # the DAE meshes are inlined
+    assert (tmp_path / "ur5.html").stat().st_size > 1_000_000  # the DAE meshes are inlined

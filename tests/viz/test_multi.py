@@ -1,5 +1,6 @@
 """flexpin.viz.multi without a browser: several runs in one scene, the CLI, the live server.
 (The same scenes in Chromium: test_report_browser.py::test_two_runs_in_one_scene.)"""
+
 from __future__ import annotations
 
 import re
@@ -36,14 +37,16 @@ def _draw(paths, layout, **kw):
 
 def test_offset_and_overlay(two):
     info, runs, _ = _draw(two, "offset")
-    per_run = 2 * (6 + 20 + 1) + 3                       # pose tracks + trail visibility
+    per_run = 2 * (6 + 20 + 1) + 3  # pose tracks + trail visibility
     assert info["n_tracks"] == 2 * per_run
     assert info["duration"] == pytest.approx(1.5)
     assert np.linalg.norm(info["offsets"][0]) == 0 and np.linalg.norm(info["offsets"][1]) > 10
     assert info["labels"] == ["a: joint PD, payload 15000 kg", "b: joint PD, payload 15000 kg"]
     # one magnification for both: the smaller of their defaults
-    own = [viz.default_magnification(flexpin.arm_from_description(r.meta["arm"]), r.q)
-           for r in map(flexpin.load_result, two)]
+    own = [
+        viz.default_magnification(flexpin.arm_from_description(r.meta["arm"]), r.q)
+        for r in map(flexpin.load_result, two)
+    ]
     assert info["magnification"] == min(own) == runs[1][1].magnification
     info2, _, _ = _draw(two, "overlay")
     assert all(np.linalg.norm(o) == 0 for o in info2["offsets"])
@@ -53,7 +56,7 @@ def test_one_strain_scale_for_all_runs(two):
     info, runs, _ = _draw(two, "overlay", strain=True)
     fields = [f for *_, f in runs]
     assert fields[0].vmax == fields[1].vmax == info["vmax"] == max(f.peak for f in fields)
-    assert info["n_tracks"] == 2 * (2 * 27 + 3 + 20)     # + one colour track per segment
+    assert info["n_tracks"] == 2 * (2 * 27 + 3 + 20)  # + one colour track per segment
 
 
 def test_bad_layout(two):
@@ -75,8 +78,11 @@ def test_cli_one_run_is_unchanged(two, tmp_path, capsys):
     out = tmp_path / "one.html"
     assert main(["view", str(two[0]), "--html", str(out)]) == 0
     msg = capsys.readouterr().out
-    assert re.fullmatch(r"wrote \S+one\.html \(\d+\.\d\d MB, 46 keyframes at 30/s, deflections ×\d+, "
-                        r"plays 1\.50 s\)\n", msg)
+    assert re.fullmatch(
+        r"wrote \S+one\.html \(\d+\.\d\d MB, 46 keyframes at 30/s, deflections ×\d+, "
+        r"plays 1\.50 s\)\n",
+        msg,
+    )
     assert "flexpin-legend" not in out.read_text(encoding="utf-8")
 
 

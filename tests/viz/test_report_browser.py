@@ -4,6 +4,7 @@ Chromium is Debian's /usr/bin/chromium driven by Playwright over file:// URLs wi
 request aborted (see tests/test_viz_browser.py); without it these tests are skipped, except in CI
 (CI=true), where they fail.  Screenshots go to $FLEXPIN_REPORT_DIR (default: a temporary folder).
 """
+
 from __future__ import annotations
 
 import io
@@ -41,8 +42,9 @@ def browser(tmp_path_factory):
 
     profile = tmp_path_factory.mktemp("chromium-profile")
     with sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(str(profile), executable_path=CHROMIUM, args=FLAGS,
-                                                   headless=True, viewport={"width": 1280, "height": 900})
+        ctx = p.chromium.launch_persistent_context(
+            str(profile), executable_path=CHROMIUM, args=FLAGS, headless=True, viewport={"width": 1280, "height": 900}
+        )
         yield ctx
         ctx.close()
 
@@ -81,8 +83,10 @@ def report(runs, tmp_path_factory):
     ax.plot(r.t, r.tip_pose[:, :3] - r.extra["rho_d"][:, :3])
     fig.savefig(d / "fig_err.png", dpi=80)
     plt.close(fig)
-    md = ("# A report\n\nSome **text** with `code`.\n\n| run | x (m) |\n|---|---|\n| `small` | 0.1 |\n\n"
-          "![The errors](fig_err.png)\n\n*The errors.*\n\n## After\n\nThe end.\n")
+    md = (
+        "# A report\n\nSome **text** with `code`.\n\n| run | x (m) |\n|---|---|\n| `small` | 0.1 |\n\n"
+        "![The errors](fig_err.png)\n\n*The errors.*\n\n## After\n\nThe end.\n"
+    )
     info = viz_report.write_report_html(d / "report.html", md, d, {"fig_err.png": [p for _, p in runs]})
     return d / "report.html", info
 
@@ -96,7 +100,7 @@ def _open(browser, path: Path):
     page.goto(path.as_uri())
     page.wait_for_function("window.flexpin_loaded === true", timeout=60_000)
     assert errors == []
-    assert [u for u in requests if not u.startswith(("file:", "data:"))] == []   # no network at all
+    assert [u for u in requests if not u.startswith(("file:", "data:"))] == []  # no network at all
     return page
 
 
@@ -195,23 +199,27 @@ def test_slider_moves_the_replay_and_the_plot_cursor(browser, report, runs, repo
     arm = flexpin.arm_from_description(run.meta["arm"])
     poses = []
     for t in (0.4, 1.2):
-        page.locator(f"{sel} input.time").fill(str(t))            # a user's drag: 'input' events
+        page.locator(f"{sel} input.time").fill(str(t))  # a user's drag: 'input' events
         x = page.evaluate(JS_CURSOR, 0)
         assert x == pytest.approx(axis["x0"] + axis["w"] * (t - axis["t0"]) / (axis["t1"] - axis["t0"]), abs=0.02)
         assert page.evaluate("flexpin_replays[0].viewer.animator.actions[0].time") == pytest.approx(t, abs=1e-6)
         assert page.locator(f"{sel} .tlabel").inner_text() == f"t = {t:.2f} s"
-        poses.append(page.evaluate("""() => { const v = flexpin_replays[0].viewer; v.scene.updateMatrixWorld(true);
+        poses.append(
+            page.evaluate("""() => { const v = flexpin_replays[0].viewer; v.scene.updateMatrixWorld(true);
             let n = v.scene_tree; for (const p of ['meshcat','flexpin','booms','link3','seg9']) n = n.children[p];
-            return Array.from(n.object.matrixWorld.elements.slice(12, 15)); }"""))
-    assert np.linalg.norm(np.subtract(poses[1], poses[0])) > 0.05      # the arm moved with the slider
+            return Array.from(n.object.matrixWorld.elements.slice(12, 15)); }""")
+        )
+    assert np.linalg.norm(np.subtract(poses[1], poses[0])) > 0.05  # the arm moved with the slider
     # and the replay's position at t = 1.2 s is the run's (magnification of the replay)
     mag = page.evaluate("""() => parseFloat(document.querySelector('#replay-0 .replay-head').innerText
                             .split('×')[1])""")
     q = magnified(arm, interpolate_rows(run.t, run.q, np.array([1.2]))[0], mag)
     L = arm.links[1].beam.length
     p, _ = arm.link_centreline(q, "link3", [0.9 * L, L])
-    root = np.array(page.evaluate("""() => { const v = flexpin_replays[0].viewer;
-        return Array.from(v.scene_tree.children['meshcat'].children['flexpin'].object.matrixWorld.elements); }"""))
+    root = np.array(
+        page.evaluate("""() => { const v = flexpin_replays[0].viewer;
+        return Array.from(v.scene_tree.children['meshcat'].children['flexpin'].object.matrixWorld.elements); }""")
+    )
     R = root.reshape(4, 4).T
     np.testing.assert_allclose(np.linalg.solve(R, np.r_[poses[1], 1.0])[:3], 0.5 * (p[0] + p[1]), atol=3e-3)
     page.locator(f"{sel}").screenshot(path=str(report_dir / "report_slider_t1.2.png"))
@@ -257,8 +265,8 @@ def test_two_runs_in_one_scene(browser, runs, tmp_path, report_dir, layout):
     assert main(["view", str(pa), str(pb), "--html", str(out), "--layout", layout, "--magnification", "5"]) == 0
     page = _open(browser, out)
     anim = page.evaluate("() => ({n: viewer.animator.actions.length, d: viewer.animator.duration})")
-    per_run = 6 + 2 * N_SEG + 1 + 3                  # links, segments, payload; 3 trail pieces
-    assert anim["n"] == 2 * per_run and anim["d"] == pytest.approx(1.5, rel=1e-6)   # one shared animation
+    per_run = 6 + 2 * N_SEG + 1 + 3  # links, segments, payload; 3 trail pieces
+    assert anim["n"] == 2 * per_run and anim["d"] == pytest.approx(1.5, rel=1e-6)  # one shared animation
     arm = flexpin.arm_from_description(ra.meta["arm"])
     info_offsets = []
     for i, run in enumerate((ra, rb)):
@@ -270,16 +278,16 @@ def test_two_runs_in_one_scene(browser, runs, tmp_path, report_dir, layout):
         info_offsets.append(T[:3, 3] - 0.5 * (p[0] + p[1]))
     np.testing.assert_allclose(info_offsets[0], 0.0, atol=3e-3)
     if layout == "overlay":
-        np.testing.assert_allclose(info_offsets[1], 0.0, atol=3e-3)        # same base
+        np.testing.assert_allclose(info_offsets[1], 0.0, atol=3e-3)  # same base
         faded = page.evaluate("""() => viewer.scene_tree.children['meshcat'].children['flexpin'].children['run1']
             .children['booms'].children['link2'].children['seg0'].children['<object>'].object.material.opacity""")
         assert faded == pytest.approx(viz_multi.OVERLAY_OPACITY)
         n_desired = page.evaluate("""() => ['run0', 'run1'].filter(r => viewer.scene_tree.children['meshcat']
             .children['flexpin'].children[r].children['desired_path'] !== undefined).length""")
-        assert n_desired == 1                                                 # the desired path drawn once
+        assert n_desired == 1  # the desired path drawn once
     else:
-        assert np.linalg.norm(info_offsets[1]) > 10.0                         # side by side
-        np.testing.assert_allclose(info_offsets[1][1], 0.0, atol=3e-3)        # on the same level
+        assert np.linalg.norm(info_offsets[1]) > 10.0  # side by side
+        np.testing.assert_allclose(info_offsets[1][1], 0.0, atol=3e-3)  # on the same level
     page.evaluate("viewer.set_dirty()")
     page.evaluate(JS_FRAME_DRAWN)
     page.screenshot(path=str(report_dir / f"two_runs_{layout}.png"))
@@ -297,8 +305,15 @@ JS_MESHES = """(links) => links.map(l => {
     return c;
 })"""
 
-UR5_LINKS = ["base_link", "shoulder_link", "upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link",
-             "wrist_3_link"]
+UR5_LINKS = [
+    "base_link",
+    "shoulder_link",
+    "upper_arm_link",
+    "forearm_link",
+    "wrist_1_link",
+    "wrist_2_link",
+    "wrist_3_link",
+]
 
 
 def test_ur5_meshes_in_chromium(browser, ur5_urdf, tmp_path, report_dir):

@@ -12,6 +12,7 @@ EI Σ ψ_k''(x) q_k is the best approximation of P (L − x) in the strain-energ
   x ≈ 0.8 L, and 4.4 % at the root) — the test bounds them by 7 % and 8 %, and checks that they
   shrink with more modes (6 modes: 1.4 % and 2.5 %).
 """
+
 from __future__ import annotations
 
 import dataclasses
@@ -21,10 +22,17 @@ import pytest
 
 import flexpin
 from flexpin.model.beam import srms_beams
-from flexpin.viz.strain import (PEAK_STATIONS, bending_moment, colormap, curvature_shapes, format_moment,
-                                legend_html, strain_field)
+from flexpin.viz.strain import (
+    PEAK_STATIONS,
+    bending_moment,
+    colormap,
+    curvature_shapes,
+    format_moment,
+    legend_html,
+    strain_field,
+)
 
-P = 1000.0   # N
+P = 1000.0  # N
 
 
 def _static_tip_load(beam, direction):
@@ -43,11 +51,11 @@ def test_curvature_shapes_are_second_derivatives_of_the_displacement_shapes(boom
     """C(x) against a central second difference of Φ(x) (Beam.shapes), both planes."""
     x = np.linspace(0.3, boom.length - 0.3, 9)
     h = 1e-3
-    d2 = (boom.shapes(x + h)[0] - 2 * boom.shapes(x)[0] + boom.shapes(x - h)[0]) / h ** 2
+    d2 = (boom.shapes(x + h)[0] - 2 * boom.shapes(x)[0] + boom.shapes(x - h)[0]) / h**2
     C = curvature_shapes(boom, x)
-    np.testing.assert_allclose(C[:, 0], d2[:, 1], rtol=1e-5, atol=1e-6 * np.abs(C).max())   # v'' from Φ_y
-    np.testing.assert_allclose(C[:, 1], d2[:, 2], rtol=1e-5, atol=1e-6 * np.abs(C).max())   # w'' from Φ_z
-    assert np.all(C[:, :, 2 * boom.n_bending:] == 0.0)          # stretch and torsion bend nothing
+    np.testing.assert_allclose(C[:, 0], d2[:, 1], rtol=1e-5, atol=1e-6 * np.abs(C).max())  # v'' from Φ_y
+    np.testing.assert_allclose(C[:, 1], d2[:, 2], rtol=1e-5, atol=1e-6 * np.abs(C).max())  # w'' from Φ_z
+    assert np.all(C[:, :, 2 * boom.n_bending :] == 0.0)  # stretch and torsion bend nothing
 
 
 def test_static_cantilever_moment_is_the_ritz_projection_of_P_L_minus_x(boom):
@@ -57,7 +65,7 @@ def test_static_cantilever_moment_is_the_ritz_projection_of_P_L_minus_x(boom):
     Mz, My, M = bending_moment(boom, q, x)
     exact = P * (L - x)
     # the independent projection: least squares of P(L − x) on ψ1'', ψ2'' (trapezoidal quadrature)
-    B = curvature_shapes(boom, x)[:, 0, :boom.n_bending] * boom.EI_z
+    B = curvature_shapes(boom, x)[:, 0, : boom.n_bending] * boom.EI_z
     w = np.full_like(x, x[1] - x[0])
     w[[0, -1]] *= 0.5
     coef = np.linalg.solve(B.T @ (w[:, None] * B), B.T @ (w * exact))
@@ -65,11 +73,11 @@ def test_static_cantilever_moment_is_the_ritz_projection_of_P_L_minus_x(boom):
     np.testing.assert_allclose(My, 0.0, atol=1e-9 * P * L)
     np.testing.assert_allclose(M, np.abs(Mz), atol=1e-9 * P * L)
     err = Mz - exact
-    rms = np.sqrt(np.sum(w * err ** 2) / np.sum(w * exact ** 2))
+    rms = np.sqrt(np.sum(w * err**2) / np.sum(w * exact**2))
     assert rms < 0.07
     assert np.abs(err).max() < 0.08 * P * L
-    assert abs(M[0] - P * L) < 0.05 * P * L                      # the root moment, within 5 %
-    assert M[-1] == pytest.approx(0.0, abs=1e-9 * P * L)         # free end: no moment
+    assert abs(M[0] - P * L) < 0.05 * P * L  # the root moment, within 5 %
+    assert M[-1] == pytest.approx(0.0, abs=1e-9 * P * L)  # free end: no moment
 
 
 def test_more_modes_converge_to_beam_theory(boom):
@@ -90,7 +98,7 @@ def test_both_planes_combine(boom):
     Mz, My, M = bending_moment(boom, _static_tip_load(boom, (c, s)), x)
     M1 = bending_moment(boom, _static_tip_load(boom, (1.0, 0.0)), x)[0]
     np.testing.assert_allclose(Mz, c * M1, rtol=1e-12, atol=1e-9)
-    np.testing.assert_allclose(My, s * M1, rtol=1e-12, atol=1e-9)   # EI_y = EI_z on the SRMS
+    np.testing.assert_allclose(My, s * M1, rtol=1e-12, atol=1e-9)  # EI_y = EI_z on the SRMS
     np.testing.assert_allclose(M, np.abs(M1), rtol=1e-12, atol=1e-9)
 
 
@@ -100,14 +108,14 @@ def test_strain_field_of_a_run_and_its_peak():
     rng = np.random.default_rng(3)
     t = np.linspace(0.0, 2.0, 21)
     q = np.zeros((len(t), arm.nq))
-    q[:, arm.n_joints:] = 1e-3 * rng.standard_normal((len(t), arm.nq - arm.n_joints))
+    q[:, arm.n_joints :] = 1e-3 * rng.standard_normal((len(t), arm.nq - arm.n_joints))
     lk = arm.links[1]
-    q[13, lk.coord_slice.start] = 0.05                    # a large v_1 on link3 at t = 1.3 s
+    q[13, lk.coord_slice.start] = 0.05  # a large v_1 on link3 at t = 1.3 s
     ft = np.array([0.0, 0.65, 1.3])
     field = strain_field(arm, t, q, ft, n_segments=4)
     mid = (np.arange(4) + 0.5) * lk.beam.length / 4
     np.testing.assert_allclose(field.values[lk.name][2], bending_moment(lk.beam, q[13, lk.coord_slice], mid)[2])
-    qi = 0.5 * (q[6] + q[7])                              # 0.65 s: halfway between two samples
+    qi = 0.5 * (q[6] + q[7])  # 0.65 s: halfway between two samples
     np.testing.assert_allclose(field.values[lk.name][1], bending_moment(lk.beam, qi[lk.coord_slice], mid)[2])
     assert field.peak_link == lk.name and field.peak_t == pytest.approx(1.3)
     xs = np.linspace(0.0, lk.beam.length, PEAK_STATIONS)
@@ -121,7 +129,7 @@ def test_colour_scale_and_legend():
     rgb = colormap([0.0, 0.5, 1.0, 2.0], 1.0)
     np.testing.assert_allclose(rgb[0], [0.267, 0.005, 0.329])
     np.testing.assert_allclose(rgb[2], [0.993, 0.906, 0.144])
-    np.testing.assert_allclose(rgb[3], rgb[2])           # clipped at the top of the scale
+    np.testing.assert_allclose(rgb[3], rgb[2])  # clipped at the top of the scale
     assert len({tuple(c) for c in colormap(np.linspace(0, 1, 50), 1.0)}) == 50
     assert format_moment(1.54e5) == "154 kN·m" and format_moment(1.38e6) == "1.38 MN·m"
     html = legend_html(1.54e5)

@@ -1,4 +1,5 @@
 """flexpin.viz without a browser: what is drawn where, the HTML file, the CLI's errors, the server."""
+
 from __future__ import annotations
 
 import re
@@ -52,10 +53,12 @@ def arm(run):
 def test_drawing_has_every_link_segment_and_payload(arm):
     d = arm_drawing(arm, n_segments=7)
     assert list(d.links) == [f"link{k}" for k in range(1, 7)]
-    assert d.animated_paths == ([f"flexpin/links/link{k}" for k in range(1, 7)]
-                                + [f"flexpin/booms/link2/seg{k}" for k in range(7)]
-                                + [f"flexpin/booms/link3/seg{k}" for k in range(7)]
-                                + ["flexpin/payload"])
+    assert d.animated_paths == (
+        [f"flexpin/links/link{k}" for k in range(1, 7)]
+        + [f"flexpin/booms/link2/seg{k}" for k in range(7)]
+        + [f"flexpin/booms/link3/seg{k}" for k in range(7)]
+        + ["flexpin/payload"]
+    )
     # the boom cylinders of the URDF are replaced by the segments (radius taken from them);
     # the joint housings of links 2-3 stay as rigid visuals
     assert {(v.link, v.index) for v in d.visuals if v.link in ("link2", "link3")} == {("link2", 0), ("link3", 0)}
@@ -79,8 +82,9 @@ def test_segments_follow_the_deformed_centreline(arm, run):
     np.testing.assert_allclose(poses["flexpin/payload"][:3, 3], run.tip_pose[-1, :3], atol=1e-9)
     np.testing.assert_allclose(tip, run.tip_pose[-1, :3], atol=1e-9)
     # the outboard link hangs on the tip of the last boom
-    np.testing.assert_allclose(poses["flexpin/links/link4"][:3, 3], arm.link_centreline(q, "link3", [7.06])[0][0],
-                               atol=1e-9)
+    np.testing.assert_allclose(
+        poses["flexpin/links/link4"][:3, 3], arm.link_centreline(q, "link3", [7.06])[0][0], atol=1e-9
+    )
 
 
 def test_magnification_scales_the_deflection_only(arm, run):
@@ -104,10 +108,10 @@ def test_default_magnification(arm, run):
     assert M in (1, 2, 5, 10, 20, 50, 100, 200, 500, 1000)
     assert M * peak <= 0.08 * 6.37 + 1e-12 or M == 1
     small = q.copy()
-    small[:, 6:] *= 1e-3            # millimetre bending → a large magnification ...
+    small[:, 6:] *= 1e-3  # millimetre bending → a large magnification ...
     Ms = default_magnification(arm, small)
     assert Ms >= 100 * M
-    assert 0.08 * 6.37 / 10 < Ms * peak_deflection(arm, small) <= 0.08 * 6.37   # ... drawn at 0.05–0.5 m
+    assert 0.08 * 6.37 / 10 < Ms * peak_deflection(arm, small) <= 0.08 * 6.37  # ... drawn at 0.05–0.5 m
     rigid = q.copy()
     rigid[:, 6:] = 0
     assert default_magnification(arm, rigid) == 1.0
@@ -136,10 +140,10 @@ def test_tip_trail_pieces_show_where_the_tip_has_been(run):
         pieces = _trail_pieces(frames)
         assert [t for t, _ in pieces] == pytest.approx([0.5, 1.0, 1.5])
         n = len(frames.times)
-        assert pieces[0][1][0] == 0 and pieces[-1][1][-1] == n - 1          # the whole run ...
+        assert pieces[0][1][0] == 0 and pieces[-1][1][-1] == n - 1  # the whole run ...
         for (_, a), (_, b) in zip(pieces, pieces[1:]):
-            assert a[-1] >= b[0] and len(a) >= 2                              # ... in joined pieces
-        for t_on, idx in pieces:                                              # none runs ahead by a keyframe
+            assert a[-1] >= b[0] and len(a) >= 2  # ... in joined pieces
+        for t_on, idx in pieces:  # none runs ahead by a keyframe
             assert frames.times[idx[-2]] < t_on + 1e-9
 
 
@@ -150,13 +154,13 @@ def test_html_is_one_self_contained_file(run_file, tmp_path):
     text = out.read_text(encoding="utf-8")
     assert info["bytes"] == out.stat().st_size < 3e6
     assert info["frames"] == 46 and info["duration"] == pytest.approx(RUN_T / 2)
-    assert info["n_tracks"] == 2 * (6 + 20 + 1) + 3          # pose tracks + 3 trail pieces
+    assert info["n_tracks"] == 2 * (6 + 20 + 1) + 3  # pose tracks + 3 trail pieces
     assert "var viewer = new MeshCat.Viewer" in text
     # nothing is fetched: no external scripts, styles or URLs to load
     assert not re.search(r"<script[^>]+src=|<link[^>]+href=|@import", text)
     assert "ws://" not in text.split("var viewer =")[1]
-    assert f"×{info['magnification']:g}" in text                  # the caption states it
-    assert oct(out.stat().st_mode & 0o044) == oct(0o044)          # readable by a browser of any user
+    assert f"×{info['magnification']:g}" in text  # the caption states it
+    assert oct(out.stat().st_mode & 0o044) == oct(0o044)  # readable by a browser of any user
 
 
 def test_html_of_a_30_s_run_stays_small(arm, tmp_path):
@@ -166,12 +170,20 @@ def test_html_of_a_30_s_run_stays_small(arm, tmp_path):
     q[:, :6] = 0.4 * (t / 30)[:, None]
     q[:, 6:] = 0.01 * np.sin(np.outer(t, np.arange(1, 13)))
     z = np.zeros((len(t), 0))
-    res = flexpin.Result(t, q, q * 0, z, np.zeros((len(t), 6)), np.zeros((len(t), 6)), np.zeros((len(t), 6)),
-                         meta={"arm": arm.describe()})
+    res = flexpin.Result(
+        t,
+        q,
+        q * 0,
+        z,
+        np.zeros((len(t), 6)),
+        np.zeros((len(t), 6)),
+        np.zeros((len(t), 6)),
+        meta={"arm": arm.describe()},
+    )
     info = viz.export_html(res, tmp_path / "30s.html")
     assert info["frames"] == 901
     assert info["bytes"] < 20e6
-    assert info["bytes"] < 5e6          # measured 3.3 MB at 30 keyframes/s
+    assert info["bytes"] < 5e6  # measured 3.3 MB at 30 keyframes/s
 
 
 # ---------------------------------------------------------------------------- CLI and errors
@@ -193,9 +205,16 @@ def test_cli_missing_or_corrupt_result_is_exit_2(tmp_path, capsys, content):
     assert not (tmp_path / "x.html").exists()
 
 
-@pytest.mark.parametrize("opt, field", [(["--speed", "0"], "speed"), (["--speed", "nan"], "speed"),
-                                        (["--fps", "-1"], "fps"), (["--magnification", "-2"], "magnification"),
-                                        (["--segments", "0"], "n_segments")])
+@pytest.mark.parametrize(
+    "opt, field",
+    [
+        (["--speed", "0"], "speed"),
+        (["--speed", "nan"], "speed"),
+        (["--fps", "-1"], "fps"),
+        (["--magnification", "-2"], "magnification"),
+        (["--segments", "0"], "n_segments"),
+    ],
+)
 def test_cli_bad_options_are_exit_2(run_file, tmp_path, capsys, opt, field):
     assert main(["view", str(run_file), "--html", str(tmp_path / "x.html")] + opt) == 2
     assert capsys.readouterr().err.startswith(f"flexpin: error: {field}:")
@@ -227,7 +246,7 @@ def test_busy_port_moves_to_the_next_free_one_on_loopback(run):
             with urllib.request.urlopen(live.url, timeout=10) as r:
                 assert r.status == 200 and b"MeshCat.Viewer" in r.read()
             assert live.info.duration == pytest.approx(RUN_T)
-        assert live.server.process.poll() is not None       # closed with the context
+        assert live.server.process.poll() is not None  # closed with the context
 
 
 def test_no_free_port_is_an_input_error(run, monkeypatch):

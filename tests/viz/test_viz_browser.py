@@ -4,6 +4,7 @@ Chromium is Debian's /usr/bin/chromium driven by Playwright (never a downloaded 
 .ci/install-browser.sh.  Without Chromium or Playwright these tests are skipped, except in CI
 (CI=true), where they fail.  Screenshots go to $FLEXPIN_REPORT_DIR (default: a temporary folder).
 """
+
 from __future__ import annotations
 
 import os
@@ -26,11 +27,20 @@ from test_viz import RUN_T, make_run
 pytestmark = pytest.mark.browser
 
 CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if os.path.exists("/usr/bin/chromium") else None)
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--enable-unsafe-swiftshader", "--disable-quic",
-         "--no-first-run", "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-MAG = 5.0          # explicit magnification, so the expected positions below do not depend on the default
+FLAGS = [
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--enable-unsafe-swiftshader",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+MAG = 5.0  # explicit magnification, so the expected positions below do not depend on the default
 N_SEG = 10
-T_LATE = 1.2       # a late keyframe time of the run (s of simulated time; 36 keyframes at 30/s)
+T_LATE = 1.2  # a late keyframe time of the run (s of simulated time; 36 keyframes at 30/s)
 
 
 def _missing() -> str | None:
@@ -55,8 +65,9 @@ def browser(tmp_path_factory):
     profile = tmp_path_factory.mktemp("chromium-profile")
     with sync_playwright() as p:
         # a persistent context on a fresh, empty profile folder = a fresh --user-data-dir
-        ctx = p.chromium.launch_persistent_context(str(profile), executable_path=CHROMIUM, args=FLAGS,
-                                                   headless=True, viewport={"width": 1280, "height": 800})
+        ctx = p.chromium.launch_persistent_context(
+            str(profile), executable_path=CHROMIUM, args=FLAGS, headless=True, viewport={"width": 1280, "height": 800}
+        )
         yield ctx
         ctx.close()
 
@@ -80,10 +91,12 @@ def report_dir(tmp_path_factory):
 
 
 # ---------------------------------------------------------------------------- page helpers
-EXPECTED = ([f"meshcat/flexpin/links/link{k}/visual0" for k in range(1, 7)]
-            + [f"meshcat/flexpin/booms/link{j}/seg{k}" for j in (2, 3) for k in range(N_SEG)]
-            + ["meshcat/flexpin/payload", "meshcat/flexpin/desired_path", "meshcat/flexpin/label"]
-            + [f"meshcat/flexpin/tip_trail/piece{k}" for k in range(3)])
+EXPECTED = (
+    [f"meshcat/flexpin/links/link{k}/visual0" for k in range(1, 7)]
+    + [f"meshcat/flexpin/booms/link{j}/seg{k}" for j in (2, 3) for k in range(N_SEG)]
+    + ["meshcat/flexpin/payload", "meshcat/flexpin/desired_path", "meshcat/flexpin/label"]
+    + [f"meshcat/flexpin/tip_trail/piece{k}" for k in range(3)]
+)
 
 JS_MISSING = """(paths) => paths.filter(p => {
     let n = viewer.scene_tree;
@@ -119,7 +132,7 @@ JS_FRAME_DRAWN = "() => new Promise(r => requestAnimationFrame(() => requestAnim
 
 def _pose_in_arm_frame(page, t_play: float, path: str) -> np.ndarray:
     root, node = page.evaluate(JS_POSE_AT, [t_play, path])
-    R = np.array(root).reshape(4, 4).T          # three.js stores matrices column by column
+    R = np.array(root).reshape(4, 4).T  # three.js stores matrices column by column
     N = np.array(node).reshape(4, 4).T
     return np.linalg.solve(R, N)
 
@@ -138,9 +151,9 @@ def _check_scene(page, run, arm, speed: float) -> None:
     assert missing == [], f"objects missing from the page: {missing}"
     anim = page.evaluate(JS_ANIMATION)
     n_animated = 6 + 2 * N_SEG + 1
-    n_trail = 3                                           # ceil(1.5 s / 0.5 s)
+    n_trail = 3  # ceil(1.5 s / 0.5 s)
     assert anim["clips"] == n_animated + n_trail
-    assert anim["tracks"] == 2 * n_animated + n_trail     # position + quaternion; one visibility each
+    assert anim["tracks"] == 2 * n_animated + n_trail  # position + quaternion; one visibility each
     assert anim["duration"] == pytest.approx(RUN_T / speed, rel=1e-6)
 
     path = f"meshcat/flexpin/booms/link3/seg{N_SEG - 1}"  # the outermost segment bends the most
@@ -150,14 +163,14 @@ def _check_scene(page, run, arm, speed: float) -> None:
     exp_late = _expected_segment(run, arm, T_LATE, "link3", N_SEG - 1)
     np.testing.assert_allclose(first, exp_first, atol=2e-3)
     np.testing.assert_allclose(late, exp_late, atol=2e-3)
-    assert np.linalg.norm(late - first) > 0.1                       # it moved ...
+    assert np.linalg.norm(late - first) > 0.1  # it moved ...
     np.testing.assert_allclose(late - first, exp_late - exp_first, atol=2e-3)
-    trail = [f"meshcat/flexpin/tip_trail/piece{k}" for k in range(3)]     # appear at 0.5, 1.0, 1.5 s
+    trail = [f"meshcat/flexpin/tip_trail/piece{k}" for k in range(3)]  # appear at 0.5, 1.0, 1.5 s
     assert page.evaluate(JS_VISIBLE_AT, [0.0, trail]) == [False, False, False]
     assert page.evaluate(JS_VISIBLE_AT, [T_LATE / speed, trail]) == [True, True, False]
     assert page.evaluate(JS_VISIBLE_AT, [RUN_T / speed, trail]) == [True, True, True]
     rigid = _expected_segment(run, arm, T_LATE, "link3", N_SEG - 1, deformed=False)
-    assert np.linalg.norm(late - rigid) > 0.05                      # ... and it is bent, as the file says
+    assert np.linalg.norm(late - rigid) > 0.05  # ... and it is bent, as the file says
     np.testing.assert_allclose(late - rigid, exp_late - rigid, atol=2e-3)
 
 
@@ -174,7 +187,7 @@ def test_exported_html_over_file_url(browser, run, run_file, tmp_path, report_di
     page.goto(out.as_uri())
     page.wait_for_function("window.flexpin_loaded === true && viewer.animator.actions.length > 0", timeout=30_000)
     assert errors == []
-    assert [u for u in requests if not u.startswith(("file:", "data:"))] == []   # no network at all
+    assert [u for u in requests if not u.startswith(("file:", "data:"))] == []  # no network at all
     _check_scene(page, run, arm, speed=1.0)
     for t, name in ((0.0, "viz_html_t0.png"), (RUN_T, "viz_html_tend.png")):
         page.evaluate("(t) => { viewer.animator.pause(); viewer.animator.seek(t); viewer.set_dirty(); }", t)
@@ -189,14 +202,32 @@ def test_live_page_over_loopback(browser, run, run_file):
 
     arm = flexpin.arm_from_description(run.meta["arm"])
     speed = 2.0
-    with socket.socket() as busy:                      # the requested port is taken: the CLI moves on
+    with socket.socket() as busy:  # the requested port is taken: the CLI moves on
         busy.bind(("127.0.0.1", 0))
         busy.listen()
         port = busy.getsockname()[1]
-        proc = subprocess.Popen([sys.executable, "-m", "flexpin.cli", "view", str(run_file), "--port", str(port),
-                                 "--speed", str(speed), "--magnification", str(MAG), "--segments", str(N_SEG),
-                                 "--hold", "120"],
-                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "flexpin.cli",
+                "view",
+                str(run_file),
+                "--port",
+                str(port),
+                "--speed",
+                str(speed),
+                "--magnification",
+                str(MAG),
+                "--segments",
+                str(N_SEG),
+                "--hold",
+                "120",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         try:
             lines, url = [], None
             got_url = threading.Event()
@@ -216,13 +247,16 @@ def test_live_page_over_loopback(browser, run, run_file):
             page.goto(url)
             # the scene arrives over the websocket: wait until all of it is there
             page.wait_for_function(
-                "([paths, n]) => window.viewer && viewer.animator.actions.length === n && (" + JS_MISSING
+                "([paths, n]) => window.viewer && viewer.animator.actions.length === n && ("
+                + JS_MISSING
                 + ")(paths).length === 0",
-                arg=[EXPECTED, 6 + 2 * N_SEG + 1 + 3], timeout=30_000)
+                arg=[EXPECTED, 6 + 2 * N_SEG + 1 + 3],
+                timeout=30_000,
+            )
             _check_scene(page, run, arm, speed=speed)
             page.close()
         finally:
-            proc.send_signal(signal.SIGINT)           # Ctrl-C: the CLI stops its server and exits 0
+            proc.send_signal(signal.SIGINT)  # Ctrl-C: the CLI stops its server and exits 0
             try:
                 rc = proc.wait(20)
             except subprocess.TimeoutExpired:
