@@ -62,42 +62,29 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .._checks import vector
 from .._kernels.layouts import MU_TIP, LawData
 from ..errors import InputError
 from ..model.kinematics import RigidKinematics
 from ..model.packing import rigid_view
-from ..model.payload import PARAM_NAMES, cross_op, mass_matrix_from_params
+from ..model.payload import PARAM_NAMES
 from .base import Controller, Measurement
 from .gains import DivergenceBounds, PaperGains, _estimate_scale
+from .mu_tip_jacobian import jacobian_numpy
 from .payload_regressor import (
     _EMPTY,
     _P,
     _P_dot,
     _P_inv,
-    _ad,
     _cross_apply,
     _crossT_apply,
-    _dPx_drho,
     _M_apply,
     _regressor,
-    _sk,
     _wrap_angles,
     _Yt_apply,
-    cross_op_right,
-    mass_times,
 )
 from .trajectory import CycloidalTrajectory
 
-__all__ = [
-    "MuTipTerms",
-    "MuTipController",
-    "PDController",
-    "FixedParameterController",
-    "AdaptiveController",
-    "make_controller",
-    "CONTROLLERS",
-]
+__all__ = ["MuTipTerms", "MuTipController"]
 
 
 # ============================================================================ numba kernels
@@ -390,7 +377,7 @@ class MuTipController(Controller):
         """The law packed for :mod:`flexpin._closed_loop_kernel` (the built-in PD, fixed and
         adaptive laws with P_t of ρ_d on a compiled cycloidal path), else None."""
         if (
-            type(self) not in (PDController, FixedParameterController, AdaptiveController)
+            not type(self).__dict__.get("_packs_as_builtin", False)  # (not a subclass of one: it may differ)
             or not self._output_compiled()
             or self._chain is None
             or self._cycloid is None
@@ -507,89 +494,10 @@ class MuTipController(Controller):
         return _KERNEL.mu_tip_jacobian(*self._kernel_args(t, y, z), self.eq30 == "as_printed")
 
     def _jacobian_numpy(self, t: float, y: Measurement, z: np.ndarray):
-        """:meth:`jacobian` in numpy (the reference implementation)."""
+        """:meth:`jacobian` in numpy (the reference implementation, :func:`.mu_tip_jacobian.jacobian_numpy`)."""
         if self.P_t_of != "rho_d" or self.eq30 != "hat_on_feedforward":
             return super().jacobian(t, y, z)
-        tau, zdot, c, _ = self._terms(t, y, z, True)
-        (
-            theta,
-            theta_dot,
-            rho,
-            rho_dot,
-            F,
-            Jb,
-            Pinv_F,
-            e,
-            e_dot,
-            s,
-            P_rho,
-            P_r,
-            Pdot_r,
-            x,
-            nu_t,
-            nu_r,
-            nu_r_dot,
-            a_hat,
-            W,
-            wrench,
-            Ks,
-            u,
-        ) = c
-        Jt = Pinv_F @ Jb
-        n = 6
-        mu, Lam = self.mu, self._Lam
-        I6 = np.eye(6)
-        # ---- ∂Ĵ_θ/∂θ_k and ∂J_θ/∂θ_k
-        dJb = np.zeros((n, 6, n))
-        for k in range(n):
-            for j in range(k):
-                dJb[k][:, j] = _ad(Jb[:, j]) @ Jb[:, k]
-        dJt = np.empty((n, 6, n))
-        for k in range(n):
-            dJt[k] = Pinv_F @ (dJb[k] - _P_dot(F, Jt[:, k]) @ Jt)
-        ny = 4 * n
-        sl_th, sl_thd, sl_r, sl_rd = slice(0, n), slice(n, 2 * n), slice(2 * n, 2 * n + 6), slice(2 * n + 6, ny)
-        # ---- ρ̃_μ, ρ̃̇_μ, s_μ
-        de = np.zeros((6, ny))
-        de[:, sl_th] = (1.0 - mu) * Jt
-        de[:, sl_r] = mu * I6
-        dedot = np.zeros((6, ny))
-        dedot[:, sl_th] = (1.0 - mu) * np.einsum("kij,j->ik", dJt, theta_dot)
-        dedot[:, sl_thd] = (1.0 - mu) * Jt
-        dedot[:, sl_rd] = mu * I6
-        ds = dedot + Lam @ de
-        # ---- ν_t, ν_r, ν̇_r
-        dnu_t = np.zeros((6, ny))
-        dnu_t[:, sl_r] = _dPx_drho(rho, rho_dot)
-        dnu_t[:, sl_rd] = P_rho
-        dnu_r = -P_r @ Lam @ de
-        dnu_r_dot = -Pdot_r @ Lam @ de - P_r @ Lam @ dedot
-        # ---- wrench w = W â = M̂ ν̇_r + ν_r^⊗ M̂ ν_t
-        Mh = mass_matrix_from_params(a_hat)
-        dw = Mh @ dnu_r_dot + cross_op_right(Mh @ nu_t) @ dnu_r + cross_op(nu_r) @ Mh @ dnu_t
-        # ---- τ = Ĵ_θᵀ w − J_θᵀ K_d s
-        dtau_dy = Jb.T @ dw - Jt.T @ self._Kd @ ds
-        dtau_dy[:, sl_th] += np.einsum("kij,i->jk", dJb, wrench) - np.einsum("kij,i->jk", dJt, Ks)
-        dtau_dz = Jb.T @ W if self.adaptive else np.zeros((n, 0))
-        if not self.adaptive:
-            return dtau_dy, dtau_dz, np.zeros((0, ny)), np.zeros((0, 0))
-        # ---- ż = −Γ Wᵀ u, u = P_t(ρ_d) s.  Wᵀu = Y(u)ᵀ ν̇_r + Y(g)ᵀ ν_t, g = (ν_r^⊗)ᵀ u
-        g = cross_op(nu_r).T @ u
-        du = P_r @ ds
-        # ∂g/∂ν_r: (ν^⊗)ᵀ u = Q(u) ν with Q(u) = [[u2^×, u1^×], [0, u2^×]]
-        Q = np.zeros((6, 6))
-        Q[:3, :3] = Q[3:, 3:] = _sk(u[3:])
-        Q[:3, 3:] = _sk(u[:3])
-        dg = Q @ dnu_r + cross_op(nu_r).T @ du
-        # Y(ν)ᵀ u = Y(u)ᵀ ν (M_t symmetric), so d(Y(ν̇_r)ᵀ u) = Y(u)ᵀ dν̇_r + Y(ν̇_r)ᵀ du
-        dWtu = (
-            mass_times(u).T @ dnu_r_dot
-            + mass_times(nu_r_dot).T @ du
-            + mass_times(g).T @ dnu_t
-            + mass_times(nu_t).T @ dg
-        )
-        dzd_dy = -self._Gam @ dWtu
-        return dtau_dy, dtau_dz, dzd_dy, np.zeros((10, 10))
+        return jacobian_numpy(self, t, y, z)
 
     def diverged(self, t: float, y: Measurement, z: np.ndarray) -> str | None:
         """A message when ρ̃, â or the measurement leave the bounds of :class:`DivergenceBounds`."""
@@ -629,101 +537,3 @@ class MuTipController(Controller):
                     f"its design scale {self._est_scale[m]:.3g}"
                 )
         return None
-
-
-class PDController(MuTipController):
-    """PD feedback alone, â ≡ 0: τ = −J_θᵀ(θ, 0) K_d s_μ (paper §4, Figs. 4–5).
-
-    Parameters
-    ----------
-    kinematics, trajectory, gains, **kw
-        As :class:`MuTipController`.
-    """
-
-    name = "pd"
-
-    def __init__(self, kinematics, trajectory, gains: PaperGains, **kw):
-        super().__init__(kinematics, trajectory, gains, **kw)
-        self._zero_ff = True
-
-    def a_hat_of(self, z):
-        return np.zeros(10)
-
-
-class FixedParameterController(MuTipController):
-    """The fixed-parameter law, eq. (24) with â ≡ a (the true payload parameters).
-
-    Parameters
-    ----------
-    a : array_like (10,), optional
-        The parameters used in the feed-forward; defaults to ``gains.a_design``.
-    """
-
-    name = "fixed"
-
-    def __init__(self, kinematics, trajectory, gains: PaperGains, a=None, **kw):
-        super().__init__(kinematics, trajectory, gains, **kw)
-        self.a = gains.a_design.copy() if a is None else vector(a, 10, "a")
-
-    def a_hat_of(self, z):
-        return self.a
-
-
-class AdaptiveController(MuTipController):
-    """The adaptive law: eq. (30) with â the state z, ż = â̇ = −Γ Wᵀ P_t(ρ_d) s_μ.
-
-    Parameters
-    ----------
-    a_hat0 : array_like (10,), optional
-        â(0); zero by default (the paper).
-    """
-
-    name = "adaptive"
-    adaptive = True
-    n_states = 10
-
-    def __init__(self, kinematics, trajectory, gains: PaperGains, a_hat0=None, **kw):
-        super().__init__(kinematics, trajectory, gains, **kw)
-        self.a_hat0 = np.zeros(10) if a_hat0 is None else vector(a_hat0, 10, "a_hat0")
-
-    def initial_state(self) -> np.ndarray:
-        return self.a_hat0.copy()
-
-    def a_hat_of(self, z):
-        return np.asarray(z, dtype=float)
-
-
-#: Controller names accepted by :func:`make_controller` (and ``flexpin run --controller``).
-CONTROLLERS = {"pd": PDController, "fixed": FixedParameterController, "adaptive": AdaptiveController}
-
-
-def make_controller(
-    name: str, kinematics, trajectory, gains: PaperGains, *, a=None, a_hat0=None, bounds: DivergenceBounds | None = None
-) -> MuTipController:
-    """Build one of the paper's three controllers by name ("pd", "fixed", "adaptive").
-
-    Parameters
-    ----------
-    name : {"pd", "fixed", "adaptive"}
-    kinematics : RigidKinematics or FlexibleArm
-        The rigid kinematics the law may use.
-    trajectory : callable
-        The prescribed motion, ``trajectory(t)`` → ρ_d, ρ̇_d, ρ̈_d.
-    gains : PaperGains
-    a : array_like (10,), optional
-        The fixed law's parameters (default: the design payload's).
-    a_hat0 : array_like (10,), optional
-        â(0) of the adaptive law (default zero).
-    bounds : DivergenceBounds, optional
-
-    Returns
-    -------
-    MuTipController
-    """
-    if name not in CONTROLLERS:
-        raise InputError(f"controller: must be one of {sorted(CONTROLLERS)}, got {name!r}")
-    if name == "pd":
-        return PDController(kinematics, trajectory, gains, bounds=bounds)
-    if name == "fixed":
-        return FixedParameterController(kinematics, trajectory, gains, a=a, bounds=bounds)
-    return AdaptiveController(kinematics, trajectory, gains, a_hat0=a_hat0, bounds=bounds)

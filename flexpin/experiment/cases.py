@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from ..control.gains import PaperGains
-from ..control.mu_tip import CONTROLLERS, make_controller
+from ..control.paper_laws import CONTROLLERS, make_controller
 from ..control.trajectory import CycloidalTrajectory
 from ..errors import InputError
 from ..model.payload import PARAM_NAMES, Payload

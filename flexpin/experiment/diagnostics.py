@@ -10,7 +10,7 @@ import numpy as np
 from .._kernels.layouts import TRUE_JACOBIAN
 from ..control.base import Measurement
 from ..control.gains import PaperGains
-from ..control.mu_tip import FixedParameterController, make_controller
+from ..control.paper_laws import FixedParameterController, make_controller
 from ..control.trajectory import CycloidalTrajectory
 from ..errors import InputError
 from ..model.kinematics import P_t
