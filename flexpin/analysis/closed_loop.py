@@ -155,7 +155,7 @@ def path_state(arm: FlexibleArm, trajectory: CycloidalTrajectory, t: float,
 
 
 def closed_loop_eigenvalues(arm: FlexibleArm, law: str, mu: float = 0.99, times=None, *, trajectory=None,
-                            a_hat=None, gains: PaperGains | None = None) -> ClosedLoopEigenvalues:
+                            a_hat=None, gains: PaperGains | None = None, states=None) -> ClosedLoopEigenvalues:
     """Frozen-time eigenvalues of the closed loop along the manoeuvre.
 
     Parameters
@@ -173,6 +173,9 @@ def closed_loop_eigenvalues(arm: FlexibleArm, law: str, mu: float = 0.99, times=
         The adaptive state â; the true parameters by default.
     gains : PaperGains, optional
         Default ``PaperGains.design(arm.payload, trajectory, mu=mu)``.
+    states : sequence of (q, v, q̈), optional
+        ``path_state(arm, trajectory, t)`` at each time, if already computed (the reference does not
+        depend on the law, so several laws can share it).
 
     Returns
     -------
@@ -189,9 +192,11 @@ def closed_loop_eigenvalues(arm: FlexibleArm, law: str, mu: float = 0.99, times=
     z = None
     if ctrl.n_states:
         z = arm.payload.params.copy() if a_hat is None else np.asarray(a_hat, dtype=float)
+    if states is not None and len(states) != times.size:
+        raise InputError(f"states: expected one (q, v, qdd) per time ({times.size}), got {len(states)}")
     mx, evs, nz, wi = [], [], [], []
-    for t in times:
-        q, v, a = path_state(arm, traj, t)
+    for i, t in enumerate(times):
+        q, v, a = path_state(arm, traj, t) if states is None else states[i]
         ls = linearize(arm, q, v, controller=ctrl, t=float(t), z=z, qdd=a)
         ev = ls.eigenvalues()
         zero = np.zeros(ev.size, dtype=bool)

@@ -112,12 +112,33 @@ class PassivityResult:
         return s
 
 
-class _Transfer:
-    """G(s) = J_θ X_θ(s) + μ J_e X_e(s) on a grid, X = s (s² M + s D + K)⁻¹ B J_θᵀ computed once."""
+class Transfer:
+    """G(s) = J_θ X_θ(s) + μ J_e X_e(s) on a grid, X = s (s² M + s D + K)⁻¹ B J_θᵀ computed once.
+
+    G is affine in μ: the two terms G_θ = J_θ X_θ and G_e = J_e X_e are stored, so that one
+    transfer serves every μ (:func:`passivity`, :func:`mu_star` and :func:`index_curve` accept it
+    as ``transfer=``).  The solves for all frequencies are one stacked :func:`numpy.linalg.solve`.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+    q : ndarray (nq,)
+        Configuration (at rest).
+    damping_ratio : float
+        Modal damping ζ_ev of the evaluation (module docstring).
+    sigma : float
+        Evaluate at s = σ + jω.
+    omegas : array_like, optional
+        Frequencies (rad/s, > 0); :func:`default_grid` by default.
+    points_per_mode : int
+        Grid points around each elastic mode (default grid only).
+    joints_modes : Modes, optional
+        ``modes(arm, q, "free")`` if already computed (it is not recomputed).
+    """
 
     def __init__(self, arm: FlexibleArm, q: np.ndarray, damping_ratio: float, sigma: float, omegas=None,
                  points_per_mode: int = 17, joints_modes=None):
-        n, nj = arm.nq, arm.n_joints
+        nj = arm.n_joints
         md = joints_modes if joints_modes is not None else modes(arm, q, "free")
         M = arm.mass_matrix(q)
         K = arm.stiffness
@@ -135,28 +156,93 @@ class _Transfer:
             if omegas.size == 0 or not np.all(np.isfinite(omegas)) or omegas[0] <= 0:
                 raise InputError("omegas: expected finite frequencies > 0 rad/s (G has its rigid poles at 0)")
         self.omegas = omegas
-        s_all = sigma + 1j * omegas
-        X = np.empty((omegas.size, n, 6), dtype=complex)
-        for i, s in enumerate(s_all):
-            X[i] = s * np.linalg.solve(s * s * M + s * D + K, Bf)
-        self.Xt, self.Xe = X[:, :nj], X[:, nj:]
+        self.damping_ratio, self.sigma = float(damping_ratio), float(sigma)
         self.s_mode = sigma + 1j * self.w_modes
-        Xm = np.empty((self.w_modes.size, n, 6), dtype=complex)
-        for i, s in enumerate(self.s_mode):
-            Xm[i] = s * np.linalg.solve(s * s * M + s * D + K, Bf)
-        self.Xm = Xm
+
+        def x_of(s):   # X(s) for a vector of s, one stacked solve: (len, n, 6)
+            s = s[:, None, None]
+            Z = s * s * M + s * D + K
+            return s * np.linalg.solve(Z, np.broadcast_to(Bf, (Z.shape[0],) + Bf.shape))
+
+        X, Xm = x_of(sigma + 1j * omegas), x_of(self.s_mode)
+        self.Xt, self.Xe, self.Xm = X[:, :nj], X[:, nj:], Xm
+        self.Gt, self.Ge = Jt @ self.Xt, Je @ self.Xe
+        self.Gt_m, self.Ge_m = Jt @ Xm[:, :nj], Je @ Xm[:, nj:]
+        self._Gt_all, self._Ge_all = np.concatenate([self.Gt, self.Gt_m]), np.concatenate([self.Ge, self.Ge_m])
         # rigid residue R0 = lim_{s→0} s G(s) = J_θ M_θθ⁻¹ J_θᵀ (the q_e rows of the rigid modes vanish)
         Phi_r = md.shapes[:, :md.n_rigid]
         self.R0 = Jt @ Phi_r[:nj] @ Phi_r[:nj].T @ Jt.T if md.n_rigid else np.zeros((6, 6))
+        scale = max(float(np.abs(self.R0).max()), 1e-300)
+        R0 = self.R0
+        self.rigid_ok = bool(np.abs(R0 - R0.T).max() <= 1e-9 * scale
+                             and np.linalg.eigvalsh(0.5 * (R0 + R0.T)).min() >= -1e-9 * scale)
         self.nj = nj
 
     def G(self, mu: float, which: str = "grid") -> np.ndarray:
-        """G on the grid (or at the natural frequencies, ``which="modes"``), shape (len, 6, 6)."""
-        nj = self.nj
-        X = self.Xm if which == "modes" else None
-        if X is None:
-            return np.einsum("ij,wjk->wik", self.Jt, self.Xt) + mu * np.einsum("ij,wjk->wik", self.Je, self.Xe)
-        return np.einsum("ij,wjk->wik", self.Jt, X[:, :nj]) + mu * np.einsum("ij,wjk->wik", self.Je, X[:, nj:])
+        """G on the grid (or at the natural frequencies, ``which="modes"``), shape (len, 6, 6).
+
+        Parameters
+        ----------
+        mu : float
+        which : {"grid", "modes"}
+
+        Returns
+        -------
+        ndarray
+        """
+        if which == "modes":
+            return self.Gt_m + mu * self.Ge_m
+        return self.Gt + mu * self.Ge
+
+    def _verdict(self, mu: float, tol: float, idx=None) -> tuple[bool, np.ndarray]:
+        """(verdict at μ from the stacked grid + natural frequencies ``idx`` (all by default), λ_min there)."""
+        Gt, Ge = (self._Gt_all, self._Ge_all) if idx is None else (self._Gt_all[idx], self._Ge_all[idx])
+        G = Gt + mu * Ge
+        lam = np.linalg.eigvalsh(G + np.conj(np.swapaxes(G, 1, 2)))[:, 0]
+        neg = lam < 0
+        ok = True
+        if neg.any():   # ν ≥ 0 ≥ −tol where λ_min ≥ 0: ‖G‖ is needed only where λ_min < 0
+            ok = bool(_nu(G[neg])[1].min() >= -tol)
+        return self.rigid_ok and ok, lam
+
+    def passive(self, mu: float, tol: float = TOL) -> bool:
+        """The verdict of :func:`passivity` at μ, without the full result.
+
+        ‖G‖ only normalises ν where λ_min(G + Gᴴ) < 0 (elsewhere ν ≥ 0 ≥ −tol), so it is
+        computed there only; the verdict is exactly ``PassivityResult.passive``.
+
+        Parameters
+        ----------
+        mu, tol : float
+
+        Returns
+        -------
+        bool
+        """
+        return self._verdict(mu, tol)[0]
+
+
+#: the former private name (kept for callers of the first version)
+_Transfer = Transfer
+
+
+def transfer(arm: FlexibleArm, q=None, omegas=None, *, damping_ratio: float = DAMPING_RATIO, sigma: float = 0.0,
+             joints_modes=None) -> Transfer:
+    """The transfer G(jω) of the μ-tip map at q, for every μ (checked inputs; see :class:`Transfer`).
+
+    Parameters
+    ----------
+    arm, q, omegas, damping_ratio, sigma
+        As :func:`passivity`.
+    joints_modes : Modes, optional
+        ``modes(arm, q, "free")`` if already computed.
+
+    Returns
+    -------
+    Transfer
+    """
+    q, _ = _check(arm, q, 0.0, damping_ratio, sigma, TOL)
+    return Transfer(arm, q, damping_ratio, sigma, omegas, joints_modes=joints_modes)
 
 
 def default_grid(w_modes: np.ndarray, zeta: float, points_per_mode: int = 17) -> np.ndarray:
@@ -175,7 +261,9 @@ def _nu(G: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(λ_min(G + Gᴴ), ν = λ_min / (2‖G‖₂)) for a stack of matrices."""
     H = G + np.conj(np.swapaxes(G, 1, 2))
     lam = np.linalg.eigvalsh(H)[:, 0]
-    norm = np.linalg.norm(G, ord=2, axis=(1, 2))
+    # ‖G‖₂ = √λ_max(GᴴG): one Hermitian eigensolve per matrix, cheaper than the SVD of norm(ord=2)
+    GhG = np.conj(np.swapaxes(G, 1, 2)) @ G
+    norm = np.sqrt(np.maximum(np.linalg.eigvalsh(GhG)[:, -1], 0.0))
     return lam, lam / np.where(norm > 0, 2.0 * norm, 1.0)
 
 
@@ -214,20 +302,26 @@ def _check(arm, q, mu, damping_ratio, sigma, tol):
     return q, mu
 
 
-def _result(tf: _Transfer, mu: float, damping_ratio: float, sigma: float, tol: float) -> PassivityResult:
+def _result(tf: Transfer, mu: float, damping_ratio: float, sigma: float, tol: float) -> PassivityResult:
     lam, nu = _nu(tf.G(mu))
     _, nu_m = _nu(tf.G(mu, "modes")) if tf.w_modes.size else (None, np.zeros(0))
-    R0 = tf.R0
-    scale = max(float(np.abs(R0).max()), 1e-300)
-    rigid_ok = bool(np.abs(R0 - R0.T).max() <= 1e-9 * scale and np.linalg.eigvalsh(0.5 * (R0 + R0.T)).min() >= -1e-9 * scale)
+    rigid_ok = tf.rigid_ok
     index = float(min(nu.min(), nu_m.min() if nu_m.size else np.inf))
     viol = _bands(tf.omegas, nu, tol, tf.w_modes)
     return PassivityResult(bool(index >= -tol and rigid_ok), index, viol, tf.omegas, lam, nu, mu, rigid_ok,
                            tf.w_modes, nu_m, damping_ratio, sigma, tol)
 
 
+def _transfer_for(arm, q, omegas, damping_ratio, sigma, transfer) -> Transfer:
+    if transfer is None:
+        return Transfer(arm, q, damping_ratio, sigma, omegas)
+    if not isinstance(transfer, Transfer):
+        raise InputError(f"transfer: expected a flexpin.analysis.passivity.Transfer, got {type(transfer).__name__}")
+    return transfer
+
+
 def passivity(arm: FlexibleArm, q=None, mu: float = 0.99, omegas=None, *, damping_ratio: float = DAMPING_RATIO,
-              sigma: float = 0.0, tol: float = TOL) -> PassivityResult:
+              sigma: float = 0.0, tol: float = TOL, transfer: Transfer | None = None) -> PassivityResult:
     """Evaluate the μ-tip passivity certificate of J_θ⁻ᵀτ ↦ ρ̇_μ at configuration q.
 
     Parameters
@@ -245,61 +339,91 @@ def passivity(arm: FlexibleArm, q=None, mu: float = 0.99, omegas=None, *, dampin
         Evaluate at s = σ + jω (σ ≥ 0).
     tol : float
         Verdict tolerance on the normalised index.
+    transfer : Transfer, optional
+        :func:`transfer` of this arm at this q, to share between several μ; then ``omegas``,
+        ``damping_ratio`` and ``sigma`` are the transfer's own.
 
     Returns
     -------
     PassivityResult
     """
     q, mu = _check(arm, q, mu, damping_ratio, sigma, tol)
-    return _result(_Transfer(arm, q, damping_ratio, sigma, omegas), mu, damping_ratio, sigma, tol)
+    tf = _transfer_for(arm, q, omegas, damping_ratio, sigma, transfer)
+    return _result(tf, mu, tf.damping_ratio, tf.sigma, tol)
 
 
 def mu_star(arm: FlexibleArm, q=None, omegas=None, *, damping_ratio: float = DAMPING_RATIO, sigma: float = 0.0,
-            tol: float = TOL, iterations: int = 40) -> tuple[float, PassivityResult]:
+            tol: float = TOL, iterations: int = 40, rtol: float | None = None,
+            transfer: Transfer | None = None) -> tuple[float, PassivityResult]:
     """The largest μ in [0, 1] for which the map is passive (bisection; G is affine in μ).
+
+    Each step needs only the verdict (:meth:`Transfer.passive`, the same as
+    ``passivity(...).passive``); the full certificate is computed once, at μ*.
 
     Parameters
     ----------
-    arm, q, omegas, damping_ratio, sigma, tol
+    arm, q, omegas, damping_ratio, sigma, tol, transfer
         As :func:`passivity`.
     iterations : int
-        Bisection steps.
+        The most bisection steps.
+    rtol : float, optional
+        None (default): plain bisection of [0, 1], ``iterations`` halvings (absolute tolerance
+        2⁻ⁱᵗᵉʳᵃᵗᶦᵒⁿˢ).  A number: a relative tolerance — μ is divided by 16 until passive, then
+        the bracket [lo, hi] is bisected geometrically until hi ≤ lo (1 + rtol), so μ* is known to
+        ``rtol`` of itself in ≈ log₁₆(1/μ*) + log₂(ln 16 / rtol) steps (about 15 for rtol = 1e-3)
+        whatever its size.
 
     Returns
     -------
     (float, PassivityResult)
-        μ* (1.0 when μ = 1 itself is passive, NaN when even μ = 0 is not) and the certificate at μ*.
+        μ* (1.0 when μ = 1 itself is passive, NaN when even μ = 0 is not; the largest μ found
+        passive, a bracket's lower end) and the certificate at μ*.
     """
     q, _ = _check(arm, q, 0.0, damping_ratio, sigma, tol)
-    tf = _Transfer(arm, q, damping_ratio, sigma, omegas)
+    if rtol is not None and not (np.isfinite(rtol) and rtol > 0):
+        raise InputError(f"rtol: expected a finite number > 0, got {rtol!r}")
+    tf = _transfer_for(arm, q, omegas, damping_ratio, sigma, transfer)
 
     def res(m):
-        return _result(tf, m, damping_ratio, sigma, tol)
+        return _result(tf, m, tf.damping_ratio, tf.sigma, tol)
 
-    r1 = res(1.0)
-    if r1.passive:
-        return 1.0, r1
-    r0 = res(0.0)
-    if not r0.passive:
-        return float("nan"), r0
-    lo, hi, best = 0.0, 1.0, r0
-    for _ in range(int(iterations)):
-        mid = 0.5 * (lo + hi)
-        r = res(mid)
-        if r.passive:
-            lo, best = mid, r
+    ok1, lam1 = tf._verdict(1.0, tol)
+    if ok1:
+        return 1.0, res(1.0)
+    ok0, lam0 = tf._verdict(0.0, tol)
+    if not ok0:
+        return float("nan"), res(0.0)
+    # λ_min(G + Gᴴ) is concave in μ (G is affine in μ): a frequency with λ_min ≥ 0 at μ = 0 and at a
+    # failing hi has λ_min ≥ 0 (so ν ≥ 0) for every μ in [0, hi]; the steps below hi check only the rest
+    base = lam0 < 0
+    watch = np.flatnonzero(base | (lam1 < 0))
+    lo, hi, n = 0.0, 1.0, 0
+    while n < int(iterations):
+        if rtol is None:
+            mid = 0.5 * (lo + hi)
+        elif lo == 0.0:
+            mid = hi / 16.0
+        elif hi <= lo * (1.0 + rtol):
+            break
+        else:
+            mid = float(np.sqrt(lo * hi))
+        n += 1
+        ok, lam = tf._verdict(mid, tol, watch) if watch.size else (tf.rigid_ok, None)
+        if ok:
+            lo = mid
         else:
             hi = mid
-    return lo, best
+            watch = watch[base[watch] | (lam < 0)]
+    return lo, res(lo)
 
 
 def index_curve(arm: FlexibleArm, q=None, mus=None, *, damping_ratio: float = DAMPING_RATIO,
-                sigma: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+                sigma: float = 0.0, transfer: Transfer | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The passivity index against μ at one configuration (one transfer evaluation for all μ).
 
     Parameters
     ----------
-    arm, q, damping_ratio, sigma
+    arm, q, damping_ratio, sigma, transfer
         As :func:`passivity`.
     mus : array_like, optional
         μ values; 0 … 1 by default.
@@ -311,5 +435,5 @@ def index_curve(arm: FlexibleArm, q=None, mus=None, *, damping_ratio: float = DA
     """
     q, _ = _check(arm, q, 0.0, damping_ratio, sigma, TOL)
     mus = np.linspace(0.0, 1.0, 21) if mus is None else np.asarray(mus, dtype=float)
-    tf = _Transfer(arm, q, damping_ratio, sigma)
-    return mus, np.array([_result(tf, m, damping_ratio, sigma, TOL).index for m in mus])
+    tf = _transfer_for(arm, q, None, damping_ratio, sigma, transfer)
+    return mus, np.array([_result(tf, m, tf.damping_ratio, tf.sigma, TOL).index for m in mus])
