@@ -198,11 +198,20 @@ class Transfer:
         """(verdict at μ from the stacked grid + natural frequencies ``idx`` (all by default), λ_min there)."""
         Gt, Ge = (self._Gt_all, self._Ge_all) if idx is None else (self._Gt_all[idx], self._Ge_all[idx])
         G = Gt + mu * Ge
-        lam = np.linalg.eigvalsh(G + np.conj(np.swapaxes(G, 1, 2)))[:, 0]
-        neg = lam < 0
-        ok = True
-        if neg.any():   # ν ≥ 0 ≥ −tol where λ_min ≥ 0: ‖G‖ is needed only where λ_min < 0
-            ok = bool(_nu(G[neg])[1].min() >= -tol)
+        ev = np.linalg.eigvalsh(G + np.conj(np.swapaxes(G, 1, 2)))
+        lam = ev[:, 0]
+        # ν = λ_min / (2‖G‖₂) ≥ −tol needs ‖G‖₂ only where λ_min < 0, and there only when the bounds
+        # max(max|λ(G + Gᴴ)| / 2, ‖G‖_F / √6) ≤ ‖G‖₂ ≤ ‖G‖_F leave the verdict open
+        neg = np.flatnonzero(lam < 0)
+        if neg.size == 0:
+            return self.rigid_ok, lam
+        fro = np.sqrt(np.einsum("wij,wij->w", G[neg].real, G[neg].real) + np.einsum("wij,wij->w", G[neg].imag,
+                                                                                     G[neg].imag))
+        low = np.maximum(0.5 * np.abs(ev[neg]).max(axis=1), fro / np.sqrt(G.shape[1]))
+        if np.any(lam[neg] < -2.0 * tol * fro):
+            return False, lam
+        open_ = neg[lam[neg] < -2.0 * tol * low]
+        ok = bool(open_.size == 0 or _nu(G[open_])[1].min() >= -tol)
         return self.rigid_ok and ok, lam
 
     def passive(self, mu: float, tol: float = TOL) -> bool:

@@ -1,6 +1,7 @@
 """The whole §4: :func:`reproduce` (the three laws at 15 000 kg, the adaptive payload sweep
 {15 000, 1 500, 375} kg and the diagnostics, in parallel processes; files, ``summary.json``,
-Figs. 4–8 and ``report.md``) and ``flexpin reproduce --out DIR``.
+Figs. 4–8 and ``report.md`` with its "Passivity and modes" section, the linear analysis of
+:mod:`.passivity_report`) and ``flexpin reproduce --out DIR``.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import numpy as np
 from ..errors import InputError
 from ..sim.files import _jsonable, atomic_write_text
 from ..sim.result import load_result
-from . import plots, report
+from . import passivity_report, plots, report
 from .cases import COORDS, PAPER_CASES, _positive, _tqdm, run_case, write_case
 from .diagnostics import DIAGNOSTICS, feedforward_wrench_error, run_diagnostic, static_tip_compliance
 from .summary import case_summary, summarize
@@ -26,6 +27,9 @@ __all__ = ["reproduce", "add_cli", "unstable_unexpected"]
 #: schedule the longest first; unknown names count 1
 _COST_HINT = {"fixed_eq30_as_printed": 2.6, "fixed_true_jacobian": 2.6, "adaptive_375kg": 1.6, "pd_15000kg": 1.0,
               "adaptive_15000kg": 0.8, "fixed_15000kg": 0.7, "adaptive_1500kg": 0.5, "fixed_rigid_arm": 0.1}
+#: the same for the analysis tasks (one payload mass of :func:`passivity_report.measure_mass`, the
+#: modes figure, which needs no measurement)
+_ANALYSIS_COST = {"measure": 0.9, "figure": 1.0}
 
 
 def _worker(name: str, controller: str, mass: float, t_final: float, out_dir: str, queue=None) -> dict:
@@ -57,6 +61,16 @@ def _figure_worker(key: str, npz: dict, out_dir: str) -> str:
     return str(plots.paper_figure(key, {n: load_result(p) for n, p in npz.items()}, out_dir))
 
 
+def _analysis_worker(kind: str, arg, out_dir: str):
+    """One analysis task of :func:`reproduce` (in a worker process): ``("measure", mass)`` → the
+    numbers of one payload, ``("figure", (name, data))`` → the path of one of the section's figures."""
+
+    if kind == "measure":
+        return passivity_report.measure_mass(arg)
+    name, data = arg
+    return str(passivity_report.write_figure(name, out_dir, data))
+
+
 def _summary_parts(outs: list, diagnostics: bool) -> tuple[dict, dict]:
     """(the paper cases' results by name, the summary without files and timings) of the worker
     outputs of :func:`reproduce`."""
@@ -72,7 +86,7 @@ def _summary_parts(outs: list, diagnostics: bool) -> tuple[dict, dict]:
 
 
 def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool = True,
-              cases=PAPER_CASES, diagnostics: bool = True) -> dict:
+              cases=PAPER_CASES, diagnostics: bool = True, analysis: bool = True) -> dict:
     """The paper's §4 end to end: runs, files, summary.json, Figs. 4–8 and report.md.
 
     Parameters
@@ -89,6 +103,11 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
         :data:`PAPER_CASES` by default.
     diagnostics : bool
         Also run :data:`DIAGNOSTICS` (files ``diag_*``), used by the report's explanation.
+    analysis : bool
+        Add the "Passivity and modes" section to report.md (:mod:`.passivity_report`: modes,
+        passivity indices, μ*, frozen-time closed-loop eigenvalues for 15 000 / 1 500 / 375 kg; its
+        figures ``analysis_*.png`` beside report.md); ≈ 3 s more with two workers, its tasks
+        scheduled among the runs'.
 
     Returns
     -------
@@ -158,7 +177,19 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
             ex = cf.ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx)
             try:
                 q = mgr.Queue()
-                futs = [ex.submit(_worker, name, ctl, m, t_final, str(out), q) for name, ctl, m in tasks]
+                # the analysis' measurements (one task per payload) and its modes figure are independent
+                # of the runs: scheduled among them, longest first (the cases' hints are for 30 s runs)
+                subs = [(_COST_HINT.get(c[0], 1.0) * t_final / 30.0, "case", c) for c in tasks]
+                if analysis:
+                    subs += [(_ANALYSIS_COST["measure"], "measure", m) for m in passivity_report.MASSES]
+                    subs += [(_ANALYSIS_COST["figure"], "figure", (passivity_report.FIGURES[0], None))]
+                futs, an_futs = [], {}
+                for _, kind, arg in sorted(subs, key=lambda x: -x[0]):
+                    if kind == "case":
+                        futs.append(ex.submit(_worker, *arg, t_final, str(out), q))
+                    else:
+                        an_futs[arg if kind == "measure" else arg[0]] = ex.submit(_analysis_worker, kind, arg,
+                                                                                   str(out))
                 make_bar()
                 pending = set(futs)
                 while pending:
@@ -173,8 +204,17 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
                 fig_futs = {key: ex.submit(_figure_worker, key, {n: npz[n] for n in plots.paper_figure_runs(key, npz)},
                                            str(out))
                             for key in plots._PAPER_FIGURES if plots.paper_figure_runs(key, npz)}
+                if analysis:
+                    data = {m: an_futs[m].result() for m in passivity_report.MASSES}
+                    an_figs = [an_futs[passivity_report.FIGURES[0]]] + [
+                        ex.submit(_analysis_worker, "figure", (name, data), str(out))
+                        for name in passivity_report.FIGURES[1:]]
                 summary_parts = _summary_parts(outs, diagnostics)    # (meanwhile, in this process)
                 figs = {key: Path(f.result()) for key, f in fig_futs.items()}
+                if analysis:
+                    section = passivity_report.section_markdown(data)
+                    for f in an_figs:
+                        f.result()
             finally:
                 ex.shutdown(wait=True, cancel_futures=True)
                 mgr.shutdown()
@@ -185,6 +225,9 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
         outs.sort(key=lambda o: listed[o["name"]])   # back to the order the cases were given in
         summary_parts = _summary_parts(outs, diagnostics)
         figs = plots.paper_figures(summary_parts[0], out)
+        if analysis:
+            data = passivity_report.measure()
+            section = passivity_report.passivity_and_modes_section(out, data=data)
     summary = summary_parts[1]
     files = [f for o in outs for f in o["files"].values()]
     files += [str(p) for p in figs.values()]
@@ -192,9 +235,15 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     summary["wall_s"] = time.perf_counter() - wall0
     summary["jobs"] = int(jobs)
     summary["t_final"] = t_final
+    if analysis:
+        files += [str(out / f) for f in passivity_report.FIGURES]
+        summary["passivity_and_modes"] = passivity_report.summary_numbers(data)
     summary["files"] = sorted(Path(f).name for f in files) + ["summary.json", "report.md"]
     atomic_write_text(out / "summary.json", json.dumps(summary, indent=2, default=_jsonable))
-    atomic_write_text(out / "report.md", report.render(summary))
+    text = report.render(summary)
+    if analysis:
+        text = text.rstrip("\n") + "\n\n" + section.rstrip("\n") + "\n"
+    atomic_write_text(out / "report.md", text)
     return summary
 
 
@@ -211,7 +260,7 @@ def unstable_unexpected(summary: dict) -> list[str]:
 # ============================================================================ CLI
 def _cli_reproduce(args) -> int:
     s = reproduce(args.out, t_final=args.t_final, jobs=args.jobs, progress=not args.quiet,
-                  diagnostics=not args.no_diagnostics)
+                  diagnostics=not args.no_diagnostics, analysis=not args.no_analysis)
     print(f"flexpin reproduce: wrote {len(s['files'])} files to {args.out} in {s['wall_s']:.1f} s")
     for k, c in s["cases"].items():
         rp = c.get("rms_position") or {}
@@ -231,7 +280,8 @@ def add_cli(sub) -> None:
                                          "figures and report.md",
                        description="Runs PD, fixed-parameter and adaptive control at 15 000 kg and the adaptive "
                                    "law at 1 500 and 375 kg on the exact truth model; writes per-run .npz/.csv, "
-                                   "summary.json, Figs. 4-8 (PNG) and report.md. Exit code 0 when every run the "
+                                   "summary.json, Figs. 4-8 (PNG) and report.md, with a linear analysis (passivity and modes) of "
+                                   "the same arm (--no-analysis skips it). Exit code 0 when every run the "
                                    "paper reports stable is stable (375 kg is expected to diverge), 1 otherwise, "
                                    "2 on bad input.",
                        epilog="example:\n  flexpin reproduce --out results        # ~1 min; results/report.md",
@@ -243,5 +293,9 @@ def add_cli(sub) -> None:
     p.add_argument("--no-diagnostics", action="store_true",
                    help="skip the three diagnostic runs that report.md uses to explain the deviations from "
                         "the paper (true flexible Jacobian, eq. (30) as printed, rigid arm)")
+    p.add_argument("--no-analysis", action="store_true",
+                   help="skip the 'Passivity and modes' section of report.md (modes, passivity indices and mu* "
+                        "of the mu-tip map, frozen-time closed-loop eigenvalues for 15000/1500/375 kg, figures "
+                        "analysis_*.png; about 3 s with two workers)")
     p.set_defaults(func=_cli_reproduce)
 
