@@ -66,7 +66,7 @@ def _analysis_worker(kind: str, arg, out_dir: str):
     numbers of one payload, ``("figure", (name, data))`` → the path of one of the section's figures."""
 
     if kind == "measure":
-        return passivity_report.measure_mass(arg)
+        return passivity_report.measure_mass(arg, passivity_report.N_CONFIGS)
     name, data = arg
     return str(passivity_report.write_figure(name, out_dir, data))
 
@@ -226,7 +226,7 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
         summary_parts = _summary_parts(outs, diagnostics)
         figs = plots.paper_figures(summary_parts[0], out)
         if analysis:
-            data = passivity_report.measure()
+            data = passivity_report.measure(passivity_report.MASSES, passivity_report.N_CONFIGS)
             section = passivity_report.passivity_and_modes_section(out, data=data)
     summary = summary_parts[1]
     files = [f for o in outs for f in o["files"].values()]
@@ -280,10 +280,10 @@ def add_cli(sub) -> None:
                                          "figures and report.md",
                        description="Runs PD, fixed-parameter and adaptive control at 15 000 kg and the adaptive "
                                    "law at 1 500 and 375 kg on the exact truth model; writes per-run .npz/.csv, "
-                                   "summary.json, Figs. 4-8 (PNG) and report.md, with a linear analysis (passivity and modes) of "
-                                   "the same arm (--no-analysis skips it). Exit code 0 when every run the "
-                                   "paper reports stable is stable (375 kg is expected to diverge), 1 otherwise, "
-                                   "2 on bad input.",
+                                   "summary.json, Figs. 4-8 (PNG) and report.md, with a linear analysis of the "
+                                   "same arm (passivity and modes; --no-analysis skips it). Exit code 0 when every "
+                                   "run the paper reports stable is stable (375 kg is expected to diverge), 1 "
+                                   "otherwise, 2 on bad input.",
                        epilog="example:\n  flexpin reproduce --out results        # ~1 min; results/report.md",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", required=True, help="output folder")

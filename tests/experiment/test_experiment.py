@@ -113,7 +113,7 @@ def test_payload_mass_scaling_and_design_payload():
 
 def test_reproduce_tiny(tmp_path):
     """reproduce on a 0.2 s horizon, in this process: every file, the summary and the report."""
-    s = E.reproduce(tmp_path, t_final=0.2, jobs=1, progress=False)
+    s = E.reproduce(tmp_path, t_final=0.2, jobs=1, progress=False, analysis=False)
     names = {p.name for p in tmp_path.iterdir()}
     for name, _, _ in E.PAPER_CASES:
         assert f"{name}.npz" in names and f"{name}_errors.csv" in names
@@ -134,11 +134,12 @@ def test_reproduce_tiny(tmp_path):
 
 def test_cli_reproduce_parallel(tmp_path, capsys):
     """``flexpin reproduce`` with two worker processes on a tiny horizon; exit code 0."""
-    code = main(["reproduce", "--out", str(tmp_path), "--t-final", "0.1", "--jobs", "2", "--quiet"])
+    code = main(["reproduce", "--out", str(tmp_path), "--t-final", "0.1", "--jobs", "2", "--quiet", "--no-analysis"])
     assert code == 0
     out = capsys.readouterr().out
     assert "pd_15000kg: stable" in out
-    assert (tmp_path / "report.md").is_file()
+    assert "## Passivity and modes" not in (tmp_path / "report.md").read_text()
+    assert not any(p.name.startswith("analysis_") for p in tmp_path.iterdir())
     # the workers take the longest runs first; the summary keeps the paper's order
     js = json.loads((tmp_path / "summary.json").read_text())
     assert list(js["cases"]) == [c[0] for c in E.PAPER_CASES]
@@ -147,7 +148,7 @@ def test_cli_reproduce_parallel(tmp_path, capsys):
 
 
 def test_reproduce_without_diagnostics(tmp_path):
-    s = E.reproduce(tmp_path, t_final=0.1, jobs=1, progress=False, diagnostics=False)
+    s = E.reproduce(tmp_path, t_final=0.1, jobs=1, progress=False, diagnostics=False, analysis=False)
     assert "diagnostics" not in s
     assert not any(p.name.startswith("diag_") for p in tmp_path.iterdir())
     assert "--no-diagnostics" in (tmp_path / "report.md").read_text()
@@ -174,5 +175,79 @@ def test_feedforward_wrench_error_vanishes_on_rigid_arm():
 
 def test_cli_reproduce_no_diagnostics_flag(tmp_path, capsys):
     assert main(["reproduce", "--out", str(tmp_path), "--t-final", "0.1", "--jobs", "1", "--quiet",
-                 "--no-diagnostics"]) == 0
+                 "--no-diagnostics", "--no-analysis"]) == 0
     assert not any(p.name.startswith("diag_") for p in tmp_path.iterdir())
+
+
+# ---------------------------------------------------------------- the "Passivity and modes" section
+def _section(report_md: str) -> str:
+    assert report_md.count("## Passivity and modes") == 1
+    return report_md.split("## Passivity and modes", 1)[1]
+
+
+def _check_section(sec: str, pm: dict) -> None:
+    """Every bullet of the section carries numbers, and they are the summary's, formatted."""
+    from flexpin.experiment.passivity_report import FIGURES
+
+    masses = pm["masses"]
+    bullets = [ln for ln in sec.splitlines() if ln.startswith("- ")]
+    assert len(bullets) == 4 * len(masses) + 1
+    assert all(any(ch.isdigit() for ch in b) for b in bullets)
+    for m in masses:
+        d = pm[f"{m:g}"]
+        n = len(d["t"])
+        assert (f"- {m:g} kg: {d['n_rigid']} zero-frequency rigid modes with the joints free and the first elastic "
+                f"mode at {d['w1']:.4g} rad/s") in sec
+        assert f"tip moves by {min(d['clamp']):.3g}–{max(d['clamp']):.3g}" in sec
+        ms, mp, i99 = (np.array(d[k], dtype=float) for k in ("mu_star", "mu_practical", "index99"))
+        assert (f"- {m:g} kg: the μ-tip map is passive only for μ ≤ μ* = {np.nanmin(ms):.3g} … {np.nanmax(ms):.3g} "
+                f"along the path (modal damping 0.01; {d['mu_star_fine']:.3g} at θ(T) with 0.001)") in sec
+        assert f"index at μ = 0.99 is {i99.min():.3g} at worst ({i99.max():.3g} at best), " \
+               f"at μ = 0.5 {min(d['index50']):.3g}." in sec
+        assert f"for μ ≤ {np.nanmin(mp):.3g} on the whole path ({np.nanmax(mp):.3g} at the most" in sec
+        for law, label in (("fixed_0.99", "fixed μ = 0.99"), ("fixed_1", "fixed μ = 1"),
+                           ("adaptive_a", "adaptive (â = a)"), ("adaptive_0", "adaptive (â = 0)")):
+            r = np.array(d["cl_max_real"][law])
+            assert f"{label} in [{r.min():.3g}, {r.max():.3g}], positive at {int(np.sum(r > 1e-6))} " in sec
+            assert f"of {n} times, {r[-1]:.3g} at rest (t = T)" in sec
+        ol = np.array(d["open_loop"])
+        assert f"the uncontrolled arm about the same reference: [{ol.min():.3g}, {ol.max():.3g}]." in sec
+    first, last = pm[f"{masses[0]:g}"], pm[f"{masses[-1]:g}"]
+    assert (f"the worst index at μ = 0.99 goes from {min(first['index99']):.3g} to "
+            f"{min(last['index99']):.3g}") in sec
+    for f in FIGURES:
+        assert f"]({f})" in sec
+
+
+def test_reproduce_writes_the_passivity_section(tmp_path):
+    """The default reproduce (two workers; 0.1 s runs) appends the section, generated from numbers
+    that are themselves checked here against the analysis functions."""
+    from flexpin.analysis import modes, passivity
+    from flexpin.experiment.passivity_report import FIGURES, MASSES, N_CONFIGS
+
+    s = E.reproduce(tmp_path, t_final=0.1, jobs=2, progress=False, diagnostics=False)
+    for f in FIGURES:
+        assert (tmp_path / f).stat().st_size > 1000, f
+        assert f in s["files"]
+    pm = json.loads((tmp_path / "summary.json").read_text())["passivity_and_modes"]
+    assert pm["masses"] == list(MASSES) and len(pm["15000"]["t"]) == N_CONFIGS
+    _check_section(_section((tmp_path / "report.md").read_text()), pm)
+    # the numbers: the first elastic frequency and μ* at θ(T), recomputed (μ* to rtol of itself)
+    arm = flexpin.srms(payload=flexpin.Payload.paper())
+    q = np.r_[np.full(6, 0.4), np.zeros(arm.n_modes)]
+    md = modes(arm, q)
+    d = pm["15000"]
+    assert d["w1"] == pytest.approx(md.frequencies[6], rel=1e-9)
+    ms = d["mu_star"][-1]
+    assert passivity(arm, q, ms).passive and not passivity(arm, q, ms * (1 + d["rtol"]) * 1.0001).passive
+
+
+def test_reproduce_section_in_process(tmp_path, monkeypatch):
+    """jobs = 1: the section computed in this process (one payload, two configurations: fast)."""
+    from flexpin.experiment import passivity_report as PR
+
+    monkeypatch.setattr(PR, "MASSES", (15000.0,))
+    monkeypatch.setattr(PR, "N_CONFIGS", 2)
+    s = E.reproduce(tmp_path, t_final=0.1, jobs=1, progress=False, diagnostics=False)
+    assert all((tmp_path / f).is_file() and f in s["files"] for f in PR.FIGURES)
+    _check_section(_section((tmp_path / "report.md").read_text()), s["passivity_and_modes"])
