@@ -250,16 +250,30 @@ def passivity_and_modes_section(out_dir, masses=MASSES, n_configs: int = N_CONFI
                                 data: dict | None = None) -> str:
     """Compute the linear analysis of the paper's manoeuvre and return its markdown section.
 
-    Every sentence is formatted from the numbers just measured (no fixed conclusion).  Cost and
-    accuracy: with the defaults (7 configurations, μ* to 0.1 %) the section takes ≈ 2–3 s on two
-    cores, against ≈ 80 s for the first version (21 configurations, 40-step bisections, a
-    frequency loop, every quantity on its own linearisation).  Measured against 21 configurations
-    (t every 1 s instead of every 3.33 s), the section reads the same: the first elastic
-    frequencies, the clamping measures and the values at θ(T) do not depend on the sampling;
-    μ* (tol 1e-9) along the path is 3.6e-4 … 6.4e-3 / 4.8e-4 … 1.4e-3 / 4.5e-4 … 9.2e-4 for
-    15 000 / 1 500 / 375 kg with 21 configurations and XXX with 7; the practical μ
-    (index ≥ −1e-3 on the whole path) XXX; the worst index at μ = 0.99 XXX; the ranges of the
-    largest closed-loop real parts XXX; the counts "positive at k of n times" scale with n.
+    Every sentence is formatted from the numbers just measured (no fixed conclusion).
+
+    Cost.  The first version took ≈ 80 s (21 configurations, 40-step bisections over a Python
+    loop of frequencies, every quantity on its own linearisation).  Now each configuration is
+    linearised once (:func:`measure_mass`), G(jω) is one stacked solve and affine in μ, the μ*
+    searches check verdicts only where they can still fail, to ``rtol`` = 1e-3 of μ*, and 7
+    configurations are used: ≈ 3 s of measurement and ≈ 3 s of figures in one process, ≈ 2 s
+    added to ``flexpin reproduce`` with two workers (its tasks run among the simulations).
+
+    Accuracy, measured against 21 configurations (t every 1 s instead of every 3.33 s), 15 000 /
+    1 500 / 375 kg.  Unchanged: the modes and clamping at θ(T), μ* at θ(T) with ζ_ev = 0.001, the
+    largest μ* along the path (6.4e-3 / 1.41e-3 / 9.19e-4), the practical μ (index ≥ −1e-3) on the
+    whole path 0.274 → 0.273 / 0.127 / 0.0906, the worst index at μ = 0.5 (−3.12e-3 → −3.13e-3 at
+    15 t), the closed-loop values at rest
+    and the signs (fixed μ = 1 positive at every time, the other laws positive somewhere along the
+    path, negative at rest).  Moved: the smallest μ* along the path 3.6e-4 → 4.72e-4 (15 t; it lies
+    between two of the 7 samples), 4.8e-4 → 4.95e-4, 4.48e-4 unchanged; the worst index at
+    μ = 0.99 −0.45 → −0.455 (the 7 samples are not a subset of the 21); the peaks of the largest
+    closed-loop real part, which are narrow in t, are under-sampled: fixed μ = 0.99 7.6 → 6.73 /
+    0.69 → 0.669 / 0.163, adaptive â = 0 6.04 → 5.17 / 0.592 → 0.582 / 0.442 → 0.102, the smallest
+    for fixed μ = 1 1.4 → 2.3 (15 t), the uncontrolled arm's largest 1.98 → 1.82 (15 t); the counts
+    "positive at k of n times" are per sample (9 of 21 → 2 of 7 for fixed μ = 0.99, 15 t).  The
+    rtol of the μ* searches changes no printed digit (21 configurations, 40 plain bisection steps
+    against rtol = 1e-3: the same section).  Pass ``n_configs=21`` for the finer sampling.
 
     Parameters
     ----------

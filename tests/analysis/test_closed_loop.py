@@ -25,7 +25,8 @@ def test_rest_eigenvalues_match_differenced_closed_loop(arm, paper_trajectory):
     for i in range(x0.size):
         e = np.zeros(x0.size)
         e[i] = h
-        f = lambda x: closed_loop_rhs(arm, ctrl, T, x)
+        def f(x):
+            return closed_loop_rhs(arm, ctrl, T, x)
         cols.append((8 * (f(x0 + e) - f(x0 - e)) - (f(x0 + 2 * e) - f(x0 - 2 * e))) / (12 * h))
     ev = np.linalg.eigvals(np.array(cols).T)
     np.testing.assert_allclose(c.max_real[0], ev.real.max(), rtol=1e-5)

@@ -38,8 +38,9 @@ def _pinned_free_tip_mass(r: float, k: int) -> float:
     """k-th root λ = βL of the pinned-free beam with a tip point mass m = r ρA L:
     w = A sin βx + C sinh βx (w(0) = w''(0) = 0), w''(L) = 0 and EI w'''(L) = −m ω² w(L) give
     sin λ cosh λ − cos λ sinh λ + 2 r λ sin λ sinh λ = 0."""
-    f = lambda lam: (np.sin(lam) * np.cosh(lam) - np.cos(lam) * np.sinh(lam)
-                     + 2 * r * lam * np.sin(lam) * np.sinh(lam)) / np.cosh(lam)
+    def f(lam):
+        return (np.sin(lam) * np.cosh(lam) - np.cos(lam) * np.sinh(lam)
+                + 2 * r * lam * np.sin(lam) * np.sinh(lam)) / np.cosh(lam)
     grid = np.linspace(0.5, 20.0, 4000)
     vals = f(grid)
     brackets = [(a, b) for a, b, fa, fb in zip(grid[:-1], grid[1:], vals[:-1], vals[1:]) if fa * fb < 0]
@@ -48,7 +49,8 @@ def _pinned_free_tip_mass(r: float, k: int) -> float:
 
 def _clamped_free_tip_mass(r: float, k: int) -> float:
     """k-th root of 1 + cos λ cosh λ + r λ (cos λ sinh λ − sin λ cosh λ) = 0 (cantilever + tip mass)."""
-    f = lambda lam: (1 + np.cos(lam) * np.cosh(lam) + r * lam * (np.cos(lam) * np.sinh(lam) - np.sin(lam) * np.cosh(lam))) / np.cosh(lam)
+    def f(lam):
+        return (1 + np.cos(lam) * np.cosh(lam) + r * lam * (np.cos(lam) * np.sinh(lam) - np.sin(lam) * np.cosh(lam))) / np.cosh(lam)
     grid = np.linspace(0.3, 20.0, 4000)
     vals = f(grid)
     brackets = [(a, b) for a, b, fa, fb in zip(grid[:-1], grid[1:], vals[:-1], vals[1:]) if fa * fb < 0]
