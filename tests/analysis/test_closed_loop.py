@@ -85,3 +85,18 @@ def test_report_section_is_generated_from_the_numbers(tmp_path):
     assert f"{md.n_rigid} zero-frequency rigid modes" in md_text
     for f in ("analysis_modes.png", "analysis_passivity.png", "analysis_nu.png", "analysis_closed_loop.png"):
         assert (tmp_path / f).is_file()
+
+
+def test_frequencies_against_mass_match_rebuilt_arms(arm):
+    """M(q) is affine in the scaled payload's mass: the frequencies equal those of arms rebuilt with
+    each payload, joints free and locked."""
+    from flexpin.analysis import modes
+    from flexpin.experiment.passivity_report import frequencies_against_mass
+
+    q = np.r_[np.full(6, 0.4), np.zeros(arm.n_modes)]
+    masses = [200.0, 15000.0, 30000.0]
+    for joints, skip in (("free", 6), ("locked", 0)):
+        W = frequencies_against_mass(arm, q, masses, joints, 5)
+        for i, m in enumerate(masses):
+            md = modes(flexpin.srms(payload=flexpin.Payload.paper().scaled(m)), q, joints)
+            np.testing.assert_allclose(W[i], md.frequencies[skip:skip + 5], rtol=1e-6)   # rounding of M

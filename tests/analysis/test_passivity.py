@@ -78,3 +78,23 @@ def test_mu_star_bisection_brackets_the_verdict(arm):
     ms, r = mu_star(arm, _q(arm))
     assert 0.0 <= ms < 1.0 and r.passive
     assert not passivity(arm, _q(arm), min(1.0, ms * 1.01 + 1e-12)).passive
+
+
+def test_shared_transfer_and_relative_tolerance(arm):
+    """One transfer serves every μ: the same certificate as a fresh one; the rtol search brackets μ*
+    to rtol of itself and agrees with the 40-step bisection; the verdict alone equals the full one."""
+    from flexpin.analysis.passivity import transfer
+
+    q = _q(arm)
+    tf = transfer(arm, q)
+    for mu in (0.0, 0.5, 0.99):
+        a, b = passivity(arm, q, mu), passivity(arm, q, mu, transfer=tf)
+        assert a.index == pytest.approx(b.index, rel=1e-12) and a.passive == b.passive
+    for tol in (1e-9, 1e-3):
+        full, _ = mu_star(arm, q, tol=tol)
+        ms, r = mu_star(arm, q, tol=tol, transfer=tf, rtol=1e-3)
+        assert r.passive and r.mu == ms
+        assert not passivity(arm, q, ms * (1 + 1e-3) * (1 + 1e-9), tol=tol).passive
+        assert ms <= full * (1 + 1e-12) and ms >= full / (1 + 1e-3) ** 2
+        for mu in (0.5 * ms, ms, 2.0 * ms, 0.99):
+            assert tf.passive(mu, tol) == passivity(arm, q, mu, tol=tol, transfer=tf).passive
