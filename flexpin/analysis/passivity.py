@@ -169,6 +169,7 @@ class Transfer:
         self.Gt, self.Ge = Jt @ self.Xt, Je @ self.Xe
         self.Gt_m, self.Ge_m = Jt @ Xm[:, :nj], Je @ Xm[:, nj:]
         self._Gt_all, self._Ge_all = np.concatenate([self.Gt, self.Gt_m]), np.concatenate([self.Ge, self.Ge_m])
+        self._Ge_fro = _fro(self._Ge_all)   # ≥ ‖G_e‖₂: how fast ‖G(μ)‖ can change with μ
         # rigid residue R0 = lim_{s→0} s G(s) = J_θ M_θθ⁻¹ J_θᵀ (the q_e rows of the rigid modes vanish)
         Phi_r = md.shapes[:, :md.n_rigid]
         self.R0 = Jt @ Phi_r[:nj] @ Phi_r[:nj].T @ Jt.T if md.n_rigid else np.zeros((6, 6))
@@ -194,25 +195,25 @@ class Transfer:
             return self.Gt_m + mu * self.Ge_m
         return self.Gt + mu * self.Ge
 
-    def _verdict(self, mu: float, tol: float, idx=None) -> tuple[bool, np.ndarray]:
-        """(verdict at μ from the stacked grid + natural frequencies ``idx`` (all by default), λ_min there)."""
+    def _verdict(self, mu: float, tol: float, idx=None) -> tuple[bool, np.ndarray, np.ndarray]:
+        """(verdict at μ from the stacked grid + natural frequencies ``idx`` (all by default),
+        λ_min(G + Gᴴ) there, a lower bound of ‖G‖₂ there)."""
         Gt, Ge = (self._Gt_all, self._Ge_all) if idx is None else (self._Gt_all[idx], self._Ge_all[idx])
         G = Gt + mu * Ge
         ev = np.linalg.eigvalsh(G + np.conj(np.swapaxes(G, 1, 2)))
         lam = ev[:, 0]
         # ν = λ_min / (2‖G‖₂) ≥ −tol needs ‖G‖₂ only where λ_min < 0, and there only when the bounds
         # max(max|λ(G + Gᴴ)| / 2, ‖G‖_F / √6) ≤ ‖G‖₂ ≤ ‖G‖_F leave the verdict open
+        fro = _fro(G)
+        low = np.maximum(0.5 * np.abs(ev).max(axis=1), fro / np.sqrt(G.shape[1]))
         neg = np.flatnonzero(lam < 0)
         if neg.size == 0:
-            return self.rigid_ok, lam
-        fro = np.sqrt(np.einsum("wij,wij->w", G[neg].real, G[neg].real) + np.einsum("wij,wij->w", G[neg].imag,
-                                                                                     G[neg].imag))
-        low = np.maximum(0.5 * np.abs(ev[neg]).max(axis=1), fro / np.sqrt(G.shape[1]))
-        if np.any(lam[neg] < -2.0 * tol * fro):
-            return False, lam
-        open_ = neg[lam[neg] < -2.0 * tol * low]
+            return self.rigid_ok, lam, low
+        if np.any(lam[neg] < -2.0 * tol * fro[neg]):
+            return False, lam, low
+        open_ = neg[lam[neg] < -2.0 * tol * low[neg]]
         ok = bool(open_.size == 0 or _nu(G[open_])[1].min() >= -tol)
-        return self.rigid_ok and ok, lam
+        return self.rigid_ok and ok, lam, low
 
     def passive(self, mu: float, tol: float = TOL) -> bool:
         """The verdict of :func:`passivity` at μ, without the full result.
@@ -229,6 +230,11 @@ class Transfer:
         bool
         """
         return self._verdict(mu, tol)[0]
+
+
+def _fro(G: np.ndarray) -> np.ndarray:
+    """Frobenius norms of a stack of complex matrices."""
+    return np.sqrt(np.einsum("wij,wij->w", G.real, G.real) + np.einsum("wij,wij->w", G.imag, G.imag))
 
 
 #: the former private name (kept for callers of the first version)
@@ -396,17 +402,27 @@ def mu_star(arm: FlexibleArm, q=None, omegas=None, *, damping_ratio: float = DAM
     def res(m):
         return _result(tf, m, tf.damping_ratio, tf.sigma, tol)
 
-    ok1, lam1 = tf._verdict(1.0, tol)
+    ok1, lam1, low1 = tf._verdict(1.0, tol)
     if ok1:
         return 1.0, res(1.0)
-    ok0, lam0 = tf._verdict(0.0, tol)
+    ok0, lam0, low0 = tf._verdict(0.0, tol)
     if not ok0:
         return float("nan"), res(0.0)
-    # λ_min(G + Gᴴ) is concave in μ (G is affine in μ): a frequency with λ_min ≥ 0 at μ = 0 and at a
-    # failing hi has λ_min ≥ 0 (so ν ≥ 0) for every μ in [0, hi]; the steps below hi check only the rest
-    base = lam0 < 0
-    watch = np.flatnonzero(base | (lam1 < 0))
+    # Only μ inside the bracket (lo, hi) are tried from now on, and there a frequency cannot fail when
+    # min(λ(lo), λ(hi)) ≥ 0 (λ_min(G + Gᴴ) is concave in μ, G being affine in μ), nor when that minimum
+    # is ≥ −2 tol times a lower bound of ‖G‖₂ on the bracket (‖G(μ)‖ ≥ ‖G(lo or hi)‖ − (hi − lo) ‖G_e‖):
+    # such frequencies are left out of the later steps, which changes no verdict.
+    watch = np.arange(lam0.size)
+    lam_lo, low_lo, lam_hi, low_hi = lam0, low0, lam1, low1
     lo, hi, n = 0.0, 1.0, 0
+
+    def keep():
+        lmin = np.minimum(lam_lo, lam_hi)
+        nlow = np.maximum(low_lo, low_hi) - (hi - lo) * tf._Ge_fro[watch]
+        return ~((lmin >= 0) | ((nlow > 0) & (lmin >= -2.0 * tol * nlow)))
+
+    k = keep()
+    watch, lam_lo, low_lo, lam_hi, low_hi = watch[k], lam_lo[k], low_lo[k], lam_hi[k], low_hi[k]
     while n < int(iterations):
         if rtol is None:
             mid = 0.5 * (lo + hi)
@@ -417,12 +433,16 @@ def mu_star(arm: FlexibleArm, q=None, omegas=None, *, damping_ratio: float = DAM
         else:
             mid = float(np.sqrt(lo * hi))
         n += 1
-        ok, lam = tf._verdict(mid, tol, watch) if watch.size else (tf.rigid_ok, None)
-        if ok:
+        if watch.size == 0:    # nothing can fail inside the bracket
             lo = mid
+            continue
+        ok, lam, low = tf._verdict(mid, tol, watch)
+        if ok:
+            lo, lam_lo, low_lo = mid, lam, low
         else:
-            hi = mid
-            watch = watch[base[watch] | (lam < 0)]
+            hi, lam_hi, low_hi = mid, lam, low
+        k = keep()
+        watch, lam_lo, low_lo, lam_hi, low_hi = watch[k], lam_lo[k], low_lo[k], lam_hi[k], low_hi[k]
     return lo, res(lo)
 
 
