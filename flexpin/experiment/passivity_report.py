@@ -256,8 +256,9 @@ def passivity_and_modes_section(out_dir, masses=MASSES, n_configs: int = N_CONFI
     loop of frequencies, every quantity on its own linearisation).  Now each configuration is
     linearised once (:func:`measure_mass`), G(jω) is one stacked solve and affine in μ, the μ*
     searches check verdicts only where they can still fail, to ``rtol`` = 1e-3 of μ*, and 7
-    configurations are used: ≈ 3 s of measurement and ≈ 3 s of figures in one process, ≈ 2 s
-    added to ``flexpin reproduce`` with two workers (its tasks run among the simulations).
+    configurations are used: ≈ 1.2 s of measurement and ≈ 2.5–3 s of figures in one process,
+    2–3.5 s added to ``flexpin reproduce`` with two workers (its tasks run among the simulations;
+    fastest of 3 on two cores).
 
     Accuracy, measured against 21 configurations (t every 1 s instead of every 3.33 s), 15 000 /
     1 500 / 375 kg.  Unchanged: the modes and clamping at θ(T), μ* at θ(T) with ζ_ev = 0.001, the

@@ -106,8 +106,8 @@ def reproduce(out_dir, *, t_final: float = 30.0, jobs: int = 2, progress: bool =
     analysis : bool
         Add the "Passivity and modes" section to report.md (:mod:`.passivity_report`: modes,
         passivity indices, μ*, frozen-time closed-loop eigenvalues for 15 000 / 1 500 / 375 kg; its
-        figures ``analysis_*.png`` beside report.md); ≈ 3 s more with two workers, its tasks
-        scheduled among the runs'.
+        figures ``analysis_*.png`` beside report.md); 2–3.5 s more with two workers, its tasks
+        scheduled among the runs', ≈ 4 s more with one.
 
     Returns
     -------
@@ -296,6 +296,6 @@ def add_cli(sub) -> None:
     p.add_argument("--no-analysis", action="store_true",
                    help="skip the 'Passivity and modes' section of report.md (modes, passivity indices and mu* "
                         "of the mu-tip map, frozen-time closed-loop eigenvalues for 15000/1500/375 kg, figures "
-                        "analysis_*.png; about 3 s with two workers)")
+                        "analysis_*.png; 2-3.5 s more with two workers)")
     p.set_defaults(func=_cli_reproduce)
 
