@@ -6,6 +6,8 @@
 * :mod:`.arm` — :class:`FlexibleArm`: URDF + flexible links + payload → M(q), h, K, D, the tip
   (eq. 1), on a fine Pinocchio model (:mod:`.fine_model`) and its compiled twin
   (:mod:`.packing` packs it for :mod:`flexpin._kernels`);
+* :mod:`.urdf_tags` — flexible links declared in the URDF (``<flexpin:beam>``, namespace
+  ``https://flexpin.dev/urdf``);
 * :mod:`.presets` — the SRMS (its URDF is package data: ``flexpin.model.urdf``).
 """
 

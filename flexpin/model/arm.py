@@ -29,7 +29,6 @@ Elastic energy is the exact modal ½ q_eᵀ K_ee q_e; no gravity; D = diag{0, D_
 """
 
 from __future__ import annotations
-from __future__ import annotations
 
 from dataclasses import asdict
 from pathlib import Path
@@ -48,11 +47,13 @@ from .fine_model import (
     _rotation_x_to,
     _zyx,
     beam_rigid_inertia,
+    residual_inertia,
     rho_dot_from_twist_unchecked,
 )
 from .kinematics import P_t_inv, RigidKinematics, S_inv, rho_from_se3, rotation_321
 from .packing import chain_data
 from .payload import Payload
+from .urdf_tags import beam_axis, read_beam_tags
 
 __all__ = ["FlexibleArm", "FlexibleLink", "DEFAULT_QUADRATURE"]
 
@@ -130,40 +131,16 @@ class FlexibleArm:
         rm = urdf_model
 
         # ---- which joint carries each flexible link, and its beam frame
-        body_joint = {f.name: f.parentJoint for f in rm.frames if f.type == pin.FrameType.BODY}
-        children = {j: [c for c in range(1, rm.njoints) if rm.parents[c] == j] for j in range(rm.njoints)}
         specs = []
         for name, beam in flexible.items():
             if not isinstance(beam, Beam):
                 raise InputError(f"flexible[{name!r}]: expected a flexpin.Beam, got {type(beam).__name__}")
-            if name not in body_joint:
-                raise InputError(f"flexible: no link named {name!r} in the URDF; links are {sorted(body_joint)}")
-            j = body_joint[name]
-            if j == 0:
-                raise InputError(f"flexible[{name!r}]: the fixed base link cannot be flexible")
-            kids = children[j]
-            if len(kids) > 1:
-                raise InputError(
-                    f"flexible[{name!r}]: a flexible link must carry at most one outboard joint, "
-                    f"it carries {[rm.names[c] for c in kids]}"
-                )
-            if kids:
-                d = rm.jointPlacements[kids[0]].translation
-                what = f"the offset of joint {rm.names[kids[0]]!r}"
-            else:
-                fid = self.rigid.ee_id
-                if rm.frames[fid].parentJoint != j:
-                    raise InputError(
-                        f"flexible[{name!r}]: the link has no outboard joint or end-effector "
-                        f"frame, so its beam axis is undefined"
-                    )
-                d = rm.frames[fid].placement.translation
-                what = f"the offset of frame {ee_frame!r}"
+            j, d, what = beam_axis(rm, name, ee_frame, f"flexible[{name!r}]")
+            what += " in the URDF"
             Ld = float(np.linalg.norm(d))
             if abs(Ld - beam.length) > 1e-6 * max(1.0, Ld):
                 raise InputError(
-                    f"flexible[{name!r}].length: {beam.length} m disagrees with {what} in the URDF, "
-                    f"{Ld:.9g} m: set length={Ld:.9g}"
+                    f"flexible[{name!r}].length: {beam.length} m disagrees with {what}, {Ld:.9g} m: set length={Ld:.9g}"
                 )
             specs.append((j, name, beam, pin.SE3(_rotation_x_to(d / Ld), np.zeros(3))))
         specs.sort(key=lambda s: s[0])
@@ -198,12 +175,7 @@ class FlexibleArm:
             fine_joint[j] = jid
             if j in flex_of_joint:
                 _, name, beam, B_pl = flex_of_joint[j]
-                residual = rm.inertias[j] - beam_rigid_inertia(beam, B_pl)
-                if residual.mass < -1e-9 * rm.inertias[j].mass:
-                    raise InputError(
-                        f"flexible[{name!r}].rho_A: the beam mass rho_A*L = {beam.mass:.6g} kg exceeds the URDF "
-                        f"mass of link {name!r}, {rm.inertias[j].mass:.6g} kg: lower rho_A or fix the URDF"
-                    )
+                residual = residual_inertia(rm.inertias[j], beam_rigid_inertia(beam, B_pl), f"flexible[{name!r}]")
                 fm.appendBodyToJoint(jid, residual, pin.SE3.Identity())
                 nodes, (tip_first, tip), xs, ws = _add_beam(fm, jid, B_pl, beam, self.n_quadrature, name)
                 tip_of[j] = (tip, B_pl * pin.SE3(np.eye(3), np.array([beam.length, 0.0, 0.0])))
@@ -289,11 +261,16 @@ class FlexibleArm:
         cls,
         path,
         ee_frame: str = "ee",
-        flexible: dict | None = None,
+        flexible: dict | bool | None = None,
         payload: Payload | None = None,
         n_quadrature: int = DEFAULT_QUADRATURE,
+        *,
+        tags: bool = True,
     ) -> "FlexibleArm":
-        """Load a URDF (through Pinocchio) and declare some of its links flexible.
+        """Load a URDF (through Pinocchio) with its flexible links.
+
+        The links that carry a ``<flexpin:beam>`` element (:mod:`flexpin.model.urdf_tags`) are
+        flexible; ``flexible`` overrides them link by link.
 
         Parameters
         ----------
@@ -301,13 +278,22 @@ class FlexibleArm:
             URDF file.
         ee_frame : str
             Frame F_{N+1} at which ρ is measured and the payload is clamped.
-        flexible : dict[str, Beam]
-            Link name → beam properties.  The beam runs from the link's joint to its outboard
-            joint (or to ``ee_frame`` on the last link); its length must match that offset.
+        flexible : dict[str, Beam or None], False or None
+            None, True or ``{}``: the URDF's tags as they are.  A dict: link name → beam, replacing the
+            tag of that link or making an untagged link flexible; a value None makes that link
+            rigid.  False: the rigid arm (the tags are not read).  The beam runs from the link's
+            joint to its outboard joint (or to ``ee_frame`` on the last link); its length must
+            match that offset.
         payload : Payload, optional
             Rigid payload clamped at ``ee_frame``.
         n_quadrature : int
             Gauss stations per flexible link.
+        tags : bool
+            False ignores the file's ``<flexpin:beam>`` elements: ``flexible`` is then the whole set.
+
+        Returns
+        -------
+        FlexibleArm
         """
         path = Path(path)
         if not path.is_file():
@@ -316,7 +302,18 @@ class FlexibleArm:
             model = pin.buildModelFromUrdf(str(path))
         except Exception as exc:  # Pinocchio raises ValueError/RuntimeError with parser text
             raise InputError(f"urdf: cannot parse {path}: {str(exc).splitlines()[0] if str(exc) else exc}") from exc
-        return cls(model, ee_frame, flexible, payload, n_quadrature, urdf_path=str(path))
+        if flexible is False:
+            beams = {}
+        elif flexible is None or flexible is True or isinstance(flexible, dict):
+            beams = read_beam_tags(path, model, ee_frame) if tags else {}
+            for name, beam in (flexible if isinstance(flexible, dict) else {}).items():
+                if beam is None:
+                    beams.pop(name, None)
+                else:
+                    beams[name] = beam
+        else:
+            raise InputError(f"flexible: expected a dict of link name -> Beam, None or False, got {flexible!r}")
+        return cls(model, ee_frame, beams, payload, n_quadrature, urdf_path=str(path))
 
     # ================================================================== description
     def describe(self) -> dict:

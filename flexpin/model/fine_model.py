@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from ..errors import InputError
 from .beam import Beam
 from .kinematics import S_inv
 
@@ -109,3 +110,73 @@ def _zyx(z: float, y: float, x: float) -> np.ndarray:
     Ry = np.array([[cy, 0, sy], [0, 1.0, 0], [-sy, 0, cy]])
     Rx = np.array([[1.0, 0, 0], [0, cx, -sx], [0, sx, cx]])
     return Rz @ Ry @ Rx
+
+
+#: Relative mass tolerance of the residual link body: a URDF mass that equals ρA·L in its 7th
+#: significant digit (a mass printed as 269.4252 for 269.4252026 kg) is the beam's mass.
+RESIDUAL_MASS_RTOL = 5e-7
+
+
+def residual_inertia(link: pin.Inertia, beam: pin.Inertia, where: str) -> pin.Inertia:
+    """The URDF link inertia minus the beam's rigid inertia: what the link carries besides the beam.
+
+    The residual must be a physical body.  When its mass is within
+    :data:`RESIDUAL_MASS_RTOL` of zero (relative to the link mass) it is taken to be exactly zero —
+    mass, first moment and rotational inertia together, since a massless body has neither — after
+    checking that the URDF's first moment and rotational inertia (about the joint origin) also
+    match the beam's to the same rounding (1e-5 relative: a 7-digit mass times a 7-digit centre of
+    mass).  Otherwise the residual mass must be positive and its rotational inertia about its own
+    centre of mass positive semi-definite.
+
+    Parameters
+    ----------
+    link : pinocchio.Inertia
+        The URDF's inertia of the link (joint frame).
+    beam : pinocchio.Inertia
+        The undeformed beam's rigid inertia (joint frame), :func:`beam_rigid_inertia`.
+    where : str
+        Prefix of the error messages (``"flexible['link2']"``).
+
+    Returns
+    -------
+    pinocchio.Inertia
+        The residual body (``pin.Inertia.Zero()`` when clamped).
+    """
+    m_l, m_b = link.mass, beam.mass
+    h_l, h_b = m_l * link.lever, m_b * beam.lever
+    # rotational inertia about the joint origin: I_c + m (|c|² 1 − c cᵀ)
+    I_l = link.inertia + m_l * (link.lever @ link.lever * np.eye(3) - np.outer(link.lever, link.lever))
+    I_b = beam.inertia + m_b * (beam.lever @ beam.lever * np.eye(3) - np.outer(beam.lever, beam.lever))
+    m_r = m_l - m_b
+    tol = RESIDUAL_MASS_RTOL * max(m_l, m_b)
+    if m_r < -tol:
+        raise InputError(
+            f"{where}.rho_A: the beam mass rho_A*L = {m_b:.9g} kg exceeds the URDF mass of the link, "
+            f"{m_l:.9g} kg: lower rho_A or fix the URDF"
+        )
+    if m_r <= tol:
+        h_scale = max(np.linalg.norm(h_b), np.linalg.norm(h_l), 1e-300)
+        I_scale = max(np.linalg.norm(I_b), np.linalg.norm(I_l), 1e-300)
+        if np.linalg.norm(h_l - h_b) > 1e-5 * h_scale:
+            raise InputError(
+                f"{where}: the URDF mass of the link is the beam's, rho_A*L = {m_b:.9g} kg, but its centre of mass "
+                f"{np.round(link.lever, 9).tolist()} m is not the beam's mid-span {np.round(beam.lever, 9).tolist()} m"
+            )
+        if np.linalg.norm(I_l - I_b) > 1e-5 * I_scale:
+            raise InputError(
+                f"{where}: the URDF mass of the link is the beam's, rho_A*L = {m_b:.9g} kg, but its rotational "
+                f"inertia differs from the uniform beam's (relative {np.linalg.norm(I_l - I_b) / I_scale:.2g}): "
+                "make the URDF inertia the beam's (transverse m L^2/12 about mid-span, axial rho_J*L)"
+            )
+        return pin.Inertia.Zero()
+    c_r = (h_l - h_b) / m_r
+    I_c = I_l - I_b - m_r * (c_r @ c_r * np.eye(3) - np.outer(c_r, c_r))
+    I_c = 0.5 * (I_c + I_c.T)
+    ev = np.linalg.eigvalsh(I_c)
+    if ev[0] < -1e-6 * max(np.linalg.norm(I_l), 1e-300):
+        raise InputError(
+            f"{where}: the URDF inertia of the link minus the beam's leaves a residual body of {m_r:.6g} kg with a "
+            f"rotational inertia that is not positive (eigenvalue {ev[0]:.3g} kg m^2 about its centre of mass): "
+            "fix the URDF inertia or the beam properties"
+        )
+    return pin.Inertia(m_r, c_r, I_c)
