@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from dataclasses import fields, replace
 from importlib.resources import files
 from pathlib import Path
 
@@ -9,9 +10,10 @@ import numpy as np
 
 from ..errors import InputError
 from .arm import FlexibleArm
-from .beam import Beam, srms_beams
+from .beam import Beam
 from .fine_model import DEFAULT_QUADRATURE
 from .payload import Payload
+from .urdf_tags import read_beam_tags
 
 
 def srms_urdf_path() -> Path:
@@ -29,6 +31,9 @@ def srms(
 ) -> FlexibleArm:
     """The Shuttle arm of SPEC §2–§4: links 2–3 flexible with six modes each.
 
+    The booms are the ``<flexpin:beam>`` elements of the packaged URDF (written by
+    ``scripts/make_srms_urdf.py`` with the properties of :func:`~flexpin.model.beam.srms_beams`).
+
     Parameters
     ----------
     payload : Payload, optional
@@ -44,7 +49,15 @@ def srms(
     -------
     FlexibleArm
     """
-    beams = srms_beams(**beam_overrides) if flexible else {}
+    unknown = sorted(set(beam_overrides) - {f.name for f in fields(Beam)})
+    if unknown:
+        raise InputError(f"srms: unknown Beam field(s) {unknown}; fields are {[f.name for f in fields(Beam)]}")
+    if not flexible:
+        beams = False
+    elif beam_overrides:
+        beams = {k: replace(b, **beam_overrides) for k, b in read_beam_tags(srms_urdf_path()).items()}
+    else:
+        beams = None  # the tags as they are
     arm = FlexibleArm.from_urdf(srms_urdf_path(), "ee", beams, payload, n_quadrature)
     arm._preset = "srms"
     return arm
@@ -73,8 +86,9 @@ def arm_from_description(d: dict) -> FlexibleArm:
         )
         flexible = {k: Beam(**v) for k, v in d.get("flexible", {}).items()}
         path = srms_urdf_path() if d.get("preset") == "srms" else d["urdf"]
+        # the description lists every flexible link: the file's tags are not read
         arm = FlexibleArm.from_urdf(
-            path, d.get("ee_frame", "ee"), flexible, payload, int(d.get("n_quadrature", DEFAULT_QUADRATURE))
+            path, d.get("ee_frame", "ee"), flexible, payload, int(d.get("n_quadrature", DEFAULT_QUADRATURE)), tags=False
         )
     except (KeyError, TypeError) as exc:
         raise InputError(f"arm description: missing or malformed field ({exc})") from exc
