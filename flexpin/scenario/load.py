@@ -17,6 +17,7 @@ except ImportError:  # Python 3.10: the same parser from PyPI (a dependency ther
 
 from ..errors import InputError
 from ..model.beam import Beam, srms_beams
+from ..model.urdf_tags import read_beam_tags, tagged_links
 from . import validate as V
 from .schema import (
     _BEAM_FIELDS,
@@ -33,6 +34,7 @@ from .schema import (
     Scenario,
     TrajectorySpec,
     _check_name,
+    _parse_urdf,
     _tuplify,
 )
 
@@ -115,12 +117,24 @@ def _robot(d: dict, base_dir: Path) -> RobotSpec:
             kw[k] = conv(d[k], f"robot.{k}")
     if "n_quadrature" in d:
         kw["n_quadrature"] = V.integer(d["n_quadrature"], "robot.n_quadrature", 2, 64)
-    base_beams = srms_beams() if kw.get("preset", "srms") == "srms" else {}
     flex = _table(d, "flexible", "robot.flexible") if "flexible" in d else None
-    if flex is None:
-        beams = dict(base_beams)
+    if kw.get("preset", "srms") == "srms":
+        base_beams = srms_beams()
+    elif flex and Path(kw["urdf"]).is_file():
+        # a table over a <flexpin:beam> link overrides some of its properties (RobotSpec.build
+        # adds the other tagged links): read them now (ElementTree; Pinocchio only for a tagged file)
+        try:
+            base_beams = {}
+            if tagged_links(kw["urdf"]):
+                base_beams = read_beam_tags(kw["urdf"], _parse_urdf(kw["urdf"], "robot.urdf"), kw.get("ee_frame", "ee"))
+        except InputError as exc:
+            msg = str(exc)
+            raise InputError(V.one_line("robot." + msg if msg.startswith("urdf:") else msg)) from exc
     else:
-        beams = dict(base_beams)
+        base_beams = {}
+    # the preset's booms are all listed; a URDF's tagged links only where the file overrides them
+    beams = dict(base_beams) if kw.get("preset", "srms") == "srms" else {}
+    if flex is not None:
         for link, bd in flex.items():
             where = f"robot.flexible.{link}"
             if not isinstance(bd, Mapping):

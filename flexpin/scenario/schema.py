@@ -13,7 +13,8 @@ Tables and keys (every key optional)::
     name, description, t_final                    # top level (t_final in s, default 30)
     [robot]       preset = "srms" | urdf = "arm.urdf" (relative to the file), ee_frame, rigid,
                   n_quadrature, [robot.flexible.<link>] length rho_A EI_y EI_z EA rho_J GJ
-                  n_bending stretch torsion damping_ratio   (SRMS: overrides of its booms)
+                  n_bending stretch torsion damping_ratio   (SRMS, or a URDF link with a
+                  <flexpin:beam> element: overrides of its properties; other links: all of them)
     [payload]     mass (alone: the paper's payload scaled linearly), first_moment, inertia
                   (3x3, or its diagonal; about the end-effector origin), length, radius
     [trajectory]  kind = "cycloid": theta_start, theta_final (list, or one number for all), T
@@ -48,6 +49,7 @@ from ..model.arm import FlexibleArm
 from ..model.beam import Beam, srms_beams
 from ..model.payload import Payload
 from ..model.presets import srms_urdf_path
+from ..model.urdf_tags import read_beam_tags, tagged_links
 from . import validate as V
 
 CONTROLLERS = ("pd", "fixed", "adaptive")
@@ -91,9 +93,11 @@ class RobotSpec:
     ee_frame : str
         Frame F_{N+1} where ρ is measured and the payload is clamped.
     rigid : bool
-        True ignores ``flexible`` (a rigid arm).
+        True ignores ``flexible`` and the URDF's ``<flexpin:beam>`` elements (a rigid arm).
     flexible : tuple of (link name, Beam)
-        Flexible links; the SRMS preset's two booms by default.
+        Flexible links; the SRMS preset's two booms by default.  With ``urdf``, the links that
+        carry a ``<flexpin:beam>`` element are flexible too (:mod:`flexpin.model.urdf_tags`);
+        an entry here replaces a link's element.
     n_quadrature : int
         Gauss stations per flexible link.
     """
@@ -131,10 +135,16 @@ class RobotSpec:
         model = _parse_urdf(path, "robot.urdf")
         _check_names(model, self, path)
         try:
-            arm = FlexibleArm(model, self.ee_frame, self.beams, payload, self.n_quadrature, urdf_path=path)
+            beams = self.beams
+            if self.urdf is not None and not self.rigid:
+                # a URDF's <flexpin:beam> links, with [robot.flexible.<link>] over them (for the
+                # preset, ``flexible`` already holds its booms with the file's overrides)
+                beams = {**read_beam_tags(path, model, self.ee_frame), **beams}
+            arm = FlexibleArm(model, self.ee_frame, beams, payload, self.n_quadrature, urdf_path=path)
         except InputError as exc:
             msg = str(exc)
             for a, b in (
+                ("urdf:", "robot.urdf:"),
                 ("flexible[", "robot.flexible["),
                 ("ee_frame:", "robot.ee_frame:"),
                 ("n_quadrature:", "robot.n_quadrature:"),
@@ -477,7 +487,13 @@ class Scenario:
         """One line describing the run."""
         r = self.robot
         arm = r.preset or Path(r.urdf).name
-        flex = "rigid" if r.rigid or not r.flexible else "flexible " + "+".join(k for k, _ in r.flexible)
+        links = [k for k, _ in r.flexible]
+        if r.urdf is not None and not r.rigid:
+            try:
+                links = list(dict.fromkeys(tagged_links(r.urdf) + links))
+            except InputError:  # an unreadable file: the checks say why
+                pass
+        flex = "rigid" if r.rigid or not links else "flexible " + "+".join(links)
         tr = self.trajectory
         path = (
             f"cycloid T = {tr.T:g} s" if tr.kind == "cycloid" else f"{len(tr.waypoints)} waypoints in {tr.duration:g} s"

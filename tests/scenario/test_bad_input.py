@@ -3,6 +3,7 @@ written.  All of these fail in validation, so none simulates anything."""
 
 from __future__ import annotations
 
+import re
 import socket
 from pathlib import Path
 
@@ -150,7 +151,10 @@ def test_zero_beam_property(tmp_path, capsys, fake):
 
 
 def test_urdf_beam_missing_property(tmp_path, capsys, fake):
-    text = f"[robot]\nurdf = '{SRMS_URDF}'\n" + BOOMS.replace("GJ = 2.32679e6\n", "")
+    # on a link with no <flexpin:beam> element the table is the whole beam
+    untagged = re.sub(r"\s*<flexpin:beam\b[^>]*/>", "", SRMS_URDF.read_text(), flags=re.S)
+    (tmp_path / "untagged.urdf").write_text(untagged)
+    text = "[robot]\nurdf = 'untagged.urdf'\n" + BOOMS.replace("GJ = 2.32679e6\n", "")
     code, err, out = _run(tmp_path, capsys, text)
     _assert_bad(code, err, out, "robot.flexible.link2.GJ: missing")
 
