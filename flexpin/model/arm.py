@@ -74,7 +74,8 @@ class FlexibleArm:
     ee_frame : str
         Frame F_{N+1} at which ρ is measured and the payload is clamped.
     flexible : dict[str, Beam], optional
-        Link name → beam properties (see :meth:`from_urdf`).
+        Link name → beam properties, the whole set (a model carries no ``<flexpin:beam>``
+        elements: :meth:`from_urdf` reads them from the file).
     payload : Payload, optional
         Rigid payload clamped at ``ee_frame``.
     n_quadrature : int
@@ -305,9 +306,13 @@ class FlexibleArm:
         if flexible is False:
             beams = {}
         elif flexible is None or flexible is True or isinstance(flexible, dict):
+            RigidKinematics(model, ee_frame)  # a bad ee_frame is named as such before a tag's beam needs it
             beams = read_beam_tags(path, model, ee_frame) if tags else {}
             for name, beam in (flexible if isinstance(flexible, dict) else {}).items():
                 if beam is None:
+                    links = [f.name for f in model.frames if f.type == pin.FrameType.BODY]
+                    if name not in links:
+                        raise InputError(f"flexible[{name!r}]: no link named {name!r} in the URDF; links are {links}")
                     beams.pop(name, None)
                 else:
                     beams[name] = beam

@@ -126,7 +126,8 @@ def residual_inertia(link: pin.Inertia, beam: pin.Inertia, where: str) -> pin.In
     checking that the URDF's first moment and rotational inertia (about the joint origin) also
     match the beam's to the same rounding (1e-5 relative: a 7-digit mass times a 7-digit centre of
     mass).  Otherwise the residual mass must be positive and its rotational inertia about its own
-    centre of mass positive semi-definite.
+    centre of mass that of a non-negative mass distribution (second moment ½ tr(I) 1 − I positive
+    semi-definite, i.e. the triangle inequalities), round-off below 1e-6 of the link's inertia clipped.
 
     Parameters
     ----------
@@ -172,11 +173,16 @@ def residual_inertia(link: pin.Inertia, beam: pin.Inertia, where: str) -> pin.In
     c_r = (h_l - h_b) / m_r
     I_c = I_l - I_b - m_r * (c_r @ c_r * np.eye(3) - np.outer(c_r, c_r))
     I_c = 0.5 * (I_c + I_c.T)
-    ev = np.linalg.eigvalsh(I_c)
+    # physically consistent: a non-negative mass distribution has a positive semi-definite second
+    # moment Σ = ½ tr(I) 1 − I about its centre of mass (⇔ I ⪰ 0 and the triangle inequalities)
+    ev, V = np.linalg.eigh(0.5 * np.trace(I_c) * np.eye(3) - I_c)
     if ev[0] < -1e-6 * max(np.linalg.norm(I_l), 1e-300):
         raise InputError(
-            f"{where}: the URDF inertia of the link minus the beam's leaves a residual body of {m_r:.6g} kg with a "
-            f"rotational inertia that is not positive (eigenvalue {ev[0]:.3g} kg m^2 about its centre of mass): "
-            "fix the URDF inertia or the beam properties"
+            f"{where}: the URDF inertia of the link minus the beam's leaves a residual body of {m_r:.6g} kg whose "
+            f"rotational inertia no mass distribution has (second moment eigenvalue {ev[0]:.3g} kg m^2 about its "
+            "centre of mass): fix the URDF inertia or the beam properties"
         )
+    # round-off below the tolerance: the nearest consistent inertia (Σ clipped to Σ ⪰ 0)
+    S = (V * np.maximum(ev, 0.0)) @ V.T
+    I_c = np.trace(S) * np.eye(3) - S
     return pin.Inertia(m_r, c_r, I_c)

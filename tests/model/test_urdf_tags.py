@@ -148,6 +148,8 @@ def test_flexible_argument_overrides_tags_per_link(untagged):
     arm = flexpin.FlexibleArm.from_urdf(TAGGED, flexible={"link2": soft})
     assert {lk.name: lk.beam for lk in arm.links} == {"link2": soft, "link3": beams["link3"]}
     assert arm.nq == 6 + 4 + 6
+    with pytest.raises(InputError, match=r"^flexible\['link9'\]: no link named 'link9'"):
+        flexpin.FlexibleArm.from_urdf(TAGGED, flexible={"link9": None})
     with pytest.raises(InputError, match=r"^flexible: expected a dict"):
         flexpin.FlexibleArm.from_urdf(TAGGED, flexible=[soft])
     # the tagged file loaded rigid is the untagged file's rigid model
@@ -338,13 +340,20 @@ def test_mass_rounded_in_the_7th_digit_is_the_beam(tmp_path, rng):
         np.testing.assert_array_equal(np.linalg.eigvalsh(arm.mass_matrix(q)) > 0, True)
 
 
-@pytest.mark.parametrize("rel, ok", [(-0.9, True), (-1.1, False), (0.9, True)])
+@pytest.mark.parametrize("rel, ok", [(-0.9, True), (-1.1, False), (0.9, True), (1.1, True)])
 def test_mass_threshold_both_sides(tmp_path, rel, ok):
-    """URDF mass ρA·L (1 + rel·RESIDUAL_MASS_RTOL): accepted (residual clamped) within, refused below."""
+    """URDF mass ρA·L (1 + rel·RESIDUAL_MASS_RTOL): within, the residual is clamped to zero; below,
+    refused; above, a (tiny) residual body with a consistent inertia is kept."""
     m = RHO_A * L3 * (1.0 + rel * RESIDUAL_MASS_RTOL)
     p = _write(tmp_path, _link3_inertial(repr(m)))
     if ok:
-        assert _fine_body(flexpin.FlexibleArm.from_urdf(p), "link3").mass == 0.0
+        res = _fine_body(flexpin.FlexibleArm.from_urdf(p), "link3")
+        if abs(rel) < 1:
+            assert res.mass == 0.0
+        else:
+            assert res.mass == pytest.approx(m - RHO_A * L3, rel=1e-6)
+            S = 0.5 * np.trace(res.inertia) * np.eye(3) - res.inertia
+            assert np.linalg.eigvalsh(S).min() >= -1e-15 * np.abs(res.inertia).max()
     else:
         with pytest.raises(
             InputError, match=r"^flexible\['link3'\]\.rho_A: the beam mass rho_A\*L = 269\.425203 kg exceeds"
@@ -385,8 +394,15 @@ def test_heavier_link_keeps_a_physical_residual(tmp_path):
     ids=["com", "inertia", "not-positive"],
 )
 def test_inconsistent_residual_is_refused(tmp_path, kw, message):
-    """Equal masses but another COM or inertia, or 10 kg more with less inertia than the beam."""
+    """Equal masses but another COM or inertia; or 10 kg more and less transverse inertia than the beam
+    alone (a residual no mass distribution has)."""
     p = _write(tmp_path, _link3_inertial(**kw))
     with pytest.raises(InputError, match=message) as err:
         flexpin.FlexibleArm.from_urdf(p)
     assert "\n" not in str(err.value)
+
+
+def test_unknown_ee_frame_is_named_before_the_tags_use_it(tmp_path):
+    p = _write(tmp_path, _move_tag(TAGGED.read_text(), "link6"))
+    with pytest.raises(InputError, match=r"^ee_frame"):
+        flexpin.FlexibleArm.from_urdf(p, ee_frame="tool0")
