@@ -82,7 +82,9 @@ def beam_axis(model: pin.Model, link: str, ee_frame: str, where: str) -> tuple[i
     if j == 0:
         raise InputError(f"{where}: the fixed base link cannot be flexible")
     parent = model.frames[body[link].parentFrame]
-    if parent.type == pin.FrameType.FIXED_JOINT:
+    # (a URDF fixed joint is a FIXED_JOINT frame on the moving joint j; a model built by hand may
+    # hang the body frame on the universe frame, which Pinocchio also types FIXED_JOINT)
+    if parent.type == pin.FrameType.FIXED_JOINT and parent.parentJoint == j:
         raise InputError(
             f"{where}: the link hangs on the fixed joint {parent.name!r}; a flexible link must be the child of a "
             "moving joint"
