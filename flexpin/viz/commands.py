@@ -8,7 +8,7 @@ from pathlib import Path
 
 from ..errors import EXIT_OK
 from .multi import view_many_cli
-from .viewer import DEFAULT_FPS, DEFAULT_SEGMENTS, _raise_interrupt, _result, export_html, play
+from .viewer import DEFAULT_FPS, DEFAULT_SEGMENTS, _result, export_html, play, serve
 
 __all__ = ["add_cli"]
 
@@ -39,9 +39,6 @@ def _view(args) -> int:
             f"{out['fps']:g}/s, deflections ×{out['magnification']:g}, plays {out['duration']:.2f} s)"
         )
         return EXIT_OK
-    import signal
-
-    signal.signal(signal.SIGTERM, _raise_interrupt)  # `kill PID` stops the server too
     live = play(
         res,
         speed=args.speed,
@@ -52,25 +49,11 @@ def _view(args) -> int:
         open_browser=args.open,
         title=Path(args.result).stem,
     )
-    try:
-        if live.server.moved:
-            print(f"port {live.server.requested_port} is in use; using {live.server.port}")
-        print(
-            f"flexpin view: open {live.url}  (plays {live.info.duration:.2f} s at {args.speed:g}×, "
-            f"deflections ×{live.info.magnification:g}; Ctrl-C to stop)",
-            flush=True,
-        )
-        import time
-
-        if args.hold is not None:
-            time.sleep(args.hold)
-        else:
-            while True:
-                time.sleep(3600)
-    except KeyboardInterrupt:
-        print("flexpin view: stopped", file=sys.stderr)
-    finally:
-        live.close()
+    serve(
+        live,
+        f"plays {live.info.duration:.2f} s at {args.speed:g}×, deflections ×{live.info.magnification:g}",
+        args.hold,
+    )
     return EXIT_OK
 
 

@@ -34,7 +34,7 @@ from .meshes import set_visual
 from .report_html import run_label
 from .scene import VIEW_ROTATION, default_magnification
 from .strain import legend_html, strain_field
-from .viewer import LiveView, _raise_interrupt
+from .viewer import LiveView, serve
 
 __all__ = ["draw_many", "export_html_many", "play_many", "view_many_cli", "LAYOUTS"]
 
@@ -333,7 +333,6 @@ def view_many_cli(args) -> int:
         The exit code (0).
     """
     import sys
-    import time
 
     for r in args.result:
         res = load_result(r)
@@ -357,25 +356,6 @@ def view_many_cli(args) -> int:
             f"deflections ×{out['magnification']:g}, plays {out['duration']:.2f} s)"
         )
         return EXIT_OK
-    import signal
-
-    signal.signal(signal.SIGTERM, _raise_interrupt)
     live = play_many(args.result, port=args.port, open_browser=args.open, **kw)
-    try:
-        if live.server.moved:
-            print(f"port {live.server.requested_port} is in use; using {live.server.port}")
-        print(
-            f"flexpin view: open {live.url}  ({len(args.result)} runs, {args.layout}, plays "
-            f"{live.info['duration']:.2f} s; Ctrl-C to stop)",
-            flush=True,
-        )
-        if args.hold is not None:
-            time.sleep(args.hold)
-        else:
-            while True:
-                time.sleep(3600)
-    except KeyboardInterrupt:
-        print("flexpin view: stopped", file=sys.stderr)
-    finally:
-        live.close()
+    serve(live, f"{len(args.result)} runs, {args.layout}, plays {live.info['duration']:.2f} s", args.hold)
     return EXIT_OK

@@ -28,6 +28,9 @@ than real time, so it lasts ``t_end / speed`` seconds.
 
 from __future__ import annotations
 
+import signal
+import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -609,3 +612,31 @@ def play(
 def _raise_interrupt(signum, frame):
     """SIGTERM handler of a live viewer: stop the server as Ctrl-C does."""
     raise KeyboardInterrupt
+
+
+def serve(live, what: str, hold: float | None = None) -> None:
+    """Keep a live viewer up until Ctrl-C, SIGTERM or ``hold`` seconds, then close it.
+
+    Parameters
+    ----------
+    live : LiveView
+        From :func:`play` (or :func:`flexpin.viz.multi.play_many`).
+    what : str
+        What plays, for the line that gives the URL (e.g. "plays 30.00 s at 1×").
+    hold : float, optional
+        Serve for this long (s); until interrupted by default.
+    """
+    signal.signal(signal.SIGTERM, _raise_interrupt)  # `kill PID` stops the server too
+    try:
+        if live.server.moved:
+            print(f"port {live.server.requested_port} is in use; using {live.server.port}")
+        print(f"flexpin view: open {live.url}  ({what}; Ctrl-C to stop)", flush=True)
+        if hold is not None:
+            time.sleep(hold)
+        else:
+            while True:
+                time.sleep(3600)
+    except KeyboardInterrupt:
+        print("flexpin view: stopped", file=sys.stderr)
+    finally:
+        live.close()
