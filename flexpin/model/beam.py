@@ -212,6 +212,22 @@ class Beam:
         return np.sqrt(np.diag(self.modal_stiffness()) / np.diag(self.modal_mass()))
 
 
+def required_properties(stretch: bool = True, torsion: bool = True) -> list[str]:
+    """The :class:`Beam` properties a flexible link must give (scenario files, URDF tags).
+
+    Parameters
+    ----------
+    stretch, torsion : bool
+        Whether the beam has its stretch and torsion modes (which need EA, and ρJ and GJ).
+
+    Returns
+    -------
+    list of str
+        ``rho_A, EI_y, EI_z`` always, ``EA`` with stretch, ``rho_J, GJ`` with torsion.
+    """
+    return ["rho_A", "EI_y", "EI_z"] + (["EA"] if stretch else []) + (["rho_J", "GJ"] if torsion else [])
+
+
 def srms_beams(**overrides) -> dict[str, Beam]:
     """The two SRMS booms of SPEC §4 (links 2 and 3), six modes each.
 

@@ -36,7 +36,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import InputError
-from .beam import Beam
+from .beam import Beam, required_properties
 
 __all__ = ["NAMESPACE", "TAG", "beam_axis", "read_beam_tags", "tagged_links"]
 
@@ -47,7 +47,6 @@ TAG = f"{{{NAMESPACE}}}beam"
 
 _FLOATS = ("length", "rho_A", "EI_y", "EI_z", "EA", "rho_J", "GJ")
 _ATTRIBUTES = _FLOATS + ("n_bending", "stretch", "torsion", "damping_ratio")
-_REQUIRED = ("rho_A", "EI_y", "EI_z")
 _TRUE, _FALSE = ("true", "1"), ("false", "0")
 _INT_RE = re.compile(r"^\s*\+?\d+\s*$")
 
@@ -208,11 +207,7 @@ def _beam(el: ET.Element, link: str, model: pin.Model, ee_frame: str, file: str)
             hint = f"did you mean {close[0]!r}? " if close else ""
             raise InputError(f"{where}: unknown attribute {key!r}; {hint}attributes are {', '.join(_ATTRIBUTES)}")
         kw[key] = _value(raw, key, where)
-    required = list(_REQUIRED)
-    if kw.get("stretch", True):
-        required.append("EA")
-    if kw.get("torsion", True):
-        required += ["rho_J", "GJ"]
+    required = required_properties(kw.get("stretch", True), kw.get("torsion", True))
     for key in required:
         if key not in kw:
             raise InputError(

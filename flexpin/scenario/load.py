@@ -16,12 +16,11 @@ except ImportError:  # Python 3.10: the same parser from PyPI (a dependency ther
     import tomli as tomllib
 
 from ..errors import InputError
-from ..model.beam import Beam, srms_beams
+from ..model.beam import Beam, required_properties, srms_beams
 from ..model.urdf_tags import read_beam_tags, tagged_links
 from . import validate as V
 from .schema import (
     _BEAM_FIELDS,
-    _BEAM_REQUIRED,
     CONTROLLERS,
     OUTPUT_FILES,
     PRESETS,
@@ -164,11 +163,7 @@ def _beam(d: dict, base: Beam | None, where: str) -> Beam:
                 "GJ": "N m^2",
             }[k]
             kw[k] = V.positive(v, f"{where}.{k}", unit)
-    required = list(_BEAM_REQUIRED)
-    if kw.get("stretch", True):
-        required.append("EA")
-    if kw.get("torsion", True):
-        required += ["rho_J", "GJ"]
+    required = ["length"] + required_properties(kw.get("stretch", True), kw.get("torsion", True))
     for k in required:
         if k not in kw:
             raise InputError(

@@ -58,7 +58,6 @@ PRESETS = ("srms",)
 OUTPUT_FILES = ("npz", "csv")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
 _BEAM_FIELDS = tuple(f.name for f in fields(Beam))
-_BEAM_REQUIRED = ("length", "rho_A", "EI_y", "EI_z")
 
 
 def _check_name(x: Any, field_: str) -> str:
