@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.linalg
 
 from .._checks import vector
 from ..model.arm import FlexibleArm
@@ -122,7 +121,9 @@ def modes(arm: FlexibleArm, q=None, joints: str = "free") -> Modes:
     if sel.size == 0:
         raise InputError("joints: 'locked' leaves no coordinate (the arm has no elastic modes)")
     Ms, Ks = M[np.ix_(sel, sel)], K[np.ix_(sel, sel)]
-    lam, vec = scipy.linalg.eigh(Ks, Ms)
+    from scipy.linalg import eigh  # (deferred for start-up time: scipy.linalg costs ~0.3 s to import)
+
+    lam, vec = eigh(Ks, Ms)
     scale = max(float(np.abs(lam).max()), 1e-300)
     rigid = lam <= RIGID_TOL * scale
     lam = np.where(rigid, 0.0, lam)

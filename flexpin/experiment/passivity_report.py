@@ -10,8 +10,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-import scipy.linalg
-from matplotlib.figure import Figure
 
 from ..analysis.closed_loop import ClosedLoopEigenvalues, closed_loop_eigenvalues, path_state
 from ..analysis.linearisation import linearize
@@ -22,6 +20,7 @@ from ..control.trajectory import CycloidalTrajectory
 from ..errors import InputError
 from ..model.payload import Payload
 from ..model.presets import arm_from_description, srms
+from .plots import _matplotlib
 
 #: the paper's payload sweep (kg)
 MASSES = (15000.0, 1500.0, 375.0)
@@ -77,6 +76,7 @@ def plot_modes(arm, traj, joints: str = "free", path=None, n_modes: int = 8, mas
         md = modes(arm, np.r_[traj.joint(t)[0], np.zeros(arm.n_modes)], joints)
         W.append(md.frequencies[md.n_rigid : md.n_rigid + n_modes])
     W = np.array(W)
+    Figure = _matplotlib()[0]
     fig = Figure(figsize=(10, 4), layout="constrained")
     a1, a2 = fig.subplots(1, 2)
     a1.semilogy(ts, W)
@@ -129,10 +129,12 @@ def frequencies_against_mass(arm, q, masses, joints: str = "free", n_modes: int 
     M_none, M_base = (M_b, M_a) if arm.payload is not None else (M_a, M_b)
     sel = np.arange(arm.nq) if joints == "free" else np.arange(arm.n_joints, arm.nq)
     K = arm.stiffness[np.ix_(sel, sel)]
+    from scipy.linalg import eigh  # (deferred for start-up time: scipy.linalg costs ~0.3 s to import)
+
     out = np.full((len(masses), n_modes), np.nan)
     for i, m in enumerate(np.asarray(masses, dtype=float)):
         M = (M_none + (m / base.mass) * (M_base - M_none))[np.ix_(sel, sel)]
-        lam = scipy.linalg.eigh(K, 0.5 * (M + M.T), eigvals_only=True)
+        lam = eigh(K, 0.5 * (M + M.T), eigvals_only=True)
         lam = np.sort(np.where(lam <= RIGID_TOL * max(float(np.abs(lam).max()), 1e-300), 0.0, lam))
         w = np.sqrt(lam[int(np.sum(lam == 0.0)) :])[:n_modes]
         out[i, : w.size] = w
@@ -152,6 +154,8 @@ def plot_nu(result, path=None, title: str = ""):
     -------
     matplotlib.figure.Figure
     """
+
+    Figure = _matplotlib()[0]
 
     fig = Figure(figsize=(8, 6), layout="constrained")
     a1, a2 = fig.subplots(2, 1, sharex=True)
@@ -346,6 +350,7 @@ def write_figure(name: str, out_dir, data: dict | None = None) -> Path:
         arm0 = _arm(next(iter(data)) if data else MASSES[0])
         plot_modes(arm0, CycloidalTrajectory.paper(arm0.rigid), "free", path)
     elif name == FIGURES[1]:
+        Figure = _matplotlib()[0]
         fig = Figure(figsize=(8, 4), layout="constrained")
         ax = fig.add_subplot()
         for m, d in data.items():
@@ -477,6 +482,8 @@ def plot_max_real(curves: list[ClosedLoopEigenvalues], path=None):
     -------
     matplotlib.figure.Figure
     """
+
+    Figure = _matplotlib()[0]
 
     fig = Figure(figsize=(8, 4.5), layout="constrained")
     ax = fig.add_subplot()

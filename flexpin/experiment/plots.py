@@ -14,14 +14,16 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
 from ..errors import InputError
 from ..model.payload import PARAM_NAMES
 from ..sim.files import atomic_write_bytes
+
+if TYPE_CHECKING:  # (annotations only: matplotlib is imported on first use, _matplotlib)
+    from matplotlib.figure import Figure
 
 __all__ = [
     "error_figure",
@@ -82,10 +84,20 @@ def _plot_errors(axes, res, kind: str, title: str | None = None):
         axes[0].set_title(title, fontsize=10)
 
 
+def _matplotlib():
+    """(Figure, FigureCanvasAgg): matplotlib on first use (deferred for start-up time: its import costs
+    ~0.45 s, which every ``flexpin`` command paid when this module imported it at the top)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    return Figure, FigureCanvasAgg
+
+
 def error_figure(res, kind: str = "position", title: str | None = None) -> Figure:
     """Tip position (``kind="position"``) or rate (``"rate"``) tracking errors of one run."""
     if kind not in ("position", "rate"):
         raise InputError(f"kind: must be 'position' or 'rate', got {kind!r}")
+    Figure, FigureCanvasAgg = _matplotlib()
     fig = Figure(figsize=(8, 6), constrained_layout=True)
     FigureCanvasAgg(fig)
     axes = fig.subplots(2, 1, sharex=True)
@@ -97,6 +109,7 @@ def comparison_figure(results: list, kind: str = "position", title: str | None =
     """Side-by-side tracking errors of several runs (Figs. 6–7: fixed and adaptive), shared y per row."""
     if not results:
         raise InputError("results: nothing to plot")
+    Figure, FigureCanvasAgg = _matplotlib()
     fig = Figure(figsize=(5.5 * len(results), 6), constrained_layout=True)
     FigureCanvasAgg(fig)
     axes = fig.subplots(2, len(results), sharex=True, sharey="row", squeeze=False)
@@ -118,6 +131,7 @@ def estimates_figure(res, title: str | None = None) -> Figure:
     a = np.asarray(ex["a_hat"], dtype=float).reshape(-1, 10)
     t = np.asarray(res.t)[: len(a)]
     true = (res.meta or {}).get("payload") or {}
+    Figure, FigureCanvasAgg = _matplotlib()
     fig = Figure(figsize=(8, 8), constrained_layout=True)
     FigureCanvasAgg(fig)
     axes = fig.subplots(3, 1, sharex=True)
@@ -147,6 +161,7 @@ def sweep_figure(results: list, title: str | None = None) -> Figure:
     """Payload sweep: |position error| and |attitude error| of the adaptive law per payload mass."""
     if not results:
         raise InputError("results: nothing to plot")
+    Figure, FigureCanvasAgg = _matplotlib()
     fig = Figure(figsize=(8, 6), constrained_layout=True)
     FigureCanvasAgg(fig)
     axes = fig.subplots(2, 1, sharex=True)

@@ -233,15 +233,19 @@ def test_slider_moves_the_replay_and_the_plot_cursor(browser, report, runs, repo
 
 
 def test_reproduce_writes_report_html(browser, tmp_path, report_dir):
-    """The hook: `reproduce` (0.3 s runs, no diagnostics) writes report.html with every figure and
-    a replay of each of the five paper runs."""
+    """The hook: `reproduce` (0.3 s runs, no diagnostics) writes report.html with every figure (the
+    paper's and the linear analysis') and a replay of each of the five paper runs."""
     from flexpin import experiment
 
-    experiment.reproduce(tmp_path, t_final=0.3, jobs=1, progress=False, diagnostics=False)
+    from flexpin.experiment.passivity_report import FIGURES
+
+    summary = experiment.reproduce(tmp_path, t_final=0.3, jobs=1, progress=False, diagnostics=False)
     path = tmp_path / "report.html"
     assert path.is_file()
     page = _open(browser, path)
-    _check_every_figure_and_replay(page, 6, 5, report_dir, "reproduce")
+    # the paper's six figures (each with a replay of its runs) and the four of "Passivity and modes"
+    assert len(summary["figures"]) == 6 and len(FIGURES) == 4
+    _check_every_figure_and_replay(page, 10, 5, report_dir, "reproduce")
     assert page.locator("table").count() >= 4
     assert "The paper's claims" in page.locator("h2").first.inner_text()
     page.close()
