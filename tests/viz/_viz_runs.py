@@ -35,14 +35,31 @@ def browser_missing() -> str | None:
     return None
 
 
+def launch_browser(tmp_path_factory, height: int):
+    """A headless Chromium context on a fresh profile, for a module-scoped fixture to yield
+    (skipped where there is no browser, failed in CI); ``close()`` it after."""
+    import pytest
+
+    why = browser_missing()
+    if why:
+        if os.environ.get("CI") == "true":
+            pytest.fail(f"browser tests must run in CI: {why}")
+        pytest.skip(why)
+    from playwright.sync_api import sync_playwright
+
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    p = sync_playwright().start()
+    # a persistent context on a fresh, empty profile folder = a fresh --user-data-dir
+    ctx = p.chromium.launch_persistent_context(
+        str(profile), executable_path=CHROMIUM, args=FLAGS, headless=True, viewport={"width": 1280, "height": height}
+    )
+    return ctx, p
+
+
 def ur5_run(urdf_path: str, t_final: float = 2.0, n: int = 41) -> flexpin.Result:
     """A made-up UR5 motion with its forearm flexible: joints ramp by 0.6 rad, the forearm's
     first bending modes swing at 2 Hz (amplitudes of a few mm, magnified by the viewer)."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    from conftest import ur5_beam
+    from conftest import ur5_beam  # (tests/conftest.py, on pytest's pythonpath)
 
     arm = flexpin.FlexibleArm.from_urdf(urdf_path, ee_frame="tool0", flexible={"forearm_link": ur5_beam()})
     t = np.linspace(0.0, t_final, n)

@@ -22,7 +22,7 @@ from flexpin.viz import report_html as viz_report
 from flexpin.viz.scene import interpolate_rows, magnified
 from flexpin.viz.strain import strain_field
 
-from _viz_runs import CHROMIUM, FLAGS, browser_missing, ur5_run
+from _viz_runs import launch_browser, ur5_run
 from test_viz import make_run
 
 pytestmark = pytest.mark.browser
@@ -33,20 +33,10 @@ N_SEG = viz.DEFAULT_SEGMENTS
 # ---------------------------------------------------------------------------- fixtures
 @pytest.fixture(scope="module")
 def browser(tmp_path_factory):
-    why = browser_missing()
-    if why:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"browser tests must run in CI: {why}")
-        pytest.skip(why)
-    from playwright.sync_api import sync_playwright
-
-    profile = tmp_path_factory.mktemp("chromium-profile")
-    with sync_playwright() as p:
-        ctx = p.chromium.launch_persistent_context(
-            str(profile), executable_path=CHROMIUM, args=FLAGS, headless=True, viewport={"width": 1280, "height": 900}
-        )
-        yield ctx
-        ctx.close()
+    ctx, p = launch_browser(tmp_path_factory, 900)
+    yield ctx
+    ctx.close()
+    p.stop()
 
 
 @pytest.fixture(scope="module")

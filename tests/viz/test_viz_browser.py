@@ -8,7 +8,6 @@ Chromium is Debian's /usr/bin/chromium driven by Playwright (never a downloaded 
 from __future__ import annotations
 
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -22,54 +21,22 @@ import flexpin
 from flexpin import viz
 from flexpin.viz.scene import interpolate_rows, magnified
 
+from _viz_runs import launch_browser
 from test_viz import RUN_T, make_run
 
 pytestmark = pytest.mark.browser
 
-CHROMIUM = shutil.which("chromium") or ("/usr/bin/chromium" if os.path.exists("/usr/bin/chromium") else None)
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--enable-unsafe-swiftshader",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 MAG = 5.0  # explicit magnification, so the expected positions below do not depend on the default
 N_SEG = 10
 T_LATE = 1.2  # a late keyframe time of the run (s of simulated time; 36 keyframes at 30/s)
 
 
-def _missing() -> str | None:
-    if CHROMIUM is None:
-        return "Debian's chromium is not installed (bash .ci/install-browser.sh)"
-    try:
-        import playwright.sync_api  # noqa: F401
-    except ImportError:
-        return "Playwright's Python package is not installed (pip install -e '.[test]')"
-    return None
-
-
 @pytest.fixture(scope="module")
 def browser(tmp_path_factory):
-    why = _missing()
-    if why:
-        if os.environ.get("CI") == "true":
-            pytest.fail(f"browser tests must run in CI: {why}")
-        pytest.skip(why)
-    from playwright.sync_api import sync_playwright
-
-    profile = tmp_path_factory.mktemp("chromium-profile")
-    with sync_playwright() as p:
-        # a persistent context on a fresh, empty profile folder = a fresh --user-data-dir
-        ctx = p.chromium.launch_persistent_context(
-            str(profile), executable_path=CHROMIUM, args=FLAGS, headless=True, viewport={"width": 1280, "height": 800}
-        )
-        yield ctx
-        ctx.close()
+    ctx, p = launch_browser(tmp_path_factory, 800)
+    yield ctx
+    ctx.close()
+    p.stop()
 
 
 @pytest.fixture(scope="module")
