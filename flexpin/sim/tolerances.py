@@ -1,0 +1,55 @@
+"""The integrator's default absolute tolerances: an error norm made for undamped stiff structures.
+
+An elastic coordinate q_i oscillating at ω_i with amplitude A has velocity amplitude ω_i A.  A
+tolerance of rtol × 1 m/s on its velocity then asks a mode at 2 900 rad/s (the SRMS booms'
+stretch) to keep its amplitude error below 3e-10 m — 3 000 times finer than the 1e-6 m asked of
+the displacement itself — and the step size follows that undamped sub-nanometre ripple instead of
+the motion that matters (issue 17: 14 283 steps for a 20 s open-loop SRMS run at rtol 1e-6).
+Weighting the velocity error by 1/ω_i measures both in the same unit, metres of modal amplitude,
+as the mode's energy ½ m (v² + ω² q²) does: the velocity tolerance of an elastic coordinate is
+rtol × ω_i × 1 m, ω_i its cantilever frequency (never below 1 rad/s).  Joint coordinates, joint
+rates and the controller's states keep rtol × 1 (m, rad, m/s, rad/s) and rtol × max(1, |z(0)|).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..model.arm import FlexibleArm
+
+
+def coordinate_frequencies(arm: FlexibleArm) -> np.ndarray:
+    """ω_i of every coordinate (rad/s): an elastic coordinate's clamped-free (cantilever)
+    frequency, 0 for a joint.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+
+    Returns
+    -------
+    ndarray (nq,)
+    """
+    w = np.zeros(arm.nq)
+    for lk in arm.links:
+        w[lk.coord_slice] = lk.beam.cantilever_frequencies()
+    return w
+
+
+def default_atol(arm: FlexibleArm, rtol: float, z0: np.ndarray) -> np.ndarray:
+    """rtol × the per-state scale of :func:`flexpin.simulate` (module docstring), for x = col{q, v, z}.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+    rtol : float
+    z0 : ndarray
+        The controller's initial state.
+
+    Returns
+    -------
+    ndarray (2 nq + n_z,)
+    """
+    n = arm.nq
+    v_scale = np.maximum(1.0, coordinate_frequencies(arm))
+    return rtol * np.concatenate([np.ones(n), v_scale, np.maximum(1.0, np.abs(np.asarray(z0, dtype=float)))])
