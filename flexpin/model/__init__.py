@@ -15,7 +15,7 @@ from .arm import DEFAULT_QUADRATURE, FlexibleArm, FlexibleLink
 from .beam import Beam, beta_L, srms_beams
 from .kinematics import P_t, P_t_dot, P_t_inv, RigidKinematics, S, euler_321, rotation_321, skew
 from .payload import PARAM_NAMES, Payload, cross_op, mass_matrix_from_params
-from .presets import arm_from_description, srms, srms_urdf_path
+from .presets import arm_from_description, planar_two_link, srms, srms_urdf_path
 
 __all__ = [
     "DEFAULT_QUADRATURE",
@@ -37,6 +37,7 @@ __all__ = [
     "cross_op",
     "mass_matrix_from_params",
     "arm_from_description",
+    "planar_two_link",
     "srms",
     "srms_urdf_path",
 ]

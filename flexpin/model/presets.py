@@ -1,4 +1,5 @@
-"""The SRMS preset (SPEC §2–§4), its packaged URDF, and arms rebuilt from their descriptions."""
+"""The SRMS preset (SPEC §2–§4), a planar two-link arm, their packaged URDFs, and arms rebuilt from
+their descriptions."""
 
 from __future__ import annotations
 
@@ -61,6 +62,31 @@ def srms(
     arm = FlexibleArm.from_urdf(srms_urdf_path(), "ee", beams, payload, n_quadrature)
     arm._preset = "srms"
     return arm
+
+
+def planar_two_link(payload: Payload | None = None, **beam_overrides) -> FlexibleArm:
+    """A planar two-link arm with both links flexible: the SRMS's two booms on two pitch joints
+    about z (the packaged ``planar2.urdf``), the end effector at the second boom's tip.
+
+    Parameters
+    ----------
+    payload : Payload, optional
+        Clamped at the end effector.
+    **beam_overrides
+        Beam fields applied to both booms (``n_bending=4``, ``stretch=False`` …).
+
+    Returns
+    -------
+    FlexibleArm
+    """
+    unknown = sorted(set(beam_overrides) - {f.name for f in fields(Beam)})
+    if unknown:
+        raise InputError(
+            f"planar_two_link: unknown Beam field(s) {unknown}; fields are {[f.name for f in fields(Beam)]}"
+        )
+    path = Path(str(files("flexpin.model.urdf").joinpath("planar2.urdf")))
+    beams = {k: replace(b, **beam_overrides) for k, b in read_beam_tags(path).items()} if beam_overrides else None
+    return FlexibleArm.from_urdf(path, "ee", beams, payload)
 
 
 def arm_from_description(d: dict) -> FlexibleArm:
