@@ -18,10 +18,12 @@ from .control import (
     Controller,
     CycloidalTrajectory,
     Desired,
+    DigitalLoop,
     ElasticPayloadModel,
     FixedParameterController,
     JointPDController,
     Measurement,
+    TorqueFunction,
     PaperGains,
     PDController,
     RigidPayloadModel,
@@ -46,6 +48,7 @@ from .model import (
     euler_321,
     rotation_321,
     skew,
+    planar_two_link,
     srms,
     srms_beams,
     srms_urdf_path,
@@ -56,6 +59,8 @@ from .sim import Result, load_result, save_result, simulate
 __version__ = "0.1.0"
 
 __all__ = [
+    "TorqueFunction",
+    "DigitalLoop",
     "FlexpinError",
     "InputError",
     "SimulationDiverged",
@@ -78,6 +83,7 @@ __all__ = [
     "table2",
     "FlexibleArm",
     "arm_from_description",
+    "planar_two_link",
     "srms",
     "srms_urdf_path",
     "Controller",

@@ -21,6 +21,13 @@ Figures:
 5. ``flexpin run --controller pd|fixed|adaptive`` and ``flexpin reproduce`` as a user runs them
    (a new process: imports, numba's kernels from its cache, the run, its files).
 6. ``flexpin reproduce`` wall time (2 workers), without and with the diagnostic runs.
+7. Laws written in Python on the compiled plant (``--python-laws``, issue 17's targets; fastest of
+   --repeat [median], each next to its accuracy against an rtol = 1e-9 run of the same case):
+   the SRMS with the 15 t payload under open-loop torques as a plain torque function, the planar
+   two-link flexible arm (``flexpin.planar_two_link``, 15 t) with 2 and 4 bending modes per boom
+   under open-loop torques, and the paper's fixed-parameter run with the law as a ``Controller``
+   subclass in plain numpy (its analytic Jacobian, and the default finite differences) against
+   the built-in law.
 """
 
 from __future__ import annotations
@@ -38,10 +45,21 @@ import numpy as np
 import flexpin
 from flexpin.experiment import PAPER_CASES, case_summary, reproduce, run_case
 from flexpin.experiment import cases as experiment_cases
+from flexpin.control import Controller
 from flexpin.sim.closed_loop import _ClosedLoop
 from flexpin.sim.simulation import _as_controller, simulate
 
 KP, KD = 2e5, 2e6  # joint PD gains (N m/rad, N m s/rad) for the 15 t payload
+
+
+def _cpu_name() -> str:
+    try:
+        for line in open("/proc/cpuinfo"):
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return "unknown CPU"
 
 
 def per_call_us(fn, n=2000) -> float:
@@ -211,13 +229,107 @@ def reproduce_runs() -> None:
         print(f"  {what:38s}: {w:5.1f} s", flush=True)
 
 
+# ---------------------------------------------------------------- 7. laws written in Python
+A_SRMS = np.array([800.0, 1200.0, -900.0, 300.0, -250.0, 150.0])  # N m: issue 17's open-loop case
+A_PLANAR = np.array([1200.0, -900.0])
+
+
+def _sine(a):
+    def torque(t, q, v):
+        return a * np.sin(2 * np.pi * t / 20.0)
+
+    return torque
+
+
+def _timed(fn, repeat):
+    walls, res = [], None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        res = fn()
+        walls.append(time.perf_counter() - t0)
+    return res, min(walls), float(np.median(walls))
+
+
+def _tip_error_mm(res, ref) -> float:
+    return float(np.abs(res.tip_pose[:, :3] - ref.tip_pose[:, :3]).max() * 1e3)
+
+
+class NumpyFixedLaw(Controller):
+    """The fixed-parameter law of eqs. (28)-(30) in plain numpy, as a user's Controller subclass:
+    flexpin's numpy reference implementation of the law (``MuTipController._output_numpy`` and
+    ``_jacobian_numpy``) behind a class with no packed form, so the kernels call it back."""
+
+    name = "numpy_fixed"
+
+    def __init__(self, inner, analytic: bool):
+        self.inner, self.analytic = inner, analytic
+
+    def output(self, t, y, z):
+        return self.inner._output_numpy(t, y, z)
+
+    def jacobian(self, t, y, z):
+        return self.inner._jacobian_numpy(t, y, z) if self.analytic else super().jacobian(t, y, z)
+
+    def diverged(self, t, y, z):
+        return self.inner.diverged(t, y, z)
+
+
+def python_law_runs(repeat: int, t_final: float = 20.0) -> None:
+    print(
+        f"\nLaws written in Python on the compiled plant (issue 17; fastest of {repeat} [median]; accuracy "
+        "against an rtol = 1e-9 run):"
+    )
+    cases = [("SRMS, 15 t, open-loop torque function", flexpin.srms(payload=flexpin.Payload.paper()), A_SRMS)]
+    for nb in (2, 4):
+        arm = flexpin.planar_two_link(payload=flexpin.Payload.paper(), n_bending=nb)
+        cases.append((f"planar 2-link, {nb} modes/plane, 15 t, open loop", arm, A_PLANAR))
+    for label, arm, a in cases:
+        torque = _sine(a)
+        res, best, med = _timed(lambda: simulate(arm, torque, t_final), repeat)
+        ref = simulate(arm, torque, t_final, rtol=1e-9)
+        s = res.stats
+        print(
+            f"  {label:44s}: {best:5.2f} s [{med:.2f}], steps {s['n_steps']} ({s['n_rejected']} rejected), "
+            f"{res.status}; max |tip position - reference| {_tip_error_mm(res, ref):.3f} mm "
+            f"(reference: {ref.stats['n_steps']} steps, {ref.stats['wall_s']:.1f} s)",
+            flush=True,
+        )
+    # the paper's fixed-parameter run: the built-in law and the same law as a numpy Controller
+    arm = flexpin.srms(payload=flexpin.Payload.paper())
+    traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
+    gains = experiment_cases._design_gains(None, arm.payload, traj)
+    inner = experiment_cases.make_controller("fixed", arm, traj, gains)
+    ref = simulate(arm, inner, 30.0, rtol=1e-9)
+    built, b_best, b_med = _timed(lambda: simulate(arm, inner, 30.0), repeat)
+    print(
+        f"  paper's fixed-parameter run, 30 s, built-in law            : {b_best:5.2f} s [{b_med:.2f}], "
+        f"steps {built.stats['n_steps']}; max |tip position - reference| {_tip_error_mm(built, ref):.3f} mm",
+        flush=True,
+    )
+    for analytic in (True, False):
+        law = NumpyFixedLaw(inner, analytic)
+        res, best, med = _timed(lambda law=law: simulate(arm, law, 30.0), repeat)
+        what = "its analytic Jacobian" if analytic else "finite-difference Jacobian"
+        print(
+            f"  the same law as a numpy Controller ({what:26s}): {best:5.2f} s [{med:.2f}] = "
+            f"{best / b_best:.1f}x the built-in, steps {res.stats['n_steps']}, {res.status}; max |tip position - "
+            f"reference| {_tip_error_mm(res, ref):.3f} mm",
+            flush=True,
+        )
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--reference", action="store_true", help="also run rtol = 1e-9 references (slow)")
     ap.add_argument("--quick", action="store_true", help="evaluation costs and the joint-PD run only")
     ap.add_argument("--t-final", type=float, default=20.0, help="length of the joint-PD run (s)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per paper case (the fastest is reported)")
+    ap.add_argument("--python-laws", action="store_true", help="only the laws written in Python (section 7)")
     args = ap.parse_args()
+    print(f"machine: {os.cpu_count()} cores, {_cpu_name()}")
+    if args.python_laws:
+        python_law_runs(max(1, args.repeat))
+        return
 
     arm = flexpin.srms(payload=flexpin.Payload.paper())
     traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
@@ -241,6 +353,7 @@ def main() -> None:
     python_path_run()
     cli_run(max(1, args.repeat))
     reproduce_runs()
+    python_law_runs(max(1, args.repeat))
 
 
 if __name__ == "__main__":

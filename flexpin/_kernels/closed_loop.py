@@ -16,9 +16,23 @@ import math
 
 import numpy as np
 from numba import njit
+from numba.core.extending import intrinsic
 
 from .chain import rigid_placement_and_jacobian, tip_jacobian
-from .layouts import JOINT_PD, TRUE_JACOBIAN
+from .layouts import (
+    CB_ADDRESS,
+    CB_DONE,
+    CB_FAILED,
+    CB_HANDLE,
+    CB_JACOBIAN,
+    CB_MODE,
+    CB_OUTPUT,
+    JOINT_PD,
+    PY_HELD,
+    PY_MEASURED,
+    PY_STATE,
+    TRUE_JACOBIAN,
+)
 from .mu_tip import P_t_inv, _wrap_angle, mu_tip_jacobian, mu_tip_output, mu_tip_terms
 from .plant import (
     _chain,
@@ -36,6 +50,74 @@ from .plant import (
 )
 
 
+@intrinsic
+def call_address(typingctx, address, handle):
+    """``int64 f(int64 handle)`` called through its address: a ctypes callback into Python (the
+    derivative pass of :mod:`flexpin.sim.compiled`, a Python law's output or Jacobian): a plain C
+    call, cheaper than numba's object mode."""
+    from llvmlite import ir
+    from numba import types
+
+    sig = types.int64(types.int64, types.int64)
+
+    def codegen(context, builder, signature, args):
+        fnty = ir.FunctionType(ir.IntType(64), [ir.IntType(64)])
+        fn = builder.inttoptr(args[0], fnty.as_pointer())
+        return builder.call(fn, [args[1]])
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def python_law(law, mode, t, q, v, z, rho, rho_dot):
+    """Ask a Python law (PY_MEASURED, PY_STATE) for its output (mode CB_OUTPUT: τ, ż into
+    ``law.cb_out``) or its Jacobian (CB_JACOBIAN, at the τ, ż in ``cb_out``: into ``law.cb_jac``)
+    at (t, q, q̇, z, ρ, ρ̇), through its callback.  Returns False when the call failed, now or
+    before (``cb[CB_FAILED]`` is then set, and the law is not called again): the integration stops
+    and the caller re-raises the law's exception."""
+    cb = law.cb
+    if cb[CB_FAILED] != 0:
+        return False
+    buf = law.cb_in
+    n, nz = q.size, z.size
+    buf[0] = t
+    for i in range(n):
+        buf[1 + i] = q[i]
+        buf[1 + n + i] = v[i]
+    for i in range(nz):
+        buf[1 + 2 * n + i] = z[i]
+    for i in range(6):
+        buf[1 + 2 * n + nz + i] = rho[i]
+        buf[7 + 2 * n + nz + i] = rho_dot[i]
+    cb[CB_MODE] = mode
+    cb[CB_DONE] = 0
+    if call_address(cb[CB_ADDRESS], cb[CB_HANDLE]) != 0 or (cb[CB_DONE] != 1 and cb[CB_DONE] != 2):
+        cb[CB_FAILED] = 1
+        return False
+    return True
+
+
+@njit(cache=True)
+def _python_output(law, t, q, v, z, rho, rho_dot):
+    """(τ, ż) of a Python law (NaN when its call failed)."""
+    nj = law.cb_out.size - z.size
+    if not python_law(law, CB_OUTPUT, t, q, v, z, rho, rho_dot):
+        return np.full(nj, np.nan), np.full(z.size, np.nan)
+    return law.cb_out[:nj].copy(), law.cb_out[nj:].copy()
+
+
+@njit(cache=True)
+def _python_jacobian(law, t, q, v, z, rho, rho_dot, tau, zdot):
+    """The Jacobian rows [τ; ż] of a Python law at (τ, ż) = its output there (NaN when its call
+    failed); columns as :attr:`~flexpin._kernels.layouts.LawData.cb_jac`."""
+    nj = tau.size
+    law.cb_out[:nj] = tau
+    law.cb_out[nj:] = zdot
+    if not python_law(law, CB_JACOBIAN, t, q, v, z, rho, rho_dot):
+        return np.full(law.cb_jac.shape, np.nan)
+    return law.cb_jac.copy()
+
+
 @njit(cache=True, inline="always")
 def _mu_tip_inputs(law, t, theta, z):
     """What a μ-tip law needs besides the measurement: the rigid end-effector placement and
@@ -47,9 +129,13 @@ def _mu_tip_inputs(law, t, theta, z):
 
 
 @njit(cache=True, inline="always")
-def law_output(law, t, theta, theta_dot, rho, rho_dot, z, q):
-    """(τ, ż) of the packed law at the measurement (θ, θ̇, ρ, ρ̇) and controller state z (q, the
-    arm's coordinates, is read by TRUE_JACOBIAN only)."""
+def law_output(law, t, theta, theta_dot, rho, rho_dot, z, q, v):
+    """(τ, ż) of the packed law at the measurement (θ, θ̇, ρ, ρ̇) and controller state z (q and q̇,
+    the arm's coordinates and velocities, are read by TRUE_JACOBIAN and the Python laws only)."""
+    if law.kind == PY_MEASURED or law.kind == PY_STATE:
+        return _python_output(law, t, q, v, z, rho, rho_dot)
+    if law.kind == PY_HELD:  # a sampled law: τ_k, held since its last sample
+        return law.cb_out[: theta.size].copy(), np.zeros(0)
     if law.kind == JOINT_PD:
         th_d, thd_d, _ = cycloid_joint(law.th0, law.thT, law.T, t)
         return mat_vec(law.Kp_joint, th_d - theta) + mat_vec(law.Kd_joint, thd_d - theta_dot), np.zeros(0)
@@ -89,11 +175,22 @@ def law_output(law, t, theta, theta_dot, rho, rho_dot, z, q):
 
 
 @njit(cache=True)
-def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q):
+def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q, v):
     """(∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z, ∂τ/∂t, ∂ż/∂t) of the packed law (a measurement law: not
     TRUE_JACOBIAN, whose torque depends on q_e, see :func:`jacobian`), y =
     col{θ, θ̇, ρ, ρ̇}; ∂/∂t by a forward difference dt of :func:`law_output` (τ, ż its value at t)."""
     n = theta.size
+    if law.kind == PY_MEASURED:  # the law's own Jacobian (or its finite differences), from Python
+        jac = _python_jacobian(law, t, q, v, z, rho, rho_dot, tau, zdot)
+        ny, nz = 2 * n + 12, z.size
+        return (
+            np.ascontiguousarray(jac[:n, :ny]),
+            np.ascontiguousarray(jac[:n, ny : ny + nz]),
+            np.ascontiguousarray(jac[n:, :ny]),
+            np.ascontiguousarray(jac[n:, ny : ny + nz]),
+            jac[:n, ny + nz].copy(),
+            jac[n:, ny + nz].copy(),
+        )
     if law.kind == JOINT_PD:
         dtau_dy = np.zeros((n, 2 * n + 12))
         dtau_dy[:, :n] = -law.Kp_joint
@@ -122,7 +219,7 @@ def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q):
             law.adaptive,
             law.as_printed,
         )
-    tau1, zdot1 = law_output(law, t + dt, theta, theta_dot, rho, rho_dot, z, q)
+    tau1, zdot1 = law_output(law, t + dt, theta, theta_dot, rho, rho_dot, z, q, v)
     return dtau_dy, dtau_dz, dzd_dy, dzd_dz, (tau1 - tau) / dt, (zdot1 - zdot) / dt
 
 
@@ -131,7 +228,7 @@ def _truth_torque(plant, law, t, q, v):
     """τ(t, q, q̇) of a TRUE_JACOBIAN law: the measurement from the plant's tip state, then the law."""
     nj = plant.jtype.shape[0]
     rho, rho_dot = chain_tip_state(plant, q, v)[:2]
-    return law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, np.zeros(0), q)[0]
+    return law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, np.zeros(0), q, v)[0]
 
 
 @njit(cache=True)
@@ -169,6 +266,39 @@ def jacobian(
     n = plant.nq
     nj = plant.jtype.shape[0]
     ptr, col, val = T_csr
+    if law.kind == PY_HELD:  # a held torque: the plant's Jacobian alone
+        return closed_loop_jacobian(
+            M,
+            project(dtau_q, ptr, col, val, n),
+            project(dtau_v, ptr, col, val, n),
+            K,
+            D,
+            np.zeros((nj, n)),
+            np.zeros((nj, n)),
+            np.zeros((nj, 0)),
+            np.zeros(nj),
+            np.zeros((0, n)),
+            np.zeros((0, n)),
+            np.zeros((0, 0)),
+            np.zeros(0),
+        )
+    if law.kind == PY_STATE:  # a torque of the full state: its Jacobian from Python
+        jac = _python_jacobian(law, t, x[:n].copy(), x[n : 2 * n].copy(), np.zeros(0), rho, rho_dot, tau, zdot)
+        return closed_loop_jacobian(
+            M,
+            project(dtau_q, ptr, col, val, n),
+            project(dtau_v, ptr, col, val, n),
+            K,
+            D,
+            np.ascontiguousarray(jac[:, :n]),
+            np.ascontiguousarray(jac[:, n : 2 * n]),
+            np.zeros((nj, 0)),
+            jac[:, 2 * n].copy(),
+            np.zeros((0, n)),
+            np.zeros((0, n)),
+            np.zeros((0, 0)),
+            np.zeros(0),
+        )
     if law.kind == TRUE_JACOBIAN:  # a torque of the full state: forward differences, as _fd_torque
         dtq, dtv, dtau_dt = _truth_torque_derivatives(plant, law, t, x[:n].copy(), x[n : 2 * n].copy(), tau, dt)
         return closed_loop_jacobian(
@@ -189,7 +319,7 @@ def jacobian(
     theta, theta_dot = x[:nj].copy(), x[n : n + nj].copy()
     z = x[2 * n :].copy()
     dtau_dy, dtau_dz, dzd_dy, dzd_dz, dtau_dt, dzdt = law_jacobian(
-        law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, x[:n].copy()
+        law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, x[:n].copy(), x[n : 2 * n].copy()
     )
     Jtip, drho_dot_dq = tip_rate_jacobians(rho, R_tip, nu_tip, Jb_tip, dnu_dq, T_csr, n)
     dtq = _chain(dtau_dy, Jtip, drho_dot_dq, nj, True)
@@ -232,7 +362,7 @@ def _closed_loop_f(plant, K, D, law, t, x):
     v = x[n : 2 * n].copy()
     z = x[2 * n :].copy()
     M, nvec, rho, rho_dot = chain_state_terms(plant, K, D, q, v)
-    tau, zdot = law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, z, q)
+    tau, zdot = law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, z, q, v)
     qdd = accel(M, nvec, tau)
     f = np.empty(x.size)
     f[:n] = v
@@ -255,7 +385,15 @@ def sample_outputs(plant, K, D, law, ts, X):
         # the tip state from the chain's forward kinematics, then the law
         rho, rho_dot = chain_tip_state(plant, x[:n].copy(), x[n : 2 * n].copy())[:2]
         tau, _ = law_output(
-            law, ts[i], x[:nj].copy(), x[n : n + nj].copy(), rho, rho_dot, x[2 * n :].copy(), x[:n].copy()
+            law,
+            ts[i],
+            x[:nj].copy(),
+            x[n : n + nj].copy(),
+            rho,
+            rho_dot,
+            x[2 * n :].copy(),
+            x[:n].copy(),
+            x[n : 2 * n].copy(),
         )
         taus[i] = tau
         rhos[i] = rho

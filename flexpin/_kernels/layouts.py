@@ -74,9 +74,22 @@ class RigidChain(NamedTuple):
     nq: int
 
 
-#: law kinds: the μ-tip laws (PD, fixed, adaptive), joint PD, and the fixed-parameter law with the
-#: truth model's J_θ(θ, q_e) (a truth-side diagnostic of :mod:`flexpin.experiment`: it reads q_e)
-MU_TIP, JOINT_PD, TRUE_JACOBIAN = 0, 1, 2
+#: law kinds: the μ-tip laws (PD, fixed, adaptive), joint PD, the fixed-parameter law with the
+#: truth model's J_θ(θ, q_e) (a truth-side diagnostic of :mod:`flexpin.experiment`: it reads q_e),
+#: a law written in Python, called back from the kernels once per evaluation: a controller of
+#: the measurement (PY_MEASURED) or a torque function of the full state (PY_STATE), and a sampled
+#: (digital) law (PY_HELD): its torque held between samples, at which the kernels call it back
+MU_TIP, JOINT_PD, TRUE_JACOBIAN, PY_MEASURED, PY_STATE, PY_HELD = 0, 1, 2, 3, 4, 5
+
+#: the entries of :attr:`LawData.cb` (int64) of a Python law: the C address of its callback
+#: (``int64 f(int64 handle)``) and the handle it is called with, the request (CB_OUTPUT,
+#: CB_JACOBIAN, CB_DIVERGED, or CB_SAMPLE: a sampled law's sample, answered with the held τ and
+#: the next sample time in ``cb_out``), the flag the callback sets last when it answered (1; 2 for "has
+#: diverged" to a CB_DIVERGED request), the flag set when a call failed (the kernels then stop the
+#: run; the caller re-raises the law's exception), and whether the law checks its own divergence
+#: after every step (a controller that overrides ``diverged``)
+CB_ADDRESS, CB_HANDLE, CB_MODE, CB_DONE, CB_FAILED, CB_CHECKS = 0, 1, 2, 3, 4, 5
+CB_OUTPUT, CB_JACOBIAN, CB_DIVERGED, CB_SAMPLE = 0, 1, 2, 3
 
 
 class LawData(NamedTuple):
@@ -99,3 +112,18 @@ class LawData(NamedTuple):
     Kp_joint: np.ndarray  #: joint PD gains
     Kd_joint: np.ndarray
     fcd: ChainData  #: the arm's (flexible) chain, for TRUE_JACOBIAN (else any chain, unused)
+    #: a Python law's callback (CB_* entries; zeros for a built-in law)
+    cb: np.ndarray
+    #: what the kernel hands a Python law: [t, q (n), q̇ (n), z (n_z), ρ (6), ρ̇ (6)]
+    cb_in: np.ndarray
+    #: what it answers: [τ (n_joints), ż (n_z)] (read as τ, ż at t in a Jacobian request)
+    cb_out: np.ndarray
+    #: its Jacobian rows [τ; ż]: columns [∂/∂y (2 n_joints + 12) | ∂/∂z | ∂/∂t] of a PY_MEASURED
+    #: law (y = col{θ, θ̇, ρ, ρ̇}), [∂/∂q (n) | ∂/∂q̇ (n) | ∂/∂t] of a PY_STATE law
+    cb_jac: np.ndarray
+
+
+def no_callback() -> tuple:
+    """The callback fields (cb, cb_in, cb_out, cb_jac) of a built-in law: empty, of the types a
+    Python law's have (one compiled specialisation for every law)."""
+    return np.zeros(6, dtype=np.int64), np.zeros(0), np.zeros(0), np.zeros((0, 0))

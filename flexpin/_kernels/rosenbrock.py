@@ -27,10 +27,9 @@ import math
 
 import numpy as np
 from numba import njit
-from numba.core.extending import intrinsic
 
-from .closed_loop import _closed_loop_f, jacobian, tip_divergence
-from .layouts import STALL_FRACTION, STALL_STEPS
+from .closed_loop import _closed_loop_f, call_address, jacobian, python_law, tip_divergence
+from .layouts import CB_CHECKS, CB_DIVERGED, CB_DONE, CB_FAILED, CB_SAMPLE, PY_HELD, STALL_FRACTION, STALL_STEPS
 from .plant import mat_mul
 
 
@@ -187,8 +186,8 @@ def rosenbrock_attempt(
 
 
 # ============================================================================ one whole step
-#: status codes of :func:`advance` and :func:`integrate` (EULER, CALLBACK: only from :func:`integrate`;
-#: CALLBACK: the derivative pass raised, the caller re-raises its exception)
+#: status codes of :func:`advance` and :func:`integrate` (EULER: only from :func:`integrate`;
+#: CALLBACK: the derivative pass or a Python law raised, the caller re-raises its exception)
 RUNNING, FINISHED, SINGULAR, UNDERFLOW, NOT_FINITE, ELASTIC, TIP_OR_ESTIMATE, EULER, CALLBACK, STALLED = (
     0,
     1,
@@ -286,11 +285,15 @@ def advance(
     reject_last = False
     n_att = n_rej = n_ev = n_lu = 0
     while True:
+        if law.cb[CB_FAILED] != 0:  # a Python law raised: stop here (the caller re-raises)
+            return CALLBACK, t, y, f0, end, h, k, n_att, n_rej, n_ev, n_lu
         hh = min(h, max_step, t_bound - t)
         ok, y_new, err, hk, ne, new_end = rosenbrock_attempt(
             plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, t, y, f0, J, dfdt, hh, rtol, atol, end
         )
         n_ev += ne
+        if law.cb[CB_FAILED] != 0:
+            return CALLBACK, t, y, f0, end, hh, k, n_att, n_rej, n_ev, n_lu
         if not ok:
             return SINGULAR, t, y, f0, end, hh, k, n_att, n_rej, n_ev, n_lu
         n_lu += 1
@@ -333,6 +336,21 @@ def advance(
         )
         if not finite or ep > bounds[0] or ea > bounds[1] or (law.adaptive and r_max > bounds[2]):
             return TIP_OR_ESTIMATE, t_new, y_new, new_end[0], new_end, h_next, k, n_att, n_rej, n_ev, n_lu
+    if law.cb[CB_CHECKS] != 0:  # a Python controller's own divergence check
+        ok = python_law(
+            law,
+            CB_DIVERGED,
+            t_new,
+            y_new[:n].copy(),
+            y_new[n : 2 * n].copy(),
+            y_new[2 * n :].copy(),
+            new_end[5],
+            new_end[6],
+        )
+        if not ok:
+            return CALLBACK, t, y, f0, end, hh, k, n_att, n_rej, n_ev, n_lu
+        if law.cb[CB_DONE] == 2:
+            return TIP_OR_ESTIMATE, t_new, y_new, new_end[0], new_end, h_next, k, n_att, n_rej, n_ev, n_lu
     # ---- dense output on [t, t_new]
     f_new = new_end[0]
     while k < t_out.size and t_out[k] <= t_new + 1e-12:
@@ -342,24 +360,6 @@ def advance(
 
 
 # ============================================================================ the whole run
-@intrinsic
-def _call_address(typingctx, address, handle):
-    """``int64 f(int64 handle)`` called through its address: the derivative pass, a ctypes
-    callback (:data:`flexpin.sim.compiled.DERIVATIVE_CALLBACK`): a plain C call, cheaper than
-    numba's object mode."""
-    from llvmlite import ir
-    from numba import types
-
-    sig = types.int64(types.int64, types.int64)
-
-    def codegen(context, builder, signature, args):
-        fnty = ir.FunctionType(ir.IntType(64), [ir.IntType(64)])
-        fn = builder.inttoptr(args[0], fnty.as_pointer())
-        return builder.call(fn, [args[1]])
-
-    return sig, codegen
-
-
 @njit(cache=True, inline="always")
 def _all_finite(a):
     for r in range(a.size):
@@ -447,18 +447,32 @@ def integrate(
     """
     fine_in, dtau_q, dtau_v, R_tip, nu_tip, Jb_tip, dnu_dq, done = io
     n = plant.nq
+    nj = plant.jtype.shape[0]
     t_good = t
     t_mark, s_mark = t, counts[0]
+    held = law.kind == PY_HELD
+    t_stop = t_bound
     while k < t_out.size:
         if counts[0] - s_mark >= STALL_STEPS:
             if t - t_mark < STALL_FRACTION * t_bound:
                 return STALLED, t, y, end, h, k, t_good
             t_mark, s_mark = t, counts[0]
+        if held:  # a sampled law: steps end at its samples, where it is called back
+            t_next = law.cb_out[nj]
+            if t >= t_next - 1e-12 * max(1.0, abs(t_next)):
+                if not python_law(law, CB_SAMPLE, t, y[:n].copy(), y[n : 2 * n].copy(), np.zeros(0), end[5], end[6]):
+                    return CALLBACK, t, y, end, h, k, t_good
+                if law.cb[CB_DONE] == 2:  # the law says it has diverged
+                    return TIP_OR_ESTIMATE, t, y, end, h, k, t_good
+                end = _closed_loop_f(plant, K, D, law, t, y)  # f jumps with the new τ_k
+                counts[1] += 1
+                t_next = law.cb_out[nj]
+            t_stop = min(t_bound, t_next)
         fine_in[0] = _fine(T_csr, y, 0, n)  # T q
         fine_in[1] = _fine(T_csr, y, n, n)  # T q̇
         fine_in[2] = _fine(T_csr, end[2], 0, n)  # T q̈
         done[0] = 0
-        if _call_address(callback, handle) != 0 or done[0] != 1:  # (done: set last by the callback)
+        if call_address(callback, handle) != 0 or done[0] != 1:  # (done: set last by the callback)
             return CALLBACK, t, y, end, h, k, t_good
         code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = advance(
             plant,
@@ -479,7 +493,7 @@ def integrate(
             fac_min,
             fac_max,
             max_step,
-            t_bound,
+            t_stop,
             rtol,
             atol,
             t,
@@ -507,7 +521,7 @@ def integrate(
         counts[2] += 1
         counts[3] += n_lu
         counts[4] += n_rej
-        if code == SINGULAR or code == UNDERFLOW:
+        if code == SINGULAR or code == UNDERFLOW or code == CALLBACK:
             return code, t, y, end, h, k, t_good
         counts[0] += 1
         t, y, end = t1, y1, end1
@@ -516,7 +530,7 @@ def integrate(
         if not (_all_finite(end[2]) and _all_finite(end[3])):  # q̈, τ
             return EULER, t, y, end, h, k, t_good
         t_good = t
-        if code == FINISHED:
+        if code == FINISHED and t >= t_bound - 1e-14 * max(1.0, abs(t_bound)):
             return FINISHED, t, y, end, h, k, t_good
         if t >= t_yield:
             return RUNNING, t, y, end, h, k, t_good

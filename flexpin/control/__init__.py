@@ -15,6 +15,7 @@ from .base import Controller, Measurement, TorqueFunction
 from .gains import DivergenceBounds, PaperGains, gamma_integral, nu_d_history
 from .joint_pd import JointPDController
 from .mu_tip import MuTipController, MuTipTerms
+from .digital import DigitalLoop, SampledLaw
 from .paper_laws import CONTROLLERS, AdaptiveController, FixedParameterController, PDController, make_controller
 from .payload_regressor import cross_op_right, mass_times, regressor
 from .trajectory import TABLE2_PAPER, CycloidalTrajectory, Desired, table2
@@ -38,6 +39,8 @@ __all__ = [
     "MuTipTerms",
     "PDController",
     "make_controller",
+    "DigitalLoop",
+    "SampledLaw",
     "cross_op_right",
     "mass_times",
     "regressor",

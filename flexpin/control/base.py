@@ -48,6 +48,19 @@ class Controller:
     Subclasses implement :meth:`output`; they may override :meth:`jacobian` with an
     analytic one (the default differentiates :meth:`output` numerically) and
     :meth:`diverged` to report a blow-up of their own states.
+
+    The contract with the integrator (any subclass runs on the compiled plant):
+
+    * :meth:`output` is called once per Rosenbrock stage (six per step attempt, plus the step's
+      end point) with the measurement at that stage; it must be a function of (t, y, z) only —
+      no hidden state that changes between calls — and return arrays of shapes (n_joints,) and
+      (n_states,).
+    * :meth:`jacobian` is called once per step, at the step's start; it need not be exact (it
+      only enters the Rosenbrock matrix), but a poor one costs steps.  The default takes central
+      differences: 2 (2 n_joints + 12 + n_states) calls of :meth:`output`.  ∂/∂t is always a
+      forward difference of :meth:`output` (one more call).
+    * A :class:`~flexpin.errors.FlexpinError` raised by either ends the run as a failed
+      :class:`~flexpin.Result` with its message; any other exception (a bug) propagates.
     """
 
     #: Number of internal states z.
@@ -111,13 +124,24 @@ class TorqueFunction(Controller):
     """Wrap a plain callable ``torque(t, q, v) -> τ`` (open loop or state feedback).
 
     This is a *truth-side* input (it sees q and v); use :class:`Controller` subclasses for
-    feedback laws that must respect the measurement boundary.
+    feedback laws that must respect the measurement boundary.  A plain callable passed to
+    :func:`flexpin.simulate` is wrapped in one; wrap it yourself to give its Jacobian.
+
+    Parameters
+    ----------
+    fn : callable
+        ``fn(t, q, v) -> τ`` (n_joints,), called once per Rosenbrock stage.
+    jacobian : callable, optional
+        ``jacobian(t, q, v) -> (∂τ/∂q, ∂τ/∂v)``, each (n_joints, nq), called once per step;
+        without it the integrator takes forward differences of ``fn`` (2 nq calls per step).
+        An open-loop input τ(t) may return zeros.
     """
 
     name = "torque_function"
 
-    def __init__(self, fn):
+    def __init__(self, fn, jacobian=None):
         self.fn = fn
+        self.jacobian_fn = jacobian
 
     def _law_data(self):
         """The packed law of a callable whose class defines one (flexpin's own truth-side

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 from .._checks import matrix
-from .._kernels.layouts import JOINT_PD, LawData
+from .._kernels.layouts import JOINT_PD, LawData, no_callback
 from ..errors import InputError
 from ..model.packing import rigid_view
 from .base import Controller, Measurement
@@ -90,6 +90,7 @@ class JointPDController(Controller):
             self.K_p,
             self.K_d,
             cd,
+            *no_callback(),
         )
 
     def jacobian(self, t: float, y: Measurement, z: np.ndarray):

@@ -62,7 +62,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
-from .._kernels.layouts import MU_TIP, LawData
+from .._kernels.layouts import MU_TIP, LawData, no_callback
 from ..errors import InputError
 from ..model.kinematics import RigidKinematics
 from ..model.packing import rigid_view
@@ -404,6 +404,7 @@ class MuTipController(Controller):
             zero66,
             zero66,
             self._chain,
+            *no_callback(),
         )
 
     def _uses_kernel(self) -> bool:

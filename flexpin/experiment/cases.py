@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..control.digital import DigitalLoop
 from ..control.gains import PaperGains
 from ..control.paper_laws import CONTROLLERS, make_controller
 from ..control.trajectory import CycloidalTrajectory
@@ -177,6 +178,7 @@ def run_case(
     name: str | None = None,
     progress_callback=None,
     q0=None,
+    digital: DigitalLoop | None = None,
 ) -> Result:
     """One run of the paper's example on the exact truth model.
 
@@ -213,6 +215,9 @@ def run_case(
     q0 : array_like (nq,), optional
         Initial coordinates (the arm starts at rest there); θ = 0, q_e = 0 by default.  A path
         that starts at θ(0) ≠ 0 needs q0 = col{θ(0), 0} for the arm to start on it.
+    digital : DigitalLoop, optional
+        Run the law as a digital controller (sampled, held, noisy, saturated; see
+        :func:`flexpin.simulate`).
 
     Returns
     -------
@@ -273,6 +278,7 @@ def run_case(
             ctrl,
             t_final,
             q0=q0,
+            digital=digital,
             dt_out=dt_out,
             rtol=rtol,
             meta=meta,

@@ -122,6 +122,8 @@ def run(scenario: Scenario, *, out=None, progress: bool = False, prepared: list[
                 t0 = time.perf_counter()
                 q0 = _initial_q(prep)
                 extra = {} if q0 is None else {"q0": q0}  # the arm starts at rest on the path
+                if ctl.digital is not None:
+                    extra["digital"] = ctl.digital_loop()
                 res = cases.run_case(
                     ctl.kind,
                     payload=prep.payload,

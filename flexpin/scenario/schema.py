@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from ..control.digital import DigitalLoop
 from ..control.trajectory import CycloidalTrajectory
 from ..control.waypoints import WaypointTrajectory
 from ..errors import InputError
@@ -315,6 +316,10 @@ class ControllerSpec:
     design_payload_mass : float, optional
         Design K_d and Γ for the true payload scaled to this mass (kg) instead of the true one
         (the paper designs with the true payload).
+    digital : table, optional
+        Run the law as a digital controller (``[controller.digital]``: ``rate`` in Hz, and
+        optionally ``noise`` and ``quantization`` tables per measured signal, ``torque_limit``,
+        ``seed``; :class:`flexpin.DigitalLoop`).
     """
 
     kind: str = "adaptive"
@@ -325,9 +330,12 @@ class ControllerSpec:
     Gamma: Any = None
     a_hat0: tuple | None = None
     design_payload_mass: float | None = None
+    digital: dict | None = None
 
     def __post_init__(self):
         V.string(self.kind, "controller.kind", CONTROLLERS)
+        if self.digital is not None:
+            self.digital_loop()  # (checks it)
         V.positive(self.Omega_c, "controller.Omega_c", "rad/s")
         V.in_range(self.mu, "controller.mu", 0.0, 1.0)
         if self.Lambda is not None:
@@ -346,6 +354,23 @@ class ControllerSpec:
             V.vec(self.a_hat0, 10, "controller.a_hat0")
         if self.design_payload_mass is not None:
             V.positive(self.design_payload_mass, "controller.design_payload_mass", "kg")
+
+    def digital_loop(self) -> DigitalLoop | None:
+        """The :class:`~flexpin.DigitalLoop` of ``[controller.digital]``, or None (a continuous law)."""
+        if self.digital is None:
+            return None
+        if not isinstance(self.digital, dict):
+            raise InputError("controller.digital: expected a table ([controller.digital] with rate = ... Hz)")
+        known = {f.name for f in fields(DigitalLoop)}
+        for k in self.digital:
+            if k not in known:
+                raise InputError(f"controller.digital.{k}: unknown key; the keys are {sorted(known)}")
+        if "rate" not in self.digital:
+            raise InputError("controller.digital.rate: missing; give the control rate in Hz")
+        try:
+            return DigitalLoop(**self.digital)
+        except InputError as exc:
+            raise InputError(f"controller.{exc}") from None
 
     def gains(self) -> dict:
         """The ``gains`` dict of :func:`flexpin.experiment.run_case` (only what is set here)."""

@@ -17,6 +17,7 @@ from ..control.mu_tip import MuTipController
 from ..errors import InputError, SingularityError
 from ..model.arm import FlexibleArm
 from .derivatives import _fine_derivatives
+from .python_law import _forward_differences
 
 
 class _ClosedLoop:
@@ -234,18 +235,13 @@ class _ClosedLoop:
         return None
 
     def _fd_torque(self, t, q, v):
-        """∂τ/∂q, ∂τ/∂v of a plain torque callable by forward differences (n + n + 1 calls;
-        relative error ~1e-8, ample for the Rosenbrock matrix)."""
-        n, fn = self.n, self.ctrl.fn
+        """∂τ/∂q, ∂τ/∂v of a plain torque callable: its own ``jacobian`` when it has one, else
+        forward differences (n + n + 1 calls; relative error ~1e-8, ample for the Rosenbrock
+        matrix)."""
+        fn = self.ctrl.fn
+        if self.ctrl.jacobian_fn is not None:
+            dq, dv = self.ctrl.jacobian_fn(t, q, v)
+            return np.asarray(dq, dtype=float), np.asarray(dv, dtype=float), np.zeros((self.nj, 0))
         tau0 = np.asarray(fn(t, q, v), dtype=float)
-        dq = np.empty((self.nj, n))
-        dv = np.empty((self.nj, n))
-        for i in range(n):
-            hq = 1e-7 * max(1.0, abs(q[i]))
-            e = np.zeros(n)
-            e[i] = hq
-            dq[:, i] = (np.asarray(fn(t, q + e, v), dtype=float) - tau0) / hq
-            hv = 1e-7 * max(1.0, abs(v[i]))
-            e[i] = hv
-            dv[:, i] = (np.asarray(fn(t, q, v + e), dtype=float) - tau0) / hv
+        dq, dv = _forward_differences(fn, t, q, v, tau0)
         return dq, dv, np.zeros((self.nj, 0))

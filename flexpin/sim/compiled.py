@@ -13,10 +13,12 @@ import numpy as np
 
 from .._kernels.layouts import MU_TIP
 from ..control.base import Measurement
+from ..errors import FlexpinError, InputError
 from ..model.arm import FlexibleArm
 from .closed_loop import _ClosedLoop
 from .derivatives import _pinocchio_derivatives_fine
 from .integrators import STALL_NEAR_EULER, Rosenbrock, stall_message
+from .python_law import PythonLaw, _law_pass
 
 
 class _DerivativeIO:
@@ -89,11 +91,11 @@ _CALLBACK_ADDRESS = ctypes.cast(DERIVATIVE_CALLBACK, ctypes.c_void_p).value
 def _escaped_from_callback(u) -> bool:
     """Whether an unraisable-exception report is of :func:`_derivative_pass` (ctypes names the
     function in ``object`` up to Python 3.12, in the message from 3.13: the traceback decides)."""
-    if u.object is _derivative_pass:
+    if u.object is _derivative_pass or u.object is _law_pass:
         return True
     tb = getattr(u, "exc_traceback", None)
     while tb is not None:
-        if tb.tb_frame.f_code is _derivative_pass.__code__:
+        if tb.tb_frame.f_code in (_derivative_pass.__code__, _law_pass.__code__):
             return True
         tb = tb.tb_next
     return False
@@ -144,8 +146,22 @@ class _CallbackErrors:
         return False
 
 
-def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress):
-    """The integration loop of :func:`simulate` for a compiled law.
+def _integrate_compiled(
+    loop: _ClosedLoop,
+    kargs: tuple,
+    python_law: PythonLaw | None,
+    x0,
+    t_out,
+    t_final,
+    rtol,
+    atol,
+    max_step,
+    tab,
+    elastic_bound,
+    progress,
+):
+    """The integration loop of :func:`simulate` on the compiled plant: a built-in law packed for
+    the kernels, or a Python law (``python_law``) they call back.  ``kargs`` = (plant, K, D, law).
 
     The steps run in :func:`flexpin._closed_loop_kernel.integrate`: per step, Pinocchio's
     derivative pass at the current state (:func:`_derivative_pass`, called back through a C
@@ -158,11 +174,44 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     Python path, which raises the explained :class:`~flexpin.errors.SingularityError`; a run whose
     step size collapsed there is reported as failed with that explanation.
 
+    A Python law's :class:`~flexpin.errors.FlexpinError` ends the run as failed with its message;
+    its other exceptions (and :class:`~flexpin.errors.InputError`) propagate.
+
     Returns (samples X, status, message, last good time, counters).
     """
-    from .._kernels import rosenbrock as ck  # (deferred for start-up time: numba's import costs ~0.3 s)
+    from .._kernels import closed_loop as cl  # (deferred for start-up time: numba's import costs ~0.3 s)
+    from .._kernels import rosenbrock as ck
 
-    kargs, arm, ctrl = loop._kargs, loop.arm, loop.ctrl
+    if python_law is not None:
+        with python_law:
+            try:
+                return _integrate(
+                    loop,
+                    kargs,
+                    python_law,
+                    x0,
+                    t_out,
+                    t_final,
+                    rtol,
+                    atol,
+                    max_step,
+                    tab,
+                    elastic_bound,
+                    progress,
+                    cl,
+                    ck,
+                )
+            except FlexpinError as exc:
+                if isinstance(exc, InputError) or python_law.partial is None:
+                    raise
+                X, t_good, cnt = python_law.partial
+                return X, "failed", f"integrator failed at t = {t_good:.6g} s: {exc}", t_good, cnt
+    return _integrate(loop, kargs, None, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress, cl, ck)
+
+
+def _integrate(loop, kargs, python_law, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress, cl, ck):
+    """:func:`_integrate_compiled`'s loop (``python_law`` registered for its callback)."""
+    arm, ctrl = loop.arm, loop.ctrl
     law = kargs[3]
     n, nj = arm.nq, arm.n_joints
     c = np.ascontiguousarray
@@ -195,7 +244,16 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
     X = np.empty((len(t_out), x0.size))
     X[0] = x0
     t, y = 0.0, x0.copy()
-    end = loop._ck.closed_loop_f(*kargs, 0.0, y)
+    if python_law is not None and python_law.sampled is not None:  # a digital law's first sample
+        python_law.partial = (X[:1], 0.0, dict(n_steps=0, nfev=0, njev=0, nlu=0, n_rejected=0))
+        python_law.hold(0.0, loop.measurement(y[:n].copy(), y[n : 2 * n].copy()))
+        if python_law.sampled.diverged_message is not None:
+            why = python_law.sampled.diverged_message
+            return X[:1], "diverged", f"diverged at t = 0 s: {why}", 0.0, python_law.partial[2]
+    end = cl.closed_loop_f(*kargs, 0.0, y)
+    if python_law is not None and python_law.error is not None:
+        python_law.partial = (X[:1], 0.0, dict(n_steps=0, nfev=1, njev=0, nlu=0, n_rejected=0))
+        raise python_law.error
     if not (np.all(np.isfinite(end[2])) and np.all(np.isfinite(end[3]))):
         why = loop.euler_explanation(0.0, y) or "the closed loop is not finite at the initial state"
         return (
@@ -245,12 +303,15 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
                     if gc_was:
                         gc.enable()
                 if code == ck.CALLBACK:
+                    error = ent.error
+                    if python_law is not None:
+                        error = python_law.error or error
+                        cnt = dict(zip(("n_steps", "nfev", "njev", "nlu", "n_rejected"), (int(i) for i in counts)))
+                        python_law.partial = (X[:k], t_good, cnt)  # (a flexpin error of the law: a failed run)
                     raise (
-                        ent.error
-                        if ent.error is not None
-                        else RuntimeError(
-                            "flexpin: the derivative pass of the compiled integration failed without an exception"
-                        )
+                        error
+                        if error is not None
+                        else RuntimeError("flexpin: a callback of the compiled integration failed without an exception")
                     )
                 if code != ck.RUNNING:
                     break
@@ -287,6 +348,8 @@ def _integrate_compiled(loop: _ClosedLoop, x0, t_out, t_final, rtol, atol, max_s
             why = "state became NaN/inf"
         elif code == ck.ELASTIC:
             why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
+        elif python_law is not None and python_law.sampled is not None:
+            why = python_law.sampled.diverged_message or "the digital law diverged"
         else:  # the controller words it (the same bounds, checked in numpy)
             y_meas = Measurement(y[:nj].copy(), y[n : n + nj].copy(), end[5], end[6])
             why = ctrl.diverged(t, y_meas, y[2 * n :]) or "tip error or estimate bound exceeded"

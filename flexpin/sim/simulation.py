@@ -17,13 +17,17 @@ import pinocchio as pin
 from .._checks import positive, vector
 from .._kernels.layouts import TRUE_JACOBIAN
 from ..control.base import Controller, Measurement, TorqueFunction
+from ..control.digital import DigitalLoop
 from ..errors import FlexpinError, InputError, SingularityError
 from ..model.arm import FlexibleArm
 from ..model.kinematics import quaternion_321
 from .closed_loop import _ClosedLoop
 from .compiled import _integrate_compiled
 from .integrators import RODAS4, RODAS5P, ROS4, STALL_NEAR_EULER, Rosenbrock
+from .digital import digital_loop, final_sample, held_plant_law, integrate_sampled_python, sampled_outputs
+from .python_law import pack_python_law
 from .result import Result
+from .tolerances import default_atol
 
 
 def _as_controller(torque) -> Controller:
@@ -49,6 +53,8 @@ def simulate(
     meta: dict | None = None,
     method: str = "rodas4",
     compiled: bool = True,
+    digital: DigitalLoop | None = None,
+    control_rate: float | None = None,
 ) -> Result:
     """Integrate the truth model under a torque law.
 
@@ -67,10 +73,10 @@ def simulate(
         Spacing of the output samples (s); the integrator chooses its own steps.
     rtol, atol : float
         Integrator tolerances; ``atol`` defaults to ``rtol`` × a per-state scale
-        (1 m or rad for coordinates, 1 m/s or rad/s for velocities, max(1, |z(0)|) for controller
-        states: an absolute error of rtol in those units; the 1e-3 scale used before forced the
-        integrator to resolve sub-nanometre ripples of the undamped stretch modes — 3.4x more steps
-        for RMS tip errors that agree to 1.4e-6 relative, measured on the fixed-parameter run).
+        (:func:`flexpin.sim.tolerances.default_atol`): 1 m or rad for coordinates, 1 rad/s for
+        joint rates, ω_i × 1 m for the rate of an elastic coordinate with cantilever frequency
+        ω_i (an energy norm: undamped high-frequency ripple of sub-nanometre amplitude no longer
+        sets the step size), max(1, |z(0)|) for controller states.
     max_step : float
         Largest step the integrator may take (s).
     elastic_bound : float, optional
@@ -92,6 +98,16 @@ def simulate(
         loop runs compiled (:mod:`flexpin._closed_loop_kernel`, the same arithmetic as the Python
         path); False forces the Python evaluation path.
 
+    digital : DigitalLoop, optional
+        Run the law as a digital controller (:mod:`flexpin.control.digital`): sampled at
+        ``digital.rate``, its measurement noisy and quantised as the loop says, its torque held
+        between samples and saturated at the torque limits.  The law's own states z advance by
+        z_{k+1} = z_k + T ż_k.  ``Result.tau`` is the applied (held) torque; ``Result.extra``
+        has ``tau_command`` (before saturation), ``saturated`` (per joint and sample) and the
+        sample log (``sample_t``, ``sample_tau``).
+    control_rate : float, optional
+        Shorthand for ``digital=DigitalLoop(rate=control_rate)`` (Hz).
+
     Returns
     -------
     Result
@@ -103,28 +119,44 @@ def simulate(
     q0 = np.zeros(n) if q0 is None else vector(q0, n, "q0")
     v0 = np.zeros(n) if v0 is None else vector(v0, n, "v0")
     ctrl = _as_controller(torque)
+    digital = digital_loop(digital, control_rate)
+    sampled = None
+    if digital is not None:  # the plant sees the held torque; the law runs at the samples
+        sampled, ctrl = held_plant_law(ctrl, digital, arm.n_joints, n)
     loop = _ClosedLoop(arm, ctrl)
     z0 = np.asarray(ctrl.initial_state(), dtype=float)
     x0 = np.concatenate([q0, v0, z0])
     if elastic_bound is None:
         elastic_bound = 0.25 * min([lk.beam.length for lk in arm.links], default=1.0)
     if atol is None:
-        scale = np.concatenate([np.full(2 * n, 1.0), np.maximum(1.0, np.abs(z0))])
-        atol = rtol * scale
+        atol = default_atol(arm, rtol, z0)
     t_out = np.arange(0.0, t_final + 0.5 * dt_out, dt_out)
     t_out = t_out[t_out <= t_final + 1e-12]
     xs = [x0]
     status, message = "ok", ""
     wall0 = time.perf_counter()
     tableaus = {"rodas4": RODAS4, "rodas5p": RODAS5P, "ros4": ROS4}
-    law = ctrl._law_data() if compiled and method in tableaus and arm._chain is not None else None
+    fast = compiled and method in tableaus and arm._chain is not None
+    law = ctrl._law_data() if fast and sampled is None else None
     if law is not None and law.fcd is not arm._chain and law.kind == TRUE_JACOBIAN:
-        law = None  # a truth-side law packed for another arm: the Python path (and its shape checks)
+        law = None  # a truth-side law packed for another arm: called back from the kernels
+    python_law = None
     if law is not None:
-        loop.use_compiled(law)
-    if law is not None:
+        kargs = loop.use_compiled(law)
+    elif fast:  # any other law: the compiled plant and step loop, the law called back per stage
+        python_law = pack_python_law(arm, ctrl, sampled)
+        law = python_law.law_data()
+        kargs = (arm._chain, np.ascontiguousarray(arm.stiffness), np.ascontiguousarray(arm.damping), law)
+    if sampled is not None and law is None:  # a digital loop on the Python path
+        if method not in tableaus:
+            raise InputError(f"method: a digital loop integrates with a Rosenbrock method {sorted(tableaus)}")
+        X, status, message, t_good, counts = integrate_sampled_python(
+            loop, sampled, x0, t_out, t_final, rtol, atol, max_step, tableaus[method], elastic_bound, progress
+        )
+        xs = list(X)
+    elif law is not None:
         X, status, message, t_good, counts = _integrate_compiled(
-            loop, x0, t_out, t_final, rtol, atol, max_step, tableaus[method], elastic_bound, progress
+            loop, kargs, python_law, x0, t_out, t_final, rtol, atol, max_step, tableaus[method], elastic_bound, progress
         )
         xs = list(X)
     elif method in tableaus:
@@ -150,9 +182,10 @@ def simulate(
         raise InputError(f"method: must be one of {sorted(tableaus) + ['radau']}, got {method!r}")
     k = 1
     n_steps = 0
-    if law is None:
+    python_loop = law is None and sampled is None
+    if python_loop:
         t_good = 0.0
-    while law is None and k < len(t_out):
+    while python_loop and k < len(t_out):
         try:
             msg = solver.step()
         except InputError:
@@ -198,12 +231,13 @@ def simulate(
     T = t_out[: len(X)]
     Q, V, Z = X[:, :n], X[:, n : 2 * n], X[:, 2 * n :]
     taus, rhos, rhods = [], [], []
-    if law is not None:  # compiled, one call; rows that are not finite are redone below (explained)
+    kernel_samples = law is not None and python_law is None
+    if kernel_samples:  # compiled, one call; rows that are not finite are redone below (explained)
         st, sr, srd = loop._ck.sample_outputs(*loop._kargs, np.ascontiguousarray(T), np.ascontiguousarray(X))
         good = np.isfinite(st).all(axis=1) & np.isfinite(sr).all(axis=1)
     nj = arm.n_joints
     for i, (ti, qi, vi, zi) in enumerate(zip(T, Q, V, Z)):
-        if law is not None and good[i]:
+        if kernel_samples and good[i]:
             taus.append(st[i])
             rhos.append(sr[i])
             rhods.append(srd[i])
@@ -224,8 +258,12 @@ def simulate(
         taus.append(tau)
         rhos.append(rho)
         rhods.append(rho_dot)
+    extra = {}
+    if sampled is not None:  # the zero-order-hold torque and states, the saturation
+        final_sample(sampled, loop, T, X, status)
+        taus, Z, extra = sampled_outputs(sampled, T)
     rosenbrock = method in tableaus
-    if law is not None:
+    if law is not None or sampled is not None:
         stats = dict(
             method=method,
             rtol=rtol,
@@ -234,9 +272,12 @@ def simulate(
             njev=counts["njev"],
             nlu=counts["nlu"],
             wall_s=wall,
-            compiled=True,
+            compiled=law is not None,
             n_rejected=counts["n_rejected"],
         )
+        if sampled is not None:
+            stats.update(control_rate=digital.rate, n_samples=len(sampled.log_t))
+            meta = dict(meta or {}, digital=digital.to_dict())
     else:
         nlu = solver.stats.nlu if rosenbrock else int(getattr(solver, "nlu", 0))
         stats = dict(
@@ -252,7 +293,7 @@ def simulate(
         if rosenbrock:
             stats["n_rejected"] = solver.stats.n_rejected
     rho_all = np.array(rhos).reshape(len(T), 6)
-    return Result(
+    res = Result(
         T,
         Q,
         V,
@@ -267,6 +308,8 @@ def simulate(
         dict(meta or {}),
         tip_quaternion=_tip_quaternions(arm, Q, rho_all),
     )
+    res.extra.update(extra)
+    return res
 
 
 def _tip_quaternions(arm: FlexibleArm, Q: np.ndarray, rho: np.ndarray) -> np.ndarray:

@@ -1,0 +1,263 @@
+"""A law written in Python on the compiled path: the kernels call it back once per evaluation.
+
+A plain torque function ``torque(t, q, v)`` or a :class:`~flexpin.control.Controller` subclass
+has no packed form the kernels could evaluate themselves.  :func:`pack_python_law` packs it as a
+law of kind PY_STATE (a torque function) or PY_MEASURED (a controller) whose arithmetic is a C
+callback into this module (:func:`_law_pass`, through ctypes): the kernels write the state into
+the law's ``cb_in`` array, call back, and read τ and ż (or the law's Jacobian) from ``cb_out``
+and ``cb_jac``.  Everything else of a step — the plant, its Jacobian, the Rosenbrock stages, the
+step-size control, the dense output — stays compiled, so per step the only Python left is the
+user's function: once per stage, and what its Jacobian needs (its own ``jacobian``, or finite
+differences: 2 n + 1 calls of a torque function, 2 (2 n_joints + 12 + n_z) + 1 of a controller's
+default :meth:`~flexpin.control.Controller.jacobian`).
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+from .._kernels.layouts import (
+    CB_ADDRESS,
+    CB_CHECKS,
+    CB_DIVERGED,
+    CB_DONE,
+    CB_HANDLE,
+    CB_MODE,
+    CB_OUTPUT,
+    CB_SAMPLE,
+    PY_HELD,
+    PY_MEASURED,
+    PY_STATE,
+    LawData,
+    RigidChain,
+)
+from ..control.base import Controller, Measurement, TorqueFunction
+from ..control.digital import SampledLaw
+from ..errors import InputError
+from ..model.arm import FlexibleArm
+
+#: handle → the :class:`PythonLaw` of a running compiled integration
+_LAW_PASSES: dict = {}
+
+#: forward-difference step of ∂τ/∂t, ∂ż/∂t, relative to max(1, |t|) (the Python path's)
+DT_REL = 1e-7
+
+
+class PythonLaw:
+    """The buffers a Python law shares with the kernels, and the law itself.
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+        The truth model (its compiled chain is the plant).
+    ctrl : Controller
+        The law: a :class:`~flexpin.control.TorqueFunction` (kind PY_STATE, sees q and q̇) or any
+        other controller (kind PY_MEASURED, sees the :class:`~flexpin.control.Measurement`).
+    """
+
+    def __init__(self, arm: FlexibleArm, ctrl: Controller, sampled: SampledLaw | None = None):
+        self.arm, self.ctrl, self.sampled = arm, ctrl, sampled
+        self.n, self.nj = arm.nq, arm.n_joints
+        # (a sampled law keeps its states itself: the kernels integrate the plant only)
+        self.nz = 0 if sampled is not None else int(ctrl.n_states)
+        self.plain = isinstance(ctrl, TorqueFunction)
+        n, nj, nz = self.n, self.nj, self.nz
+        self.cb = np.zeros(6, dtype=np.int64)
+        self.cb[CB_ADDRESS] = _LAW_CALLBACK_ADDRESS
+        self.cb[CB_HANDLE] = id(self)
+        # a controller with its own divergence check is asked after every accepted step
+        self.cb[CB_CHECKS] = int(sampled is None and not self.plain and type(ctrl).diverged is not Controller.diverged)
+        self.cb_in = np.zeros(1 + 2 * n + nz + 12)
+        # a sampled law: [τ_k (held), t_{k+1}]
+        self.cb_out = np.zeros(nj + 1) if sampled is not None else np.zeros(nj + nz)
+        ncols = 2 * n + 1 if self.plain else 2 * nj + 12 + nz + 1
+        self.cb_jac = np.zeros((nj + nz, ncols))
+        #: the exception the law raised (the caller re-raises it), or None
+        self.error: BaseException | None = None
+        #: (samples, last good time, counters) of a run the law stopped, for its failed Result
+        self.partial = None
+
+    # ------------------------------------------------------------------ the packed law
+    def law_data(self) -> LawData:
+        """The law packed for the kernels: kind PY_STATE or PY_MEASURED with this object's
+        buffers; the built-in laws' fields hold placeholders of the same types (one compiled
+        specialisation for every law)."""
+        cd = self.arm._chain
+        rigid = RigidChain(cd.jtype, cd.axis, cd.relR, cd.relp, cd.ee, cd.eeR, cd.eep, cd.nq)  # (unused)
+        zero66 = np.zeros((6, 6))
+        zj = np.zeros(self.nj)
+        kind = PY_HELD if self.sampled is not None else (PY_STATE if self.plain else PY_MEASURED)
+        return LawData(
+            kind,
+            rigid,
+            rigid,
+            zj,
+            zj.copy(),
+            self.sampled.T if self.sampled is not None else 1.0,  # (T: a sampled law's period)
+            0.0,
+            zero66,
+            zero66,
+            zero66,
+            np.zeros(10),
+            True,
+            False,
+            False,
+            zero66,
+            zero66,
+            self.arm._chain,
+            self.cb,
+            self.cb_in,
+            self.cb_out,
+            self.cb_jac,
+        )
+
+    def __enter__(self):
+        _LAW_PASSES[id(self)] = self
+        return self
+
+    def __exit__(self, *exc):
+        _LAW_PASSES.pop(id(self), None)
+        return False
+
+    # ------------------------------------------------------------------ what the callback computes
+    def _unpack(self):
+        b, n, nz = self.cb_in, self.n, self.nz
+        t = float(b[0])
+        q, v = b[1 : 1 + n].copy(), b[1 + n : 1 + 2 * n].copy()
+        z = b[1 + 2 * n : 1 + 2 * n + nz].copy()
+        o = 1 + 2 * n + nz
+        return t, q, v, z, b[o : o + 6].copy(), b[o + 6 : o + 12].copy()
+
+    def _measurement(self, q, v, rho, rho_dot) -> Measurement:
+        nj = self.nj
+        return Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
+
+    def hold(self, t: float, y: Measurement) -> None:
+        """A sampled law's sample at t_k: τ_k into ``cb_out``, with the next sample time."""
+        s = self.sampled
+        self.cb_out[: self.nj] = s.sample(t, y)
+        self.cb_out[self.nj] = s.sample_time(s.k)
+
+    def _what(self) -> str:
+        return "torque function" if self.plain else f"controller {type(self.ctrl).__name__}"
+
+    def _checked(self, a, shape, what: str, t: float) -> np.ndarray:
+        a = np.asarray(a, dtype=float)
+        if a.shape != shape:
+            raise InputError(
+                f"torque: the {self._what()} returned {what} of shape {np.shape(a)} at t = {t:.6g} s; expected {shape}"
+            )
+        return a
+
+    def output(self, t, q, v, z, rho, rho_dot):
+        """(τ, ż) of the law, shape-checked."""
+        nj, nz = self.nj, self.nz
+        if self.plain:
+            tau = self.ctrl.fn(t, q, v)
+            return self._checked(tau, (nj,), "a torque", t), np.zeros(0)
+        tau, zdot = self.ctrl.output(t, self._measurement(q, v, rho, rho_dot), z)
+        return self._checked(tau, (nj,), "a torque", t), self._checked(zdot, (nz,), "a state rate", t)
+
+    def jacobian(self, t, q, v, z, rho, rho_dot) -> np.ndarray:
+        """The rows [τ; ż] of the law's Jacobian (columns as ``LawData.cb_jac``), with ∂/∂t by a
+        forward difference from the τ, ż the kernel put into ``cb_out``."""
+        n, nj, nz = self.n, self.nj, self.nz
+        tau, zdot = self.cb_out[:nj].copy(), self.cb_out[nj:].copy()
+        dt = DT_REL * max(1.0, abs(t))
+        out = self.cb_jac
+        if self.plain:
+            fn = self.ctrl
+            if fn.jacobian_fn is not None:
+                dq, dv = fn.jacobian_fn(t, q, v)
+                out[:, :n] = self._checked(dq, (nj, n), "a Jacobian dtau/dq", t)
+                out[:, n : 2 * n] = self._checked(dv, (nj, n), "a Jacobian dtau/dv", t)
+            else:
+                out[:, :n], out[:, n : 2 * n] = _forward_differences(fn.fn, t, q, v, tau)
+            tau1 = self._checked(fn.fn(t + dt, q, v), (nj,), "a torque", t)
+            out[:, 2 * n] = (tau1 - tau) / dt
+            return out
+        y = self._measurement(q, v, rho, rho_dot)
+        ny = 2 * nj + 12
+        dtau_dy, dtau_dz, dzd_dy, dzd_dz = self.ctrl.jacobian(t, y, z)
+        out[:nj, :ny] = self._checked(dtau_dy, (nj, ny), "dtau/dy", t)
+        out[:nj, ny : ny + nz] = self._checked(dtau_dz, (nj, nz), "dtau/dz", t)
+        out[nj:, :ny] = self._checked(dzd_dy, (nz, ny), "dzdot/dy", t)
+        out[nj:, ny : ny + nz] = self._checked(dzd_dz, (nz, nz), "dzdot/dz", t)
+        tau1, zdot1 = self.output(t + dt, q, v, z, rho, rho_dot)
+        out[:nj, ny + nz] = (tau1 - tau) / dt
+        out[nj:, ny + nz] = (zdot1 - zdot) / dt
+        return out
+
+
+def _forward_differences(fn, t, q, v, tau0):
+    """∂τ/∂q, ∂τ/∂q̇ of a torque function by forward differences from τ0 = fn(t, q, v) (2 n calls,
+    steps 1e-7·max(1, |x_i|): the Python path's :meth:`~flexpin.sim.closed_loop._ClosedLoop._fd_torque`)."""
+    n, nj = q.size, tau0.size
+    dq, dv = np.empty((nj, n)), np.empty((nj, n))
+    for i in range(n):
+        hq = 1e-7 * max(1.0, abs(q[i]))
+        e = np.zeros(n)
+        e[i] = hq
+        dq[:, i] = (np.asarray(fn(t, q + e, v), dtype=float) - tau0) / hq
+        hv = 1e-7 * max(1.0, abs(v[i]))
+        e[i] = hv
+        dv[:, i] = (np.asarray(fn(t, q, v + e), dtype=float) - tau0) / hv
+    return dq, dv
+
+
+def _law_pass(handle: int) -> int:
+    """The callback of a Python law (``int64 f(int64 handle)``, :data:`LAW_CALLBACK`): reads the
+    request and the state from the law's ``cb`` and ``cb_in``, writes τ and ż into ``cb_out``
+    (CB_OUTPUT) or the Jacobian into ``cb_jac`` (CB_JACOBIAN), or asks the controller's
+    ``diverged`` (CB_DIVERGED), then sets ``cb[CB_DONE]`` (2: diverged).  An exception is kept
+    for the caller (the kernels see CB_DONE unset and stop the run)."""
+    law = _LAW_PASSES[handle]
+    try:
+        t, q, v, z, rho, rho_dot = law._unpack()
+        mode = law.cb[CB_MODE]
+        done = 1
+        if mode == CB_OUTPUT:
+            tau, zdot = law.output(t, q, v, z, rho, rho_dot)
+            law.cb_out[: law.nj] = tau
+            law.cb_out[law.nj :] = zdot
+        elif mode == CB_SAMPLE:  # a sampled law at t_k: the torque held until t_{k+1}
+            law.hold(t, law._measurement(q, v, rho, rho_dot))
+            if law.sampled.diverged_message is not None:
+                done = 2
+        elif mode == CB_DIVERGED:
+            if law.ctrl.diverged(t, law._measurement(q, v, rho, rho_dot), z):
+                done = 2
+        else:
+            law.jacobian(t, q, v, z, rho, rho_dot)
+        law.cb[CB_DONE] = done
+    except BaseException as exc:  # (KeyboardInterrupt included: re-raised by the caller)
+        if law.error is None:
+            law.error = exc
+    return 0
+
+
+#: the C entry (``int64 f(int64 handle)``) of :func:`_law_pass`, called by the kernels
+LAW_CALLBACK = ctypes.CFUNCTYPE(ctypes.c_int64, ctypes.c_int64)(_law_pass)
+_LAW_CALLBACK_ADDRESS = ctypes.cast(LAW_CALLBACK, ctypes.c_void_p).value
+
+
+def pack_python_law(arm: FlexibleArm, ctrl: Controller, sampled: SampledLaw | None = None) -> PythonLaw:
+    """A :class:`PythonLaw` for ``ctrl`` on ``arm`` (its ``law_data()`` goes to the kernels; use it
+    as a context manager around the integration, which registers it for the callback).
+
+    Parameters
+    ----------
+    arm : FlexibleArm
+        The truth model, with a compiled chain.
+    ctrl : Controller
+        The Python law (for a sampled law: the held torque the plant sees).
+    sampled : SampledLaw, optional
+        A digital law, called back at its samples (kind PY_HELD).
+
+    Returns
+    -------
+    PythonLaw
+    """
+    return PythonLaw(arm, ctrl, sampled)
