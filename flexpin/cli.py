@@ -17,6 +17,7 @@ from ._kernels._cache import clear_cache
 from .control.trajectory import TABLE2_PAPER, CycloidalTrajectory, table2
 from .errors import EXIT_BAD_INPUT, EXIT_OK, EXIT_UNSTABLE, FlexpinError
 from .experiment import add_cli as add_experiment_cli
+from .experiment.digital_rates import add_cli as add_digital_cli
 from .experiment.reproduction import reproduce
 from .model.presets import srms
 from .scenario import add_cli as add_scenario_cli
@@ -99,6 +100,7 @@ def build_parser() -> argparse.ArgumentParser:
     cp.add_argument("--force", action="store_true", help="clear the cached kernels first and compile them again")
     cp.set_defaults(func=_compile)
     add_experiment_cli(sub)
+    add_digital_cli(sub)
     add_scenario_cli(sub)
     add_viz_cli(sub)
     add_analysis_cli(sub)

@@ -21,6 +21,9 @@ Figures:
 5. ``flexpin run --controller pd|fixed|adaptive`` and ``flexpin reproduce`` as a user runs them
    (a new process: imports, numba's kernels from its cache, the run, its files).
 6. ``flexpin reproduce`` wall time (2 workers), without and with the diagnostic runs.
+8. ``--first-use``: README's first command after ``pip install`` in a fresh clone, measured on a
+   copy of the package with an empty numba cache (``flexpin reproduce`` with the kernels compiled
+   on first use), then again with the cache filled.
 7. Laws written in Python on the compiled plant (``--python-laws``, issue 17's targets; fastest of
    --repeat [median], each next to its accuracy against an rtol = 1e-9 run of the same case):
    the SRMS with the 15 t payload under open-loop torques as a plain torque function, the planar
@@ -318,6 +321,30 @@ def python_law_runs(repeat: int, t_final: float = 20.0) -> None:
         )
 
 
+def first_use() -> None:
+    """``flexpin reproduce`` from a copy of the source tree with no numba cache, then again."""
+    src = os.path.dirname(os.path.dirname(os.path.abspath(flexpin.__file__)))
+    with tempfile.TemporaryDirectory() as d:
+        for sub in ("flexpin", "urdf", "scenarios"):
+            shutil.copytree(os.path.join(src, sub), os.path.join(d, sub), ignore=shutil.ignore_patterns("__pycache__"))
+        os.symlink(os.path.join(d, "urdf"), os.path.join(d, "flexpin", "model", "urdf"))
+        os.symlink(os.path.join(d, "scenarios"), os.path.join(d, "flexpin", "scenario", "packaged"))
+        code = "import sys; from flexpin.cli import console; sys.exit(console())"
+        print("\nFirst use: flexpin reproduce from a fresh copy of the package (empty numba cache):")
+        for label in ("first run (kernels compiled)", "second run (from numba's cache)"):
+            with tempfile.TemporaryDirectory() as out:
+                t0 = time.perf_counter()
+                subprocess.run(
+                    [sys.executable, "-c", code, "reproduce", "--out", out, "--quiet"],
+                    check=False,
+                    stdout=subprocess.DEVNULL,
+                    stderr=subprocess.DEVNULL,
+                    env=dict(os.environ, PYTHONPATH=d),
+                    cwd=d,
+                )
+                print(f"  {label:34s}: {time.perf_counter() - t0:6.1f} s", flush=True)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--reference", action="store_true", help="also run rtol = 1e-9 references (slow)")
@@ -325,10 +352,14 @@ def main() -> None:
     ap.add_argument("--t-final", type=float, default=20.0, help="length of the joint-PD run (s)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per paper case (the fastest is reported)")
     ap.add_argument("--python-laws", action="store_true", help="only the laws written in Python (section 7)")
+    ap.add_argument("--first-use", action="store_true", help="only the first-use timing (section 8; ~5 min)")
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} cores, {_cpu_name()}")
     if args.python_laws:
         python_law_runs(max(1, args.repeat))
+        return
+    if args.first_use:
+        first_use()
         return
 
     arm = flexpin.srms(payload=flexpin.Payload.paper())

@@ -281,6 +281,7 @@ def run_case(
             digital=digital,
             dt_out=dt_out,
             rtol=rtol,
+            atol="unit",  # (the paper's runs are measured in tip rates: flexpin.sim.tolerances)
             meta=meta,
             progress=on_step if (cb is not None or progress_callback is not None) else None,
         )

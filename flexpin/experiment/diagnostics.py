@@ -96,7 +96,7 @@ def run_diagnostic(
             dt_out=dt_out,
         )
         t0 = time.perf_counter()
-        res = simulate(arm, ctrl, t_final, dt_out=dt_out, rtol=rtol, progress=progress_callback, meta=meta)
+        res = simulate(arm, ctrl, t_final, dt_out=dt_out, rtol=rtol, atol="unit", progress=progress_callback, meta=meta)
         res.extra.update(case_signals(res, arm, ctrl))
         res.meta["wall_s"] = time.perf_counter() - t0
         res.meta["stability"] = "stable" if res.status == "ok" else "unstable"
@@ -123,6 +123,7 @@ def run_diagnostic(
             t_final,
             dt_out=dt_out,
             rtol=rtol,
+            atol="unit",  # (as run_case: flexpin.sim.tolerances)
             progress=progress_callback,
             meta=meta,
         )

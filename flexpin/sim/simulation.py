@@ -46,7 +46,7 @@ def simulate(
     v0=None,
     dt_out: float = 0.01,
     rtol: float = 1e-6,
-    atol: float | None = None,
+    atol: float | np.ndarray | str | None = None,
     max_step: float = np.inf,
     elastic_bound: float | None = None,
     progress=None,
@@ -76,7 +76,8 @@ def simulate(
         (:func:`flexpin.sim.tolerances.default_atol`): 1 m or rad for coordinates, 1 rad/s for
         joint rates, ω_i × 1 m for the rate of an elastic coordinate with cantilever frequency
         ω_i (an energy norm: undamped high-frequency ripple of sub-nanometre amplitude no longer
-        sets the step size), max(1, |z(0)|) for controller states.
+        sets the step size), max(1, |z(0)|) for controller states.  ``atol="unit"``: 1 m/s for
+        the elastic rates too (what :func:`flexpin.experiment.run_case` uses).
     max_step : float
         Largest step the integrator may take (s).
     elastic_bound : float, optional
@@ -128,8 +129,8 @@ def simulate(
     x0 = np.concatenate([q0, v0, z0])
     if elastic_bound is None:
         elastic_bound = 0.25 * min([lk.beam.length for lk in arm.links], default=1.0)
-    if atol is None:
-        atol = default_atol(arm, rtol, z0)
+    if atol is None or isinstance(atol, str):
+        atol = default_atol(arm, rtol, z0, "energy" if atol is None else atol)
     t_out = np.arange(0.0, t_final + 0.5 * dt_out, dt_out)
     t_out = t_out[t_out <= t_final + 1e-12]
     xs = [x0]

@@ -9,12 +9,19 @@ Weighting the velocity error by 1/ω_i measures both in the same unit, metres of
 as the mode's energy ½ m (v² + ω² q²) does: the velocity tolerance of an elastic coordinate is
 rtol × ω_i × 1 m, ω_i its cantilever frequency (never below 1 rad/s).  Joint coordinates, joint
 rates and the controller's states keep rtol × 1 (m, rad, m/s, rad/s) and rtol × max(1, |z(0)|).
+
+The "unit" norm (rtol × 1 m/s for every rate too) is kept for runs whose accuracy is measured in
+rates of the slow modes: on the paper's closed-loop runs, which are limited by the first bending
+modes (≈ 35 rad/s) and not by ripple, the energy norm saves 20–25 % of the steps but moves their
+RMS tip figures 5× further from rtol = 1e-9 references (2.7e-4 instead of 4.7e-5 relative on
+the fixed-parameter run), so :func:`flexpin.experiment.run_case` keeps the unit norm.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 from ..model.arm import FlexibleArm
 
 
@@ -36,7 +43,11 @@ def coordinate_frequencies(arm: FlexibleArm) -> np.ndarray:
     return w
 
 
-def default_atol(arm: FlexibleArm, rtol: float, z0: np.ndarray) -> np.ndarray:
+#: the error norms :func:`default_atol` knows
+NORMS = ("energy", "unit")
+
+
+def default_atol(arm: FlexibleArm, rtol: float, z0: np.ndarray, norm: str = "energy") -> np.ndarray:
     """rtol × the per-state scale of :func:`flexpin.simulate` (module docstring), for x = col{q, v, z}.
 
     Parameters
@@ -45,11 +56,15 @@ def default_atol(arm: FlexibleArm, rtol: float, z0: np.ndarray) -> np.ndarray:
     rtol : float
     z0 : ndarray
         The controller's initial state.
+    norm : {"energy", "unit"}
+        "energy": an elastic rate's scale is max(1, ω_i) (m/s); "unit": 1 for every rate.
 
     Returns
     -------
     ndarray (2 nq + n_z,)
     """
+    if norm not in NORMS:
+        raise InputError(f"atol: must be a number, an array, or one of {list(NORMS)}; got {norm!r}")
     n = arm.nq
-    v_scale = np.maximum(1.0, coordinate_frequencies(arm))
+    v_scale = np.maximum(1.0, coordinate_frequencies(arm)) if norm == "energy" else np.ones(n)
     return rtol * np.concatenate([np.ones(n), v_scale, np.maximum(1.0, np.abs(np.asarray(z0, dtype=float)))])
