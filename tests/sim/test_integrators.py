@@ -32,10 +32,14 @@ def test_stiff_linear_oscillator_matches_matrix_exponential(tableau):
     y0 = np.array([1e-6, 0.0, 0.1, 0.0, 1.0])
     t_end = 2.0
     exact = expm(A * t_end) @ y0
-    s = _run(Rosenbrock(lambda t, y: A @ y, lambda t, y: A, 0.0, y0, t_end, rtol=1e-9, atol=1e-12, tableau=tableau))
+    # the slow states at 1e-12; the fast oscillator (amplitude 1e-6) in flexpin's energy norm
+    # (flexpin.sim.tolerances: its rate weighted by 1/ω): it is left unresolved — with atol 1e-12
+    # on it too the integrator resolved all 6 000 of its periods (~100 000 steps, 1–2 min a tableau)
+    atol = np.array([1e-6, 1e-6 * w1, 1e-12, 1e-12, 1e-12])
+    s = _run(Rosenbrock(lambda t, y: A @ y, lambda t, y: A, 0.0, y0, t_end, rtol=1e-9, atol=atol, tableau=tableau))
     # slow mode to the tolerance; the unresolved 3 000 rad/s mode is damped (L-stability), never amplified
     np.testing.assert_allclose(s.y[2:], exact[2:], rtol=0, atol=1e-7)
-    assert np.hypot(s.y[0], s.y[1] / w1) <= 1.0001 * np.hypot(y0[0], y0[1] / w1)
+    assert np.hypot(s.y[0], s.y[1] / w1) <= 0.1 * np.hypot(y0[0], y0[1] / w1)
 
 
 @pytest.mark.parametrize("tableau", [RODAS4, RODAS5P, ROS4], ids=lambda t: t.name)
