@@ -108,7 +108,9 @@ def _ee_motion(cd, Rf, pf, wf, vf):
 
 @njit(cache=True)
 def inverse_dynamics(cd, q, v, a):
-    """Inertial generalised force M(q) a + h(q, v) (no gravity, K or D) and the end effector.
+    """Inertial generalised force M(q) a + h(q, v) (with gravity ``cd.grav``; no K or D) and the end
+    effector.  Gravity enters as an acceleration −g of the base (every body's inertial force is then
+    m (a − g)); the end effector's acceleration is reported without it.
 
     Returns
     -------
@@ -134,7 +136,9 @@ def inverse_dynamics(cd, q, v, a):
     tcx = np.zeros((nj, 3))  # tip section axes c_x, c_y (beam frame)
     tcy = np.zeros((nj, 3))
     zero = (0.0, 0.0, 0.0)
-    po, wo, vo, alo, aco = zero, zero, zero, zero, zero
+    g = (cd.grav[0], cd.grav[1], cd.grav[2])
+    po, wo, vo, alo = zero, zero, zero, zero
+    aco = (0.0 - g[0], 0.0 - g[1], 0.0 - g[2])  # base acceleration −g (exactly zero without gravity)
     Rpar = _I9
     ie = cd.ee[0]
     ee_outboard = cd.ee[1] == 1 or cd.flex[ie] < 0
@@ -251,6 +255,7 @@ def inverse_dynamics(cd, q, v, a):
     R9, d, p_ee, v_ee, w_ee, nu = _ee_motion(cd, Rf, pf, wf, vf)
     # LOCAL spatial acceleration (Pinocchio's getFrameAcceleration): [Rᵀ p̈ − ω × v, Rᵀ α]
     _, a_ee = _point_motion(vf, af, wf, alf, d, zero, zero)
+    a_ee = _add(a_ee, g)  # (the forward pass carried the base acceleration −g)
     a_l = _sub(_rtv(R9, a_ee), _cross(w_ee, v_ee))
     al_l = _rtv(R9, alf)
     nu_dot = np.empty(6)

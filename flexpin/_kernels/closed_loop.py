@@ -32,6 +32,7 @@ from .plant import (
     mat_t_vec,
     mat_vec,
     project,
+    tangent_stiffness,
     tip_rate_jacobians,
 )
 
@@ -169,6 +170,7 @@ def jacobian(
     n = plant.nq
     nj = plant.jtype.shape[0]
     ptr, col, val = T_csr
+    K = tangent_stiffness(plant, K, x[:n].copy())  # K + ∂²V_geo/∂q² (K itself without geometric stiffening)
     if law.kind == TRUE_JACOBIAN:  # a torque of the full state: forward differences, as _fd_torque
         dtq, dtv, dtau_dt = _truth_torque_derivatives(plant, law, t, x[:n].copy(), x[n : 2 * n].copy(), tau, dt)
         return closed_loop_jacobian(

@@ -53,6 +53,13 @@ class ChainData(NamedTuple):
     eeR: np.ndarray  #: (3, 3) end-effector placement in that (joint or tip) frame
     eep: np.ndarray  #: (3,)
     nq: int
+    grav: np.ndarray  #: (3,) gravitational acceleration (world); zero in orbit
+    gon: np.ndarray  #: (nl,) 1 if link l has geometric stiffening (flexpin.model.stiffening)
+    gnb: np.ndarray  #: (nl,) its bending modes per plane nb (coordinates v: off.., w: off+nb.., a: off+2nb..)
+    gna: np.ndarray  #: (nl,) its axial modes
+    gG: np.ndarray  #: (nl, NA, NB, NB) G_m,ij = EA ∫ ψ_m′ ψ_i′ ψ_j′
+    gk: np.ndarray  #: (nl, NA) k_m = EA ∫ ψ_m′²
+    ngeo: int  #: number of links with geometric stiffening (0: the linear elastic force K q)
 
 
 class RigidChain(NamedTuple):

@@ -135,12 +135,79 @@ def modal_terms(Mf, hf, T, Tt, K, D, q, v):
 
 
 @njit(cache=True, inline="always")
+def add_geometric_force(cd, q, out):
+    """out += ∂V_geo/∂q, the geometric-stiffening force of the chain's links
+    (:func:`flexpin.model.stiffening.force`): per link and axial mode m, g_m = ½ (q_vᵀ G_m q_v +
+    q_wᵀ G_m q_w), N̄_m = a_m + g_m/k_m; f_a_m = g_m, f_v = Σ N̄_m G_m q_v, f_w = Σ N̄_m G_m q_w."""
+    for l in range(cd.gon.size):
+        if cd.gon[l] == 0:
+            continue
+        off, nb = cd.off[l], cd.gnb[l]
+        ia = off + 2 * nb
+        for m in range(cd.gna[l]):
+            Gv = np.zeros(nb)
+            Gw = np.zeros(nb)
+            for i in range(nb):
+                for j in range(nb):
+                    Gv[i] += cd.gG[l, m, i, j] * q[off + j]
+                    Gw[i] += cd.gG[l, m, i, j] * q[off + nb + j]
+            g = 0.0
+            for i in range(nb):
+                g += 0.5 * (q[off + i] * Gv[i] + q[off + nb + i] * Gw[i])
+            Nb = q[ia + m] + g / cd.gk[l, m]
+            out[ia + m] += g
+            for i in range(nb):
+                out[off + i] += Nb * Gv[i]
+                out[off + nb + i] += Nb * Gw[i]
+
+
+@njit(cache=True)
+def tangent_stiffness(cd, K, q):
+    """K + ∂²V_geo/∂q² at q (:func:`flexpin.model.stiffening.tangent`); K itself when no link has
+    geometric stiffening.  The Jacobians use it in place of K."""
+    if cd.ngeo == 0:
+        return K
+    Kt = K.copy()
+    for l in range(cd.gon.size):
+        if cd.gon[l] == 0:
+            continue
+        off, nb = cd.off[l], cd.gnb[l]
+        ia = off + 2 * nb
+        for m in range(cd.gna[l]):
+            Gv = np.zeros(nb)
+            Gw = np.zeros(nb)
+            for i in range(nb):
+                for j in range(nb):
+                    Gv[i] += cd.gG[l, m, i, j] * q[off + j]
+                    Gw[i] += cd.gG[l, m, i, j] * q[off + nb + j]
+            g = 0.0
+            for i in range(nb):
+                g += 0.5 * (q[off + i] * Gv[i] + q[off + nb + i] * Gw[i])
+            k = cd.gk[l, m]
+            Nb = q[ia + m] + g / k
+            for i in range(nb):
+                Kt[ia + m, off + i] += Gv[i]
+                Kt[off + i, ia + m] += Gv[i]
+                Kt[ia + m, off + nb + i] += Gw[i]
+                Kt[off + nb + i, ia + m] += Gw[i]
+                for j in range(nb):
+                    Kt[off + i, off + j] += Nb * cd.gG[l, m, i, j] + Gv[i] * Gv[j] / k
+                    Kt[off + nb + i, off + nb + j] += Nb * cd.gG[l, m, i, j] + Gw[i] * Gw[j] / k
+                    Kt[off + i, off + nb + j] += Gv[i] * Gw[j] / k
+                    Kt[off + nb + j, off + i] += Gv[i] * Gw[j] / k
+    return Kt
+
+
+@njit(cache=True, inline="always")
 def chain_state_terms(cd, K, D, q, v):
     """(M, n, ρ, ρ̇) of :meth:`flexpin.arm.FlexibleArm._state_terms` from the compiled chain
-    dynamics (:mod:`flexpin._chain_kernel`) instead of the fine Pinocchio model."""
+    dynamics (:mod:`flexpin._chain_kernel`) instead of the fine Pinocchio model; n includes the
+    geometric-stiffening force of the links that have it (:func:`add_geometric_force`)."""
     h, R, p, nu, _ = inverse_dynamics(cd, q, v, np.zeros(q.size))
     M = mass_matrix(cd, q)
     n = h + mat_vec(K, q) + mat_vec(D, v)
+    if cd.ngeo:
+        add_geometric_force(cd, q, n)
     rho = rho_of(R, p)
     return M, n, rho, rho_dot_of(rho, R, nu)
 

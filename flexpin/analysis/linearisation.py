@@ -274,7 +274,7 @@ def linearize(
     M = arm.mass_matrix(q)
     qdd = arm.forward_dynamics(q, v, tau_total) if qdd is None else vector(qdd, n, "qdd")
     Rq, Rv = _fine_rnea_derivatives(arm, q, v, qdd)
-    K, Dm = arm.stiffness, arm.damping
+    K, Dm = arm.tangent_stiffness(q), arm.damping  # K + the geometric-stiffening tangent at q
     N = 2 * n + nz
     rhs = np.zeros((n, N))
     rhs[:, :n] = -(Rq + K)

@@ -1,8 +1,10 @@
 """Undamped modes of the linearised arm at a configuration, payload included (paper §2).
 
 About a configuration q at rest (v = 0, τ = 0 — an equilibrium when q_e = 0, no gravity), the
-linearised eq. (1) is M(q) δq̈ + D δq̇ + K δq = B δτ: the RNEA derivatives vanish at zero velocity
-and acceleration, so the undamped modes are the generalised eigenpairs K φ = ω² M(q) φ.
+linearised eq. (1) is M(q) δq̈ + D δq̇ + K_t δq = B δτ: the RNEA derivatives vanish at zero velocity
+and acceleration except gravity's, so the undamped modes are the generalised eigenpairs
+K_t φ = ω² M(q) φ, K_t = K + ∂²V_geo/∂q² + ∂g/∂q (geometric stiffening and gravity; K alone for the
+paper's plant).
 
 * ``joints="free"`` (τ = 0): the whole q; K = diag{0, K_ee} gives n_joints zero-frequency rigid
   modes, q = B η_r (six for the SRMS, as the paper states), then the unconstrained vibration modes.
@@ -116,7 +118,8 @@ def modes(arm: FlexibleArm, q=None, joints: str = "free") -> Modes:
     q = np.zeros(n) if q is None else vector(q, n, "q")
     M = arm.mass_matrix(q)
     M = 0.5 * (M + M.T)
-    K, D = arm.stiffness, arm.damping
+    # the tangent stiffness at q: K, the geometric-stiffening Hessian, gravity's (zero in orbit)
+    K, D = arm.tangent_stiffness(q) + arm.gravity_stiffness(q), arm.damping
     sel = np.arange(n) if joints == "free" else np.arange(nj, n)
     if sel.size == 0:
         raise InputError("joints: 'locked' leaves no coordinate (the arm has no elastic modes)")

@@ -152,7 +152,7 @@ class Transfer:
         nj = arm.n_joints
         md = joints_modes if joints_modes is not None else modes(arm, q, "free")
         M = arm.mass_matrix(q)
-        K = arm.stiffness
+        K = arm.tangent_stiffness(q) + arm.gravity_stiffness(q)  # K at q = 0 in orbit without stiffening
         el = np.arange(md.n_rigid, len(md.frequencies))
         self.w_modes = md.frequencies[el]
         Phi = md.shapes[:, el]

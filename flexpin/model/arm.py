@@ -25,7 +25,11 @@ quadrature is exact for mass, first and second moments of the undeformed rod (so
 the URDF's rigid model exactly) and converges spectrally for the modal integrals (relative
 error < 1e-7 of the SRMS cantilever frequencies at the default 8 stations).
 
-Elastic energy is the exact modal ½ q_eᵀ K_ee q_e; no gravity; D = diag{0, D_ee}.
+Elastic energy is the exact modal ½ q_eᵀ K_ee q_e, plus the strain energy of the nonlinear axial
+strain on the beams with ``geometric_stiffening`` (:mod:`flexpin.model.stiffening`; the elastic
+force is then K q + ∂V_geo/∂q and its tangent stiffness :meth:`FlexibleArm.tangent_stiffness`);
+D = diag{0, D_ee}.  Gravity (``gravity=``, zero by default: the SRMS is in orbit) is the fine
+model's: Pinocchio's bias terms and derivatives, and the compiled chain's RNEA, include it.
 """
 
 from __future__ import annotations
@@ -38,6 +42,7 @@ import pinocchio as pin
 
 from .._checks import vector
 from ..errors import InputError
+from . import stiffening as _stiffening
 from .beam import Beam
 from .fine_model import (
     DEFAULT_QUADRATURE,
@@ -82,6 +87,9 @@ class FlexibleArm:
         Gauss stations per flexible link.
     urdf_path : str, optional
         The file the model came from (kept in :meth:`describe`).
+    gravity : array_like (3,), optional
+        Gravitational acceleration in the world (base) frame, m/s²; zero by default (in orbit).
+        E.g. ``[0, 0, -9.81]`` for an arm on the ground.
 
     Attributes
     ----------
@@ -112,8 +120,10 @@ class FlexibleArm:
         payload: Payload | None = None,
         n_quadrature: int = DEFAULT_QUADRATURE,
         urdf_path: str | None = None,
+        gravity=None,
     ):
         flexible = dict(flexible or {})
+        self.gravity = _gravity(gravity)
         if not isinstance(n_quadrature, (int, np.integer)) or n_quadrature < 2:
             raise InputError(f"n_quadrature: must be an integer >= 2, got {n_quadrature!r}")
         if payload is not None and not isinstance(payload, Payload):
@@ -208,9 +218,9 @@ class FlexibleArm:
             fm.appendBodyToJoint(ef.parentJoint, payload.pinocchio_inertia(), ef.placement)
             rf = rm.frames[self.rigid.ee_id]
             self.rigid_model.appendBodyToJoint(rf.parentJoint, payload.pinocchio_inertia(), rf.placement)
-        # in orbit: no gravity (Pinocchio's default is -9.81 m/s^2 along z)
-        fm.gravity = pin.Motion.Zero()
-        self.rigid_model.gravity = pin.Motion.Zero()
+        # gravity: zero (in orbit) unless given (Pinocchio's default is -9.81 m/s^2 along z)
+        fm.gravity = pin.Motion(self.gravity, np.zeros(3))
+        self.rigid_model.gravity = pin.Motion(self.gravity, np.zeros(3))
         self.model = fm
         self.data = pin.Data(fm)  # (Model.createData() costs 15–40 ms here, Data(model) 7 ms)
         self.rigid_data = pin.Data(self.rigid_model)
@@ -253,6 +263,10 @@ class FlexibleArm:
             D[lk.coord_slice, lk.coord_slice] = lk.beam.modal_damping()
         self.stiffness = K
         self.damping = D
+        #: (first elastic index, tensors) of each beam with geometric stiffening
+        self._stiff = [
+            (lk.coord_slice.start, _stiffening.stiffening_of(lk.beam)) for lk in links if lk.beam.geometric_stiffening
+        ]
         self.B = np.vstack([np.eye(self.n_joints), np.zeros((self.n_modes, self.n_joints))])
         self.total_link_mass = float(sum(rm.inertias[j].mass for j in range(1, rm.njoints)))
 
@@ -267,6 +281,7 @@ class FlexibleArm:
         n_quadrature: int = DEFAULT_QUADRATURE,
         *,
         tags: bool = True,
+        gravity=None,
     ) -> "FlexibleArm":
         """Load a URDF (through Pinocchio) with its flexible links.
 
@@ -291,6 +306,8 @@ class FlexibleArm:
             Gauss stations per flexible link.
         tags : bool
             False ignores the file's ``<flexpin:beam>`` elements: ``flexible`` is then the whole set.
+        gravity : array_like (3,), optional
+            Gravitational acceleration in the base frame (m/s²); zero by default.
 
         Returns
         -------
@@ -318,7 +335,7 @@ class FlexibleArm:
                     beams[name] = beam
         else:
             raise InputError(f"flexible: expected a dict of link name -> Beam, None or False, got {flexible!r}")
-        return cls(model, ee_frame, beams, payload, n_quadrature, urdf_path=str(path))
+        return cls(model, ee_frame, beams, payload, n_quadrature, urdf_path=str(path), gravity=gravity)
 
     # ================================================================== description
     def describe(self) -> dict:
@@ -341,6 +358,7 @@ class FlexibleArm:
             flexible={lk.name: asdict(lk.beam) for lk in self.links},
             payload=pl,
             n_quadrature=self.n_quadrature,
+            gravity=self.gravity.tolist(),
         )
 
     # ================================================================== helpers
@@ -418,6 +436,8 @@ class FlexibleArm:
         if not self._crba_full:
             Mf = np.triu(Mf) + np.triu(Mf, 1).T
         M, n = K.modal_terms(Mf, pin.nonLinearEffects(m, d, qf, T @ v), T, self._Tt, self.stiffness, self.damping, q, v)
+        if self._stiff:
+            n += self._geometric_force(q)
         Mt = pin.updateFramePlacement(m, d, self.ee_id)
         R = Mt.rotation
         rho = K.rho_of(R, Mt.translation)
@@ -467,6 +487,8 @@ class FlexibleArm:
         qf = self.T @ q
         M = self._mass(qf)
         rhs = self.stiffness @ q
+        if self._stiff:
+            rhs += self._geometric_force(q)
         rhs += self.damping @ v
         rhs += self._Tt @ pin.nonLinearEffects(self.model, self.data, qf, self.T @ v)
         rhs = -rhs
@@ -477,44 +499,110 @@ class FlexibleArm:
         """q̈ without input checks."""
         return self._accel_and_mass(q, v, tau)[0]
 
+    # ---- geometric stiffening and gravity
+    def _geometric_force(self, q: np.ndarray) -> np.ndarray:
+        f = np.zeros(self.nq)
+        for i0, st in self._stiff:
+            n = 2 * st.n_bending + st.k.size
+            f[i0 : i0 + n] += _stiffening.force(st, q[i0 : i0 + n])
+        return f
+
+    def geometric_force(self, q) -> np.ndarray:
+        """∂V_geo/∂q: the elastic force of geometric stiffening beyond K q (zero without it).
+
+        The elastic force is −(K q + ∂V_geo/∂q); see :mod:`flexpin.model.stiffening`.
+        """
+        return self._geometric_force(self._q(q))
+
+    def tangent_stiffness(self, q) -> np.ndarray:
+        """∂(K q + ∂V_geo/∂q)/∂q = K + ∂²V_geo/∂q²: the elastic tangent stiffness at q (K without
+        geometric stiffening)."""
+        q = self._q(q)
+        if not self._stiff:
+            return self.stiffness
+        Kt = self.stiffness.copy()
+        for i0, st in self._stiff:
+            n = 2 * st.n_bending + st.k.size
+            Kt[i0 : i0 + n, i0 : i0 + n] += _stiffening.tangent(st, q[i0 : i0 + n])
+        return Kt
+
+    def elastic_energy(self, q) -> float:
+        """½ qᵀ K q + V_geo(q): the strain energy (with the geometric-stiffening terms)."""
+        q = self._q(q)
+        V = 0.5 * float(q @ self.stiffness @ q)
+        for i0, st in self._stiff:
+            V += _stiffening.energy(st, q[i0 : i0 + 2 * st.n_bending + st.k.size])
+        return V
+
+    def gravity_energy(self, q) -> float:
+        """Gravitational potential −Σ_b m_b g·c_b of every body (Pinocchio's, on the fine model); 0
+        without gravity."""
+        q = self._q(q)
+        if not np.any(self.gravity):
+            return 0.0
+        return float(pin.computePotentialEnergy(self.model, self.data, self._fine(q)))
+
+    def gravity_forces(self, q) -> np.ndarray:
+        """g(q) = ∂(gravitational potential)/∂q = Tᵀ g_fine(T q): the generalised gravity force
+        that ``bias`` and ``inverse_dynamics`` include (zero without gravity)."""
+        q = self._q(q)
+        return self._Tt @ pin.computeGeneralizedGravity(self.model, self.data, self._fine(q))
+
+    def gravity_stiffness(self, q) -> np.ndarray:
+        """∂g/∂q = Tᵀ (∂g_fine/∂q_fine) T, the Hessian of the gravitational potential (symmetric;
+        zero without gravity): what gravity adds to the stiffness of motions about q at rest."""
+        q = self._q(q)
+        if not np.any(self.gravity):
+            return np.zeros((self.nq, self.nq))
+        dg = pin.computeGeneralizedGravityDerivatives(self.model, self.data, self._fine(q))
+        G = self._Tt @ dg @ self.T
+        return 0.5 * (G + G.T)
+
     def mass_matrix(self, q) -> np.ndarray:
         """M(q) = Tᵀ M_fine(T q) T (symmetric, positive definite)."""
         q = self._q(q)
         return self._mass(self._fine(q))
 
     def bias(self, q, v) -> np.ndarray:
-        """h(q, v) = −f_non(q, v): Coriolis and centrifugal terms, Tᵀ h_fine (no gravity)."""
+        """h(q, v) = −f_non(q, v): Coriolis, centrifugal and gravity terms, Tᵀ h_fine (gravity:
+        :meth:`gravity_forces`, zero unless the arm was built with ``gravity``)."""
         q = self._q(q)
         v = self._q(v, "v")
         return self._Tt @ pin.nonLinearEffects(self.model, self.data, self._fine(q), self._fine(v))
 
     def coriolis_matrix(self, q, v) -> np.ndarray:
-        """C(q, v) with C v = h and Ṁ − 2C skew-symmetric (Tᵀ C_fine T, Pinocchio)."""
+        """C(q, v) with C v = h − g(q) and Ṁ − 2C skew-symmetric (Tᵀ C_fine T, Pinocchio)."""
         q = self._q(q)
         v = self._q(v, "v")
         Cf = pin.computeCoriolisMatrix(self.model, self.data, self._fine(q), self._fine(v))
         return self._Tt @ Cf @ self.T
 
     def inverse_dynamics(self, q, v, a) -> np.ndarray:
-        """Generalised force M a + h + D v + K q (its first n_joints entries are τ)."""
+        """Generalised force M a + h + D v + K q (+ ∂V_geo/∂q with geometric stiffening): its first
+        n_joints entries are τ."""
         q = self._q(q)
         v = self._q(v, "v")
         a = self._q(a, "a")
         tf = pin.rnea(self.model, self.data, self._fine(q), self._fine(v), self._fine(a))
-        return self._Tt @ tf + self.damping @ v + self.stiffness @ q
+        out = self._Tt @ tf + self.damping @ v + self.stiffness @ q
+        if self._stiff:
+            out += self._geometric_force(q)
+        return out
 
     def forward_dynamics(self, q, v, tau) -> np.ndarray:
-        """q̈ = M⁻¹ (B τ − h − D v − K q)."""
+        """q̈ = M⁻¹ (B τ − h − D v − K q − ∂V_geo/∂q)."""
         q = self._q(q)
         v = self._q(v, "v")
         tau = vector(tau, self.n_joints, "tau")
         return self._accel(q, v, tau)
 
     def energy(self, q, v) -> tuple[float, float]:
-        """(kinetic ½ vᵀ M v, elastic ½ qᵀ K q)."""
+        """(kinetic ½ vᵀ M v, potential): the potential is the strain energy :meth:`elastic_energy`
+        (½ qᵀ K q without geometric stiffening) plus :meth:`gravity_energy` (zero without gravity),
+        so that their sum is conserved in free undamped motion."""
         q = self._q(q)
         v = self._q(v, "v")
-        return 0.5 * float(v @ self.mass_matrix(q) @ v), 0.5 * float(q @ self.stiffness @ q)
+        return 0.5 * float(v @ self.mass_matrix(q) @ v), self.elastic_energy(q) + self.gravity_energy(q)
 
     # ================================================================== tip kinematics
     def tip_placement(self, q) -> pin.SE3:
@@ -675,3 +763,16 @@ class FlexibleArm:
         Mf = pin.crba(m, pin.Data(m), np.zeros(m.nq))
         Mf = np.triu(Mf) + np.triu(Mf, 1).T
         return Tm.T @ Mf @ Tm
+
+
+def _gravity(g) -> np.ndarray:
+    """The gravity vector (3,) of ``FlexibleArm(gravity=…)``, checked."""
+    if g is None:
+        return np.zeros(3)
+    try:
+        a = np.array(g, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError(f"gravity: expected 3 numbers (m/s^2, base frame), e.g. [0, 0, -9.81]; got {g!r}") from None
+    if a.shape != (3,) or not np.all(np.isfinite(a)):
+        raise InputError(f"gravity: expected 3 finite numbers (m/s^2, base frame), e.g. [0, 0, -9.81]; got {g!r}")
+    return a

@@ -4,15 +4,21 @@ Link-local axes: x along the undeformed beam (from the inboard joint to the outb
 ``EI_z`` is bending about local z (deflection v along y), ``EI_y`` bending about local y
 (deflection w along z).  Elastic coordinates of one beam, in this order:
 
-    [v_1 .. v_nb,  w_1 .. w_nb,  u (stretch),  φ (torsion)]
+    [v_1 .. v_nb,  w_1 .. w_nb,  u_1 .. u_ns (stretch),  φ (torsion)]
 
-Every shape is normalised so that ∫₀ᴸ ψ² dx = L, hence the modal masses are ρA·L (bending,
-stretch) and ρJ·L (torsion), and bending shapes have |ψ(L)| = 2.
+(ns = ``n_stretch`` axial modes when ``stretch`` is True, 1 by default.)  Every shape is normalised
+so that ∫₀ᴸ ψ² dx = L, hence the modal masses are ρA·L (bending, stretch) and ρJ·L (torsion), and
+bending shapes have |ψ(L)| = 2.
 
 Bending: exact clamped-free eigenfunctions
     ψ(x) = cosh βx − cos βx − σ (sinh βx − sin βx),  σ = (cosh βL + cos βL)/(sinh βL + sin βL),
 with β_k L the roots of cos βL cosh βL = −1, ω_k = β_k² √(EI/ρA).
-Stretch and torsion: ψ(x) = √2 sin(πx/2L), ω = (π/2L) √(EA/ρA) and (π/2L) √(GJ/ρJ).
+Stretch: ψ_m(x) = √2 sin((2m − 1)πx/2L), ω_m = ((2m − 1)π/2L) √(EA/ρA), m = 1 … ns.
+Torsion: ψ(x) = √2 sin(πx/2L), ω = (π/2L) √(GJ/ρJ).
+
+Geometric stiffening (``geometric_stiffening=True``, :mod:`flexpin.model.stiffening`) adds the
+axial-load-dependent bending stiffness through the nonlinear axial strain
+ε = u′ + (v′² + w′²)/2, its axial field condensed onto the stretch modes.
 """
 
 from __future__ import annotations
@@ -57,8 +63,9 @@ def _bending(x: np.ndarray, L: float, k: int, deriv: int) -> np.ndarray:
     raise ValueError(deriv)
 
 
-def _sine(x: np.ndarray, L: float, deriv: int) -> np.ndarray:
-    a = np.pi / (2.0 * L)
+def _sine(x: np.ndarray, L: float, deriv: int, m: int = 1) -> np.ndarray:
+    """√2 sin((2m − 1)πx/2L) (deriv 0) or its x-derivative (deriv 1)."""
+    a = (2 * m - 1) * np.pi / (2.0 * L)
     if deriv == 0:
         return np.sqrt(2.0) * np.sin(a * x)
     if deriv == 1:
@@ -89,9 +96,18 @@ class Beam:
     n_bending : int
         Bending modes per transverse plane (0 … 6).
     stretch, torsion : bool
-        Whether the first axial / torsional mode is modelled.
+        Whether axial (``n_stretch`` of them) / the first torsional mode are modelled.
     damping_ratio : float
         Modal damping ratio ζ ≥ 0 of every mode (D_ee = diag 2ζωm); 0 in the paper.
+    geometric_stiffening : bool
+        Add the axial-load-dependent bending stiffness (centrifugal stiffening, buckling under
+        compression, foreshortening coupling of stretch and bending): the strain energy of the
+        nonlinear axial strain ε = u′ + (v′² + w′²)/2 (:mod:`flexpin.model.stiffening`).  Needs
+        ``stretch`` and bending modes.  False (the paper's linear plant) by default.
+    n_stretch : int
+        Axial modes (1 … 6) when ``stretch`` is True; 1 in the paper.  The axial force of the
+        stiffening term is their Galerkin approximation: the first rotating-beam (Southwell)
+        coefficient is 4.6 % low with one, 0.45 % with two, 0.15 % with three.
     """
 
     length: float
@@ -105,6 +121,8 @@ class Beam:
     stretch: bool = True
     torsion: bool = True
     damping_ratio: float = 0.0
+    geometric_stiffening: bool = False
+    n_stretch: int = 1
 
     def __post_init__(self):
         for name in ("length", "rho_A", "EI_y", "EI_z", "EA", "rho_J", "GJ"):
@@ -114,14 +132,30 @@ class Beam:
         z = self.damping_ratio
         if not (np.isfinite(z) and 0.0 <= z < 1.0):
             raise InputError(f"Beam.damping_ratio: must be in [0, 1), got {z!r}")
+        if not isinstance(self.n_stretch, (int, np.integer)) or not 1 <= self.n_stretch <= 6:
+            raise InputError(f"Beam.n_stretch: must be an integer 1..6, got {self.n_stretch!r}")
+        if not isinstance(self.geometric_stiffening, (bool, np.bool_)):
+            raise InputError(f"Beam.geometric_stiffening: must be True or False, got {self.geometric_stiffening!r}")
         if self.n_modes == 0:
             raise InputError("Beam: no elastic modes selected (n_bending=0, stretch=False, torsion=False)")
+        if self.geometric_stiffening and not self.stretch:
+            raise InputError(
+                "Beam.geometric_stiffening: needs the stretch mode, which carries the axial force: set stretch=True "
+                "(and give EA)"
+            )
+        if self.geometric_stiffening and self.n_bending < 1:
+            raise InputError("Beam.geometric_stiffening: needs bending modes (n_bending >= 1) to stiffen")
 
     # ------------------------------------------------------------------ bookkeeping
     @property
     def n_modes(self) -> int:
         """Number of elastic coordinates of this beam."""
-        return 2 * self.n_bending + int(self.stretch) + int(self.torsion)
+        return 2 * self.n_bending + self.n_axial + int(self.torsion)
+
+    @property
+    def n_axial(self) -> int:
+        """Number of axial (stretch) coordinates: ``n_stretch`` with stretch, else 0."""
+        return int(self.n_stretch) if self.stretch else 0
 
     @property
     def mass(self) -> float:
@@ -133,7 +167,7 @@ class Beam:
         lab = [f"bend_y{k}" for k in range(1, self.n_bending + 1)]
         lab += [f"bend_z{k}" for k in range(1, self.n_bending + 1)]
         if self.stretch:
-            lab.append("stretch")
+            lab += ["stretch"] + [f"stretch{m}" for m in range(2, self.n_stretch + 1)]
         if self.torsion:
             lab.append("torsion")
         return lab
@@ -162,8 +196,8 @@ class Beam:
             Phi[:, 2, iw] = s  # w along z
             Th[:, 1, iw] = -ds  # rotation about y = -w'
         i = 2 * nb
-        if self.stretch:
-            Phi[:, 0, i] = _sine(x, L, 0)
+        for m in range(1, self.n_axial + 1):
+            Phi[:, 0, i] = _sine(x, L, 0, m)
             i += 1
         if self.torsion:
             Th[:, 0, i] = _sine(x, L, 0)
@@ -175,8 +209,7 @@ class Beam:
         w = [beta_L(k) ** 2 / L**2 * np.sqrt(self.EI_z / self.rho_A) for k in range(1, self.n_bending + 1)]
         w += [beta_L(k) ** 2 / L**2 * np.sqrt(self.EI_y / self.rho_A) for k in range(1, self.n_bending + 1)]
         a = np.pi / (2.0 * L)
-        if self.stretch:
-            w.append(a * np.sqrt(self.EA / self.rho_A))
+        w += [(2 * m - 1) * a * np.sqrt(self.EA / self.rho_A) for m in range(1, self.n_axial + 1)]
         if self.torsion:
             w.append(a * np.sqrt(self.GJ / self.rho_J))
         return np.array(w)
@@ -191,14 +224,13 @@ class Beam:
     def modal_stiffness(self) -> np.ndarray:
         """Modal stiffness K_ee from the strain-energy integrals of the exact shapes.
 
-        Bending EI ∫ψ″² = EI β⁴ L; stretch EA ∫ψ′² = EA (π/2L)² L; torsion GJ (π/2L)² L.
+        Bending EI ∫ψ″² = EI β⁴ L; stretch EA ∫ψ_m′² = EA ((2m − 1)π/2L)² L; torsion GJ (π/2L)² L.
         """
         L = self.length
         k = [self.EI_z * (beta_L(j) / L) ** 4 * L for j in range(1, self.n_bending + 1)]
         k += [self.EI_y * (beta_L(j) / L) ** 4 * L for j in range(1, self.n_bending + 1)]
         a = np.pi / (2.0 * L)
-        if self.stretch:
-            k.append(self.EA * a * a * L)
+        k += [self.EA * ((2 * m - 1) * a) ** 2 * L for m in range(1, self.n_axial + 1)]
         if self.torsion:
             k.append(self.GJ * a * a * L)
         return np.diag(k)

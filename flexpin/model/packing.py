@@ -14,6 +14,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._kernels.layouts import ChainData, RigidChain
+from .stiffening import stiffening_of
 
 
 def rigid_view(cd: ChainData) -> RigidChain:
@@ -47,18 +48,40 @@ def _joint_kind(jm) -> tuple[int, np.ndarray] | None:
 def chain_data(arm) -> ChainData | None:
     """Pack a :class:`~flexpin.model.arm.FlexibleArm` for the kernels; None when its structure is not
     a serial chain of 1-dof revolute/prismatic joints (the Pinocchio path is used then)."""
-    return _pack(arm.urdf_model, arm.model, arm.links, arm.ee_id, int(arm.nq))
+    return _pack(arm.urdf_model, arm.model, arm.links, arm.ee_id, int(arm.nq), np.asarray(arm.gravity, dtype=float))
 
 
 def rigid_chain_data(model: pin.Model, ee_frame_id: int) -> ChainData | None:
     """Pack a rigid Pinocchio model (e.g. :class:`~flexpin.model.kinematics.RigidKinematics`' model)
-    with its end-effector frame; None when it is not a serial chain of 1-dof joints."""
-    return _pack(model, model, [], ee_frame_id, int(model.nv))
+    with its end-effector frame; None when it is not a serial chain of 1-dof joints.  Packed without
+    gravity (the controllers read its kinematics only)."""
+    return _pack(model, model, [], ee_frame_id, int(model.nv), np.zeros(3))
 
 
-def _pack(rm: pin.Model, fm: pin.Model, links, ee_id: int, nq: int) -> ChainData | None:
+def _stiffening_arrays(links):
+    """(gon, gnb, gna, gG, gk, ngeo) of :class:`ChainData` for the links' geometric stiffening."""
+    nl = max(len(links), 1)
+    sts = [stiffening_of(lk.beam) if lk.beam.geometric_stiffening else None for lk in links]
+    NA = max([st.k.size for st in sts if st is not None], default=1)
+    NB = max([st.n_bending for st in sts if st is not None], default=1)
+    gon = np.zeros(nl, dtype=np.int64)
+    gnb = np.zeros(nl, dtype=np.int64)
+    gna = np.zeros(nl, dtype=np.int64)
+    gG = np.zeros((nl, NA, NB, NB))
+    gk = np.ones((nl, NA))
+    for l, st in enumerate(sts):
+        if st is None:
+            continue
+        gon[l], gnb[l], gna[l] = 1, st.n_bending, st.k.size
+        gG[l, : st.k.size, : st.n_bending, : st.n_bending] = st.G
+        gk[l, : st.k.size] = st.k
+    return gon, gnb, gna, gG, gk, int(gon.sum())
+
+
+def _pack(rm: pin.Model, fm: pin.Model, links, ee_id: int, nq: int, gravity: np.ndarray) -> ChainData | None:
     """rm: the rigid (URDF) model whose joints are the chain; fm: the model the joint placements,
-    inertias and frames are read from (the fine model of a flexible arm, or rm itself)."""
+    inertias and frames are read from (the fine model of a flexible arm, or rm itself); gravity (3,)
+    in the world frame."""
     nj = rm.njoints - 1
     if nj < 1 or any(rm.parents[j] != j - 1 for j in range(1, rm.njoints)):
         return None
@@ -167,4 +190,6 @@ def _pack(rm: pin.Model, fm: pin.Model, links, ee_id: int, nq: int) -> ChainData
         np.ascontiguousarray(ef.placement.rotation),
         np.ascontiguousarray(ef.placement.translation),
         nq,
+        np.array(gravity, dtype=float),
+        *_stiffening_arrays(links),
     )

@@ -69,7 +69,8 @@ def arm_from_description(d: dict) -> FlexibleArm:
     Parameters
     ----------
     d : dict
-        The description: ``preset`` or ``urdf``, ``ee_frame``, ``flexible``, ``payload``, ``n_quadrature``.
+        The description: ``preset`` or ``urdf``, ``ee_frame``, ``flexible``, ``payload``, ``n_quadrature``,
+        ``gravity`` (zero when absent, as in descriptions written before it existed).
 
     Returns
     -------
@@ -88,7 +89,13 @@ def arm_from_description(d: dict) -> FlexibleArm:
         path = srms_urdf_path() if d.get("preset") == "srms" else d["urdf"]
         # the description lists every flexible link: the file's tags are not read
         arm = FlexibleArm.from_urdf(
-            path, d.get("ee_frame", "ee"), flexible, payload, int(d.get("n_quadrature", DEFAULT_QUADRATURE)), tags=False
+            path,
+            d.get("ee_frame", "ee"),
+            flexible,
+            payload,
+            int(d.get("n_quadrature", DEFAULT_QUADRATURE)),
+            tags=False,
+            gravity=d.get("gravity"),
         )
     except (KeyError, TypeError) as exc:
         raise InputError(f"arm description: missing or malformed field ({exc})") from exc

@@ -15,7 +15,8 @@ Attributes (SI units, those of :class:`~flexpin.model.beam.Beam`): ``rho_A``, ``
 are required; ``EA`` is required unless ``stretch="false"``, ``rho_J`` and ``GJ`` unless
 ``torsion="false"`` (the rules of a scenario's ``[robot.flexible.<link>]`` table);
 ``n_bending`` (integer 0 … 6, default 2), ``stretch`` and ``torsion`` (``true``/``false``/``1``/``0``,
-default true), ``damping_ratio`` (in [0, 1), default 0).  The beam length is the URDF's geometry:
+default true), ``damping_ratio`` (in [0, 1), default 0), ``geometric_stiffening`` (boolean, default
+false; needs the stretch mode) and ``n_stretch`` (axial modes, integer 1 … 6, default 1).  The beam length is the URDF's geometry:
 the distance from the link's joint to its outboard joint, or to the end-effector frame on the last
 link; an optional ``length`` attribute must agree with it.
 
@@ -46,7 +47,8 @@ NAMESPACE = "https://flexpin.dev/urdf"
 TAG = f"{{{NAMESPACE}}}beam"
 
 _FLOATS = ("length", "rho_A", "EI_y", "EI_z", "EA", "rho_J", "GJ")
-_ATTRIBUTES = _FLOATS + ("n_bending", "stretch", "torsion", "damping_ratio")
+_BOOLS = ("stretch", "torsion", "geometric_stiffening")
+_ATTRIBUTES = _FLOATS + ("n_bending", "n_stretch", "stretch", "torsion", "damping_ratio", "geometric_stiffening")
 _TRUE, _FALSE = ("true", "1"), ("false", "0")
 _INT_RE = re.compile(r"^\s*\+?\d+\s*$")
 
@@ -176,11 +178,12 @@ def tagged_links(path) -> list[str]:
 def _value(raw: str, key: str, where: str):
     """One attribute's value, typed and range-checked."""
     s = raw.strip()
-    if key == "n_bending":
-        if not _INT_RE.match(s) or not 0 <= int(s) <= 6:
-            raise InputError(f"{where} n_bending: must be an integer 0..6, got {raw!r}")
+    if key in ("n_bending", "n_stretch"):
+        lo = 0 if key == "n_bending" else 1
+        if not _INT_RE.match(s) or not lo <= int(s) <= 6:
+            raise InputError(f"{where} {key}: must be an integer {lo}..6, got {raw!r}")
         return int(s)
-    if key in ("stretch", "torsion"):
+    if key in _BOOLS:
         if s.lower() in _TRUE:
             return True
         if s.lower() in _FALSE:

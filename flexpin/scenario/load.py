@@ -50,7 +50,7 @@ _TOP_KEYS = (
     "output",
     "cases",
 )
-_ROBOT_KEYS = ("preset", "urdf", "ee_frame", "rigid", "flexible", "n_quadrature")
+_ROBOT_KEYS = ("preset", "urdf", "ee_frame", "rigid", "flexible", "n_quadrature", "gravity")
 _PAYLOAD_KEYS = ("mass", "first_moment", "inertia", "length", "radius")
 _TRAJ_KEYS = tuple(f.name for f in fields(TrajectorySpec))
 _CTRL_KEYS = tuple(f.name for f in fields(ControllerSpec))
@@ -116,6 +116,8 @@ def _robot(d: dict, base_dir: Path) -> RobotSpec:
             kw[k] = conv(d[k], f"robot.{k}")
     if "n_quadrature" in d:
         kw["n_quadrature"] = V.integer(d["n_quadrature"], "robot.n_quadrature", 2, 64)
+    if "gravity" in d:
+        kw["gravity"] = _gravity(d["gravity"])
     flex = _table(d, "flexible", "robot.flexible") if "flexible" in d else None
     if kw.get("preset", "srms") == "srms":
         base_beams = srms_beams()
@@ -142,13 +144,18 @@ def _robot(d: dict, base_dir: Path) -> RobotSpec:
     return RobotSpec(flexible=tuple(beams.items()), **kw)
 
 
+def _gravity(x) -> tuple:
+    """``[robot] gravity``: three numbers, m/s² in the base frame."""
+    return V.vec(x, 3, "robot.gravity")
+
+
 def _beam(d: dict, base: Beam | None, where: str) -> Beam:
     V.check_keys(d, _BEAM_FIELDS, where)
     kw = asdict(base) if base is not None else {}
     for k, v in d.items():
-        if k == "n_bending":
-            kw[k] = V.integer(v, f"{where}.{k}", 0, 6)
-        elif k in ("stretch", "torsion"):
+        if k in ("n_bending", "n_stretch"):
+            kw[k] = V.integer(v, f"{where}.{k}", 0 if k == "n_bending" else 1, 6)
+        elif k in ("stretch", "torsion", "geometric_stiffening"):
             kw[k] = V.boolean(v, f"{where}.{k}")
         elif k == "damping_ratio":
             kw[k] = V.in_range(v, f"{where}.{k}", 0.0, 1.0)

@@ -12,9 +12,11 @@ Tables and keys (every key optional)::
 
     name, description, t_final                    # top level (t_final in s, default 30)
     [robot]       preset = "srms" | urdf = "arm.urdf" (relative to the file), ee_frame, rigid,
-                  n_quadrature, [robot.flexible.<link>] length rho_A EI_y EI_z EA rho_J GJ
-                  n_bending stretch torsion damping_ratio   (SRMS, or a URDF link with a
-                  <flexpin:beam> element: overrides of its properties; other links: all of them)
+                  n_quadrature, gravity = [gx, gy, gz] (m/s^2, base frame; default 0: in orbit),
+                  [robot.flexible.<link>] length rho_A EI_y EI_z EA rho_J GJ
+                  n_bending stretch torsion damping_ratio geometric_stiffening n_stretch (SRMS, or
+                  a URDF link with a <flexpin:beam> element: overrides of its properties; other
+                  links: all of them)
     [payload]     mass (alone: the paper's payload scaled linearly), first_moment, inertia
                   (3x3, or its diagonal; about the end-effector origin), length, radius
     [trajectory]  kind = "cycloid": theta_start, theta_final (list, or one number for all), T
@@ -99,6 +101,8 @@ class RobotSpec:
         an entry here replaces a link's element.
     n_quadrature : int
         Gauss stations per flexible link.
+    gravity : tuple of 3 floats
+        Gravitational acceleration in the base frame (m/s²); zero (in orbit) by default.
     """
 
     preset: str | None = "srms"
@@ -107,6 +111,7 @@ class RobotSpec:
     rigid: bool = False
     flexible: tuple = field(default_factory=lambda: tuple(srms_beams().items()))
     n_quadrature: int = 8
+    gravity: tuple = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
         if self.preset is not None:
@@ -118,6 +123,7 @@ class RobotSpec:
         V.string(self.ee_frame, "robot.ee_frame")
         V.boolean(self.rigid, "robot.rigid")
         V.integer(self.n_quadrature, "robot.n_quadrature", 2, 64)
+        V.vec(list(self.gravity), 3, "robot.gravity")
         for name, beam in self.flexible:
             if not isinstance(beam, Beam):
                 raise InputError(f"robot.flexible.{name}: expected a flexpin.Beam")
@@ -139,7 +145,9 @@ class RobotSpec:
                 # a URDF's <flexpin:beam> links, with [robot.flexible.<link>] over them (for the
                 # preset, ``flexible`` already holds its booms with the file's overrides)
                 beams = {**read_beam_tags(path, model, self.ee_frame), **beams}
-            arm = FlexibleArm(model, self.ee_frame, beams, payload, self.n_quadrature, urdf_path=path)
+            arm = FlexibleArm(
+                model, self.ee_frame, beams, payload, self.n_quadrature, urdf_path=path, gravity=self.gravity
+            )
         except InputError as exc:
             msg = str(exc)
             for a, b in (
@@ -459,6 +467,8 @@ class Scenario:
             "n_quadrature": r.n_quadrature,
             "flexible": {k: asdict(b) for k, b in r.flexible},
         }
+        if any(r.gravity):
+            robot["gravity"] = list(r.gravity)
         robot["preset" if r.preset else "urdf"] = r.preset or r.urdf
         d: dict[str, Any] = {
             "name": self.name,
@@ -493,6 +503,11 @@ class Scenario:
             except InputError:  # an unreadable file: the checks say why
                 pass
         flex = "rigid" if r.rigid or not links else "flexible " + "+".join(links)
+        stiff = [k for k, b in r.flexible if b.geometric_stiffening]
+        if stiff and not r.rigid:
+            flex += " (geometric stiffening on " + "+".join(stiff) + ")"
+        if any(r.gravity):
+            flex += ", gravity [" + ", ".join(f"{g:g}" for g in r.gravity) + "] m/s^2"
         tr = self.trajectory
         path = (
             f"cycloid T = {tr.T:g} s" if tr.kind == "cycloid" else f"{len(tr.waypoints)} waypoints in {tr.duration:g} s"

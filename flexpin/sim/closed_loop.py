@@ -166,7 +166,7 @@ class _ClosedLoop:
             M,
             kern.project(dtau_q, ptr, col, val, n),
             kern.project(dtau_v, ptr, col, val, n),
-            arm.stiffness,
+            arm.tangent_stiffness(q),  # K (+ the geometric-stiffening tangent)
             arm.damping,
             np.ascontiguousarray(dtq),
             np.ascontiguousarray(dtv),
