@@ -132,3 +132,26 @@ def test_to_control_without_python_control_names_the_extra(arm, monkeypatch):
     monkeypatch.setitem(sys.modules, "control", None)  # import control → ImportError
     with pytest.raises(flexpin.InputError, match=r"\.\[control\]"):
         linearize(arm).to_control()
+
+
+def test_open_loop_A_with_stiffening_and_gravity(srms_urdf, rng):
+    """The SRMS on the ground with geometric stiffening on both booms: the q-columns of A carry the
+    stiffening tangent and gravity's RNEA derivatives (against central differences of f)."""
+    from dataclasses import replace
+
+    from flexpin.model.urdf_tags import read_beam_tags
+
+    beams = {k: replace(b, geometric_stiffening=True) for k, b in read_beam_tags(srms_urdf).items()}
+    arm = flexpin.FlexibleArm.from_urdf(
+        srms_urdf, flexible=beams, payload=flexpin.Payload.paper(), gravity=[0, 0, -9.81]
+    )
+    q, v = random_state(arm, rng, theta_scale=0.5, elastic_energy=50.0)
+    tau = rng.standard_normal(arm.n_joints) * 1e3
+    n = arm.nq
+    ls = linearize(arm, q, v, tau)
+    x0 = np.concatenate([q, v])
+    A_fd = _fd(lambda x: closed_loop_rhs(arm, None, 0.0, x, tau), x0, _steps(arm))
+    blocks = [(slice(n, 2 * n), slice(0, n)), (slice(n, 2 * n), slice(n, 2 * n))]
+    assert _blockwise(ls.A, A_fd, blocks) < 3e-6
+    # a real difference from the linear plant's A
+    assert np.abs(arm.tangent_stiffness(q) - arm.stiffness).max() > 1e-4 * np.abs(arm.stiffness).max()
