@@ -123,7 +123,7 @@ def energy_run(arm, q0, t_final, tau=None, rtol=1e-11):
 def test_free_swing_conserves_energy_with_gravity_and_stiffening():
     """The beam swinging as a flexible pendulum (gravity −y in its plane of rotation), released
     horizontal from a bent shape, geometric stiffening on: kinetic + strain + gravitational energy
-    constant to 1e-8 of the energy exchanged over 1.5 s (~700 J fall).  EA is lowered 100× (stretch
+    constant to 1e-10 of the energy exchanged over 1.5 s (590 J of kinetic energy; observed 5e-14).  EA is lowered 100× (stretch
     mode 76 rad/s instead of 760: cheaper to resolve, and a stronger stretch–bending coupling)."""
     arm = spin_arm(gravity=[0, -G, 0], geometric_stiffening=True, n_bending=2, EA=2.8e5)
     q0 = np.zeros(arm.nq)
@@ -133,12 +133,12 @@ def test_free_swing_conserves_energy_with_gravity_and_stiffening():
     T = np.array([arm.energy(x[:n], x[n : 2 * n])[0] for x in sol.y.T])
     assert T.max() > 500.0  # it really falls
     assert np.abs(sol.y[1:n]).max() > 0.05  # and flexes
-    assert np.abs(E - E[0]).max() < 1e-8 * T.max()
+    assert np.abs(E - E[0]).max() < 1e-10 * T.max()
 
 
 def test_work_equals_energy_change_with_gravity_and_stiffening():
-    """A smooth hub torque (ramped in, 0–200 N m) for 1.5 s: E(t) − E(0) = ∫τθ̇ dt to 1e-8 (EA
-    lowered as above)."""
+    """A smooth hub torque (ramped in, 0–200 N m) for 1.5 s: E(t) − E(0) = ∫τθ̇ dt to 1e-10 of
+    max |W| = 78 J (observed 6e-14; EA lowered as above)."""
     arm = spin_arm(gravity=[0, -G, 0], geometric_stiffening=True, n_bending=2, EA=2.8e5)
 
     def tau(t):
@@ -146,13 +146,14 @@ def test_work_equals_energy_change_with_gravity_and_stiffening():
 
     sol, E, W = energy_run(arm, np.zeros(arm.nq), 1.5, tau)
     assert np.abs(W).max() > 50.0
-    assert np.abs(E - E[0] - W).max() < 1e-8 * np.abs(W).max()
+    assert np.abs(E - E[0] - W).max() < 1e-10 * np.abs(W).max()
 
 
 @pytest.mark.slow
 def test_srms_free_motion_conserves_energy_with_stiffening(rng):
     """The SRMS (15 t payload, stiffening on both booms), free from a strained state: T + V with
-    V = ½qᵀKq + V_geo constant to 1e-8 over 0.1 s (its stretch modes are at 2 800 rad/s: ~20 s)."""
+    V = ½qᵀKq + V_geo constant to 1e-8 of E₀ = 195 J (V_geo = 21 J) over 0.1 s (observed 8e-10; its
+    stretch modes are at 2 800 rad/s, DOP853 at rtol 1e-11: ~10 s)."""
     arm = flexpin.srms(payload=flexpin.Payload.paper(), geometric_stiffening=True)
     q0 = np.r_[rng.uniform(-1, 1, 6), np.zeros(arm.n_modes)]
     for lk in arm.links:  # bend both booms by ~5 cm at the tip, stretch nothing
