@@ -276,3 +276,44 @@ def test_axial_preload_shifts_the_frequency(sign):
         assert w**2 - w0**2 == pytest.approx(ref - w0**2, rel=1e-2)
         assert np.sign(w - w0) == sign
         assert w**2 - w0**2 == pytest.approx(first, rel=0.02)
+
+
+def test_no_membrane_locking_under_a_transverse_load():
+    """The cantilever sagging 1.05 m under its weight (gravity across the beam): with stiffening
+    the sag is the linear one (no axial load, so no geometric stiffness: the condensed axial field
+    takes the foreshortening up at no energy), and the stretch mode shortens by its Galerkin share
+    of the foreshortening, −ψ_u(L) ∫ψ_u′ s / ∫ψ_u′².  The un-condensed strain ½∫EA(u′ + s)² with this
+    one stretch mode would instead hold 184× the bending energy in membrane strain at this shape
+    (computed here): it would lock the bending."""
+    from flexpin.model.beam import _sine
+
+    sags = {}
+    for stiff in (False, True):
+        arm = flexpin.FlexibleArm.from_urdf(
+            SPIN_URDF,
+            flexible={
+                "beam": replace(flexpin.FlexibleArm.from_urdf(SPIN_URDF).links[0].beam, geometric_stiffening=stiff)
+            },
+            gravity=[0, 0, -9.81],
+        )
+        q = np.zeros(arm.nq)
+        for _ in range(30):
+            r = arm.inverse_dynamics(q, np.zeros(arm.nq), np.zeros(arm.nq))[1:]
+            q[1:] -= np.linalg.solve(arm.tangent_stiffness(q)[1:, 1:], r)
+        assert np.abs(r).max() < 1e-9
+        Phi, _ = arm.links[0].beam.shapes([L])
+        sags[stiff] = (float(Phi[0, 2] @ q[1:]), float(Phi[0, 0] @ q[1:]), q.copy(), arm)
+    assert sags[True][0] == pytest.approx(sags[False][0], rel=1e-12)
+    assert sags[False][0] == pytest.approx(-1.0512, abs=1e-4)
+    q, arm = sags[True][2], sags[True][3]
+    x, w = gauss()
+    nb = arm.links[0].beam.n_bending
+    wp = sum(q[1 + nb + k] * _bending(x, L, k + 1, 1) for k in range(nb))
+    s = 0.5 * wp**2
+    d = _sine(x, L, 1)
+    a_share = -(w @ (d * s)) / (w @ (d * d))
+    assert sags[True][1] == pytest.approx(np.sqrt(2.0) * a_share, rel=1e-9)
+    assert abs(sags[False][1]) < 1e-15  # (no stretch without stiffening: the load is across the beam)
+    membrane = 0.5 * EA * w @ ((a_share * d + s) ** 2)
+    bending = 0.5 * q[1:] @ arm.stiffness[1:, 1:] @ q[1:] - 0.5 * arm.stiffness[-1, -1] * q[-1] ** 2
+    assert membrane / bending == pytest.approx(184.0, rel=0.01)
