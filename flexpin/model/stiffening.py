@@ -28,8 +28,8 @@ N̄_m G_m q_v, N̄_m G_m q_w: the geometric stiffness ∫ N ψ_i′ ψ_j′ of b
 
 Why condense instead of keeping ½ ∫ EA (u′ + s)² with the stretch modes alone: the sine modes'
 ψ_m′ are largest at the root, s is largest at the tip, so a few modes cannot take up the
-foreshortening; the residual membrane energy EA/8 ∫ v′⁴ then locks bending (for the spin-up beam
-at 0.4 m tip deflection it is ~25 times the bending energy).  The complement takes the
+foreshortening; the residual membrane energy then locks bending (for the spin-up beam with one
+stretch mode: 184 times the bending energy at its 1.05 m sag under gravity, ~25 times at 0.4 m).  The complement takes the
 foreshortening up at no energy, as the inextensible beam does.  What remains approximate is the
 axial force distribution, the Galerkin one of the stretch modes: one mode gives N(0) = 16/π³ ρAΩ²L²
 (beam theory ρAΩ²L²/2, +3.2 %), the tip stretch 32/π⁴ ρAΩ²L³/EA (1/3, −1.4 %) and a first
