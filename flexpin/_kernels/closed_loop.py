@@ -46,6 +46,7 @@ from .plant import (
     mat_t_vec,
     mat_vec,
     project,
+    tangent_stiffness,
     tip_rate_jacobians,
 )
 
@@ -266,6 +267,7 @@ def jacobian(
     n = plant.nq
     nj = plant.jtype.shape[0]
     ptr, col, val = T_csr
+    K = tangent_stiffness(plant, K, x[:n].copy())  # K + ∂²V_geo/∂q² (K itself without geometric stiffening)
     if law.kind == PY_HELD:  # a held torque: the plant's Jacobian alone
         return closed_loop_jacobian(
             M,
