@@ -287,9 +287,10 @@ def python_law_runs(repeat: int, t_final: float = 20.0) -> None:
         arm = flexpin.planar_two_link(payload=flexpin.Payload.paper(), n_bending=nb)
         cases.append((f"planar 2-link, {nb} modes/plane, 15 t, open loop", arm, A_PLANAR))
     for label, arm, a in cases:
-        torque = _sine(a)
+        torque = _sine(a)  # a plain function: the integrator takes forward differences for its Jacobian
         res, best, med = _timed(lambda: simulate(arm, torque, t_final), repeat)
-        ref = simulate(arm, torque, t_final, rtol=1e-9)
+        zero = np.zeros((a.size, arm.nq))  # (the reference: the same input with its exact, zero, Jacobian)
+        ref = simulate(arm, flexpin.TorqueFunction(torque, jacobian=lambda t, q, v: (zero, zero)), t_final, rtol=1e-9)
         s = res.stats
         print(
             f"  {label:44s}: {best:5.2f} s [{med:.2f}], steps {s['n_steps']} ({s['n_rejected']} rejected), "

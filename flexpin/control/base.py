@@ -56,8 +56,8 @@ class Controller:
       no hidden state that changes between calls — and return arrays of shapes (n_joints,) and
       (n_states,).
     * :meth:`jacobian` is called once per step, at the step's start; it need not be exact (it
-      only enters the Rosenbrock matrix), but a poor one costs steps.  The default takes central
-      differences: 2 (2 n_joints + 12 + n_states) calls of :meth:`output`.  ∂/∂t is always a
+      only enters the Rosenbrock matrix), but a poor one costs steps.  The default takes forward
+      differences: 1 + 2 n_joints + 12 + n_states calls of :meth:`output`.  ∂/∂t is always a
       forward difference of :meth:`output` (one more call).
     * A :class:`~flexpin.errors.FlexpinError` raised by either ends the run as a failed
       :class:`~flexpin.Result` with its message; any other exception (a bug) propagates.
@@ -79,35 +79,33 @@ class Controller:
     def jacobian(self, t: float, y: Measurement, z: np.ndarray):
         """(∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z) with y = ``Measurement.as_vector()``.
 
-        Used only by the implicit integrator's Newton iteration; the default uses
-        central differences.
+        Used only by the implicit integrator's Rosenbrock matrix; the default takes forward
+        differences of :meth:`output` (1 + 2 n_joints + 12 + n_states calls, steps
+        1e-7·max(1, |x|): relative error ~1e-8, ample for that matrix).
         """
         yv = y.as_vector()
         n = y.theta.size
-        tau0, zd0 = self.output(t, y, z)
+        tau0, zd0 = (np.asarray(a, dtype=float) for a in self.output(t, y, z))
+        z = np.asarray(z, dtype=float)
         ny, nz = yv.size, z.size
         dtau_dy = np.zeros((tau0.size, ny))
         dzd_dy = np.zeros((zd0.size, ny))
         for i in range(ny):
             h = 1e-7 * max(1.0, abs(yv[i]))
-            yp, ym = yv.copy(), yv.copy()
+            yp = yv.copy()
             yp[i] += h
-            ym[i] -= h
             tp, zp = self.output(t, Measurement.from_vector(yp, n), z)
-            tm, zm = self.output(t, Measurement.from_vector(ym, n), z)
-            dtau_dy[:, i] = (tp - tm) / (2 * h)
-            dzd_dy[:, i] = (zp - zm) / (2 * h)
+            dtau_dy[:, i] = (np.asarray(tp) - tau0) / h
+            dzd_dy[:, i] = (np.asarray(zp) - zd0) / h
         dtau_dz = np.zeros((tau0.size, nz))
         dzd_dz = np.zeros((zd0.size, nz))
         for i in range(nz):
             h = 1e-7 * max(1.0, abs(z[i]))
-            zp_, zm_ = z.copy(), z.copy()
+            zp_ = z.copy()
             zp_[i] += h
-            zm_[i] -= h
             tp, zp = self.output(t, y, zp_)
-            tm, zm = self.output(t, y, zm_)
-            dtau_dz[:, i] = (tp - tm) / (2 * h)
-            dzd_dz[:, i] = (zp - zm) / (2 * h)
+            dtau_dz[:, i] = (np.asarray(tp) - tau0) / h
+            dzd_dz[:, i] = (np.asarray(zp) - zd0) / h
         return dtau_dy, dtau_dz, dzd_dy, dzd_dz
 
     def _law_data(self):

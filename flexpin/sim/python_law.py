@@ -8,7 +8,7 @@ the law's ``cb_in`` array, call back, and read τ and ż (or the law's Jacobian)
 and ``cb_jac``.  Everything else of a step — the plant, its Jacobian, the Rosenbrock stages, the
 step-size control, the dense output — stays compiled, so per step the only Python left is the
 user's function: once per stage, and what its Jacobian needs (its own ``jacobian``, or finite
-differences: 2 n + 1 calls of a torque function, 2 (2 n_joints + 12 + n_z) + 1 of a controller's
+differences: 2 n + 1 calls of a torque function, 2 n_joints + 12 + n_z + 2 of a controller's
 default :meth:`~flexpin.control.Controller.jacobian`).
 """
 
