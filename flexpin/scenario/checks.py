@@ -46,11 +46,23 @@ def prepare(scenario: Scenario) -> list[Prepared]:
             arm = c.robot.build(payload)
             traj = c.trajectory.build(arm.rigid)
             V.check_path(arm.rigid, traj.joint, c.trajectory.duration)
-            _check_gains(c.controller, payload, traj)
+            if c.trajectory.drive == "prescribed":
+                _check_no_controller(c.controller)
+            else:
+                _check_gains(c.controller, payload, traj)
         except FlexpinError as exc:
             raise type(exc)(V.one_line(f"{pre}{exc}")) from exc
         out.append(Prepared(c, arm, payload, traj))
     return out
+
+
+def _check_no_controller(ctl: ControllerSpec) -> None:
+    """A prescribed run has no controller: a non-default one (Python API) would be ignored silently."""
+    if ctl != ControllerSpec():
+        raise InputError(
+            "controller: not used with trajectory.drive = 'prescribed' (the joints follow the path exactly); "
+            "leave the controller at its default, or set trajectory.drive = 'controller'"
+        )
 
 
 def _check_gains(ctl: ControllerSpec, payload: Payload, trajectory) -> None:

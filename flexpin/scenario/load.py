@@ -25,6 +25,7 @@ from .schema import (
     OUTPUT_FILES,
     PRESETS,
     TRAJECTORIES,
+    DRIVES,
     ControllerSpec,
     IntegratorSpec,
     OutputSpec,
@@ -210,6 +211,8 @@ def _trajectory(d: dict) -> TrajectorySpec:
     kw: dict[str, Any] = {}
     if "kind" in d:
         kw["kind"] = V.string(d["kind"], "trajectory.kind", TRAJECTORIES)
+    if "drive" in d:
+        kw["drive"] = V.string(d["drive"], "trajectory.drive", DRIVES)
     for k in ("theta_start", "theta_final"):
         if k in d:
             v = d[k]
@@ -273,6 +276,21 @@ def _output(d: dict) -> OutputSpec:
     return OutputSpec(**kw)
 
 
+def _prescribed(d: Mapping) -> bool:
+    tr = d.get("trajectory")
+    return isinstance(tr, Mapping) and tr.get("drive") == "prescribed"
+
+
+def _no_controller(d: Mapping) -> None:
+    """A [controller] table beside ``trajectory.drive = "prescribed"`` is a contradiction."""
+    if _prescribed(d) and "controller" in d:
+        raise InputError(
+            "controller: not used with trajectory.drive = 'prescribed' (the joints follow the path "
+            "exactly and the run records the torques it needs): remove the [controller] table "
+            "(or --controller), or set trajectory.drive = 'controller'"
+        )
+
+
 def _single(d: dict, base_dir: Path, source: str | None, default_name: str) -> Scenario:
     kw: dict[str, Any] = {"name": _check_name(d.get("name", default_name), "name"), "source": source}
     if "description" in d:
@@ -319,6 +337,7 @@ def scenario_from_dict(d: Mapping, base_dir=None, source: str | None = None) -> 
     V.check_finite(d)
     default_name = Path(source).stem if source else "scenario"
     cases_raw = d.pop("cases", None)
+    _no_controller(d)
     base = _single(d, base_dir, source, default_name)
     if cases_raw is None:
         return base
@@ -331,7 +350,10 @@ def scenario_from_dict(d: Mapping, base_dir=None, source: str | None = None) -> 
         if "name" not in c:
             raise InputError(f"cases[{i}].name: missing: every case needs a name (its file stem)")
         try:
+            _no_controller(_merge({"trajectory": d.get("trajectory", {})}, c) if "controller" in c else {})
             merged = _merge(d, c)
+            if _prescribed(merged):  # a prescribed case of a sweep: the base's [controller] is not its
+                merged.pop("controller", None)
             if "output" in merged and "name" in merged["output"] and "name" not in c.get("output", {}):
                 merged["output"] = {k: v for k, v in merged["output"].items() if k != "name"}
             cases.append(_single(merged, base_dir, source, default_name))

@@ -13,6 +13,7 @@ import numpy as np
 from ..sim.result import save_result
 from .interrupts import Interrupted, deferred_interrupts, interrupt_on_signals
 from ..experiment import cases
+from ..experiment.prescribed_case import run_prescribed
 from .checks import Prepared, _initial_q, check_scenario, output_dir
 from .schema import OUTPUT_FILES, Scenario
 
@@ -79,7 +80,8 @@ def write_outputs(result, out_dir, name: str, files=OUTPUT_FILES) -> list[Path]:
 
 
 def run(scenario: Scenario, *, out=None, progress: bool = False, prepared: list[Prepared] | None = None):
-    """Run a scenario (every case of a sweep) through :func:`flexpin.experiment.run_case`.
+    """Run a scenario (every case of a sweep) through :func:`flexpin.experiment.run_case`, or
+    :func:`flexpin.experiment.prescribed_case.run_prescribed` for ``trajectory.drive = "prescribed"``.
 
     Everything is validated first (:func:`check_scenario`); a bad input raises before anything is
     simulated or written.  Each case's files are written atomically as soon as it finishes
@@ -122,20 +124,32 @@ def run(scenario: Scenario, *, out=None, progress: bool = False, prepared: list[
                 t0 = time.perf_counter()
                 q0 = _initial_q(prep)
                 extra = {} if q0 is None else {"q0": q0}  # the arm starts at rest on the path
-                res = cases.run_case(
-                    ctl.kind,
-                    payload=prep.payload,
-                    t_final=float(c.t_final),
-                    arm=prep.arm,
-                    trajectory=prep.trajectory,
-                    gains=ctl.gains(),
-                    a_hat0=a0,
-                    rtol=float(c.integrator.rtol),
-                    dt_out=float(c.integrator.dt_out),
-                    progress=progress,
-                    name=c.file_name,
-                    **extra,
-                )
+                if c.trajectory.drive == "prescribed":  # the joints follow the path: no controller
+                    res = run_prescribed(
+                        prep.arm,
+                        prep.trajectory,
+                        float(c.t_final),
+                        rtol=float(c.integrator.rtol),
+                        dt_out=float(c.integrator.dt_out),
+                        progress=progress,
+                        name=c.file_name,
+                        **extra,
+                    )
+                else:
+                    res = cases.run_case(
+                        ctl.kind,
+                        payload=prep.payload,
+                        t_final=float(c.t_final),
+                        arm=prep.arm,
+                        trajectory=prep.trajectory,
+                        gains=ctl.gains(),
+                        a_hat0=a0,
+                        rtol=float(c.integrator.rtol),
+                        dt_out=float(c.integrator.dt_out),
+                        progress=progress,
+                        name=c.file_name,
+                        **extra,
+                    )
                 res.meta = dict(res.meta or {})
                 res.meta.setdefault("name", c.file_name)
                 res.meta["scenario"] = c.to_dict()

@@ -19,6 +19,8 @@ Tables and keys (every key optional)::
                   (3x3, or its diagonal; about the end-effector origin), length, radius
     [trajectory]  kind = "cycloid": theta_start, theta_final (list, or one number for all), T
                   kind = "waypoints": theta_start, waypoints = [[...], ...], durations = [...]
+                  drive = "controller" (default) | "prescribed" (the joints follow the path
+                  exactly, no [controller]; records the torques it needs: flexpin.sim.prescribed)
     [controller]  kind = "pd" | "fixed" | "adaptive", Omega_c, mu, Lambda, K_d, Gamma, a_hat0,
                   design_payload_mass (design K_d, Γ for this mass instead of the true payload)
     [integrator]  rtol, dt_out
@@ -54,6 +56,7 @@ from . import validate as V
 
 CONTROLLERS = ("pd", "fixed", "adaptive")
 TRAJECTORIES = ("cycloid", "waypoints")
+DRIVES = ("controller", "prescribed")
 PRESETS = ("srms",)
 OUTPUT_FILES = ("npz", "csv")
 _NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
@@ -210,6 +213,7 @@ class TrajectorySpec:
 
     Angles in rad: a tuple with one entry per joint, or one number for every joint.
     ``theta_start`` None means 0; ``theta_final`` (cycloid only) defaults to the paper's 0.4 rad.
+    ``drive``: "controller" (the controller tracks the path) or "prescribed" (the joints follow it).
     """
 
     kind: str = "cycloid"
@@ -218,9 +222,11 @@ class TrajectorySpec:
     T: float = 20.0
     waypoints: tuple = ()
     durations: tuple = ()
+    drive: str = "controller"
 
     def __post_init__(self):
         V.string(self.kind, "trajectory.kind", TRAJECTORIES)
+        V.string(self.drive, "trajectory.drive", DRIVES)
         if self.kind == "cycloid":
             V.positive(self.T, "trajectory.T", "s")
             if self.waypoints or self.durations:
@@ -474,9 +480,11 @@ class Scenario:
         d["payload"] = _listify(d["payload"])
         d["trajectory"] = _listify(d["trajectory"])
         unused = ("waypoints", "durations") if self.trajectory.kind == "cycloid" else ("T", "theta_final")
-        for k in unused:
+        for k in unused + (("drive",) if self.trajectory.drive == "controller" else ()):
             d["trajectory"].pop(k, None)
         d["controller"] = _listify(d["controller"])
+        if self.trajectory.drive == "prescribed":
+            del d["controller"]  # (no controller: the joints follow the path)
         d["output"] = _listify(d["output"])
         if self.cases:
             d["cases"] = [c.to_dict() for c in self.cases]
@@ -497,9 +505,12 @@ class Scenario:
         path = (
             f"cycloid T = {tr.T:g} s" if tr.kind == "cycloid" else f"{len(tr.waypoints)} waypoints in {tr.duration:g} s"
         )
+        c = self.controller
+        law = f"{c.kind} (Omega_c = {c.Omega_c:g}, mu = {c.mu:g})"
+        if tr.drive == "prescribed":
+            law = "prescribed joint motion (no controller)"
         return (
-            f"{self.file_name}: {arm} ({flex}), payload {self.payload.mass:g} kg, {path}, "
-            f"{self.controller.kind} (Omega_c = {self.controller.Omega_c:g}, mu = {self.controller.mu:g}), "
+            f"{self.file_name}: {arm} ({flex}), payload {self.payload.mass:g} kg, {path}, {law}, "
             f"t_final = {self.t_final:g} s"
         )
 

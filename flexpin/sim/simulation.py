@@ -23,6 +23,7 @@ from ..model.kinematics import quaternion_321
 from .closed_loop import _ClosedLoop
 from .compiled import _integrate_compiled
 from .integrators import RODAS4, RODAS5P, ROS4, STALL_NEAR_EULER, Rosenbrock
+from .prescribed import simulate_prescribed
 from .result import Result
 
 
@@ -49,16 +50,17 @@ def simulate(
     meta: dict | None = None,
     method: str = "rodas4",
     compiled: bool = True,
+    prescribed=None,
 ) -> Result:
-    """Integrate the truth model under a torque law.
+    """Integrate the truth model under a torque law, or along a prescribed joint path.
 
     Parameters
     ----------
     arm : FlexibleArm
         The truth model.
-    torque : callable or Controller
+    torque : callable, Controller or None
         ``torque(t, q, v) -> τ`` (sees the full state), or a :class:`~flexpin.interfaces.Controller`
-        (sees only the :class:`~flexpin.interfaces.Measurement`).
+        (sees only the :class:`~flexpin.interfaces.Measurement`); None with ``prescribed``.
     t_final : float
         End time (s).
     q0, v0 : array_like, optional
@@ -90,13 +92,38 @@ def simulate(
         printed too —, :class:`~flexpin.JointPDController` on the cycloidal path, and the
         true-Jacobian diagnostic of :mod:`flexpin.experiment`) and a serial-chain arm, the step
         loop runs compiled (:mod:`flexpin._closed_loop_kernel`, the same arithmetic as the Python
-        path); False forces the Python evaluation path.
+        path); False forces the Python evaluation path.  (Not used with ``prescribed``.)
+    prescribed : callable or trajectory, optional
+        Prescribed joint motion ``path(t) -> (θ, θ̇, θ̈)`` (arrays over the joints), or an object
+        with such a ``joint`` method (e.g. a :class:`~flexpin.CycloidalTrajectory`); ``torque``
+        must then be None.  The joints follow the path exactly and only the elastic coordinates
+        are integrated, q̈_e = M_ee⁻¹(−M_eθ θ̈ − n_e) (same integrators, tolerances, output
+        samples and failure handling); ``Result.tau`` holds the torques the path needs,
+        τ = M_θθ θ̈ + M_θe q̈_e + n_θ.  q0, v0 then set only the elastic state: their joint
+        entries must be the path's at t = 0.  See :mod:`flexpin.sim.prescribed`.
 
     Returns
     -------
     Result
         With ``status`` "ok", or "diverged"/"failed" and the data up to the last good time.
     """
+    if prescribed is not None or torque is None:  # prescribed joint motion: flexpin.sim.prescribed
+        return simulate_prescribed(
+            arm,
+            prescribed,
+            t_final,
+            q0,
+            v0,
+            dt_out,
+            rtol,
+            atol,
+            max_step,
+            elastic_bound,
+            progress,
+            meta,
+            method,
+            torque=torque,
+        )
     t_final = positive(t_final, "t_final")
     dt_out = positive(dt_out, "dt_out")
     n = arm.nq
