@@ -308,9 +308,17 @@ def simulate_prescribed(
         atol = np.concatenate([a[nj:n], a[n + nj :]]) if a.size == 2 * n and n != ne else np.array(a)
     t_out = np.arange(0.0, t_final + 0.5 * dt_out, dt_out)
     t_out = t_out[t_out <= t_final + 1e-12]
-    # the path at every output time first: a bad path is an InputError before anything runs
-    for ti in t_out:
-        sysf.joint(float(ti))
+    # the path at every output time first: a bad path is an InputError before anything runs (a
+    # path that raises another flexpin error, e.g. a SingularityError, fails the run there instead)
+    n_ok, path_error = len(t_out), None
+    for i, ti in enumerate(t_out):
+        try:
+            sysf.joint(float(ti))
+        except InputError:
+            raise
+        except FlexpinError as exc:
+            n_ok, path_error = i, f"integrator failed at t = {ti:.6g} s: the prescribed path: {exc}"
+            break
     ys = [y0]
     status, message, t_good, n_steps = "ok", "", 0.0, 0
     wall0 = time.perf_counter()
@@ -335,10 +343,15 @@ def simulate_prescribed(
         solver = Radau(sysf, 0.0, y0, t_final, rtol=rtol, atol=atol, jac=sysf.jacobian, max_step=max_step)
         dense_of = lambda s: s.dense_output()  # noqa: E731
     else:  # a rigid arm: nothing to integrate, the torques are the inverse dynamics of the path
-        ys = [y0] * len(t_out)
-        t_good = float(t_out[-1])
+        ys = [y0] * n_ok
+        t_good = float(t_out[n_ok - 1])
+        if path_error is not None:
+            status, message = "failed", path_error
     k = 1
     while solver is not None and k < len(t_out):
+        if k >= n_ok:  # the integration went past a sample time where the path fails
+            status, message, t_good = "failed", path_error, float(t_out[n_ok - 1])
+            break
         try:
             msg = solver.step()
         except InputError:
@@ -360,7 +373,7 @@ def simulate_prescribed(
             status, message = "diverged", f"diverged at t = {solver.t:.4g} s: {why}"
             break
         dense = dense_of(solver)
-        while k < len(t_out) and t_out[k] <= solver.t + 1e-12:
+        while k < n_ok and t_out[k] <= solver.t + 1e-12:
             ys.append(dense(t_out[k]))
             k += 1
         t_good = solver.t
