@@ -8,7 +8,9 @@ The SRMS with the 15 t payload driven along the paper's cycloid (every joint 0 �
 1. µs per elastic f(t, y) and per Jacobian (with ∂f/∂t);
 2. wall time (fastest of --repeat runs, and their median) of the whole call and of its
    integration (``stats["wall_s"]``; the rest is the 3 001 output samples), steps, evaluations;
-3. with --reference: the largest deviation of q_e, q̇_e and τ from an rtol = 1e-9 run.
+3. with --compare: the paper's 30 s PD run (``run_case("pd")``, compiled step loop) timed the
+   same way, for scale on a machine whose speed varies;
+4. with --reference: the largest deviation of q_e, q̇_e and τ from an rtol = 1e-9 run.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--reference", action="store_true", help="compare with an rtol = 1e-9 run")
     ap.add_argument("--repeat", type=int, default=5, help="runs per timing (fastest and median shown)")
+    ap.add_argument("--compare", action="store_true", help="also time the paper's PD run")
     ap.add_argument("--rtol", type=float, default=1e-6)
     ap.add_argument("--t-final", type=float, default=30.0)
     args = ap.parse_args()
@@ -65,6 +68,17 @@ def main() -> None:
         f"  max |q_e| {np.abs(res.q[:, nj:]).max():.4g}, max |tau| per joint (N m): "
         + ", ".join(f"{x:.4g}" for x in np.abs(res.tau).max(axis=0))
     )
+    if args.compare:
+        pd_walls, pd_integ = [], []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            r = flexpin.run_case("pd", arm=arm, t_final=args.t_final, rtol=args.rtol)
+            pd_walls.append(time.perf_counter() - t0)
+            pd_integ.append(r.stats["wall_s"])
+        print(
+            f"  for scale, run_case('pd'): {min(pd_walls):.3f} s [{np.median(pd_walls):.3f} s] "
+            f"(integration {min(pd_integ):.3f} s [{np.median(pd_integ):.3f} s]), {r.stats['n_steps']} steps"
+        )
     if args.reference:
         t0 = time.perf_counter()
         ref = flexpin.simulate(arm, None, args.t_final, prescribed=traj, rtol=1e-9)

@@ -107,16 +107,18 @@ class _PrescribedElastic:
         try:
             th, thd, thdd = (np.asarray(a, dtype=float) for a in parts)
         except (TypeError, ValueError):
-            th = thd = thdd = None
-        shape = (self.nj,)
-        if th is None or th.shape != shape or thd.shape != shape or thdd.shape != shape:
             self._explain(t, parts)
-        if not (np.isfinite(th).all() and np.isfinite(thd).all() and np.isfinite(thdd).all()):
+        shape = (self.nj,)
+        if th.shape != shape or thd.shape != shape or thdd.shape != shape:
+            self._explain(t, parts)
+        s = th.sum() + thd.sum() + thdd.sum()  # NaN iff an entry is NaN or inf (or the sum overflows)
+        if s - s != 0.0:
             self._explain(t, parts)
         return th, thd, thdd
 
     def _explain(self, t: float, parts) -> None:
-        """Raise the InputError that names the first bad entry of the path's value at t."""
+        """Raise the InputError that names the first bad entry of the path's value at t (returns
+        if there is none: a finite path whose entries' sum overflowed)."""
         for name, a in zip(_NAMES, parts):
             try:
                 a = np.asarray(a, dtype=float)
