@@ -5,6 +5,8 @@
 * :mod:`.derivatives` — Pinocchio's derivative pass on the fine model;
 * :mod:`.compiled` — the built-in laws' step loop, compiled (:mod:`flexpin._kernels.rosenbrock`);
 * :mod:`.simulate` — :func:`simulate`: divergence checks, failure reasons, output samples;
+* :mod:`.prescribed` — ``simulate(arm, None, t, prescribed=path)``: the joints along a path, only
+  the elastic coordinates integrated, the torques the path needs recorded;
 * :mod:`.result`, :mod:`.files` — :class:`Result`, its ``.npz`` file, atomic writes.
 """
 

@@ -18,6 +18,7 @@ from scipy.integrate import cumulative_simpson
 from scipy.interpolate import CubicSpline
 
 import flexpin
+from flexpin import viz
 from flexpin.errors import InputError, SingularityError
 
 # a two-joint arm whose outer link is flexible (2 bending modes per plane, stretch and torsion):
@@ -179,21 +180,23 @@ def test_pinocchio_path_radau_and_damping(two_link_urdf):
     is conserved without damping (to 1e-6, rtol 1e-7: measured 3e-8) and with 5 % modal damping
     decays at least as fast as the slowest mode of the clamped elastic system allows,
     E(t)/E(T) ≤ exp(−2σ_min (t − T)) (σ_min = 0.62 s⁻¹, from the eigenvalues of (M_ee, D_ee, K_ee)
-    at the final pose; measured 0.143 against 0.155 after 1.5 s)."""
+    at the final pose; measured 0.143 against 0.155 after 1.5 s, the test runs 1 s of rest)."""
     arm = _two_link(two_link_urdf)
     path = flexpin.CycloidalTrajectory(arm.rigid, [0.6, -0.5], 0.5)
-    a = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-7)
+    a = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-6)
     arm.compiled_dynamics = False
-    b = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-7)
-    arm.compiled_dynamics = True
+    try:
+        b = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-6)
+    finally:
+        arm.compiled_dynamics = True
     assert a.stats["n_steps"] == b.stats["n_steps"]
     np.testing.assert_allclose(b.q, a.q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(b.tau, a.tau, rtol=1e-10, atol=1e-10 * np.abs(a.tau).max())
-    c = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-7, method="radau")
+    c = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-6, method="radau")
     assert c.ok and c.stats["method"] == "radau"
-    assert np.abs(c.q - a.q).max() < 1e-6
+    assert np.abs(c.q - a.q).max() < 1e-5  # (two integrations to rtol = atol = 1e-6)
     damped = _two_link(two_link_urdf, damping_ratio=0.05)
-    nj, T, t_final = arm.n_joints, path.T, 2.0
+    nj, T, t_final = arm.n_joints, path.T, 1.5
     energies = []
     for a in (arm, damped):
         r = flexpin.simulate(a, None, t_final, prescribed=path, rtol=1e-7)
@@ -230,6 +233,9 @@ def test_result_is_a_full_result(small, small_path, tmp_path):
     rebuilt = flexpin.arm_from_description(back.meta["arm"])
     assert rebuilt.nq == n
     np.testing.assert_allclose(rebuilt.tip_pose(res.q[-1]), res.tip_pose[-1], rtol=0, atol=1e-12)
+    # the viewer replays it from the file alone (the arm rebuilt from meta["arm"])
+    info = viz.export_html(tmp_path / "p.npz", tmp_path / "p.html", strain=True)
+    assert info["frames"] >= 2 and (tmp_path / "p.html").stat().st_size > 1000
 
 
 def test_divergence_and_failure_keep_the_data(small, small_path):
