@@ -32,7 +32,9 @@ def prepare(scenario: Scenario) -> list[Prepared]:
 
     Checks URDF existence and syntax, link and frame names, beam lengths against the URDF,
     joint-vector lengths, and the prescribed path against kinematic and Euler singularities
-    (:func:`flexpin.validate.check_path`).  Simulates nothing, writes nothing.
+    (:func:`flexpin.validate.check_path`; with ``trajectory.drive = "prescribed"`` the Euler
+    singularity of the tip angles only: no law inverts J_θ, and any number of joints).  Simulates
+    nothing, writes nothing.
 
     Raises
     ------
@@ -42,11 +44,12 @@ def prepare(scenario: Scenario) -> list[Prepared]:
     for i, c in enumerate(scenario.expand()):
         pre = f"cases[{i}]." if scenario.cases else ""
         try:
+            prescribed = c.trajectory.drive == "prescribed"  # (no controller: any number of joints)
             payload = c.payload.build()
-            arm = c.robot.build(payload)
+            arm = c.robot.build(payload, controlled=not prescribed)
             traj = c.trajectory.build(arm.rigid)
-            V.check_path(arm.rigid, traj.joint, c.trajectory.duration)
-            if c.trajectory.drive == "prescribed":
+            V.check_path(arm.rigid, traj.joint, c.trajectory.duration, kinematic=not prescribed)
+            if prescribed:
                 _check_no_controller(c.controller)
             else:
                 _check_gains(c.controller, payload, traj)

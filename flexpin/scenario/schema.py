@@ -130,12 +130,13 @@ class RobotSpec:
         """Flexible links as a dict (empty for a rigid arm)."""
         return {} if self.rigid else dict(self.flexible)
 
-    def build(self, payload: Payload | None):
-        """The :class:`~flexpin.arm.FlexibleArm` (parses the URDF; URDF and name errors named)."""
+    def build(self, payload: Payload | None, controlled: bool = True):
+        """The :class:`~flexpin.arm.FlexibleArm` (parses the URDF; URDF and name errors named;
+        ``controlled`` False: a prescribed run, which needs no 6 joints for the μ-tip laws)."""
 
         path = str(srms_urdf_path()) if self.preset == "srms" else self.urdf
         model = _parse_urdf(path, "robot.urdf")
-        _check_names(model, self, path)
+        _check_names(model, self, path, controlled)
         try:
             beams = self.beams
             if self.urdf is not None and not self.rigid:
@@ -567,7 +568,7 @@ def _parse_urdf(path: str, field_: str):
     return model
 
 
-def _check_names(model, robot: RobotSpec, path: str) -> None:
+def _check_names(model, robot: RobotSpec, path: str, controlled: bool = True) -> None:
     import pinocchio as pin
 
     frames = [f.name for f in model.frames]
@@ -586,7 +587,7 @@ def _check_names(model, robot: RobotSpec, path: str) -> None:
             raise InputError(
                 f"robot.flexible.{link}: no link named {link!r} in {name}; {hint}links: {', '.join(links)}"
             )
-    if model.nv < 6:
+    if controlled and model.nv < 6:
         raise InputError(
             f"robot: the mu-tip controller needs at least 6 actuated joints (a 6-dof tip pose); {name} has {model.nv}"
         )

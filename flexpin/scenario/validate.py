@@ -197,7 +197,7 @@ def _local_minima(f, t: np.ndarray, values: np.ndarray) -> list[tuple[float, flo
     return out
 
 
-def check_path(kinematics, joint_path, duration: float, where: str = "trajectory") -> None:
+def check_path(kinematics, joint_path, duration: float, where: str = "trajectory", kinematic: bool = True) -> None:
     """Refuse a prescribed joint path that meets a kinematic or an Euler-angle singularity.
 
     The path is sampled (at least :data:`PATH_SAMPLES_MIN` points, :data:`PATH_SAMPLES_PER_S`
@@ -222,6 +222,8 @@ def check_path(kinematics, joint_path, duration: float, where: str = "trajectory
         Length of the motion (s); the path is at rest afterwards.
     where : str
         Field name used in the message.
+    kinematic : bool
+        False skips the kinematic-singularity test (a prescribed joint motion inverts no J_θ).
 
     Raises
     ------
@@ -250,6 +252,8 @@ def check_path(kinematics, joint_path, duration: float, where: str = "trajectory
                 f"(theta = {_fmt(th)} rad), where psi1, psi3 "
                 f"and P_t^-1 are undefined: choose a path that keeps |psi2| < pi/2"
             )
+    if not kinematic:
+        return
     speeds = np.array([np.linalg.norm(joint_path(float(t))[1]) for t in ts])
     moving = 1e-3 * max(float(speeds.max()), 1e-12)
     r = np.array([ratio(t) for t in ts])
