@@ -20,6 +20,7 @@ from scipy.interpolate import CubicSpline
 import flexpin
 from flexpin import viz
 from flexpin.errors import InputError, SingularityError
+from flexpin.sim.prescribed import _PrescribedElastic
 
 # a two-joint arm whose outer link is flexible (2 bending modes per plane, stretch and torsion):
 # cantilever frequencies 40 / 49 (bending), 253 / 310, 331 (torsion), 1 912 rad/s (stretch)
@@ -277,3 +278,27 @@ def test_bad_input_is_named(small, small_path):
         flexpin.simulate(small, None, 1.0, v0=np.zeros(3), prescribed=small_path)
     with pytest.raises(InputError, match=r"^method:"):
         flexpin.simulate(small, None, 1.0, prescribed=small_path, method="euler")
+
+
+@pytest.mark.parametrize("which", ["two_link", "srms"])
+def test_jacobian_is_the_derivative_of_f(which, small, small_path, arm, rng):
+    """∂f/∂y and ∂f/∂t of the elastic subsystem (Pinocchio's RNEA derivatives, θ⃛ by a forward
+    difference) against central differences of f itself, mid-manoeuvre at a deflected state
+    (measured on the SRMS: 7.8e-7 relative in ∂f/∂t, the differences' truncation error)."""
+    if which == "srms":
+        a, path, t = arm, flexpin.CycloidalTrajectory(arm.rigid, np.full(6, 0.4), 4.0), 1.3
+    else:
+        a, path, t = small, small_path, 0.3
+    f = _PrescribedElastic(a, path.joint)
+    y = np.concatenate([rng.normal(size=a.n_modes) * 1e-2, rng.normal(size=a.n_modes) * 1e-1])
+    J, dfdt = f.jacobian_and_time_derivative(t, y)
+    Jn = np.empty_like(J)
+    for i in range(y.size):
+        h = 1e-6 * max(1.0, abs(y[i]))
+        e = np.zeros(y.size)
+        e[i] = h
+        Jn[:, i] = (f(t, y + e) - f(t, y - e)) / (2 * h)
+    ht = 1e-4  # (f's stiff terms, K q_e ~ 1e7 on the SRMS, cancel: a smaller step loses to rounding)
+    dn = (f(t + ht, y) - f(t - ht, y)) / (2 * ht)
+    assert np.abs(J - Jn).max() <= 1e-6 * np.abs(Jn).max()
+    assert np.abs(dfdt - dn).max() <= 1e-5 * max(np.abs(dn).max(), 1e-300) and np.abs(dn).max() > 0
