@@ -223,6 +223,40 @@ class _PrescribedElastic:
         return q, v, tau, rho, rho_dot
 
 
+#: fractions of the run at which the path's derivatives are checked (away from round fractions,
+#: where a path's segments tend to join)
+_CHECK_AT = (0.0713, 0.2291, 0.3877, 0.5342, 0.6819, 0.8468, 0.9731)
+
+
+def _check_consistent(sysf: _PrescribedElastic, t_final: float) -> None:
+    """Refuse a path whose θ̇ is not the derivative of its θ, or θ̈ of θ̇ (central differences at a
+    few times; a mismatch above 1e-4 of the largest rate there is an error of the path, far above
+    the differences' own error)."""
+    h = 1e-6 * max(1.0, t_final)
+    rows = []
+    for c in _CHECK_AT:
+        t = c * t_final
+        try:
+            m, mid, p = sysf.joint(t - h), sysf.joint(t), sysf.joint(t + h)
+        except InputError:
+            raise
+        except FlexpinError:  # (the run fails there, with the reason)
+            continue
+        # (rounding in the differences: ~1e-16 |value| / h)
+        noise = [1e-13 * max(1.0, float(np.abs(mid[i]).max())) / h for i in (0, 1)]
+        rows.append((t, mid, [(p[i] - m[i]) / (2 * h) for i in (0, 1)], noise))
+    for k, (name, of) in enumerate((("theta_dot", "theta"), ("theta_ddot", "theta_dot"))):
+        scale = max([float(np.abs(mid[k + 1]).max()) for _, mid, _, _ in rows], default=0.0)
+        for t, mid, fd, noise in rows:
+            err = float(np.abs(fd[k] - mid[k + 1]).max())
+            if err > 1e-4 * scale + noise[k]:
+                raise InputError(
+                    f"prescribed: path(t) returned a {name} that is not the time derivative of its {of} at "
+                    f"t = {t:.6g} s (differs from the central difference by {err:.3g}, of {scale:.3g}): "
+                    f"return (theta, theta_dot, theta_ddot) of one motion"
+                )
+
+
 def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
     """A⁻¹ b for the symmetric positive-definite block M_ee (LAPACK's Cholesky solver directly:
     numpy's solve costs several times this 12 × 12 factorisation); numpy's LU if it is not."""
@@ -321,6 +355,8 @@ def simulate_prescribed(
         except FlexpinError as exc:
             n_ok, path_error = i, f"integrator failed at t = {ti:.6g} s: the prescribed path: {exc}"
             break
+    if path_error is None:
+        _check_consistent(sysf, t_final)
     ys = [y0]
     status, message, t_good, n_steps = "ok", "", 0.0, 0
     wall0 = time.perf_counter()

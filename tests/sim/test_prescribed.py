@@ -272,6 +272,15 @@ def test_bad_input_is_named(small, small_path):
         flexpin.simulate(
             small, None, 1.0, prescribed=lambda t: (np.zeros(nj), np.zeros(nj), np.full(nj, np.nan if t >= 0.5 else 0))
         )
+
+    def inconsistent(t):
+        th, thd, thdd = small_path.joint(t)
+        return th, thd, 2.0 * thdd
+
+    with pytest.raises(InputError, match=r"theta_ddot that is not the time derivative of its theta_dot"):
+        flexpin.simulate(small, None, 1.0, prescribed=inconsistent)
+    with pytest.raises(InputError, match=r"theta_dot that is not the time derivative of its theta "):
+        flexpin.simulate(small, None, 1.0, prescribed=lambda t: (np.full(nj, t), np.zeros(nj), np.zeros(nj)))
     with pytest.raises(InputError, match=r"^q0: its joint entries"):
         flexpin.simulate(small, None, 1.0, q0=np.full(n, 0.1), prescribed=small_path)
     with pytest.raises(InputError, match=r"^v0: expected shape"):
