@@ -136,16 +136,23 @@ class _PrescribedElastic:
 
     # ---- the plant
     def terms(self, q: np.ndarray, v: np.ndarray):
-        """(M, n, ρ, ρ̇) at (q, q̇): compiled chain kernels (ρ NaN-marked at the Euler
-        singularity), or the fine Pinocchio model (ρ, ρ̇ None)."""
+        """(M, n, ρ, ρ̇) at (q, q̇): :meth:`FlexibleArm._state_terms`, the plant of every run
+        (compiled chain kernels for a serial chain, else the fine Pinocchio model).  Where the tip
+        is at the 3-2-1 Euler singularity (which that method refuses) the same M and n with NaN
+        ρ, ρ̇: the tip angles are outputs here, and the prescribed motion is defined there."""
         arm = self.arm
+        try:
+            return arm._state_terms(q, v)
+        except SingularityError:
+            pass
         cd = arm._chain
         if cd is not None:
-            return arm._kernels.chain_state_terms(cd, self._K, self._D, q, v)
-        qf = arm.T @ q
-        M = arm._mass(qf)
-        n = arm._Tt @ pin.nonLinearEffects(arm.model, arm.data, qf, arm.T @ v) + self._K @ q + self._D @ v
-        return M, n, None, None
+            M, n, _, _ = arm._kernels.chain_state_terms(cd, self._K, self._D, q, v)
+        else:
+            qf = arm.T @ q
+            M = arm._mass(qf)
+            n = arm._Tt @ pin.nonLinearEffects(arm.model, arm.data, qf, arm.T @ v) + self._K @ q + self._D @ v
+        return M, n, np.full(6, np.nan), np.full(6, np.nan)
 
     def _state(self, t: float, y: np.ndarray):
         th, thd, thdd = self.joint(t)
@@ -215,7 +222,7 @@ class _PrescribedElastic:
             q, v, qdd = self._state(t, y)
             M, n, rho, rho_dot = self.terms(q, v)
         tau = M[:nj] @ qdd + n[:nj]
-        if rho is None or not (np.isfinite(rho).all() and np.isfinite(rho_dot).all()):
+        if not (np.isfinite(rho).all() and np.isfinite(rho_dot).all()):
             try:
                 rho, rho_dot = arm._tip_state(q, v)
             except SingularityError:

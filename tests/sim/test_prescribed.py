@@ -311,3 +311,14 @@ def test_jacobian_is_the_derivative_of_f(which, small, small_path, arm, rng):
     dn = (f(t + ht, y) - f(t - ht, y)) / (2 * ht)
     assert np.abs(J - Jn).max() <= 1e-6 * np.abs(Jn).max()
     assert np.abs(dfdt - dn).max() <= 1e-5 * max(np.abs(dn).max(), 1e-300) and np.abs(dn).max() > 0
+
+
+def test_a_prescribed_run_passes_the_euler_singularity_of_the_tip_angles(small):
+    """θ2: 0 → 2 rad turns the tip's pitch through ψ2 = π/2, where the 3-2-1 angles (outputs here)
+    are undefined: the run goes on, the torques and the tip quaternion stay finite."""
+    path = flexpin.CycloidalTrajectory(small.rigid, [0.3, 2.0], 1.0)
+    res = flexpin.simulate(small, None, 1.0, prescribed=path, dt_out=5e-3)
+    assert res.ok and np.isfinite(res.tau).all() and np.isfinite(res.tip_quaternion).all()
+    R = [small.tip_placement(q).rotation for q in res.q]
+    c2 = np.array([np.hypot(r[0, 0], r[1, 0]) for r in R])  # cos ψ2
+    assert c2.min() < 1e-2 and c2[-1] > 0.3  # it went through pi/2 and beyond
