@@ -92,8 +92,10 @@ class _PrescribedElastic:
         self._D = np.ascontiguousarray(arm.damping)
 
     # ---- the path, checked at every call (a wrong shape or a NaN is named, not propagated)
-    def joint(self, t: float):
-        """(θ, θ̇, θ̈) at t as float arrays of shape (n_joints,); InputError naming the field."""
+    def joint(self, t: float, finite: bool = True):
+        """(θ, θ̇, θ̈) at t as float arrays of shape (n_joints,); InputError naming the field.
+        ``finite`` False leaves the NaN/inf test to the caller (:meth:`_evaluate` tests q̈_e, which
+        any non-finite entry of the path reaches: one test instead of three)."""
         out = self.path(t)
         try:
             parts = tuple(out)
@@ -111,9 +113,10 @@ class _PrescribedElastic:
         shape = (self.nj,)
         if th.shape != shape or thd.shape != shape or thdd.shape != shape:
             self._explain(t, parts)
-        s = th.sum() + thd.sum() + thdd.sum()  # NaN iff an entry is NaN or inf (or the sum overflows)
-        if s - s != 0.0:
-            self._explain(t, parts)
+        if finite:
+            s = th.sum() + thd.sum() + thdd.sum()  # NaN iff an entry is NaN or inf (or the sum overflows)
+            if s - s != 0.0:
+                self._explain(t, parts)
         return th, thd, thdd
 
     def _explain(self, t: float, parts) -> None:
@@ -154,8 +157,8 @@ class _PrescribedElastic:
             n = arm._Tt @ pin.nonLinearEffects(arm.model, arm.data, qf, arm.T @ v) + self._K @ q + self._D @ v
         return M, n, np.full(6, np.nan), np.full(6, np.nan)
 
-    def _state(self, t: float, y: np.ndarray):
-        th, thd, thdd = self.joint(t)
+    def _state(self, t: float, y: np.ndarray, finite: bool = True):
+        th, thd, thdd = self.joint(t, finite)
         ne = self.ne
         q = np.concatenate([th, y[:ne]])
         v = np.concatenate([thd, y[ne:]])
@@ -163,10 +166,13 @@ class _PrescribedElastic:
 
     def _evaluate(self, t: float, y: np.ndarray):
         """(q, q̇, q̈, M, n, ρ, ρ̇) at (t, y)."""
-        q, v, thdd = self._state(t, y)
+        q, v, thdd = self._state(t, y, finite=False)
         M, n, rho, rho_dot = self.terms(q, v)
         nj = self.nj
         qdd_e = _solve_spd(M[nj:, nj:], -(n[nj:] + M[nj:, :nj] @ thdd))
+        s = qdd_e.sum()
+        if s - s != 0.0:  # not finite: the path's fault (named), or the state's (the integrator's)
+            self._explain(t, (q[:nj], v[:nj], thdd))
         qdd = np.concatenate([thdd, qdd_e])
         self._last = (t, y.copy(), q, v, qdd, M, n)
         return q, v, qdd, M, n, rho, rho_dot
