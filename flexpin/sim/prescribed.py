@@ -295,6 +295,25 @@ def _initial(x, n: int, nj: int, name: str, joint0: np.ndarray, what: str) -> np
     return x[nj:].copy()
 
 
+def _elastic_atol(atol, rtol: float, n: int, nj: int) -> np.ndarray:
+    """The absolute tolerances of y = col{q_e, q̇_e}: rtol by default, else ``atol`` as a number,
+    2·n_modes numbers or 2·nq (the whole arm's q, q̇; the joint entries dropped)."""
+    ne = n - nj
+    if atol is None:
+        return np.full(2 * ne, float(rtol))
+    try:
+        a = np.asarray(atol, dtype=float).ravel()
+    except (TypeError, ValueError):
+        a = np.array([np.nan])
+    if a.size == 2 * n:
+        a = np.concatenate([a[nj:n], a[n + nj :]])
+    elif a.size == 1:
+        a = np.full(2 * ne, a[0])
+    if a.size != 2 * ne or not np.all(np.isfinite(a)) or np.any(a < 0):
+        raise InputError(f"atol: expected a number >= 0, {2 * ne} numbers (q_e, q̇_e) or {2 * n} (q, q̇), got {atol!r}")
+    return a
+
+
 def simulate_prescribed(
     arm: FlexibleArm,
     path,
@@ -350,11 +369,7 @@ def simulate_prescribed(
     y0 = np.concatenate([_initial(q0, n, nj, "q0", th0, "theta"), _initial(v0, n, nj, "v0", thd0, "theta_dot")])
     if elastic_bound is None:
         elastic_bound = 0.25 * min([lk.beam.length for lk in arm.links], default=1.0)
-    if atol is None:
-        atol = np.full(2 * ne, rtol)
-    else:
-        a = np.broadcast_to(np.asarray(atol, dtype=float), (2 * n,) if np.size(atol) == 2 * n else (2 * ne,))
-        atol = np.concatenate([a[nj:n], a[n + nj :]]) if a.size == 2 * n and n != ne else np.array(a)
+    atol = _elastic_atol(atol, rtol, n, nj)
     t_out = np.arange(0.0, t_final + 0.5 * dt_out, dt_out)
     t_out = t_out[t_out <= t_final + 1e-12]
     # the path at every output time first: a bad path is an InputError before anything runs (a

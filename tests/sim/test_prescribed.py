@@ -285,6 +285,8 @@ def test_bad_input_is_named(small, small_path):
         flexpin.simulate(small, None, 1.0, q0=np.full(n, 0.1), prescribed=small_path)
     with pytest.raises(InputError, match=r"^v0: expected shape"):
         flexpin.simulate(small, None, 1.0, v0=np.zeros(3), prescribed=small_path)
+    with pytest.raises(InputError, match=r"^atol: expected"):
+        flexpin.simulate(small, None, 1.0, prescribed=small_path, atol=np.ones(5))
     with pytest.raises(InputError, match=r"^method:"):
         flexpin.simulate(small, None, 1.0, prescribed=small_path, method="euler")
 
