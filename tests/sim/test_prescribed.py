@@ -111,9 +111,9 @@ def test_small_arm_torque_driven_replay_agrees_and_converges(small, small_path):
     """Two-link arm, 1.2 s (the 1 s cycloid, then at rest): the torque-driven replay stays on the
     path and has the prescribed run's boom response.  The difference is the sum of both runs'
     integration errors (atol = rtol in m, rad, m/s, the global error a small multiple of it): at
-    rtol 1e-8 within one rtol in θ and q_e (measured 0.6-1.2e-9 rad, 0.7-1e-9) and 2e-6 m/s in
+    rtol 1e-8 within one rtol in θ and q_e (measured 6.5e-10 rad, 9.6e-10) and 2e-6 m/s in
     q̇_e (1.5e-7, of 0.09 m/s; the stretch and torsion ripple), and it falls by more than 30x from
-    rtol 1e-6 (measured 100-400x), as integration errors do and a modelling mismatch would not."""
+    rtol 1e-6 (measured 110-440x), as integration errors do and a modelling mismatch would not."""
     pres, _, loose = _replay(small, small_path, 1.2, 1e-6)
     _, _, tight = _replay(small, small_path, 1.2, 1e-8)
     nj = small.n_joints
