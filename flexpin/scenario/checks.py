@@ -32,7 +32,9 @@ def prepare(scenario: Scenario) -> list[Prepared]:
 
     Checks URDF existence and syntax, link and frame names, beam lengths against the URDF,
     joint-vector lengths, and the prescribed path against kinematic and Euler singularities
-    (:func:`flexpin.validate.check_path`).  Simulates nothing, writes nothing.
+    (:func:`flexpin.validate.check_path`; with ``trajectory.drive = "prescribed"`` the Euler
+    singularity of the tip angles only: no law inverts J_θ, and any number of joints).  Simulates
+    nothing, writes nothing.
 
     Raises
     ------
@@ -42,15 +44,28 @@ def prepare(scenario: Scenario) -> list[Prepared]:
     for i, c in enumerate(scenario.expand()):
         pre = f"cases[{i}]." if scenario.cases else ""
         try:
+            prescribed = c.trajectory.drive == "prescribed"  # (no controller: any number of joints)
             payload = c.payload.build()
-            arm = c.robot.build(payload)
+            arm = c.robot.build(payload, controlled=not prescribed)
             traj = c.trajectory.build(arm.rigid)
-            V.check_path(arm.rigid, traj.joint, c.trajectory.duration)
-            _check_gains(c.controller, payload, traj)
+            V.check_path(arm.rigid, traj.joint, c.trajectory.duration, kinematic=not prescribed)
+            if prescribed:
+                _check_no_controller(c.controller)
+            else:
+                _check_gains(c.controller, payload, traj)
         except FlexpinError as exc:
             raise type(exc)(V.one_line(f"{pre}{exc}")) from exc
         out.append(Prepared(c, arm, payload, traj))
     return out
+
+
+def _check_no_controller(ctl: ControllerSpec) -> None:
+    """A prescribed run has no controller: a non-default one (Python API) would be ignored silently."""
+    if ctl != ControllerSpec():
+        raise InputError(
+            "controller: not used with trajectory.drive = 'prescribed' (the joints follow the path exactly); "
+            "leave the controller at its default, or set trajectory.drive = 'controller'"
+        )
 
 
 def _check_gains(ctl: ControllerSpec, payload: Payload, trajectory) -> None:

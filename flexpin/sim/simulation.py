@@ -12,7 +12,6 @@ from __future__ import annotations
 import time
 
 import numpy as np
-import pinocchio as pin
 
 from .._checks import positive, vector
 from .._kernels.layouts import TRUE_JACOBIAN
@@ -20,13 +19,14 @@ from ..control.base import Controller, Measurement, TorqueFunction
 from ..control.digital import DigitalLoop
 from ..errors import FlexpinError, InputError, SingularityError
 from ..model.arm import FlexibleArm
-from ..model.kinematics import quaternion_321
 from .closed_loop import _ClosedLoop
 from .compiled import _integrate_compiled
 from .integrators import RODAS4, RODAS5P, ROS4, STALL_NEAR_EULER, Rosenbrock
 from .digital import digital_loop, final_sample, held_plant_law, integrate_sampled_python, sampled_outputs
 from .python_law import pack_python_law
+from .prescribed import simulate_prescribed
 from .result import Result
+from .tip_output import tip_quaternions
 from .tolerances import default_atol
 
 
@@ -55,16 +55,17 @@ def simulate(
     compiled: bool = True,
     digital: DigitalLoop | None = None,
     control_rate: float | None = None,
+    prescribed=None,
 ) -> Result:
-    """Integrate the truth model under a torque law.
+    """Integrate the truth model under a torque law, or along a prescribed joint path.
 
     Parameters
     ----------
     arm : FlexibleArm
         The truth model.
-    torque : callable or Controller
+    torque : callable, Controller or None
         ``torque(t, q, v) -> τ`` (sees the full state), or a :class:`~flexpin.interfaces.Controller`
-        (sees only the :class:`~flexpin.interfaces.Measurement`).
+        (sees only the :class:`~flexpin.interfaces.Measurement`); None with ``prescribed``.
     t_final : float
         End time (s).
     q0, v0 : array_like, optional
@@ -97,7 +98,15 @@ def simulate(
         printed too —, :class:`~flexpin.JointPDController` on the cycloidal path, and the
         true-Jacobian diagnostic of :mod:`flexpin.experiment`) and a serial-chain arm, the step
         loop runs compiled (:mod:`flexpin._closed_loop_kernel`, the same arithmetic as the Python
-        path); False forces the Python evaluation path.
+        path); False forces the Python evaluation path.  (Not used with ``prescribed``.)
+    prescribed : callable or trajectory, optional
+        Prescribed joint motion ``path(t) -> (θ, θ̇, θ̈)`` (arrays over the joints), or an object
+        with such a ``joint`` method (e.g. a :class:`~flexpin.CycloidalTrajectory`); ``torque``
+        must then be None.  The joints follow the path exactly and only the elastic coordinates
+        are integrated, q̈_e = M_ee⁻¹(−M_eθ θ̈ − n_e) (same integrators, tolerances, output
+        samples and failure handling); ``Result.tau`` holds the torques the path needs,
+        τ = M_θθ θ̈ + M_θe q̈_e + n_θ.  q0, v0 then set only the elastic state: their joint
+        entries must be the path's at t = 0.  See :mod:`flexpin.sim.prescribed`.
 
     digital : DigitalLoop, optional
         Run the law as a digital controller (:mod:`flexpin.control.digital`): sampled at
@@ -114,6 +123,25 @@ def simulate(
     Result
         With ``status`` "ok", or "diverged"/"failed" and the data up to the last good time.
     """
+    if (prescribed is not None or torque is None) and (digital is not None or control_rate is not None):
+        raise InputError("digital: a prescribed joint motion has no law to sample; drop digital/control_rate")
+    if prescribed is not None or torque is None:  # prescribed joint motion: flexpin.sim.prescribed
+        return simulate_prescribed(
+            arm,
+            prescribed,
+            t_final,
+            q0,
+            v0,
+            dt_out,
+            rtol,
+            atol,
+            max_step,
+            elastic_bound,
+            progress,
+            meta,
+            method,
+            torque=torque,
+        )
     t_final = positive(t_final, "t_final")
     dt_out = positive(dt_out, "dt_out")
     n = arm.nq
@@ -307,19 +335,7 @@ def simulate(
         float(T[-1]) if status == "ok" else float(t_good),
         stats,
         dict(meta or {}),
-        tip_quaternion=_tip_quaternions(arm, Q, rho_all),
+        tip_quaternion=tip_quaternions(arm, Q, rho_all),
     )
     res.extra.update(extra)
     return res
-
-
-def _tip_quaternions(arm: FlexibleArm, Q: np.ndarray, rho: np.ndarray) -> np.ndarray:
-    """The tip orientation of every sample as [x, y, z, w]: from the 3-2-1 angles where they are
-    defined, from the kinematics where they are not (NaN only where q itself is not finite)."""
-    quat = quaternion_321(rho[:, 3:])
-    for i in np.flatnonzero(~np.isfinite(quat).all(axis=1)):
-        if np.all(np.isfinite(Q[i])):
-            quat[i] = pin.Quaternion(arm.tip_placement(Q[i]).rotation).coeffs()
-            if quat[i, 3] < 0:
-                quat[i] = -quat[i]
-    return quat
