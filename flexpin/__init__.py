@@ -9,7 +9,7 @@ The public API::
 The package is layered, each subpackage importing only those below it (enforced by the
 import-linter contract in ``pyproject.toml``)::
 
-    cli  →  scenario  →  experiment  →  viz | analysis  →  sim  →  control  →  model  →  _kernels
+    cli  →  study  →  scenario  →  experiment  →  viz | analysis  →  sim  →  control  →  model  →  _kernels
 """
 
 from .analysis import LinearSystem, Modes, PassivityResult, linearize, modes, mu_star, passivity
@@ -52,6 +52,7 @@ from .model import (
 )
 from .scenario import RunInterrupted, Scenario, check_scenario, load_scenario, run
 from .sim import Result, load_result, save_result, simulate
+from .study import SweepIncomplete, SweepInterrupted, SweepResult, load_sweep, sweep
 
 __version__ = "0.1.0"
 
@@ -84,6 +85,11 @@ __all__ = [
     "Measurement",
     "Result",
     "simulate",
+    "sweep",
+    "load_sweep",
+    "SweepResult",
+    "SweepInterrupted",
+    "SweepIncomplete",
     "load_result",
     "save_result",
     "AdaptiveController",

@@ -21,6 +21,7 @@ from .experiment.reproduction import reproduce
 from .model.presets import srms
 from .scenario import add_cli as add_scenario_cli
 from .scenario.analysis_commands import add_cli as add_analysis_cli
+from .study.commands import add_cli as add_study_cli
 from .viz import add_cli as add_viz_cli
 
 __all__ = ["main", "console", "build_parser", "EXIT_OK", "EXIT_UNSTABLE", "EXIT_BAD_INPUT"]
@@ -102,6 +103,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_scenario_cli(sub)
     add_viz_cli(sub)
     add_analysis_cli(sub)
+    add_study_cli(sub)
     return p
 
 

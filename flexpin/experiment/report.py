@@ -319,11 +319,22 @@ def _explanation(summary: dict) -> list[str]:
             f"so the kilonewtons needed to accelerate a 15 t payload along this path bend it by the better "
             f"part of a metre"
         )
-    if r and dfl:
+    if r and dfl and min(r.values()) >= 10.0:
         worst = min(r, key=r.get)
         out.append(
-            f"**Feed-forward versus PD.** The feed-forward laws beat PD in every coordinate, but not by 10× in all: "
-            f"the smallest PD/fixed ratio is {_f(r[worst], 2)} ({worst}).  The booms of this truth model bend "
+            f"**Feed-forward versus PD.** As the paper claims, the feed-forward laws beat PD by at least 10× in every "
+            f"coordinate (smallest PD/fixed ratio {_f(r[worst], 2)}, {worst}); in the fixed-parameter run the "
+            f"elastic part of the tip pose, ρ − F(θ), reaches {_f(dfl['x'], 2)}, {_f(dfl['y'], 2)}, "
+            f"{_f(dfl['z'], 2)} m in x, y, z and {_f(dfl['psi3'], 2)} rad in ψ3."
+        )
+        out.append("")
+    elif r and dfl:
+        worst = min(r, key=r.get)
+        better = all(v > 1.0 for v in r.values())
+        out.append(
+            "**Feed-forward versus PD.** The feed-forward laws "
+            + ("beat PD in every coordinate, but not by 10× in all" if better else "do not beat PD in every coordinate")
+            + f": the smallest PD/fixed ratio is {_f(r[worst], 2)} ({worst}).  The booms of this truth model bend "
             f"quasi-statically under the feed-forward loads: in the fixed-parameter run the elastic part of the tip "
             f"pose, ρ − F(θ), reaches {_f(dfl['x'], 2)}, {_f(dfl['y'], 2)}, {_f(dfl['z'], 2)} m in x, y, z and "
             f"{_f(dfl['psi3'], 2)} rad in ψ3{comp}.  Two approximations of the implementable law (the paper's "
@@ -342,8 +353,16 @@ def _explanation(summary: dict) -> list[str]:
                 f"{_f(100 * fw['moment']['max_relative'], 2)} %) of the largest moment.  Against the feedback "
                 f"stiffness (K_d Λ)_xx = Ω_c² m_t = {_f(kf / 1000.0, 3)} kN/m a force error of "
                 f"{_f(fw['force']['max_abs'] / 1000.0, 2)} kN is {_f(fw['force']['max_abs'] / kf, 2)} m of tip "
-                f"error, the size of the fixed-parameter law's largest errors"
+                f"error"
             )
+            fxm = max(((fx.get("max_position") or {}).get(k) or 0.0) for k in _COORDS[:3])
+            if fxm > 0:
+                q = fw["force"]["max_abs"] / kf / fxm
+                meas += (
+                    ", the size of the fixed-parameter law's largest error"
+                    if 0.5 <= q <= 2.0
+                    else f", {_f(q, 2)} times the fixed-parameter law's largest error"
+                ) + f" ({_f(fxm, 2)} m)"
         out.append(
             "1. **The rigid Jacobian J_θ(θ, 0)** (eq. 30) maps the feed-forward wrench to torques as if the tip were "
             "at F(θ), undeflected"
@@ -359,27 +378,43 @@ def _explanation(summary: dict) -> list[str]:
                 f"2. **The μ-tip offset.** With ρ_μd ≈ ρ_d (eqs. 28–29) the loop regulates ρ_μ = μ ρ + (1 − μ) F(θ), "
                 f"so the true tip settles at ρ̃ ≈ (1 − μ)(ρ − F(θ)) from the path: up to "
                 f"{_f(off['x'], 2)}, {_f(off['y'], 2)}, {_f(off['z'], 2)} m in x, y, z here for μ = 0.99.  No choice "
-                f"of â removes this floor, which is why the adaptive law cannot get far below it."
+                f"of â removes this floor" + _floor_clause(cases.get("adaptive_15000kg") or {}, off) + "."
             )
         out.append("")
     if diag:
         tj = diag.get("fixed_true_jacobian")
         rg = diag.get("fixed_rigid_arm")
         fxr = fx.get("rms_position")
-        if tj and fxr:
+        if tj and fxr and tj.get("rms_position"):
+            tjr = tj["rms_position"]
+            gain = _norm3(fxr) / max(_norm3(tjr), 1e-300)
+            verdict = "confirm it" if gain >= 2.0 else "do not confirm it"
+            left = ""
+            if off:
+                left = (
+                    f"; what is left in y ({_f(tjr['y'], 2)} m) is within the μ-tip offset ({_f(off['y'], 2)} m)"
+                    if tjr["y"] <= off["y"]
+                    else f"; what is left in y ({_f(tjr['y'], 2)} m) exceeds the μ-tip offset ({_f(off['y'], 2)} m)"
+                )
             out.append(
-                "The diagnostics confirm it: with the *true* Jacobian J_θ(θ, q_e) in eq. (30) (not implementable — it "
+                f"The diagnostics {verdict}: with the *true* Jacobian J_θ(θ, q_e) in eq. (30) (not implementable — it "
                 "needs q_e) the fixed-parameter RMS position errors become "
-                + ", ".join(f"{h} {_f(tj['rms_position'][k], 2)}" for h, k in zip(_HEAD[:3], _COORDS[:3]))
+                + ", ".join(f"{h} {_f(tjr[k], 2)}" for h, k in zip(_HEAD[:3], _COORDS[:3]))
                 + " m instead of "
                 + ", ".join(f"{_f(fxr[k], 2)}" for k in _COORDS[:3])
-                + " m; what is left in y is the μ-tip offset."
+                + f" m ({_f(gain, 2)}× smaller in norm){left}."
             )
-        if rg:
+        if rg and fxr and rg.get("rms_position"):
+            q = _norm3(rg["rms_position"]) / max(_norm3(fxr), 1e-300)
             out.append(
                 "On the *rigid* SRMS (same links, payload and law) the fixed-parameter errors are "
                 + ", ".join(f"{h} {_f(rg['rms_position'][k], 2)}" for h, k in zip(_HEAD[:3], _COORDS[:3]))
-                + " m: the 411 kg of unmodelled link inertia costs little; the flexibility is what costs."
+                + f" m, {_f(q, 2)} of the flexible arm's in norm: "
+                + (
+                    "the unmodelled link inertia costs little; the flexibility is what costs."
+                    if q <= 0.25
+                    else "the unmodelled link inertia costs a comparable part of the error."
+                )
             )
         out.append("")
     pd = cases.get("pd_15000kg") or {}
@@ -414,17 +449,15 @@ def _explanation(summary: dict) -> list[str]:
                 f"against {_f((cases.get('fixed_15000kg') or {}).get('late_max_position_error'), 2)} m for "
                 f"the fixed-parameter law)"
             )
-        out.append(
-            f"**Adaptive versus fixed.** The paper finds the adaptive law ≈ 4× better than the fixed-parameter law "
-            f"and attributes it to the adaptation absorbing the errors of the approximate model (6)–(7).  Here the "
-            f"ratio fixed/adaptive is {_f(gm, 2)} (geometric mean over the six coordinates).  The adaptive law starts "
-            f"from â(0) = 0, so it is a PD law while Γ builds the estimates up{timing}, and the error sources above "
-            f"are not of the form W ã: the Jacobian error rotates and shifts the applied wrench with the "
-            f"configuration and the deflection, and the μ-tip offset is invisible to s_μ.  Presumably the paper's "
-            f"model deflected much less than this one, so that its fixed-parameter errors were dominated by errors "
-            f"an adaptation of a can absorb; its figures are not available to check."
-        )
-        out.append("")
+        if 2.5 <= gm <= 6.0:
+            out.append(
+                f"**Adaptive versus fixed.** As the paper finds, the adaptive law is about 4× better than the "
+                f"fixed-parameter law: the ratio fixed/adaptive is {_f(gm, 2)} (geometric mean over the six "
+                f"coordinates){timing}."
+            )
+            out.append("")
+        else:
+            _adaptive_paragraph(out, gm, timing)
     st = cases.get("adaptive_375kg")
     if st:
         if st["verdict"] != "stable":
@@ -438,8 +471,9 @@ def _explanation(summary: dict) -> list[str]:
                     + " times their scale (m_t, max|c_t|, max|J_t| of the true payload)"
                 )
             s15 = cases.get("adaptive_1500kg") or {}
+            same = "As in the paper" if s15.get("verdict") == "stable" else "Unlike the paper at 1 500 kg"
             out.append(
-                f"**Small payloads.** As in the paper the adaptive law is {s15.get('verdict', '?')} at 1 500 kg "
+                f"**Small payloads.** {same}, the adaptive law is {s15.get('verdict', '?')} at 1 500 kg "
                 f"and unstable at 375 kg (detected at t = {_f(st['diverged_at'])} s: {st['message']}){grow}."
             )
         else:
@@ -449,3 +483,36 @@ def _explanation(summary: dict) -> list[str]:
         out.append("")
     out.append("No gain was tuned away from the paper's values to obtain these numbers.")
     return out
+
+
+def _adaptive_paragraph(out: list, gm: float, timing: str) -> None:
+    """The adaptive/fixed paragraph when the ratio is outside the paper's ≈ 4×."""
+    out.append(
+        f"**Adaptive versus fixed.** The paper finds the adaptive law ≈ 4× better than the fixed-parameter law "
+        f"and attributes it to the adaptation absorbing the errors of the approximate model (6)–(7).  Here the "
+        f"ratio fixed/adaptive is {_f(gm, 2)} (geometric mean over the six coordinates), "
+        f"{'below' if gm < 2.5 else 'above'} the paper's.  The adaptive law starts "
+        f"from â(0) = 0, so it is a PD law while Γ builds the estimates up{timing}, and the error sources above "
+        f"are not of the form W ã: the Jacobian error rotates and shifts the applied wrench with the "
+        f"configuration and the deflection, and the μ-tip offset is invisible to s_μ.  Whether stiffer booms "
+        f"would give the paper's ratio is measured by `flexpin study` (its boom-stiffness study)."
+    )
+    out.append("")
+
+
+def _norm3(d: dict) -> float:
+    return math.sqrt(sum(float(d[k]) ** 2 for k in _COORDS[:3]))
+
+
+def _floor_clause(ad: dict, off: dict) -> str:
+    """Whether the adaptive run's late errors sit at the μ-tip floor (measured, not assumed)."""
+    late = ad.get("late_max_position_error")
+    if late is None:
+        return ""
+    floor = math.sqrt(sum(float(off[k]) ** 2 for k in _COORDS[:3]))
+    if late <= 2.0 * floor:
+        return (
+            f", and the adaptive run's position error after t = 10 s ({_f(late, 2)} m at most) stays within twice "
+            f"this floor ({_f(floor, 2)} m)"
+        )
+    return f"; the adaptive run's position error after t = 10 s reaches {_f(late, 2)} m, above twice this floor"

@@ -15,7 +15,7 @@ from ..model.payload import PARAM_NAMES
 from ..sim.result import Result
 from .cases import COORDS, PAPER_CLAIMS, POS_UNITS, RATE_UNITS, _errors_of
 
-__all__ = ["case_summary", "summarize"]
+__all__ = ["case_summary", "summarize", "ratio_claims"]
 
 
 # ============================================================================ summary
@@ -152,6 +152,19 @@ def summarize(results: dict) -> dict:
         units=dict(position=list(POS_UNITS), rate=list(RATE_UNITS)),
         rms_definition="RMS over all output samples 0 <= t <= t_end of rho - rho_d (angles wrapped)",
     )
+
+
+def ratio_claims(ratios: dict) -> dict:
+    """The paper's two accuracy claims checked on RMS ratios per coordinate, by the criteria of
+    :func:`summarize`: ``{"fixed_vs_pd": {..., "holds"}, "adaptive_vs_fixed": {..., "holds"}}``.
+
+    Parameters
+    ----------
+    ratios : dict
+        ``pd_over_fixed_rms_position`` and/or ``fixed_over_adaptive_rms_position``, each a dict
+        coordinate -> ratio.
+    """
+    return _claims({}, ratios)
 
 
 def _claims(cases: dict, ratios: dict) -> dict:

@@ -315,6 +315,8 @@ def scenario_from_dict(d: Mapping, base_dir=None, source: str | None = None) -> 
         raise InputError(f"scenario: expected a table of settings, got {type(d).__name__}")
     base_dir = Path.cwd() if base_dir is None else Path(base_dir)
     d = dict(d)
+    if "sweep" in d:
+        raise InputError("sweep: a [sweep] table is run by `flexpin sweep SCENARIO.toml --out DIR` (flexpin.sweep)")
     V.check_keys(d, _TOP_KEYS, "")
     V.check_finite(d)
     default_name = Path(source).stem if source else "scenario"
