@@ -39,7 +39,7 @@ _BEAM_FIELDS = tuple(f.name for f in fields(Beam))
 _PAYLOAD_SHAPE = ("first_moment", "inertia")
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # hashed by identity: a pending run is a dict key
 class RunPlan:
     """One run of a sweep.
 
@@ -195,10 +195,16 @@ def _short(v) -> str:
     return f"{v:.6g}" if isinstance(v, float) else repr(v)
 
 
-def _checked(case: str, idx: int, full: dict, spec: SweepSpec, values: list, source) -> Scenario:
+def _checked(case: str, idx: int, full: dict, spec: SweepSpec, values: list, source) -> tuple[Scenario, dict]:
+    """The run's dict, validated as a scenario file with these values would be.  A robot table no
+    parameter touches was validated with the case (it is most of the cost: the beams), so the check
+    leaves it out; the run itself builds everything (:meth:`RunPlan.build`)."""
     d = apply_values(full, spec.parameters, values)
     d["name"] = _run_id(case, idx)
-    return scenario_from_dict(d, source=source), d
+    check = d
+    if not any(p.field.startswith("robot.") for p in spec.parameters):
+        check = {k: v for k, v in d.items() if k != "robot"}
+    return scenario_from_dict(check, source=source), d
 
 
 def _run_id(case: str, idx: int) -> str:

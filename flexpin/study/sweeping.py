@@ -235,8 +235,8 @@ def sweep(
         records[plan.run_id] = json.loads(_json_row(row))
         ran.append(plan.run_id)
         if state["bar"] is not None:
-            state["bar"].update(1)
             state["bar"].set_postfix_str(f"{plan.run_id} {row['verdict']}", refresh=False)
+            state["bar"].update(1)
         if on_run is not None:
             on_run(row)
 
