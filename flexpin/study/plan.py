@@ -72,6 +72,10 @@ class RunPlan:
     attempts: int = 1
     source: str | None = None
 
+    def matches(self, record: dict) -> bool:
+        """Whether a record on disk is this run (same seed and values): ``--resume`` keeps it."""
+        return record.get("seed") == self.seed and all(record.get(k) == v for k, v in self.values.items())
+
     def build(self) -> Scenario:
         """The run's validated :class:`Scenario`."""
         return scenario_from_dict(self.scenario, source=self.source)
@@ -252,6 +256,18 @@ def plan_runs(scenario: Scenario, spec: SweepSpec, t_final: float | None = None,
         else:
             p = spec.parameters[0]
             rows = [(0, [p.low], 1, None), (1, [p.high], 1, None)]
+            lo, hi = p.low, p.high
+            for _ in range(p.extend_low):
+                lo = 0.5 * lo if lo > 0 else lo - (hi - lo)
+            for _ in range(p.extend_high):
+                hi = 2.0 * hi if hi > 0 else hi + (hi - lo)
+            for v, side in ((lo, "extend_low"), (hi, "extend_high")):
+                try:
+                    _checked(case, 0, full, spec, [v], scenario.source)
+                except InputError as exc:
+                    raise InputError(
+                        V.one_line(f"sweep.parameters[0].{side}: the bracket would reach {p.field} = {v:.6g}: {exc}")
+                    ) from exc
         for k, vals, attempts, d in rows:
             if d is None:
                 try:

@@ -13,7 +13,9 @@ A scenario file with a ``[sweep]`` table stands for many runs of its scenario (o
     values = [375.0, 750.0]    # grid: the listed values (the grid is the Cartesian product)
     # montecarlo: distribution = "uniform" (low, high) | "normal" (mean, std[, low, high])
     #             | "lognormal" (median, sigma = std of ln x[, low, high]); low/high truncate
-    # search (exactly one parameter): low, high, tolerance
+    # search (exactly one parameter): low, high, tolerance; extend_low = N: while both ends
+    #             have the same verdict, move the low end down (halve it; or by the bracket's
+    #             width if it is not > 0), at most N times; extend_high = N likewise upwards
     scale = false              # true: the value multiplies the field's base value (any shape)
 
 Fields are the scenario's own (``payload.mass``, ``controller.mu``, ``controller.Omega_c``,
@@ -55,7 +57,7 @@ _SWEEP_KEYS = ("mode", "seed", "runs", "parameters")
 _PARAM_KEYS = {
     "grid": ("field", "values", "scale"),
     "montecarlo": ("field", "distribution", "low", "high", "mean", "std", "median", "sigma", "scale"),
-    "search": ("field", "low", "high", "tolerance", "scale"),
+    "search": ("field", "low", "high", "tolerance", "scale", "extend_low", "extend_high"),
 }
 _DIST_KEYS = {
     "uniform": ("low", "high"),
@@ -163,6 +165,9 @@ class Parameter:
         Monte-Carlo distribution.
     low, high, tolerance : float or None
         Search bracket and the width at which the bisection stops.
+    extend_low, extend_high : int
+        Search: how many times the bracket may grow downwards / upwards while both of its ends
+        have the same verdict (low first).
     """
 
     field: str
@@ -172,6 +177,8 @@ class Parameter:
     low: float | None = None
     high: float | None = None
     tolerance: float | None = None
+    extend_low: int = 0
+    extend_high: int = 0
 
     @property
     def column(self) -> str:
@@ -210,7 +217,8 @@ class SweepSpec:
             return n if self.runs is None else min(n, self.runs)
         if self.mode == "montecarlo":
             return int(self.runs)
-        return 2 + self.search_steps()
+        p = self.parameters[0]
+        return 2 + p.extend_low + p.extend_high + self.search_steps()
 
     def search_steps(self) -> int:
         """Bisection steps that bring the bracket [low, high] to ``tolerance`` or below."""
@@ -230,6 +238,7 @@ class SweepSpec:
                 d["distribution"] = d.pop("kind")
             else:
                 d.update(low=p.low, high=p.high, tolerance=p.tolerance)
+                d.update({k: getattr(p, k) for k in ("extend_low", "extend_high") if getattr(p, k)})
             ps.append(d)
         out: dict[str, Any] = {"mode": self.mode, "seed": self.seed, "parameters": ps}
         if self.runs is not None:
@@ -308,7 +317,8 @@ def _parameter(d: Any, mode: str, where: str) -> Parameter:
         raise InputError(f"{where}.high: must be greater than low ({lo:g}), got {hi:g}")
     if tol >= hi - lo:
         raise InputError(f"{where}.tolerance: {tol:g} is not smaller than the bracket high - low = {hi - lo:g}")
-    return Parameter(fld, scale, low=lo, high=hi, tolerance=tol)
+    ext = [V.integer(d.get(k, 0), f"{where}.{k}", 0, 20) for k in ("extend_low", "extend_high")]
+    return Parameter(fld, scale, low=lo, high=hi, tolerance=tol, extend_low=ext[0], extend_high=ext[1])
 
 
 def parse_sweep(d: Any, runs: int | None = None) -> SweepSpec:

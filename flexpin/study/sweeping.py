@@ -29,7 +29,8 @@ from ..scenario.load import read_scenario_dict, scenario_from_dict
 from ..scenario.schema import Scenario
 from ..sim.files import atomic_write_text
 from .backends import RunLost, make_backend
-from .plan import RunPlan, case_dicts, plan_runs, search_run
+from .plan import RunPlan, case_dicts, plan_runs
+from .search import run_search
 from .spec import SweepSpec, parse_sweep
 from .table import load_records, write_table
 
@@ -156,10 +157,6 @@ def _json_row(row: dict) -> str:
     return json.dumps({k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()})
 
 
-def _matches(rec: dict, plan: RunPlan) -> bool:
-    return rec.get("seed") == plan.seed and all(rec.get(k) == v for k, v in plan.values.items())
-
-
 def sweep(
     scenario,
     out,
@@ -248,9 +245,9 @@ def sweep(
 
                 state["bar"] = tqdm(total=total, unit="run", desc=sc.name, dynamic_ncols=True)
             if spec.mode == "search":
-                searches = _run_search(backend, spec, cases, sc.source, records, finished, lost, state)
+                searches = run_search(backend, spec, cases, sc.source, records, finished, lost, state)
             else:
-                todo = [p for p in plans if not (p.run_id in records and _matches(records[p.run_id], p))]
+                todo = [p for p in plans if not (p.run_id in records and p.matches(records[p.run_id]))]
                 if state["bar"] is not None:
                     state["bar"].update(len(plans) - len(todo))
                 _run_all(backend, todo, finished, lost)
@@ -276,91 +273,6 @@ def _run_all(backend, todo: list, finished, lost: list) -> None:
                 lost.append(plan.run_id)
             else:
                 finished(plan, row)
-
-
-def _stable(row: dict) -> bool:
-    return row.get("verdict") == "stable"
-
-
-def _run_search(backend, spec: SweepSpec, cases: list, source, records: dict, finished, lost: list, state) -> dict:
-    """Bisection of every case at once: the ends of the bracket, then one midpoint per case and
-    round.  The points depend only on the verdicts, never on the workers."""
-    p = spec.parameters[0]
-    st = {case: dict(lo=p.low, hi=p.high, applied=1, rows={}, done=False) for case, _ in cases}
-    full = dict(cases)
-    pending = {}
-
-    def want(case: str, k: int, value: float) -> None:
-        plan = search_run((case, full[case]), spec, k, value, source)
-        rec = records.get(plan.run_id)
-        if rec is not None and _matches(rec, plan):
-            st[case]["rows"][k] = rec
-            if state["bar"] is not None:
-                state["bar"].update(1)
-            return
-        pending[backend.submit(plan)] = (case, k, plan)
-
-    for case, _ in cases:
-        want(case, 0, p.low)
-        want(case, 1, p.high)
-    while True:
-        for case, s in st.items():
-            if s["done"]:
-                continue
-            rows = s["rows"]
-            if 0 not in rows or 1 not in rows:
-                continue
-            k = max(rows)
-            if k > s["applied"]:  # the newest midpoint has its verdict: narrow the bracket
-                s["applied"] = k
-                mid = rows[k][p.column]
-                if _stable(rows[k]) == _stable(rows[0]):
-                    s["lo"] = mid
-                else:
-                    s["hi"] = mid
-            if _stable(rows[0]) == _stable(rows[1]) or s["hi"] - s["lo"] <= p.tolerance:
-                s["done"] = True
-                if state["bar"] is not None:
-                    state["bar"].total -= spec.n_points() - len(rows)
-                    state["bar"].refresh()
-                continue
-            if not any(c == case for c, _, _ in pending.values()):
-                want(case, k + 1 if k >= 1 else 2, 0.5 * (s["lo"] + s["hi"]))
-        if not pending:
-            if all(s["done"] for s in st.values()):
-                break
-            continue
-        for fut, row in backend.wait(set(pending), 0.25):
-            case, k, plan = pending.pop(fut)
-            if isinstance(row, RunLost):
-                lost.append(plan.run_id)
-                st[case]["done"] = True
-                continue
-            finished(plan, row)
-            st[case]["rows"][k] = records[plan.run_id]
-    return {case: _bracket(s, p, spec) for case, s in st.items()}
-
-
-def _bracket(s: dict, p, spec: SweepSpec) -> dict:
-    rows = s["rows"]
-    if 0 not in rows or 1 not in rows:
-        return dict(found=False, reason="incomplete")
-    v_lo, v_hi = rows[0]["verdict"], rows[1]["verdict"]
-    if _stable(rows[0]) == _stable(rows[1]):
-        return dict(found=False, reason=f"{v_lo} at both ends", low=p.low, high=p.high, low_verdict=v_lo)
-    stable_end = s["lo"] if _stable(rows[0]) else s["hi"]
-    unstable_end = s["hi"] if _stable(rows[0]) else s["lo"]
-    return dict(
-        found=s["hi"] - s["lo"] <= p.tolerance,
-        field=p.field,
-        stable=stable_end,
-        unstable=unstable_end,
-        width=s["hi"] - s["lo"],
-        tolerance=p.tolerance,
-        runs=len(rows),
-        low_verdict=v_lo,
-        high_verdict=v_hi,
-    )
 
 
 def _missing(spec, plans, records, searches) -> list:
