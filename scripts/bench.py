@@ -5,6 +5,7 @@
     python scripts/bench.py --reference     # also rtol = 1e-9 reference runs (about 8 min) and
                                             # the deviation of every RMS figure from them
     python scripts/bench.py --quick         # per-evaluation costs and the 20 s joint-PD run only
+    python scripts/bench.py --sweeps        # only the sweeps: 200 Monte-Carlo runs, the boundary search
 
 Figures:
 1. µs per dynamics evaluation (forward dynamics, M, h, the fused hot-path pass), per closed-loop
@@ -21,6 +22,10 @@ Figures:
 5. ``flexpin run --controller pd|fixed|adaptive`` and ``flexpin reproduce`` as a user runs them
    (a new process: imports, numba's kernels from its cache, the run, its files).
 6. ``flexpin reproduce`` wall time (2 workers), without and with the diagnostic runs.
+7. Sweeps (``--sweeps`` runs only this section): the machine (cores, load), then
+   ``flexpin.sweep`` of the packaged ``payload-montecarlo`` (200 adaptive 30 s runs) and
+   ``payload-boundary`` (the bisection of the three gain sets) on every core: wall time (fastest
+   of --sweep-repeat [median]), runs, steps and the CPU time of the runs themselves.
 """
 
 from __future__ import annotations
@@ -211,13 +216,58 @@ def reproduce_runs() -> None:
         print(f"  {what:38s}: {w:5.1f} s", flush=True)
 
 
+def machine() -> str:
+    import platform
+
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cores = os.cpu_count()
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
+    return f"{platform.node()} ({platform.machine()}, {cores} cores, Python {platform.python_version()}), load average {load}"
+
+
+def sweep_runs(repeat: int) -> None:
+    """The packaged sweeps as ``flexpin sweep`` runs them (a process pool on every core; numba's
+    kernels from its cache, so warm after the first use in this worktree)."""
+    print(f"\nsweeps on {machine()}:", flush=True)
+    for name, what in (
+        ("payload-montecarlo", "200 adaptive 30 s runs, m_t, c_t, J_t within +-50 %"),
+        ("payload-boundary", "bisection to 25 kg, 3 gain sets"),
+    ):
+        w, last = [], None
+        for _ in range(repeat):
+            with tempfile.TemporaryDirectory() as d:
+                t0 = time.perf_counter()
+                last = flexpin.sweep(name, d, progress=False, plots=False)
+                w.append(time.perf_counter() - t0)
+        t = last.table
+        print(
+            f"  {name:20s} ({what}): {min(w):6.1f} s [{np.median(w):.1f}] on {last.backend}; {len(t)} runs, "
+            f"{int(t['n_steps'].sum())} steps, the runs' own wall time {t['wall_s'].sum():.1f} s "
+            f"({t['wall_s'].median():.2f} s median, {t['wall_s'].max():.2f} s max)",
+            flush=True,
+        )
+        for case, b in (last.search or {}).items():
+            if b.get("found"):
+                print(f"    {case}: stable at {b['stable']:.6g} kg, unstable at {b['unstable']:.6g} kg")
+            else:
+                print(f"    {case}: no boundary ({b.get('reason')})")
+    print(f"  load average after: {machine().rsplit('load average ', 1)[1]}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--reference", action="store_true", help="also run rtol = 1e-9 references (slow)")
     ap.add_argument("--quick", action="store_true", help="evaluation costs and the joint-PD run only")
     ap.add_argument("--t-final", type=float, default=20.0, help="length of the joint-PD run (s)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per paper case (the fastest is reported)")
+    ap.add_argument("--sweeps", action="store_true", help="only the sweeps section (7)")
+    ap.add_argument("--sweep-repeat", type=int, default=1, help="runs of each sweep (the fastest is reported)")
     args = ap.parse_args()
+    if args.sweeps:
+        sweep_runs(max(1, args.sweep_repeat))
+        return
 
     arm = flexpin.srms(payload=flexpin.Payload.paper())
     traj = flexpin.CycloidalTrajectory.paper(arm.rigid)
@@ -241,6 +291,7 @@ def main() -> None:
     python_path_run()
     cli_run(max(1, args.repeat))
     reproduce_runs()
+    sweep_runs(max(1, args.sweep_repeat))
 
 
 if __name__ == "__main__":

@@ -61,8 +61,9 @@ def _boundary(st: dict) -> list[str]:
     nums = st["numbers"]
     L.append(
         "Bisection on the payload mass (the paper's payload scaled linearly, c_t and J_t with m_t) between "
-        "375 kg and 1 500 kg on the paper's 30 s manoeuvre; a run is stable when it reaches t_final without "
-        f"the divergence checks stopping it ({st['runs']} runs, {_f(st['wall_s'])} s on {st['backend']})."
+        "375 kg and 1 500 kg on the paper's manoeuvre, the low end halved (up to three times) while both ends "
+        "have the same verdict; a run is stable when it reaches t_final without the divergence checks "
+        f"stopping it ({st['runs']} runs, {_f(st['wall_s'])} s on {st['backend']})."
     )
     L.append("")
     rows = []
@@ -70,7 +71,8 @@ def _boundary(st: dict) -> list[str]:
         if b.get("found"):
             res = f"stable at {_f(b['stable'], 5)} kg, unstable at {_f(b['unstable'], 5)} kg"
         elif b.get("reason", "").endswith("both ends"):
-            res = f"no boundary in the bracket: {b['low_verdict']} at both ends"
+            ms = [q["mass"] for q in b.get("points", [])]
+            res = f"none: {b['low_verdict']} at every mass run ({_f(min(ms), 4)}–{_f(max(ms), 5)} kg)"
         else:
             res = f"not finished ({b.get('reason')})"
         pts = ", ".join(
@@ -87,6 +89,13 @@ def _boundary(st: dict) -> list[str]:
             f"- `{case}`: the adaptive law diverges {side} {_f(0.5 * (b['stable'] + b['unstable']), 4)} kg "
             f"(± {_f(0.5 * b['width'], 2)} kg); the smallest stable mass found is {_f(b['stable'], 5)} kg."
         )
+    for case, b in nums.items():
+        if not b.get("found") and b.get("reason", "").endswith("both ends"):
+            ms = [q["mass"] for q in b.get("points", [])]
+            L.append(
+                f"- `{case}`: no boundary found: the adaptive law is {b['low_verdict']} at every payload mass run, "
+                f"from {_f(min(ms), 4)} kg to {_f(max(ms), 5)} kg."
+            )
     base = found.get("paper-gains")
     for case in ("mu-0.95", "Omega_c-0.5"):
         b = found.get(case)
