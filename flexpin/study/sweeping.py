@@ -69,6 +69,15 @@ class SweepIncomplete(RuntimeError):
     """Some runs did not finish (interrupted, or their workers lost); every finished run is on
     disk and ``--resume`` (``resume=True``) runs only the missing ones.
 
+    Parameters
+    ----------
+    why : str
+        What stopped them.
+    result : SweepResult
+        The table of the finished runs.
+    missing : list of str
+        The run ids not finished.
+
     Attributes
     ----------
     result : SweepResult
@@ -90,7 +99,17 @@ class SweepIncomplete(RuntimeError):
 
 
 class SweepInterrupted(SweepIncomplete, KeyboardInterrupt):
-    """:func:`sweep` stopped by Ctrl-C or SIGTERM (``signum``)."""
+    """:func:`sweep` stopped by Ctrl-C or SIGTERM.
+
+    Parameters
+    ----------
+    signum : int
+        The signal.
+    result : SweepResult
+        The table of the runs finished before it.
+    missing : list of str
+        The run ids not finished.
+    """
 
     def __init__(self, signum: int, result: SweepResult, missing: list):
         super().__init__(f"interrupted by {signal.Signals(signum).name}", result, missing)
