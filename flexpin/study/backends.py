@@ -54,6 +54,9 @@ class _Inline:
     def cancel(self):
         self._queue.clear()
 
+    def drain(self):
+        return []
+
     def close(self):
         pass
 
@@ -92,6 +95,21 @@ class _Pool:
     def cancel(self):
         for f in list(self.futs):
             f.cancel()
+
+    def drain(self):
+        """(plan, row) of the runs already running when the sweep was stopped, once they end
+        (the others are cancelled)."""
+        self.cancel()
+        out = []
+        for f, plan in list(self.futs.items()):
+            if f.cancelled():
+                continue
+            try:
+                out.append((plan, f.result()))
+            except Exception:  # a process that died with the interrupt: the run is missing
+                pass
+        self.futs.clear()
+        return out
 
     def close(self):
         self.ex.shutdown(wait=True, cancel_futures=True)
@@ -149,6 +167,13 @@ class _Dask:
     def cancel(self):
         if self.futs:
             self.client.cancel(list(self.futs))
+
+    def drain(self):
+        """(plan, row) of the runs that finished on the cluster by now; the others are cancelled."""
+        out = [(plan, f.result()) for f, plan in self.futs.items() if f.status == "finished"]
+        self.cancel()
+        self.futs.clear()
+        return out
 
     def close(self):
         if self.own:

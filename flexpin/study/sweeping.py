@@ -271,7 +271,11 @@ def sweep(
                     state["bar"].update(len(plans) - len(todo))
                 _run_all(backend, todo, finished, lost)
     except KeyboardInterrupt as exc:
-        backend.cancel()
+        try:
+            for plan, row in backend.drain():  # the runs already running end and are kept
+                finished(plan, row)
+        except KeyboardInterrupt:  # a second Ctrl-C: stop now
+            backend.cancel()
         backend.close()
         res = _finish(out, sc, spec, plans, cases, records, ran, searches, backend, t0, plots=False, state=state)
         missing = _missing(spec, plans, records, searches)

@@ -205,3 +205,27 @@ def test_search_extends_its_bracket_while_both_ends_agree(tmp_path):
     f2 = _file(tmp_path, SEARCH.replace("low = 1.5", "low = 1.0").replace("high = 12.0", "high = 8.0"), 1.6)
     b2 = sweep(f2, tmp_path / "direct", workers=1, progress=False, plots=False).search["t"]
     assert max(b["unstable"], b2["unstable"]) < min(b["stable"], b2["stable"])
+
+
+def test_a_lost_pool_worker_keeps_the_finished_runs(tmp_path):
+    import multiprocessing
+    import os
+    import signal
+
+    f = _file(tmp_path, MC, 0.2)
+    out = tmp_path / "lost"
+    killed = []
+
+    def kill_a_worker(row):
+        if not killed:
+            victim = multiprocessing.active_children()[0]
+            os.kill(victim.pid, signal.SIGKILL)
+            killed.append(victim.pid)
+
+    with pytest.raises(flexpin.SweepIncomplete) as ei:
+        sweep(f, out, workers=2, progress=False, plots=False, on_run=kill_a_worker)
+    done = sorted(p.stem for p in (out / "runs").glob("*.json"))
+    assert done and set(done).isdisjoint(ei.value.missing) and len(done) + len(ei.value.missing) == 4
+    assert "rerun with --resume" in str(ei.value)
+    res = sweep(f, out, workers=1, progress=False, plots=False, resume=True)
+    assert sorted(res.ran) == sorted(ei.value.missing) and len(res.table) == 4
