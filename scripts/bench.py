@@ -242,10 +242,13 @@ def sweep_runs(repeat: int) -> None:
                 last = flexpin.sweep(name, d, progress=False, plots=False)
                 w.append(time.perf_counter() - t0)
         t = last.table
+        workers = int(last.backend.split()[0]) if last.backend[0].isdigit() else 1
         print(
             f"  {name:20s} ({what}): {min(w):6.1f} s [{np.median(w):.1f}] on {last.backend}; {len(t)} runs, "
-            f"{int(t['n_steps'].sum())} steps, the runs' own wall time {t['wall_s'].sum():.1f} s "
-            f"({t['wall_s'].median():.2f} s median, {t['wall_s'].max():.2f} s max)",
+            f"{int(t['n_steps'].sum())} steps; the runs' wall time {t['wall_s'].sum():.1f} s in all "
+            f"({t['wall_s'].median():.2f} s median, {t['wall_s'].max():.2f} s max), their CPU time "
+            f"{t['cpu_s'].sum():.1f} s ({t['cpu_s'].median():.2f} s median), i.e. {t['cpu_s'].sum() / workers:.1f} s "
+            f"on {workers} idle cores",
             flush=True,
         )
         for case, b in (last.search or {}).items():

@@ -2,7 +2,7 @@
 :func:`execute_run` turns a :class:`~flexpin.study.plan.RunPlan` into its row of the results table.
 
 The row depends only on the plan (the simulation is deterministic), so it is the same bit for bit
-whichever worker runs it; only ``wall_s`` differs.
+whichever worker runs it; only ``wall_s`` and ``cpu_s`` differ.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ METRIC_COLUMNS = (
     + tuple(f"rms_{c}" for c in COORDS)
     + tuple(f"max_{c}" for c in COORDS)
     + tuple(f"rms_dot_{c}" for c in COORDS)
-    + ("rms_position", "max_tip_deflection", "n_steps", "wall_s", "message")
+    + ("rms_position", "max_tip_deflection", "n_steps", "wall_s", "cpu_s", "message")
 )
 
 # a worker thread runs one simulation at a time: the compiled step loop's call-backs share
@@ -78,9 +78,10 @@ def execute_run(plan: RunPlan) -> dict:
         from the simulation's own metadata), then :data:`METRIC_COLUMNS`: verdict ("stable",
         "unstable" for a divergence, "failed" for an error), divergence time (NaN when stable),
         RMS and max tip position errors and RMS rate errors per coordinate, RMS position error
-        norm, max elastic tip displacement |ρ − F(θ)| (m), integrator steps and wall time.
+        norm, max elastic tip displacement |ρ − F(θ)| (m), integrator steps, wall time and CPU
+        time of the run (the two differ on a machine shared with other work).
     """
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     row = dict(run_id=plan.run_id, case=plan.case, index=plan.index, seed=plan.seed, attempts=plan.attempts)
     row.update(plan.values)
     row.update(_nan_row())
@@ -91,7 +92,8 @@ def execute_run(plan: RunPlan) -> dict:
             row.update(_applied(sc, plan))
             res = _simulate(prep)
         except FlexpinError as exc:
-            row.update(verdict="failed", status="failed", message=V.one_line(exc), wall_s=time.perf_counter() - t0)
+            row.update(verdict="failed", status="failed", message=V.one_line(exc))
+            row.update(wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0)
             return row
     payload = (res.meta or {}).get("payload") or {}
     row.update({f"applied.{k}": float(payload[k]) for k in PARAM_NAMES if k in payload})
@@ -113,6 +115,7 @@ def execute_run(plan: RunPlan) -> dict:
     dfl = dfl[np.all(np.isfinite(dfl), axis=1)]
     row["max_tip_deflection"] = float(np.linalg.norm(dfl[:, :3], axis=1).max()) if len(dfl) else math.nan
     row["wall_s"] = time.perf_counter() - t0
+    row["cpu_s"] = time.process_time() - c0  # this process's CPU time: what the run costs on an idle core
     return row
 
 

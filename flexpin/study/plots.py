@@ -25,7 +25,9 @@ def _plt():
 
 
 def _numeric(df, col: str) -> bool:
-    return col in df.columns and np.issubdtype(df[col].dtype, np.number)
+    from pandas.api.types import is_numeric_dtype
+
+    return col in df.columns and is_numeric_dtype(df[col]) and not df[col].dtype == bool
 
 
 def _value_column(df, p) -> str:

@@ -80,7 +80,7 @@ def _file(tmp_path, body: str, t_final: float) -> str:
 
 
 def _same(a: pd.DataFrame, b: pd.DataFrame) -> None:
-    a, b = a.drop(columns="wall_s"), b.drop(columns="wall_s")
+    a, b = a.drop(columns=["wall_s", "cpu_s"]), b.drop(columns=["wall_s", "cpu_s"])
     pd.testing.assert_frame_equal(a, b, check_exact=True)
 
 
