@@ -18,7 +18,7 @@ from ..experiment.cases import COORDS, run_case
 from ..experiment.summary import case_summary
 from ..model.payload import PARAM_NAMES
 from ..scenario import validate as V
-from ..scenario.checks import prepare
+from ..scenario.checks import Prepared, prepare
 from .plan import RunPlan
 
 __all__ = ["execute_run", "METRIC_COLUMNS", "VERDICTS"]
@@ -88,7 +88,7 @@ def execute_run(plan: RunPlan) -> dict:
     with _LOCK:
         try:
             sc = plan.build()
-            prep = prepare(sc)[0]
+            prep = _prepare(sc, plan)
             row.update(_applied(sc, plan))
             res = _simulate(prep)
         except FlexpinError as exc:
@@ -117,6 +117,19 @@ def execute_run(plan: RunPlan) -> dict:
     row["wall_s"] = time.perf_counter() - t0
     row["cpu_s"] = time.process_time() - c0  # this process's CPU time: what the run costs on an idle core
     return row
+
+
+def _prepare(sc, plan: RunPlan) -> Prepared:
+    """The run's arm, payload and trajectory.  The path and gain checks of
+    :func:`flexpin.scenario.prepare` (a third of a 30 s run's set-up) are repeated only when a swept
+    field can change their outcome: the robot or the trajectory (the planner checked each case's
+    first run; the gains are designed again, and checked, by the run itself)."""
+    fields = [c.removesuffix(":scale") for c in plan.values]
+    if any(f.startswith(("robot.", "trajectory.")) for f in fields):
+        return prepare(sc)[0]
+    payload = sc.payload.build()
+    arm = sc.robot.build(payload)
+    return Prepared(sc, arm, payload, sc.trajectory.build(arm.rigid))
 
 
 def _simulate(prep):
