@@ -63,7 +63,7 @@ def _boundary(st: dict) -> list[str]:
         "Bisection on the payload mass (the paper's payload scaled linearly, c_t and J_t with m_t) between "
         "375 kg and 1 500 kg on the paper's manoeuvre, the low end halved (up to three times) while both ends "
         "have the same verdict; a run is stable when it reaches t_final without the divergence checks "
-        f"stopping it ({st['runs']} runs, {_f(st['wall_s'])} s on {st['backend']})."
+        f"stopping it ({st['runs']} runs; this call {_f(st['wall_s'])} s on {st['backend']})."
     )
     L.append("")
     rows = []
@@ -118,7 +118,7 @@ def _stiffness(st: dict) -> list[str]:
     L = ["### Boom stiffness and the paper's accuracy claims", ""]
     L.append(
         "The three laws on the 15 t payload with both booms' EI_y, EI_z, EA and GJ multiplied by the same factor "
-        f"({st['runs']} runs, {_f(st['wall_s'])} s).  Criteria as in the claims table of `flexpin reproduce`: "
+        f"({st['runs']} runs; this call {_f(st['wall_s'])} s).  Criteria as in the claims table of `flexpin reproduce`: "
         f"{nums['criteria']['fixed_vs_pd']}; {nums['criteria']['adaptive_vs_fixed']}.  Figure: "
         "`stiffness/stiffness_ratios.png`."
     )
@@ -141,8 +141,8 @@ def _stiffness(st: dict) -> list[str]:
         t,
         [
             "stiffness",
-            "max |ρ−F(θ)| fixed (m)",
-            "max |ρ−F(θ)| PD (m)",
+            "max ‖ρ−F(θ)‖ fixed (m)",
+            "max ‖ρ−F(θ)‖ PD (m)",
             "PD/fixed (smallest)",
             "≥ 10",
             "fixed/adaptive (geo. mean)",
@@ -231,7 +231,7 @@ def _montecarlo(st: dict) -> list[str]:
         f"{n['runs']} runs of the adaptive law on the paper's manoeuvre with the payload's mass, first moment "
         "and inertia each multiplied by an independent factor drawn uniformly in [0.5, 1.5] (a draw that is not a "
         f"physical body is drawn again: {_f(n['attempts_mean'])} draws per run on average); "
-        f"{_f(st['wall_s'])} s on {st['backend']}.  Plots: `montecarlo/rms_hist.png`, `montecarlo/verdict_*.png`."
+        f"this call {_f(st['wall_s'])} s on {st['backend']}.  Plots: `montecarlo/rms_hist.png`, `montecarlo/verdict_*.png`."
     )
     L.append("")
     L.append(

@@ -201,10 +201,8 @@ def test_search_extends_its_bracket_while_both_ends_agree(tmp_path):
     assert t[8.0] == "stable" and t[12.0] == "stable"  # the given bracket holds no boundary
     assert b["found"] and b["unstable"] < 8.0 and b["width"] <= 3.0
     assert 4.0 in t.index or 2.0 in t.index  # it was extended by halving the low end
-    # the same boundary (the two final brackets overlap) as a search in a bracket that holds it from the start
-    f2 = _file(tmp_path, SEARCH.replace("low = 1.5", "low = 1.0").replace("high = 12.0", "high = 8.0"), 1.6)
-    b2 = sweep(f2, tmp_path / "direct", workers=1, progress=False, plots=False).search["t"]
-    assert max(b["unstable"], b2["unstable"]) < min(b["stable"], b2["stable"])
+    # every run's verdict agrees with the final bracket (the verdict is monotone in T here)
+    assert (t[t.index <= b["unstable"]] == "unstable").all() and (t[t.index >= b["stable"]] == "stable").all()
 
 
 def test_a_lost_pool_worker_keeps_the_finished_runs(tmp_path):
