@@ -145,9 +145,7 @@ class _Dask:
         d = self.distributed
         try:
             done, _ = d.wait(list(pending), timeout=timeout, return_when="FIRST_COMPLETED")
-        except d.TimeoutError:
-            return []
-        except TimeoutError:
+        except (TimeoutError, getattr(d, "TimeoutError", TimeoutError)):
             return []
         out = []
         for f in done:
@@ -158,7 +156,7 @@ class _Dask:
                 out.append((f, RunLost(f"{plan.run_id}: cancelled")))
             else:
                 exc = f.exception()
-                if isinstance(exc, d.KilledWorker) or "KilledWorker" in type(exc).__name__:
+                if "KilledWorker" in type(exc).__name__:
                     out.append((f, RunLost(f"{plan.run_id}: its Dask workers were lost ({exc})")))
                 else:
                     raise exc

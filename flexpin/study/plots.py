@@ -62,21 +62,31 @@ def sweep_plots(df, spec, out) -> list[Path]:
         col = _value_column(df, p)
         if col not in df.columns:
             continue
-        fig, ax = plt.subplots(figsize=(7, 3.6), constrained_layout=True)
+        fig, ax = plt.subplots(figsize=(7, 4), constrained_layout=True)
         cases = list(dict.fromkeys(df["case"]))
+        markers = "osD^v<>ph*"
         for j, case in enumerate(cases):
             sub = df[df["case"] == case]
-            y = np.full(len(sub), float(j))
             for verdict, color in _COLORS.items():
                 m = (sub["verdict"] == verdict).to_numpy()
                 if m.any():
-                    x = sub[col].to_numpy()[m]
-                    ax.scatter(x, y[m], c=color, s=22, label=verdict if j == 0 else None, alpha=0.75)
-        ax.set_yticks(range(len(cases)), cases)
+                    label = verdict if len(cases) == 1 else f"{case}: {verdict}"
+                    y = sub["rms_position"].to_numpy(dtype=float)[m]
+                    ax.scatter(
+                        sub[col].to_numpy()[m],
+                        y,
+                        c=color,
+                        marker=markers[j % len(markers)],
+                        s=24,
+                        alpha=0.75,
+                        label=label,
+                    )
         ax.set_xlabel(col)
+        ax.set_ylabel("RMS position error norm (m)")
+        ax.set_yscale("log")
         if _numeric(df, col) and (df[col] > 0).all() and df[col].max() / df[col].min() > 20:
             ax.set_xscale("log")
-        ax.set_title(f"verdict against {col}")
+        ax.set_title(f"verdict against {col} (unstable runs: RMS up to the divergence)")
         ax.legend(loc="best", fontsize=8)
         files.append(out / f"verdict_{_safe(col)}.png")
         fig.savefig(files[-1], dpi=110)

@@ -4,6 +4,7 @@ the other sentence when they say otherwise), and the stiffness figure."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 __all__ = ["render_studies", "stiffness_figure"]
@@ -208,6 +209,15 @@ def _stiffness(st: dict) -> list[str]:
         )
     else:
         L.append("- At no stiffness run do both claims hold together.")
+    norms = {
+        law: [math.sqrt(sum(r["rms"][law][c] ** 2 for c in _COORDS[:3])) for r in rows]
+        for law in ("pd", "fixed", "adaptive")
+    }
+    L.append(
+        f"- From ×{r1['multiplier']:g} to ×{rows[-1]['multiplier']:g} the RMS position error norm goes from "
+        + "; ".join(f"{_f(v[0])} to {_f(v[-1])} m ({law}, ×{_f(v[0] / v[-1], 2)} smaller)" for law, v in norms.items())
+        + "."
+    )
     incr = all(b["pd_over_fixed_min"] >= a["pd_over_fixed_min"] for a, b in zip(rows, rows[1:]))
     decr_dfl = all(b["max_tip_deflection"]["fixed"] <= a["max_tip_deflection"]["fixed"] for a, b in zip(rows, rows[1:]))
     if incr and decr_dfl:

@@ -238,8 +238,13 @@ def sweep(
     cases = case_dicts(sc, t_final)
     plans = plan_runs(sc, spec, t_final)
     out = Path(out).expanduser()
-    _prepare_dir(out, spec, cases, resume, sc.source)
-    backend = make_backend(workers, client, scheduler)
+    V.check_writable_dir(out, "--out")
+    backend = make_backend(workers, client, scheduler)  # a scheduler that cannot be reached: before any file
+    try:
+        _prepare_dir(out, spec, cases, resume, sc.source)
+    except BaseException:
+        backend.close()
+        raise
     records = load_records(out)
     ran: list[str] = []
     lost: list[str] = []

@@ -129,8 +129,9 @@ def test_montecarlo_seeds_and_applied_values_recorded_and_dask_identical(tmp_pat
     assert np.allclose(t["applied.J_yy"], 515e3 * t["payload.inertia:scale"], rtol=1e-12)
     assert np.allclose(t["applied.c_x"], 75000.0, rtol=1e-12)  # first moment not swept: kept
     assert (t["controller.mu"] < 0.999).all() and t["controller.mu"].nunique() == 4
-    # the first N draws of --runs are the first N of the full sweep
-    part = sweep(f, tmp_path / "part", workers=1, runs=2, progress=False, plots=False)
+    # the first N draws of --runs are the first N of the full sweep, here through --scheduler ADDRESS
+    part = sweep(f, tmp_path / "part", scheduler=dask_client.scheduler.address, runs=2, progress=False, plots=False)
+    assert part.backend.startswith("Dask scheduler")
     _same(part.table, t.iloc[:2].reset_index(drop=True))
 
 
