@@ -252,6 +252,10 @@ def sweep_runs(repeat: int) -> None:
             flush=True,
         )
         for case, b in (last.search or {}).items():
+            sub = t[t["case"] == case].sort_values("index")
+            # a search is sequential within a case: its two ends in parallel, then one run per step
+            path = sub["cpu_s"].iloc[:2].max() + sub["cpu_s"].iloc[2:].sum()
+            print(f"    {case}: {len(sub)} runs, critical path {path:.1f} s of CPU time", end="; ")
             if b.get("found"):
                 print(f"    {case}: stable at {b['stable']:.6g} kg, unstable at {b['unstable']:.6g} kg")
             else:
