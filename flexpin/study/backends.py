@@ -10,6 +10,7 @@ from __future__ import annotations
 import concurrent.futures as cf
 import os
 import signal
+import time
 
 from ..errors import InputError
 from .execute import execute_run
@@ -33,6 +34,12 @@ def _ignore_sigint() -> None:
     # Ctrl-C goes to the whole process group: the sweep's own process handles it (it keeps the
     # finished runs and lets the running ones end); the pool's processes ignore it
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _started() -> int:
+    # busy long enough that each of the first submissions finds no idle worker and forks one
+    time.sleep(0.1)
+    return os.getpid()
 
 
 class _Inline:
@@ -73,6 +80,10 @@ class _Pool:
         )
         self.name = f"{workers} local processes"
         self.futs = {}
+        # fork every worker now, before the progress bar's thread exists (a fork copies only the
+        # forking thread, and a lock another thread held would stay held in the child)
+        for f in [self.ex.submit(_started) for _ in range(workers)]:
+            f.result()
 
     def submit(self, plan):
         f = self.ex.submit(execute_run, plan)
