@@ -228,3 +228,12 @@ def test_a_lost_pool_worker_keeps_the_finished_runs(tmp_path):
     assert "rerun with --resume" in str(ei.value)
     res = sweep(f, out, workers=1, progress=False, plots=False, resume=True)
     assert sorted(res.ran) == sorted(ei.value.missing) and len(res.table) == 4
+
+
+@pytest.mark.parametrize("name,n", [("boom-stiffness", 15), ("payload-boundary", 15)])
+def test_the_other_packaged_sweeps_run(tmp_path, name, n):
+    # 0.1 s runs: every verdict is stable, so the boundary search extends its bracket to the end
+    out = tmp_path / name
+    assert main(["sweep", name, "--out", str(out), "--t-final", "0.1", "--workers", "1", "--quiet"]) == 0
+    t = flexpin.load_sweep(out)
+    assert len(t) == n and (t["verdict"] == "stable").all()
