@@ -421,12 +421,12 @@ def _explanation(summary: dict) -> list[str]:
     sc = pd.get("joint_sign_changes")
     if sc and len(sc) >= 3 and sc[2]:
         out.append(
-            f"**PD law.** With errors of decimetres the PD run leaves the joint path far behind (max |θ3 − θ3d| = "
+            f"**PD law.** With tip position errors up to {_f(_max3(pd.get('max_position')), 2)} m the PD run "
+            f"leaves the joint path (max |θ3 − θ3d| = "
             f"{_f(pd['max_joint_deviation'][2], 2)} rad): the elbow (θ3) passes through straight — a singular "
             f"configuration of the three parallel pitch joints — at t ≈ "
             + ", ".join(_f(x, 3) for x in sc[2])
-            + " s, which is where the sharp swings of the PD rate errors "
-            "(Fig. 5) are."
+            + " s (compare the PD rate errors of Fig. 5 at those times)."
             + (
                 "  It still ends in the reference's joint configuration θ(T) (final max |θ − θ_d| = "
                 + _f(max(pd["final_joint_deviation"]), 2)
@@ -516,3 +516,8 @@ def _floor_clause(ad: dict, off: dict) -> str:
             f"this floor ({_f(floor, 2)} m)"
         )
     return f"; the adaptive run's position error after t = 10 s reaches {_f(late, 2)} m, above twice this floor"
+
+
+def _max3(d: dict | None) -> float | None:
+    """The largest of the x, y, z entries (None without them)."""
+    return max(float(d[k]) for k in _COORDS[:3]) if d else None
