@@ -25,6 +25,8 @@ Tables and keys (every key optional)::
     [output]      dir (relative to the working folder), name, files = ["npz", "csv"]
     [[cases]]     a sweep: each case has a name and overrides any of the above (payload.mass
                   alone scales the base payload linearly)
+    [sweep]       grids, Monte-Carlo draws and searches over these fields: read by
+                  ``flexpin sweep`` (:mod:`flexpin.study.spec`), refused here
 
 Python API: :func:`load_scenario`, :func:`check_scenario`, :func:`run`; command line: ``flexpin run``
 and ``flexpin check`` (:func:`add_cli`).  Bad input raises :class:`~flexpin.errors.InputError`
