@@ -247,7 +247,12 @@ def plan_runs(scenario: Scenario, spec: SweepSpec, t_final: float | None = None,
     plans: list[RunPlan] = []
     for case, full in _case_dicts(scenario, t_final):
         for i, p in enumerate(spec.parameters):
-            resolve_field(full, p.field, f"sweep.parameters[{i}].field")
+            base = resolve_field(full, p.field, f"sweep.parameters[{i}].field")
+            if spec.mode != "grid" and not p.scale and isinstance(base, (list, tuple)):
+                raise InputError(
+                    f"sweep.parameters[{i}].scale: {p.field} is not one number; a drawn or searched value "
+                    f"multiplies it with scale = true"
+                )
         if spec.mode == "grid":
             points = itertools.islice(itertools.product(*[p.values for p in spec.parameters]), spec.n_points())
             rows = [(k, list(v), 1, None) for k, v in enumerate(points)]

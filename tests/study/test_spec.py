@@ -65,6 +65,10 @@ BAD = [
         "tolerance",
     ),
     ('[sweep]\nmode = "spiral"\n', "sweep.mode"),
+    (
+        _mc('field = "payload.inertia"\ndistribution = "uniform"\nlow = 0.5\nhigh = 1.5'),
+        "sweep.parameters[0].scale: payload.inertia is not one number",
+    ),
 ]
 
 
