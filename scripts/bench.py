@@ -5,6 +5,7 @@
     python scripts/bench.py --reference     # also rtol = 1e-9 reference runs (about 8 min) and
                                             # the deviation of every RMS figure from them
     python scripts/bench.py --quick         # per-evaluation costs and the 20 s joint-PD run only
+    python scripts/bench.py --sweeps        # only the sweeps: 200 Monte-Carlo runs, the boundary search
 
 Figures:
 1. µs per dynamics evaluation (forward dynamics, M, h, the fused hot-path pass), per closed-loop
@@ -21,9 +22,6 @@ Figures:
 5. ``flexpin run --controller pd|fixed|adaptive`` and ``flexpin reproduce`` as a user runs them
    (a new process: imports, numba's kernels from its cache, the run, its files).
 6. ``flexpin reproduce`` wall time (2 workers), without and with the diagnostic runs.
-8. ``--first-use``: README's first command after ``pip install`` in a fresh clone, measured on a
-   copy of the package with an empty numba cache (``flexpin reproduce`` with the kernels compiled
-   on first use), then again with the cache filled.
 7. Laws written in Python on the compiled plant (``--python-laws``, issue 17's targets; fastest of
    --repeat [median], each next to its accuracy against an rtol = 1e-9 run of the same case):
    the SRMS with the 15 t payload under open-loop torques as a plain torque function, the planar
@@ -31,6 +29,13 @@ Figures:
    under open-loop torques, and the paper's fixed-parameter run with the law as a ``Controller``
    subclass in plain numpy (its analytic Jacobian, and the default finite differences) against
    the built-in law.
+8. ``--first-use``: README's first command after ``pip install`` in a fresh clone, measured on a
+   copy of the package with an empty numba cache (``flexpin reproduce`` with the kernels compiled
+   on first use), then again with the cache filled.
+9. Sweeps (``--sweeps`` runs only this section): the machine (cores, load), then
+   ``flexpin.sweep`` of the packaged ``payload-montecarlo`` (200 adaptive 30 s runs) and
+   ``payload-boundary`` (the bisection of the three gain sets) on every core: wall time (fastest
+   of --sweep-repeat [median]), runs, steps and the CPU time of the runs themselves.
 """
 
 from __future__ import annotations
@@ -346,12 +351,61 @@ def first_use() -> None:
                 print(f"  {label:34s}: {time.perf_counter() - t0:6.1f} s", flush=True)
 
 
+def machine() -> str:
+    import platform
+
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except AttributeError:
+        cores = os.cpu_count()
+    load = ", ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "?"
+    return f"{platform.node()} ({platform.machine()}, {cores} cores, Python {platform.python_version()}), load average {load}"
+
+
+def sweep_runs(repeat: int) -> None:
+    """The packaged sweeps as ``flexpin sweep`` runs them (a process pool on every core; numba's
+    kernels from its cache, so warm after the first use in this worktree)."""
+    print(f"\nsweeps on {machine()}:", flush=True)
+    for name, what in (
+        ("payload-montecarlo", "200 adaptive 30 s runs, m_t, c_t, J_t within +-50 %"),
+        ("payload-boundary", "bisection to 25 kg, 3 gain sets"),
+    ):
+        w, last = [], None
+        for _ in range(repeat):
+            with tempfile.TemporaryDirectory() as d:
+                t0 = time.perf_counter()
+                last = flexpin.sweep(name, d, progress=False, plots=False)
+                w.append(time.perf_counter() - t0)
+        t = last.table
+        workers = int(last.backend.split()[0]) if last.backend[0].isdigit() else 1
+        print(
+            f"  {name:20s} ({what}): {min(w):6.1f} s [{np.median(w):.1f}] on {last.backend}; {len(t)} runs, "
+            f"{int(t['n_steps'].sum())} steps; the runs' wall time {t['wall_s'].sum():.1f} s in all "
+            f"({t['wall_s'].median():.2f} s median, {t['wall_s'].max():.2f} s max), their CPU time "
+            f"{t['cpu_s'].sum():.1f} s ({t['cpu_s'].median():.2f} s median), i.e. {t['cpu_s'].sum() / workers:.1f} s "
+            f"on {workers} idle cores",
+            flush=True,
+        )
+        for case, b in (last.search or {}).items():
+            sub = t[t["case"] == case].sort_values("index")
+            # a search is sequential within a case: its two ends in parallel, then one run per step
+            path = sub["cpu_s"].iloc[:2].max() + sub["cpu_s"].iloc[2:].sum()
+            print(f"    {case}: {len(sub)} runs, critical path {path:.1f} s of CPU time", end="; ")
+            if b.get("found"):
+                print(f"    {case}: stable at {b['stable']:.6g} kg, unstable at {b['unstable']:.6g} kg")
+            else:
+                print(f"    {case}: no boundary ({b.get('reason')})")
+    print(f"  load average after: {machine().rsplit('load average ', 1)[1]}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--reference", action="store_true", help="also run rtol = 1e-9 references (slow)")
     ap.add_argument("--quick", action="store_true", help="evaluation costs and the joint-PD run only")
     ap.add_argument("--t-final", type=float, default=20.0, help="length of the joint-PD run (s)")
     ap.add_argument("--repeat", type=int, default=3, help="runs per paper case (the fastest is reported)")
+    ap.add_argument("--sweeps", action="store_true", help="only the sweeps section (9)")
+    ap.add_argument("--sweep-repeat", type=int, default=1, help="runs of each sweep (the fastest is reported)")
     ap.add_argument("--python-laws", action="store_true", help="only the laws written in Python (section 7)")
     ap.add_argument("--first-use", action="store_true", help="only the first-use timing (section 8; ~5 min)")
     args = ap.parse_args()
@@ -361,6 +415,9 @@ def main() -> None:
         return
     if args.first_use:
         first_use()
+        return
+    if args.sweeps:
+        sweep_runs(max(1, args.sweep_repeat))
         return
 
     arm = flexpin.srms(payload=flexpin.Payload.paper())
@@ -386,6 +443,7 @@ def main() -> None:
     cli_run(max(1, args.repeat))
     reproduce_runs()
     python_law_runs(max(1, args.repeat))
+    sweep_runs(max(1, args.sweep_repeat))
 
 
 if __name__ == "__main__":

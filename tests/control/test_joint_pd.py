@@ -6,8 +6,10 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from _numeric import central_jacobian
+
 import flexpin
-from flexpin import Controller, JointPDController, Measurement
+from flexpin import JointPDController, Measurement
 from flexpin.errors import InputError
 
 
@@ -29,7 +31,7 @@ def test_output_and_jacobian(setup):
     assert_allclose(tau, Kp * (th - y.theta) + Kd * (thd - y.theta_dot), rtol=1e-14)
     assert zd.size == 0
     exact = c.jacobian(7.0, y, np.zeros(0))
-    numeric = Controller.jacobian(c, 7.0, y, np.zeros(0))  # central differences of output
+    numeric = central_jacobian(c, 7.0, y, np.zeros(0))
     for a, b in zip(exact, numeric):
         assert a.shape == b.shape
         if b.size:

@@ -5,12 +5,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from _numeric import central_jacobian
+
 import flexpin
 from flexpin import control as C
 from flexpin.control import gains as G
 from flexpin.control import payload_regressor as R
 from flexpin.errors import InputError
-from flexpin.control.base import Controller, Measurement
+from flexpin.control.base import Measurement
 from flexpin.model.payload import cross_op, mass_matrix_from_params
 
 
@@ -212,7 +214,7 @@ def test_analytic_jacobian_matches_finite_differences(setup, name):
         # ~ 1e-16·|τ|/1e-7 ≈ 1e-3 of the sensitivity
         z = G._estimate_scale(pl.params) * rng.uniform(0.5, 1.5, 10) if name == "adaptive" else np.zeros(0)
         A = c.jacobian(4.1, y, z)
-        B = Controller.jacobian(c, 4.1, y, z)  # the base class's central differences
+        B = central_jacobian(c, 4.1, y, z)
         for a_, b_ in zip(A, B):
             assert a_.shape == b_.shape
             if b_.size:
