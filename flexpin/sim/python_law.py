@@ -193,18 +193,21 @@ class PythonLaw:
 
 def _forward_differences(fn, t, q, v, tau0):
     """∂τ/∂q, ∂τ/∂q̇ of a torque function by forward differences from τ0 = fn(t, q, v) (2 n calls,
-    steps 1e-7·max(1, |x_i|): the Python path's :meth:`~flexpin.sim.closed_loop._ClosedLoop._fd_torque`)."""
-    n, nj = q.size, tau0.size
-    dq, dv = np.empty((nj, n)), np.empty((nj, n))
+    steps 1e-7·max(1, |x_i|); each call gets arrays of its own)."""
+    n = q.size
+    h = 1e-7 * np.maximum(1.0, np.abs(np.concatenate([q, v])))
+    J = np.empty((tau0.size, 2 * n))
     for i in range(n):
-        hq = 1e-7 * max(1.0, abs(q[i]))
-        e = np.zeros(n)
-        e[i] = hq
-        dq[:, i] = (np.asarray(fn(t, q + e, v), dtype=float) - tau0) / hq
-        hv = 1e-7 * max(1.0, abs(v[i]))
-        e[i] = hv
-        dv[:, i] = (np.asarray(fn(t, q, v + e), dtype=float) - tau0) / hv
-    return dq, dv
+        qp = q.copy()
+        qp[i] += h[i]
+        J[:, i] = fn(t, qp, v)
+    for i in range(n):
+        vp = v.copy()
+        vp[i] += h[n + i]
+        J[:, n + i] = fn(t, q, vp)
+    J -= tau0[:, None]
+    J /= h
+    return J[:, :n], J[:, n:]
 
 
 def _law_pass(handle: int) -> int:
