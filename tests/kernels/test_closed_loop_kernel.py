@@ -244,14 +244,18 @@ def test_whole_runs_agree_step_for_step(arm, setup, law):
             assert np.abs(A - B).max() <= 0.05 * np.abs(B - R).max(), name
 
 
-def test_other_laws_keep_the_python_path(arm, setup):
+def test_other_laws_are_called_back_from_the_compiled_loop(arm, setup):
+    """A law with no packed form (a torque function, a controller configured beyond the kernels'
+    μ-tip law, a subclass) runs on the compiled plant, called back (flexpin.sim.python_law);
+    Radau and compiled=False keep the Python evaluation path."""
     kin, traj, gains, laws = setup
     pd = laws["pd"]
     fn = flexpin.simulate(arm, lambda t, q, v: -2e5 * q[:6] - 2e6 * v[:6], 0.05)
-    assert not fn.stats["compiled"]
+    assert fn.stats["compiled"]
     rho = flexpin.PDController(kin, traj, gains, P_t_of="rho")
     assert rho._law_data() is None
-    assert not flexpin.simulate(arm, rho, 0.05).stats["compiled"]
+    assert flexpin.simulate(arm, rho, 0.05).stats["compiled"]
+    assert not flexpin.simulate(arm, rho, 0.05, compiled=False).stats["compiled"]
     assert not flexpin.simulate(arm, pd, 0.05, method="radau").stats["compiled"]
 
     class Subclassed(flexpin.PDController):  # may change output(): never compiled

@@ -81,7 +81,9 @@ def _replay(arm, path, t_final, rtol, dt_tau=2e-3, every=10):
     prescribed run's torques (samples every ``dt_tau``) by cubic splines, one on each side of the
     end of the cycloid T, where θ⃛ and so τ̇ jump (one spline across that kink would limit the
     agreement to its O(dt_tau²) error); compared every ``every`` samples."""
-    pres = flexpin.simulate(arm, None, t_final, prescribed=path, dt_out=dt_tau, rtol=rtol)
+    # (the unit error norm: these checks measure the formulation's consistency, at tolerances
+    # calibrated on every state's error, fast modes included)
+    pres = flexpin.simulate(arm, None, t_final, prescribed=path, dt_out=dt_tau, rtol=rtol, atol="unit")
     assert pres.ok, pres.message
     T = path.T
     i = int(np.searchsorted(pres.t, T - 1e-12))
@@ -91,7 +93,7 @@ def _replay(arm, path, t_final, rtol, dt_tau=2e-3, every=10):
     def torque(t, q, v):
         return before(t) if t <= T else after(t)
 
-    driven = flexpin.simulate(arm, torque, t_final, dt_out=dt_tau * every, rtol=rtol)
+    driven = flexpin.simulate(arm, torque, t_final, dt_out=dt_tau * every, rtol=rtol, atol="unit")
     assert driven.ok, driven.message
     nj = arm.n_joints
     q, v = pres.q[::every], pres.v[::every]
@@ -165,7 +167,7 @@ def test_work_of_the_torques_is_the_energy_change(small, small_path):
     """Undamped: ∫ τ·θ̇ dt = Δ(½ q̇ᵀ M q̇ + ½ q_eᵀ K q_e) along the run, to 2e-8 of the energy
     change (32 J): Simpson's rule on 1 ms samples is good to 1.3e-7 J here (measured against
     a rtol 1e-9 run), the rtol 1e-8 integration adds about as much (1.5e-7 J in all)."""
-    res = flexpin.simulate(small, None, 1.2, prescribed=small_path, dt_out=1e-3, rtol=1e-8)
+    res = flexpin.simulate(small, None, 1.2, prescribed=small_path, dt_out=1e-3, rtol=1e-8, atol="unit")
     nj = small.n_joints
     power = np.einsum("ij,ij->i", res.tau, res.v[:, :nj])
     work = cumulative_simpson(power, x=res.t, initial=0.0)
@@ -184,23 +186,23 @@ def test_pinocchio_path_radau_and_damping(two_link_urdf):
     at the final pose; measured 0.143 against 0.155 after 1.5 s, the test runs 1 s of rest)."""
     arm = _two_link(two_link_urdf)
     path = flexpin.CycloidalTrajectory(arm.rigid, [0.6, -0.5], 0.5)
-    a = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-6)
+    a = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-6, atol="unit")
     arm.compiled_dynamics = False
     try:
-        b = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-6)
+        b = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-6, atol="unit")
     finally:
         arm.compiled_dynamics = True
     assert a.stats["n_steps"] == b.stats["n_steps"]
     np.testing.assert_allclose(b.q, a.q, rtol=0, atol=1e-12)
     np.testing.assert_allclose(b.tau, a.tau, rtol=1e-10, atol=1e-10 * np.abs(a.tau).max())
-    c = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-6, method="radau")
+    c = flexpin.simulate(arm, None, 0.5, prescribed=path, rtol=1e-6, atol="unit", method="radau")
     assert c.ok and c.stats["method"] == "radau"
     assert np.abs(c.q - a.q).max() < 1e-5  # (two integrations to rtol = atol = 1e-6)
     damped = _two_link(two_link_urdf, damping_ratio=0.05)
     nj, T, t_final = arm.n_joints, path.T, 1.5
     energies = []
     for a in (arm, damped):
-        r = flexpin.simulate(a, None, t_final, prescribed=path, rtol=1e-7)
+        r = flexpin.simulate(a, None, t_final, prescribed=path, rtol=1e-7, atol="unit")
         rest = r.t >= T - 1e-12
         energies.append(np.array([sum(a.energy(q, v)) for q, v in zip(r.q[rest], r.v[rest])]))
     free, decaying = energies
