@@ -81,9 +81,9 @@ class PythonLaw:
 
     # ------------------------------------------------------------------ the packed law
     def law_data(self) -> LawData:
-        """The law packed for the kernels: kind PY_STATE or PY_MEASURED with this object's
-        buffers; the built-in laws' fields hold placeholders of the same types (one compiled
-        specialisation for every law)."""
+        """The law packed for the kernels: kind PY_STATE, PY_MEASURED or (a sampled law) PY_HELD
+        with this object's buffers; the built-in laws' fields hold placeholders of the same types
+        (one compiled specialisation for every law)."""
         cd = self.arm._chain
         rigid = RigidChain(cd.jtype, cd.axis, cd.relR, cd.relp, cd.ee, cd.eeR, cd.eep, cd.nq)  # (unused)
         zero66 = np.zeros((6, 6))
@@ -95,7 +95,7 @@ class PythonLaw:
             rigid,
             zj,
             zj.copy(),
-            self.sampled.T if self.sampled is not None else 1.0,  # (T: a sampled law's period)
+            1.0,
             0.0,
             zero66,
             zero66,
