@@ -72,7 +72,7 @@ class DigitalLoop:
     rate: float
     noise: dict = field(default_factory=dict)
     quantization: dict = field(default_factory=dict)
-    torque_limit: object = None
+    torque_limit: float | np.ndarray | None = None
     seed: int = 0
 
     def __post_init__(self):

@@ -254,6 +254,8 @@ def _integrate(loop, kargs, python_law, x0, t_out, t_final, rtol, atol, max_step
     if python_law is not None and python_law.error is not None:
         python_law.partial = (X[:1], 0.0, dict(n_steps=0, nfev=1, njev=0, nlu=0, n_rejected=0))
         raise python_law.error
+    if python_law is not None:
+        python_law.partial = None  # (set again only where the law itself stops the run)
     if not (np.all(np.isfinite(end[2])) and np.all(np.isfinite(end[3]))):
         why = loop.euler_explanation(0.0, y) or "the closed loop is not finite at the initial state"
         return (
