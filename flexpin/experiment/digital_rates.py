@@ -26,6 +26,8 @@ from .summary import case_summary
 
 #: rates of the tracking table (Hz)
 RATES = (20000.0, 10000.0, 5000.0, 2000.0, 1000.0, 500.0, 200.0, 100.0, 50.0)
+#: the top of the search (Hz)
+HIGHEST = 40000.0
 
 
 def _run(controller: str, rate: float | None, t_final: float) -> dict:
@@ -50,7 +52,7 @@ def _run(controller: str, rate: float | None, t_final: float) -> dict:
 
 
 def lowest_stable_rate(
-    controller: str, lo: float = 50.0, hi: float = 40000.0, rel_tol: float = 0.02, t_screen: float = 2.0
+    controller: str, lo: float = 50.0, hi: float = HIGHEST, rel_tol: float = 0.02, t_screen: float = 2.0
 ) -> tuple[float | None, list[dict]]:
     """The lowest rate (Hz) at which ``controller`` survives the first ``t_screen`` seconds, by
     bisection in log(rate) between ``lo`` and ``hi`` to ``rel_tol``.
@@ -88,13 +90,14 @@ def lowest_stable_rate(
 
 def _study_one(controller: str, rates, t_final: float, t_screen: float) -> dict:
     rate, screens = lowest_stable_rate(controller, t_screen=t_screen)
-    out = dict(controller=controller, boundary_hz=rate, screening=screens, confirmed=None, tracking=[])
-    if rate is not None:  # the whole manoeuvre at the boundary (moved up by 10 % while it fails)
-        for _ in range(5):
+    out = dict(controller=controller, boundary_hz=None, screened_hz=rate, screening=screens, confirmed=None)
+    out["tracking"] = []
+    if rate is not None:  # the whole manoeuvre from the screened boundary up, by 25 % steps
+        while True:
             full = _run(controller, rate, t_final)
-            if full["status"] == "ok":
+            if full["status"] == "ok" or rate * 1.25 > HIGHEST:
                 break
-            rate *= 1.1
+            rate *= 1.25
         out["confirmed"] = full
         out["boundary_hz"] = rate if full["status"] == "ok" else None
     b = out["boundary_hz"]
@@ -156,18 +159,27 @@ def section_markdown(study: dict) -> str:
     lines = ["## Digital control", ""]
     lines.append(
         "Each law sampled at a fixed rate with a zero-order hold (its own states by forward Euler), on "
-        "the paper's 15 t manoeuvre.  The boundary is a bisection on 2 s screening runs, confirmed on the "
-        "whole manoeuvre."
+        "the paper's 15 t manoeuvre.  The boundary is a bisection on 2 s screening runs, then runs of the "
+        "whole manoeuvre from that rate up, in 25 % steps, until one stays stable."
     )
     lines.append("")
     for c, s in study.items():
         b = s["boundary_hz"]
         cont = s["continuous"]
-        if b is None:
-            lines.append(f"- **{c}**: no stable rate up to 40 kHz was found.")
-            continue
         conf = s["confirmed"]
+        if b is None and s.get("screened_hz") is None:
+            lines.append(f"- **{c}**: no rate up to {HIGHEST / 1e3:g} kHz survives the screening run.")
+            continue
+        if b is None:
+            lines.append(
+                f"- **{c}**: survives the screening run from {s['screened_hz']:,.0f} Hz, but no rate up to "
+                f"{conf['rate']:,.0f} Hz kept it stable on the whole manoeuvre (there it diverges at "
+                f"{conf['t_end']:.3g} s)."
+            )
+            continue
         msg = f"- **{c}**: stable from {b:,.0f} Hz (T = {1e6 / b:.0f} µs) on the whole manoeuvre"
+        if s.get("screened_hz") is not None and b > 1.01 * s["screened_hz"]:
+            msg += f" (the screening run survives from {s['screened_hz']:,.0f} Hz; slower growth shows later)"
         if conf is not None and conf["status"] == "ok" and cont["status"] == "ok":
             ratio = conf["rms_position_m"] / cont["rms_position_m"]
             msg += (
