@@ -93,8 +93,10 @@ def _study_one(controller: str, rates, t_final: float, t_screen: float) -> dict:
     out = dict(controller=controller, boundary_hz=None, screened_hz=rate, screening=screens, confirmed=None)
     out["tracking"] = []
     if rate is not None:  # the whole manoeuvre from the screened boundary up, by 25 % steps
+        out["confirming"] = []
         while True:
             full = _run(controller, rate, t_final)
+            out["confirming"].append(full)
             if full["status"] == "ok" or rate * 1.25 > HIGHEST:
                 break
             rate *= 1.25
@@ -131,7 +133,9 @@ def digital_rate_study(
     Returns
     -------
     dict
-        controller → {boundary_hz, confirmed, screening, tracking, continuous}.
+        controller → {boundary_hz, screened_hz, screening (the bisection's runs), confirming (the
+        whole-manoeuvre runs from the screened rate up), confirmed (the last of them), tracking,
+        continuous}.
     """
     for c in controllers:
         if c not in CONTROLLERS:
