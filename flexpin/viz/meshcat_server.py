@@ -275,7 +275,14 @@ class LiveServer:
         self.visualizer.wait()
 
     def close(self) -> None:
-        """Stop the server (idempotent)."""
+        """Stop the server (idempotent).  The visualizer's zmq socket is closed first, without
+        linger: an open socket of meshcat's class-wide zmq context can hold the interpreter's exit
+        once its server is gone."""
+        vis = getattr(self, "visualizer", None)
+        sock = getattr(getattr(vis, "window", None), "zmq_socket", None)
+        if sock is not None:
+            with contextlib.suppress(Exception):
+                sock.close(linger=0)
         proc = getattr(self, "process", None)
         if proc is not None and proc.poll() is None:
             proc.terminate()
