@@ -268,41 +268,16 @@ def jacobian(
     nj = plant.jtype.shape[0]
     ptr, col, val = T_csr
     K = tangent_stiffness(plant, K, x[:n].copy())  # K + ∂²V_geo/∂q² (K itself without geometric stiffening)
-    if law.kind == PY_HELD:  # a held torque: the plant's Jacobian alone
-        return closed_loop_jacobian(
-            M,
-            project(dtau_q, ptr, col, val, n),
-            project(dtau_v, ptr, col, val, n),
-            K,
-            D,
-            np.zeros((nj, n)),
-            np.zeros((nj, n)),
-            np.zeros((nj, 0)),
-            np.zeros(nj),
-            np.zeros((0, n)),
-            np.zeros((0, n)),
-            np.zeros((0, 0)),
-            np.zeros(0),
-        )
-    if law.kind == PY_STATE:  # a torque of the full state: its Jacobian from Python
-        jac = _python_jacobian(law, t, x[:n].copy(), x[n : 2 * n].copy(), np.zeros(0), rho, rho_dot, tau, zdot)
-        return closed_loop_jacobian(
-            M,
-            project(dtau_q, ptr, col, val, n),
-            project(dtau_v, ptr, col, val, n),
-            K,
-            D,
-            np.ascontiguousarray(jac[:, :n]),
-            np.ascontiguousarray(jac[:, n : 2 * n]),
-            np.zeros((nj, 0)),
-            jac[:, 2 * n].copy(),
-            np.zeros((0, n)),
-            np.zeros((0, n)),
-            np.zeros((0, 0)),
-            np.zeros(0),
-        )
-    if law.kind == TRUE_JACOBIAN:  # a torque of the full state: forward differences, as _fd_torque
-        dtq, dtv, dtau_dt = _truth_torque_derivatives(plant, law, t, x[:n].copy(), x[n : 2 * n].copy(), tau, dt)
+    if law.kind == PY_HELD or law.kind == PY_STATE or law.kind == TRUE_JACOBIAN:
+        # a torque of the full state (none at all for a held one): its ∂τ/∂q, ∂τ/∂q̇, ∂τ/∂t
+        if law.kind == PY_HELD:  # a held torque: the plant's Jacobian alone
+            dtq, dtv, dtau_dt = np.zeros((nj, n)), np.zeros((nj, n)), np.zeros(nj)
+        elif law.kind == PY_STATE:  # its Jacobian from Python
+            jac = _python_jacobian(law, t, x[:n].copy(), x[n : 2 * n].copy(), np.zeros(0), rho, rho_dot, tau, zdot)
+            dtq, dtv = np.ascontiguousarray(jac[:, :n]), np.ascontiguousarray(jac[:, n : 2 * n])
+            dtau_dt = jac[:, 2 * n].copy()
+        else:  # TRUE_JACOBIAN: forward differences, as _fd_torque
+            dtq, dtv, dtau_dt = _truth_torque_derivatives(plant, law, t, x[:n].copy(), x[n : 2 * n].copy(), tau, dt)
         return closed_loop_jacobian(
             M,
             project(dtau_q, ptr, col, val, n),
