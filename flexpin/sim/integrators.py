@@ -434,3 +434,47 @@ def stall_message(h: float, span: float) -> str:
         f"integration stalled: {STALL_STEPS} steps advanced less than {STALL_FRACTION * span:.3g} s "
         f"(step size {h:.3g} s); the closed loop became too stiff or singular to integrate"
     )
+
+
+#: the Rosenbrock methods of :func:`flexpin.simulate` by name (``method="radau"`` is scipy's Radau IIA)
+TABLEAUS = {"rodas4": RODAS4, "rodas5p": RODAS5P, "ros4": ROS4}
+
+
+def start_solver(system, y0, t_final: float, method: str, rtol: float, atol, max_step: float):
+    """The step-by-step integrator of ``system`` from t = 0 and how to read its dense output.
+
+    Parameters
+    ----------
+    system : callable
+        f(t, y), with ``jacobian_and_time_derivative(t, y) -> (∂f/∂y, ∂f/∂t)`` (Rosenbrock) and
+        ``jacobian(t, y)`` (Radau).
+    y0 : ndarray
+    t_final : float
+    method : str
+        A key of :data:`TABLEAUS`, or "radau" (the caller has checked it).
+    rtol, atol, max_step
+        The tolerances and the largest step.
+
+    Returns
+    -------
+    (solver, dense_of)
+        ``dense_of(solver)`` is the continuous extension of its last step, a function of t.
+    """
+    if method in TABLEAUS:
+        solver = Rosenbrock(
+            system,
+            system.jacobian_and_time_derivative,
+            0.0,
+            y0,
+            t_final,
+            rtol=rtol,
+            atol=atol,
+            max_step=max_step,
+            jac_gives_dfdt=True,
+            tableau=TABLEAUS[method],
+        )
+        return solver, lambda s: s.dense
+    from scipy.integrate import Radau  # (imported here: scipy.integrate costs 0.4 s to import)
+
+    solver = Radau(system, 0.0, y0, t_final, rtol=rtol, atol=atol, jac=system.jacobian, max_step=max_step)
+    return solver, lambda s: s.dense_output()

@@ -37,12 +37,11 @@ import pinocchio as pin
 from .._checks import positive, vector
 from ..errors import FlexpinError, InputError, SingularityError
 from ..model.arm import FlexibleArm
-from .integrators import RODAS4, RODAS5P, ROS4, Rosenbrock
+from .integrators import TABLEAUS, start_solver
 from .result import Result
 from .tip_output import tip_quaternions
 from .tolerances import default_atol
 
-_TABLEAUS = {"rodas4": RODAS4, "rodas5p": RODAS5P, "ros4": ROS4}
 _NAMES = ("theta", "theta_dot", "theta_ddot")
 
 
@@ -365,8 +364,8 @@ def simulate_prescribed(
         raise InputError(f"arm: expected a flexpin.FlexibleArm, got {type(arm).__name__}")
     t_final = positive(t_final, "t_final")
     dt_out = positive(dt_out, "dt_out")
-    if method not in _TABLEAUS and method != "radau":
-        raise InputError(f"method: must be one of {sorted(_TABLEAUS) + ['radau']}, got {method!r}")
+    if method not in TABLEAUS and method != "radau":
+        raise InputError(f"method: must be one of {sorted(TABLEAUS) + ['radau']}, got {method!r}")
     sysf = _PrescribedElastic(arm, joint_path(path))
     n, nj, ne = arm.nq, arm.n_joints, arm.n_modes
     th0, thd0, _ = sysf.joint(0.0)
@@ -393,25 +392,8 @@ def simulate_prescribed(
     status, message, t_good, n_steps = "ok", "", 0.0, 0
     wall0 = time.perf_counter()
     solver = None
-    if ne and method in _TABLEAUS:
-        solver = Rosenbrock(
-            sysf,
-            sysf.jacobian_and_time_derivative,
-            0.0,
-            y0,
-            t_final,
-            rtol=rtol,
-            atol=atol,
-            max_step=max_step,
-            jac_gives_dfdt=True,
-            tableau=_TABLEAUS[method],
-        )
-        dense_of = lambda s: s.dense  # noqa: E731
-    elif ne:
-        from scipy.integrate import Radau  # (imported here: scipy.integrate costs 0.4 s to import)
-
-        solver = Radau(sysf, 0.0, y0, t_final, rtol=rtol, atol=atol, jac=sysf.jacobian, max_step=max_step)
-        dense_of = lambda s: s.dense_output()  # noqa: E731
+    if ne:
+        solver, dense_of = start_solver(sysf, y0, t_final, method, rtol, atol, max_step)
     else:  # a rigid arm: nothing to integrate, the torques are the inverse dynamics of the path
         ys = [y0] * n_ok
         t_good = float(t_out[n_ok - 1])
@@ -457,7 +439,7 @@ def simulate_prescribed(
     Q, V, TAU, RHO, RHOD = (np.array([r[i] for r in rows]).reshape(len(T), -1) for i in range(5))
     if solver is None:
         stats_solver = dict(n_steps=0, nlu=0, n_rejected=0)
-    elif method in _TABLEAUS:
+    elif method in TABLEAUS:
         stats_solver = dict(n_steps=n_steps, nlu=solver.stats.nlu, n_rejected=solver.stats.n_rejected)
     else:
         stats_solver = dict(n_steps=n_steps, nlu=int(getattr(solver, "nlu", 0)))

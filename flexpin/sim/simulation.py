@@ -21,7 +21,7 @@ from ..errors import FlexpinError, InputError, SingularityError
 from ..model.arm import FlexibleArm
 from .closed_loop import _ClosedLoop
 from .compiled import _integrate_compiled
-from .integrators import RODAS4, RODAS5P, ROS4, STALL_NEAR_EULER, Rosenbrock
+from .integrators import STALL_NEAR_EULER, TABLEAUS, start_solver
 from .digital import digital_loop, final_sample, held_plant_law, integrate_sampled_python, sampled_outputs
 from .python_law import pack_python_law
 from .prescribed import simulate_prescribed
@@ -164,8 +164,7 @@ def simulate(
     xs = [x0]
     status, message = "ok", ""
     wall0 = time.perf_counter()
-    tableaus = {"rodas4": RODAS4, "rodas5p": RODAS5P, "ros4": ROS4}
-    fast = compiled and method in tableaus and arm._chain is not None
+    fast = compiled and method in TABLEAUS and arm._chain is not None
     law = ctrl._law_data() if fast and sampled is None else None
     if law is not None and law.fcd is not arm._chain and law.kind == TRUE_JACOBIAN:
         law = None  # a truth-side law packed for another arm: called back from the kernels
@@ -177,38 +176,21 @@ def simulate(
         law = python_law.law_data()
         kargs = (arm._chain, np.ascontiguousarray(arm.stiffness), np.ascontiguousarray(arm.damping), law)
     if sampled is not None and law is None:  # a digital loop on the Python path
-        if method not in tableaus:
-            raise InputError(f"method: a digital loop integrates with a Rosenbrock method {sorted(tableaus)}")
+        if method not in TABLEAUS:
+            raise InputError(f"method: a digital loop integrates with a Rosenbrock method {sorted(TABLEAUS)}")
         X, status, message, t_good, counts = integrate_sampled_python(
-            loop, sampled, x0, t_out, t_final, rtol, atol, max_step, tableaus[method], elastic_bound, progress
+            loop, sampled, x0, t_out, t_final, rtol, atol, max_step, TABLEAUS[method], elastic_bound, progress
         )
         xs = list(X)
     elif law is not None:
         X, status, message, t_good, counts = _integrate_compiled(
-            loop, kargs, python_law, x0, t_out, t_final, rtol, atol, max_step, tableaus[method], elastic_bound, progress
+            loop, kargs, python_law, x0, t_out, t_final, rtol, atol, max_step, TABLEAUS[method], elastic_bound, progress
         )
         xs = list(X)
-    elif method in tableaus:
-        solver = Rosenbrock(
-            loop,
-            loop.jacobian_and_time_derivative,
-            0.0,
-            x0,
-            t_final,
-            rtol=rtol,
-            atol=atol,
-            max_step=max_step,
-            jac_gives_dfdt=True,
-            tableau=tableaus[method],
-        )
-        dense_of = lambda s: s.dense  # noqa: E731
-    elif method == "radau":
-        from scipy.integrate import Radau  # (imported here: scipy.integrate costs 0.4 s to import)
-
-        solver = Radau(loop, 0.0, x0, t_final, rtol=rtol, atol=atol, jac=loop.jacobian, max_step=max_step)
-        dense_of = lambda s: s.dense_output()  # noqa: E731
+    elif method in TABLEAUS or method == "radau":
+        solver, dense_of = start_solver(loop, x0, t_final, method, rtol, atol, max_step)
     else:
-        raise InputError(f"method: must be one of {sorted(tableaus) + ['radau']}, got {method!r}")
+        raise InputError(f"method: must be one of {sorted(TABLEAUS) + ['radau']}, got {method!r}")
     k = 1
     n_steps = 0
     python_loop = law is None and sampled is None
@@ -291,7 +273,7 @@ def simulate(
     if sampled is not None:  # the zero-order-hold torque and states, the saturation
         final_sample(sampled, loop, T, X, status)
         taus, Z, extra = sampled_outputs(sampled, T)
-    rosenbrock = method in tableaus
+    rosenbrock = method in TABLEAUS
     if law is not None or sampled is not None:
         stats = dict(
             method=method,
