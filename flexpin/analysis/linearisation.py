@@ -29,7 +29,7 @@ import pinocchio as pin
 
 from .._checks import vector
 from ..model.arm import FlexibleArm
-from ..control.base import Controller, Measurement
+from ..control.base import Controller, Measurement, controller_jacobian
 from ..errors import InputError
 from ..model.payload import PARAM_NAMES
 
@@ -268,7 +268,9 @@ def linearize(
         y = Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
         tau_c, _ = controller.output(t, y, z)
         tau_total = tau_total + np.asarray(tau_c, dtype=float)
-        dtau_dy, dtau_dz, dzd_dy, dzd_dz = (np.asarray(a, dtype=float) for a in controller.jacobian(t, y, z))
+        dtau_dy, dtau_dz, dzd_dy, dzd_dz = (
+            np.asarray(a, dtype=float) for a in controller_jacobian(controller, t, y, z)[:4]
+        )
     else:
         z = np.zeros(0)
     M = arm.mass_matrix(q)

@@ -10,6 +10,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
+
 
 @dataclass(frozen=True)
 class Measurement:
@@ -57,8 +59,9 @@ class Controller:
       (n_states,).
     * :meth:`jacobian` is called once per step, at the step's start; it need not be exact (it
       only enters the Rosenbrock matrix), but a poor one costs steps.  The default takes forward
-      differences: 1 + 2 n_joints + 12 + n_states calls of :meth:`output`.  ∂/∂t is always a
-      forward difference of :meth:`output` (one more call).
+      differences: 1 + 2 n_joints + 12 + n_states calls of :meth:`output`.  ∂/∂t is a forward
+      difference of :meth:`output` (one more call per step) unless :meth:`jacobian` returns it
+      too, as a fifth and sixth item (∂τ/∂t, ∂ż/∂t).
     * A :class:`~flexpin.errors.FlexpinError` raised by either ends the run as a failed
       :class:`~flexpin.Result` with its message; any other exception (a bug) propagates.
     """
@@ -81,7 +84,8 @@ class Controller:
 
         Used only by the implicit integrator's Rosenbrock matrix; the default takes forward
         differences of :meth:`output` (1 + 2 n_joints + 12 + n_states calls, steps
-        1e-7·max(1, |x|): relative error ~1e-8, ample for that matrix).
+        1e-7·max(1, |x|): relative error ~1e-8, ample for that matrix).  An override may return
+        (∂τ/∂t, ∂ż/∂t) as two more items, which saves the integrator its forward difference in t.
         """
         yv = y.as_vector()
         n = y.theta.size
@@ -132,7 +136,8 @@ class TorqueFunction(Controller):
     jacobian : callable, optional
         ``jacobian(t, q, v) -> (∂τ/∂q, ∂τ/∂v)``, each (n_joints, nq), called once per step;
         without it the integrator takes forward differences of ``fn`` (2 nq calls per step).
-        An open-loop input τ(t) may return zeros.
+        An open-loop input τ(t) may return zeros.  It may return ∂τ/∂t (n_joints,) as a third
+        item; otherwise ∂τ/∂t is a forward difference of ``fn`` (one more call per step).
     """
 
     name = "torque_function"
@@ -148,3 +153,40 @@ class TorqueFunction(Controller):
         not compute what that law computes."""
         packed = getattr(type(self.fn), "_law_data", None)
         return packed(self.fn) if callable(packed) else None
+
+
+def controller_jacobian(ctrl: Controller, t: float, y: Measurement, z: np.ndarray):
+    """``ctrl.jacobian(t, y, z)`` checked for its length: (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z, time),
+    where time is (∂τ/∂t, ∂ż/∂t) when the controller returned them, else None.
+
+    Raises
+    ------
+    InputError
+        When the controller returned neither 4 nor 6 items.
+    """
+    J = tuple(ctrl.jacobian(t, y, z))
+    if len(J) == 4:
+        return (*J, None)
+    if len(J) == 6:
+        return (*J[:4], (J[4], J[5]))
+    raise InputError(
+        f"controller: {type(ctrl).__name__}.jacobian returned {len(J)} items; expected 4 "
+        "(dtau/dy, dtau/dz, dzdot/dy, dzdot/dz) or 6 (those, then dtau/dt, dzdot/dt)"
+    )
+
+
+def torque_jacobian(fn: TorqueFunction, t: float, q: np.ndarray, v: np.ndarray):
+    """``fn.jacobian_fn(t, q, v)`` checked for its length: (∂τ/∂q, ∂τ/∂v, ∂τ/∂t or None).
+
+    Raises
+    ------
+    InputError
+        When the Jacobian returned neither 2 nor 3 items.
+    """
+    J = tuple(fn.jacobian_fn(t, q, v))
+    if len(J) in (2, 3):
+        return J[0], J[1], (J[2] if len(J) == 3 else None)
+    raise InputError(
+        f"torque: the Jacobian of the torque function returned {len(J)} items; expected 2 "
+        "(dtau/dq, dtau/dv) or 3 (those, then dtau/dt)"
+    )

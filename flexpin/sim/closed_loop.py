@@ -12,7 +12,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._kernels.layouts import EULER_SINGULAR_COS, MU_TIP
-from ..control.base import Controller, Measurement, TorqueFunction
+from ..control.base import Controller, Measurement, TorqueFunction, controller_jacobian, torque_jacobian
 from ..control.mu_tip import MuTipController
 from ..errors import InputError, SingularityError
 from ..model.arm import FlexibleArm
@@ -142,15 +142,20 @@ class _ClosedLoop:
         # user code first (torque functions and controllers may use Pinocchio on arm.data,
         # which would overwrite the RNEA-derivative matrices Pinocchio returns by reference)
         if self._plain:
-            dtq, dtv, dtz = self._fd_torque(t, q, v)
+            dtq, dtv, dtz, dtau_dt = self._fd_torque(t, q, v)
             dzq = dzv = np.zeros((0, n))
             dzz = np.zeros((0, 0))
-            dtau_dt = (np.asarray(self.ctrl.fn(t + dt, q, v), dtype=float) - tau) / dt
+            if dtau_dt is None:
+                dtau_dt = (np.asarray(self.ctrl.fn(t + dt, q, v), dtype=float) - tau) / dt
+            dtau_dt = np.asarray(dtau_dt, dtype=float)
             dzdt = np.zeros(0)
         else:
-            dtau_dy, dtau_dz, dzd_dy, dzd_dz = self.ctrl.jacobian(t, y, z)
-            tau1, zdot1 = self.ctrl.output(t + dt, y, z)
-            dtau_dt, dzdt = (tau1 - tau) / dt, (zdot1 - zdot) / dt
+            dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, y, z)
+            if time is None:
+                tau1, zdot1 = self.ctrl.output(t + dt, y, z)
+                dtau_dt, dzdt = (tau1 - tau) / dt, (zdot1 - zdot) / dt
+            else:
+                dtau_dt, dzdt = (np.asarray(a, dtype=float) for a in time)
         # RNEA derivatives at (q, q̇, q̈); the pass also leaves the tip-velocity derivatives
         qf, vf = T @ q, T @ v
         dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, qf, vf, T @ qdd)
@@ -240,8 +245,8 @@ class _ClosedLoop:
         matrix)."""
         fn = self.ctrl.fn
         if self.ctrl.jacobian_fn is not None:
-            dq, dv = self.ctrl.jacobian_fn(t, q, v)
-            return np.asarray(dq, dtype=float), np.asarray(dv, dtype=float), np.zeros((self.nj, 0))
+            dq, dv, dtau_dt = torque_jacobian(self.ctrl, t, q, v)
+            return np.asarray(dq, dtype=float), np.asarray(dv, dtype=float), np.zeros((self.nj, 0)), dtau_dt
         tau0 = np.asarray(fn(t, q, v), dtype=float)
         dq, dv = _forward_differences(fn, t, q, v, tau0)
-        return dq, dv, np.zeros((self.nj, 0))
+        return dq, dv, np.zeros((self.nj, 0)), None

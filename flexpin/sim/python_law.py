@@ -33,7 +33,7 @@ from .._kernels.layouts import (
     LawData,
     RigidChain,
 )
-from ..control.base import Controller, Measurement, TorqueFunction
+from ..control.base import Controller, Measurement, TorqueFunction, controller_jacobian, torque_jacobian
 from ..control.digital import SampledLaw
 from ..errors import InputError
 from ..model.arm import FlexibleArm
@@ -123,15 +123,14 @@ class PythonLaw:
 
     # ------------------------------------------------------------------ what the callback computes
     def _unpack(self):
-        b, n, nz = self.cb_in, self.n, self.nz
-        t = float(b[0])
-        q, v = b[1 : 1 + n].copy(), b[1 + n : 1 + 2 * n].copy()
-        z = b[1 + 2 * n : 1 + 2 * n + nz].copy()
+        # one copy of the buffer, whose slices the law gets: arrays of its own, which it may keep
+        # or change without touching the kernels' state
+        b, n, nz = self.cb_in.copy(), self.n, self.nz
         o = 1 + 2 * n + nz
-        return t, q, v, z, b[o : o + 6].copy(), b[o + 6 : o + 12].copy()
+        return float(b[0]), b[1 : 1 + n], b[1 + n : 1 + 2 * n], b[1 + 2 * n : o], b[o : o + 6], b[o + 6 : o + 12]
 
     def _measurement(self, q, v, rho, rho_dot) -> Measurement:
-        nj = self.nj
+        nj = self.nj  # (copies: q itself goes on to the torque function's own arguments)
         return Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
 
     def hold(self, t: float, y: Measurement) -> None:
@@ -144,6 +143,8 @@ class PythonLaw:
         return "torque function" if self.plain else f"controller {type(self.ctrl).__name__}"
 
     def _checked(self, a, shape, what: str, t: float) -> np.ndarray:
+        if type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64:
+            return a  # (the common case, without a conversion)
         a = np.asarray(a, dtype=float)
         if a.shape != shape:
             raise InputError(
@@ -169,25 +170,33 @@ class PythonLaw:
         out = self.cb_jac
         if self.plain:
             fn = self.ctrl
+            dtau_dt = None
             if fn.jacobian_fn is not None:
-                dq, dv = fn.jacobian_fn(t, q, v)
+                dq, dv, dtau_dt = torque_jacobian(fn, t, q, v)
                 out[:, :n] = self._checked(dq, (nj, n), "a Jacobian dtau/dq", t)
                 out[:, n : 2 * n] = self._checked(dv, (nj, n), "a Jacobian dtau/dv", t)
             else:
                 out[:, :n], out[:, n : 2 * n] = _forward_differences(fn.fn, t, q, v, tau)
-            tau1 = self._checked(fn.fn(t + dt, q, v), (nj,), "a torque", t)
-            out[:, 2 * n] = (tau1 - tau) / dt
+            if dtau_dt is None:
+                tau1 = self._checked(fn.fn(t + dt, q, v), (nj,), "a torque", t)
+                out[:, 2 * n] = (tau1 - tau) / dt
+            else:
+                out[:, 2 * n] = self._checked(dtau_dt, (nj,), "a time derivative dtau/dt", t)
             return out
         y = self._measurement(q, v, rho, rho_dot)
         ny = 2 * nj + 12
-        dtau_dy, dtau_dz, dzd_dy, dzd_dz = self.ctrl.jacobian(t, y, z)
+        dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, y, z)
         out[:nj, :ny] = self._checked(dtau_dy, (nj, ny), "dtau/dy", t)
         out[:nj, ny : ny + nz] = self._checked(dtau_dz, (nj, nz), "dtau/dz", t)
         out[nj:, :ny] = self._checked(dzd_dy, (nz, ny), "dzdot/dy", t)
         out[nj:, ny : ny + nz] = self._checked(dzd_dz, (nz, nz), "dzdot/dz", t)
-        tau1, zdot1 = self.output(t + dt, q, v, z, rho, rho_dot)
-        out[:nj, ny + nz] = (tau1 - tau) / dt
-        out[nj:, ny + nz] = (zdot1 - zdot) / dt
+        if time is None:
+            tau1, zdot1 = self.output(t + dt, q, v, z, rho, rho_dot)
+            out[:nj, ny + nz] = (tau1 - tau) / dt
+            out[nj:, ny + nz] = (zdot1 - zdot) / dt
+        else:
+            out[:nj, ny + nz] = self._checked(time[0], (nj,), "dtau/dt", t)
+            out[nj:, ny + nz] = self._checked(time[1], (nz,), "dzdot/dt", t)
         return out
 
 

@@ -133,3 +133,73 @@ def test_errors_of_a_python_law(arm, compiled):
 
     with pytest.raises(flexpin.InputError, match=r"shape \(3,\).*expected \(6,\)"):
         flexpin.simulate(arm, lambda t, q, v: np.zeros(3), 0.1, compiled=compiled)
+
+
+class _MovingSetPoint(PythonJointPD):
+    """A joint PD about θ_ref(t) = θ_ref sin(t); its Jacobian may give ∂τ/∂t = k_p θ_ref cos(t)."""
+
+    def __init__(self, *args, with_time=False, **kw):
+        super().__init__(*args, analytic=True, **kw)
+        self.with_time, self.calls = with_time, 0
+
+    def output(self, t, y, z):
+        self.calls += 1
+        return self.kp * (self.theta_ref * np.sin(t) - y.theta) - self.kd * y.theta_dot, np.zeros(0)
+
+    def jacobian(self, t, y, z):
+        J = super().jacobian(t, y, z)
+        return (*J, self.kp * self.theta_ref * np.cos(t), np.zeros(0)) if self.with_time else J
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_jacobian_that_gives_the_time_derivative_saves_the_difference_in_t(arm, compiled):
+    theta_ref = np.full(6, 0.01)
+    a = _MovingSetPoint(theta_ref, 2e5, 2e6, with_time=True)
+    b = _MovingSetPoint(theta_ref, 2e5, 2e6, with_time=False)
+    ra = flexpin.simulate(arm, a, 1.0, compiled=compiled)
+    rb = flexpin.simulate(arm, b, 1.0, compiled=compiled)
+    assert ra.status == rb.status == "ok"
+    # the exact ∂τ/∂t against its forward difference (relative error ~1e-7) in the Rosenbrock
+    # matrix only: the same run to well within the local tolerance
+    assert ra.stats["n_steps"] == rb.stats["n_steps"]
+    assert_allclose(ra.q, rb.q, rtol=0, atol=1e-9)
+    # one call of output fewer per step: the forward difference in t
+    assert b.calls - a.calls == rb.stats["njev"]
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_torque_jacobian_may_give_the_time_derivative(arm, compiled):
+    calls = {"fn": 0}
+    w = 2 * np.pi / 20.0
+
+    def fn(t, q, v):
+        calls["fn"] += 1
+        return open_loop(t, q, v)
+
+    zero = np.zeros((6, arm.nq))
+    with_t = TorqueFunction(fn, jacobian=lambda t, q, v: (zero, zero, A_OPEN * w * np.cos(w * t)))
+    without = TorqueFunction(fn, jacobian=lambda t, q, v: (zero, zero))
+    ra = flexpin.simulate(arm, with_t, 0.5, compiled=compiled)
+    n_with = calls["fn"]
+    calls["fn"] = 0
+    rb = flexpin.simulate(arm, without, 0.5, compiled=compiled)
+    assert ra.status == rb.status == "ok"
+    # besides its f-evaluations, the law is called once more per step without ∂τ/∂t, not with it
+    # (the output sampling calls it the same number of times in both runs)
+    assert n_with - ra.stats["nfev"] == calls["fn"] - rb.stats["nfev"] - rb.stats["njev"]
+    # (this undamped open-loop run's step sequence parts at the tolerance's level: 291 and 288
+    # steps here, so the agreement is the local tolerance's, as between the two paths above)
+    assert_allclose(ra.q, rb.q, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_jacobian_of_the_wrong_length_is_named(arm, compiled):
+    class Five(PythonJointPD):
+        def jacobian(self, t, y, z):
+            return (*super().jacobian(t, y, z), np.zeros(6))
+
+    with pytest.raises(flexpin.InputError, match=r"Five.jacobian returned 5 items; expected 4"):
+        flexpin.simulate(arm, Five(np.zeros(6), 2e5, 2e6, analytic=True), 0.1, compiled=compiled)
+    bad = TorqueFunction(open_loop, jacobian=lambda t, q, v: (np.zeros((6, arm.nq)),))
+    with pytest.raises(flexpin.InputError, match=r"returned 1 items; expected 2"):
+        flexpin.simulate(arm, bad, 0.1, compiled=compiled)
