@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 from numba.core.extending import intrinsic
 
-from .chain import rigid_placement_and_jacobian, tip_jacobian
+from .chain import tip_jacobian
 from .layouts import (
     CB_ADDRESS,
     CB_DONE,
@@ -33,7 +33,9 @@ from .layouts import (
     PY_STATE,
     TRUE_JACOBIAN,
 )
-from .mu_tip import P_t_inv, _wrap_angle, mu_tip_jacobian, mu_tip_output, mu_tip_terms
+from .mu_tip import mu_tip_jacobian, mu_tip_output, mu_tip_terms
+from .tip_algebra import P_t_inv, _wrap_angle
+from .rigid import rigid_placement_and_jacobian
 from .plant import (
     _chain,
     accel,
@@ -254,7 +256,7 @@ def _truth_torque_derivatives(plant, law, t, q, v, tau, dt):
     return dq, dv, (_truth_torque(plant, law, t + dt, q, v) - tau) / dt
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def jacobian(
     plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq, dt
 ):
@@ -328,11 +330,13 @@ def closed_loop_f(plant, K, D, law, t, x):
 
 @njit(cache=True, inline="always")
 def _closed_loop_f(plant, K, D, law, t, x):
-    """:func:`closed_loop_f`, inlined into its callers in this module (as are the law's and the
-    plant's wrappers it calls: :func:`law_output`, :func:`_mu_tip_inputs`,
-    :func:`~flexpin._kernels.chain_state_terms`).  A compiled call counts a reference to every
-    array of its NamedTuple arguments on entry and exit — the packed plant and law hold about a
-    hundred — and those atomic operations were 14 % of an evaluation (21.5 → 18.5 µs inlined)."""
+    """:func:`closed_loop_f`'s body, with the law's and the plant's wrappers it calls inlined
+    (:func:`law_output`, :func:`_mu_tip_inputs`, :func:`~flexpin._kernels.chain_state_terms`): a
+    compiled call counts a reference to every array of its NamedTuple arguments on entry and
+    exit — the packed plant and law hold about a hundred — and those atomic operations were 14 %
+    of an evaluation (21.5 → 18.5 µs inlined).  The step (:mod:`flexpin._kernels.rosenbrock`)
+    calls :func:`closed_loop_f` itself: inlining this body at its three call sites there cost
+    compile time (each copy re-typed and re-optimised) and bought no measurable speed."""
     n = plant.nq
     nj = plant.jtype.shape[0]
     q = x[:n].copy()

@@ -17,10 +17,12 @@ import math
 import numpy as np
 from numba import njit
 
-from .chain import inverse_dynamics, mass_matrix, rigid_ee_motion, tip_motion
-from .chain import rigid_placement_and_jacobian  # noqa: F401  (control calls it through this module)
+from .chain import inverse_dynamics, mass_matrix, tip_motion
+from .rigid import rigid_ee_motion
+from .rigid import rigid_placement_and_jacobian  # noqa: F401  (control calls it through this module)
 from .layouts import EULER_SINGULAR_COS
-from .mu_tip import desired_P, rho_of_placement, rotation_321
+from .mu_tip import desired_P
+from .tip_algebra import rho_of_placement, rotation_321
 
 
 # ---- small dense products in loops, not numpy's ``@``: numba's ``@`` calls BLAS through

@@ -12,6 +12,7 @@ import pytest
 
 import flexpin
 from flexpin._kernels import chain as ck
+from flexpin._kernels import rigid as rk
 from flexpin._kernels import plant as _kernels
 from flexpin._kernels.layouts import RigidChain
 from flexpin.model.packing import chain_data, rigid_chain_data, rigid_view
@@ -171,14 +172,14 @@ def test_rigid_ee_motion_and_jacobian_match_pinocchio(rigid_srms, rng):
     cd = rigid_chain_data(m, fid)
     for _ in range(5):
         q, v, a = rng.uniform(-2, 2, 6), rng.standard_normal(6), rng.standard_normal(6)
-        R, p, nu, nu_dot = ck.rigid_ee_motion(cd, q, v, a)
+        R, p, nu, nu_dot = rk.rigid_ee_motion(cd, q, v, a)
         pin.forwardKinematics(m, d, q, v, a)
         Mf = pin.updateFramePlacement(m, d, fid)
         np.testing.assert_allclose(R, Mf.rotation, rtol=0, atol=1e-14)
         np.testing.assert_allclose(p, Mf.translation, rtol=0, atol=1e-13)
         assert rel_err(nu, pin.getFrameVelocity(m, d, fid, pin.LOCAL).vector) < TOL
         assert rel_err(nu_dot, pin.getFrameAcceleration(m, d, fid, pin.LOCAL).vector) < TOL
-        p2, R2, Jb = ck.rigid_placement_and_jacobian(cd, q)
+        p2, R2, Jb = rk.rigid_placement_and_jacobian(cd, q)
         pin.computeJointJacobians(m, d, q)
         pin.updateFramePlacement(m, d, fid)
         assert rel_err(Jb, pin.getFrameJacobian(m, d, fid, pin.LOCAL)) < TOL
@@ -194,9 +195,9 @@ def test_rigid_view_serves_the_rigid_kernels_like_the_full_chain(rigid_srms, arm
     assert all(getattr(rv, f) is getattr(cd, f) for f in RigidChain._fields)
     for _ in range(3):
         q, v, a = rng.uniform(-2, 2, 6), rng.standard_normal(6), rng.standard_normal(6)
-        for x, y in zip(ck.rigid_ee_motion(rv, q, v, a), ck.rigid_ee_motion(cd, q, v, a)):
+        for x, y in zip(rk.rigid_ee_motion(rv, q, v, a), rk.rigid_ee_motion(cd, q, v, a)):
             np.testing.assert_array_equal(x, y)
-        for x, y in zip(ck.rigid_placement_and_jacobian(rv, q), ck.rigid_placement_and_jacobian(cd, q)):
+        for x, y in zip(rk.rigid_placement_and_jacobian(rv, q), rk.rigid_placement_and_jacobian(cd, q)):
             np.testing.assert_array_equal(x, y)
     with pytest.raises(ValueError, match="flexible links"):
         rigid_view(arm._chain)

@@ -29,6 +29,7 @@ from conftest import random_state
 
 pytest.importorskip("numba")
 from flexpin._kernels import mu_tip as MK  # noqa: E402
+from flexpin._kernels import tip_algebra as TA  # noqa: E402
 
 NAMES = ["pd", "fixed", "adaptive"]
 #: before, during, at the end of and after the 20 s manoeuvre
@@ -203,7 +204,7 @@ def test_wrap_angle_is_numpys_remainder_bit_for_bit():
     e = np.zeros((x.size, 6))
     e[:, 3] = x
     want = np.array([R._wrap_angles(r)[3] for r in e])
-    got = np.array([MK._wrap_angle(v) for v in x])
+    got = np.array([TA._wrap_angle(v) for v in x])
     np.testing.assert_array_equal(got, want)
 
 
@@ -212,10 +213,10 @@ def test_P_t_kernels_match_kinematics():
     for _ in range(20):
         rho = rng.uniform(-1.5, 1.5, 6)
         rho_dot, x = rng.normal(size=(2, 6))
-        np.testing.assert_allclose(MK.P_t(rho), K.P_t_fast(rho), rtol=0, atol=1e-15)
-        np.testing.assert_allclose(MK.P_t_inv(rho), K.P_t_inv_fast(rho), rtol=1e-14, atol=1e-15)
-        np.testing.assert_allclose(MK.P_t_dot(rho, rho_dot), K.P_t_dot_fast(rho, rho_dot), rtol=1e-14, atol=1e-14)
-        np.testing.assert_allclose(MK.dPx_drho(rho, x), R._dPx_drho(rho, x), rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(TA.P_t(rho), K.P_t_fast(rho), rtol=0, atol=1e-15)
+        np.testing.assert_allclose(TA.P_t_inv(rho), K.P_t_inv_fast(rho), rtol=1e-14, atol=1e-15)
+        np.testing.assert_allclose(TA.P_t_dot(rho, rho_dot), K.P_t_dot_fast(rho, rho_dot), rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(TA.dPx_drho(rho, x), R._dPx_drho(rho, x), rtol=1e-14, atol=1e-14)
         P, Pd = MK.desired_P(rho, rho_dot)
         np.testing.assert_allclose(P, K.P_t_fast(rho), rtol=0, atol=1e-15)
         np.testing.assert_allclose(Pd, K.P_t_dot_fast(rho, rho_dot), rtol=1e-14, atol=1e-14)
@@ -227,7 +228,7 @@ def test_rho_of_placement_matches_the_controller(arm):
     for _ in range(10):
         th = rng.uniform(-1.0, 1.0, 6)
         M = kin.placement(th)
-        np.testing.assert_array_equal(MK.rho_of_placement(M.translation, M.rotation), kin.F(th))
+        np.testing.assert_array_equal(TA.rho_of_placement(M.translation, M.rotation), kin.F(th))
 
 
 def test_payload_algebra_kernels_match_numpy():
@@ -235,15 +236,15 @@ def test_payload_algebra_kernels_match_numpy():
     for _ in range(20):
         a = rng.normal(size=10) * 1e3
         n1, n2, n3 = rng.normal(size=(3, 6))
-        np.testing.assert_allclose(MK.mass_matrix(a), mass_matrix_from_params(a), rtol=0, atol=0)
-        np.testing.assert_allclose(MK.mass_times(n1), C.mass_times(n1), rtol=0, atol=0)
-        np.testing.assert_allclose(MK.cross_op(n1), cross_op(n1), rtol=0, atol=0)
-        np.testing.assert_allclose(MK.cross_op_right(n1), C.cross_op_right(n1), rtol=0, atol=0)
-        np.testing.assert_allclose(MK.regressor(n1, n2, n3), C.regressor(n1, n2, n3), rtol=1e-14, atol=1e-14)
-        np.testing.assert_allclose(MK.M_apply(a, n1), R._M_apply(a, n1), rtol=0, atol=0)
-        np.testing.assert_allclose(MK.cross_apply(n1, n2), R._cross_apply(n1, n2), rtol=0, atol=0)
-        np.testing.assert_allclose(MK.crossT_apply(n1, n2), R._crossT_apply(n1, n2), rtol=0, atol=0)
-        np.testing.assert_allclose(MK.Yt_apply(n1, n2), R._Yt_apply(n1, n2), rtol=0, atol=0)
+        np.testing.assert_allclose(TA.mass_matrix(a), mass_matrix_from_params(a), rtol=0, atol=0)
+        np.testing.assert_allclose(TA.mass_times(n1), C.mass_times(n1), rtol=0, atol=0)
+        np.testing.assert_allclose(TA.cross_op(n1), cross_op(n1), rtol=0, atol=0)
+        np.testing.assert_allclose(TA.cross_op_right(n1), C.cross_op_right(n1), rtol=0, atol=0)
+        np.testing.assert_allclose(TA.regressor(n1, n2, n3), C.regressor(n1, n2, n3), rtol=1e-14, atol=1e-14)
+        np.testing.assert_allclose(TA.M_apply(a, n1), R._M_apply(a, n1), rtol=0, atol=0)
+        np.testing.assert_allclose(TA.cross_apply(n1, n2), R._cross_apply(n1, n2), rtol=0, atol=0)
+        np.testing.assert_allclose(TA.crossT_apply(n1, n2), R._crossT_apply(n1, n2), rtol=0, atol=0)
+        np.testing.assert_allclose(TA.Yt_apply(n1, n2), R._Yt_apply(n1, n2), rtol=0, atol=0)
 
 
 def test_signals_equal_the_terms_of_the_numpy_path():
