@@ -19,6 +19,7 @@ from ..errors import InputError
 from ..model.beam import Beam, required_properties, srms_beams
 from ..model.urdf_tags import read_beam_tags, tagged_links
 from . import validate as V
+from .urdf_file import _parse_urdf
 from .schema import (
     _BEAM_FIELDS,
     CONTROLLERS,
@@ -34,7 +35,6 @@ from .schema import (
     Scenario,
     TrajectorySpec,
     _check_name,
-    _parse_urdf,
     _tuplify,
 )
 

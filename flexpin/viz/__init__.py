@@ -21,7 +21,8 @@ nothing of control.
 
 from .scene import default_magnification
 from .commands import add_cli
-from .viewer import DEFAULT_FPS, DEFAULT_SEGMENTS, Frames, LiveView, SceneInfo, draw, export_html, play, prepare
+from .frames import DEFAULT_FPS, DEFAULT_SEGMENTS, Frames, prepare
+from .viewer import LiveView, SceneInfo, draw, export_html, play
 
 __all__ = [
     "Frames",

@@ -8,7 +8,8 @@ from pathlib import Path
 
 from ..errors import EXIT_OK
 from .multi import view_many_cli
-from .viewer import DEFAULT_FPS, DEFAULT_SEGMENTS, _result, export_html, play, serve
+from .frames import DEFAULT_FPS, DEFAULT_SEGMENTS, _result
+from .viewer import export_html, play, serve
 
 __all__ = ["add_cli"]
 

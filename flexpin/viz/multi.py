@@ -28,6 +28,7 @@ from ..errors import EXIT_OK, InputError
 from ..sim.files import atomic_write_text
 from ..sim.result import load_result
 from . import viewer as viz
+from .frames import _arm_for, _positive, prepare
 from .anim import TrackAnimation
 from .meshcat_server import LiveServer, RecordingWindow, import_meshcat
 from .meshes import set_visual
@@ -52,7 +53,7 @@ def _load_all(results, fps: float, magnification: float | None, n_segments: int,
     for r in results:
         res = load_result(r) if isinstance(r, (str, Path)) else r
         name = Path(r).stem if isinstance(r, (str, Path)) else f"run{len(loaded) + 1}"
-        arm = viz._arm_for(res, None)
+        arm = _arm_for(res, None)
         short = run_label(res, name, with_name=False).replace("payload ", "")  # scene text: short
         loaded.append((res, arm, run_label(res, name), f"{(res.meta or {}).get('name') or name}: {short}"))
     if len(loaded) < 1:
@@ -61,7 +62,7 @@ def _load_all(results, fps: float, magnification: float | None, n_segments: int,
         magnification = min(default_magnification(arm, np.asarray(res.q, float)) for res, arm, _, _ in loaded)
     runs = []
     for res, arm, label, short in loaded:
-        drawing, frames = viz.prepare(res, arm, fps, magnification, n_segments)
+        drawing, frames = prepare(res, arm, fps, magnification, n_segments)
         field = None
         if strain and drawing.booms:
             field = strain_field(arm, res.t, res.q, frames.times, n_segments)
@@ -89,7 +90,7 @@ def draw_many(vis, runs: list, layout: str = "offset", speed: float = 1.0) -> di
     ----------
     vis : meshcat.Visualizer
     runs : list of (ArmDrawing, Frames, label, StrainField or None)
-        From :func:`flexpin.viz.prepare` (one magnification for all) and
+        From :func:`flexpin.prepare` (one magnification for all) and
         :func:`flexpin.viz.strain.strain_field`.
     layout : {"offset", "overlay"}
     speed : float
@@ -105,7 +106,7 @@ def draw_many(vis, runs: list, layout: str = "offset", speed: float = 1.0) -> di
 
     if layout not in LAYOUTS:
         raise InputError(f"layout: must be one of {', '.join(LAYOUTS)}, got {layout!r}")
-    speed = viz._positive(speed, "speed", 1000.0)
+    speed = _positive(speed, "speed", 1000.0)
     # ---- where each run goes: side by side across the screen (offset) or all at the base
     cam_d = viz.CAMERA_DIRECTION / np.linalg.norm(viz.CAMERA_DIRECTION)
     right_w = np.cross(-cam_d, [0.0, 0.0, 1.0])
@@ -246,7 +247,7 @@ def export_html_many(
         Output ``.html``.
     layout : {"offset", "overlay"}
     fps, magnification, n_segments
-        As :func:`flexpin.viz.prepare` (one magnification for all runs; default the smallest of
+        As :func:`flexpin.prepare` (one magnification for all runs; default the smallest of
         their own defaults).
     speed : float
         Playback speed.

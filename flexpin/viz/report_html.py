@@ -34,6 +34,7 @@ from ..model.presets import arm_from_description
 from ..sim.files import atomic_write_text
 from ..sim.result import load_result
 from . import viewer as viz
+from .frames import DEFAULT_SEGMENTS, prepare
 from .meshcat_server import RecordingWindow, import_meshcat, viewer_js
 from .scene import arm_drawing
 from .strain import legend_html, strain_field
@@ -260,14 +261,14 @@ def record_replay(
     key = json.dumps((res.meta or {}).get("arm"), sort_keys=True, default=str)
     if key not in cache:
         arm = arm_from_description(res.meta["arm"]) if isinstance((res.meta or {}).get("arm"), dict) else None
-        cache[key] = (arm, arm_drawing(arm, viz.DEFAULT_SEGMENTS) if arm is not None else None)
+        cache[key] = (arm, arm_drawing(arm, DEFAULT_SEGMENTS) if arm is not None else None)
     arm, drawing = cache[key]
     if arm is None:
         raise InputError("result.meta['arm']: missing, so the file does not say which arm made it")
-    _, frames = viz.prepare(res, arm, fps=fps, n_segments=viz.DEFAULT_SEGMENTS)
+    _, frames = prepare(res, arm, fps=fps, n_segments=DEFAULT_SEGMENTS)
     field = None
     if strain and drawing.booms:
-        field = strain_field(arm, res.t, res.q, frames.times, viz.DEFAULT_SEGMENTS)
+        field = strain_field(arm, res.t, res.q, frames.times, DEFAULT_SEGMENTS)
     window = RecordingWindow()
     vis = import_meshcat().Visualizer(window=window)
     info = viz.draw(vis, drawing, frames, speed=1.0, title=title, strain=field)
