@@ -325,6 +325,46 @@ def python_law_runs(repeat: int, t_final: float = 20.0) -> None:
             f"reference| {_tip_error_mm(res, ref):.3f} mm",
             flush=True,
         )
+    # where the analytic-Jacobian run's time goes: the law's own Python, and the rest
+    law = _ClockedLaw(inner, True)
+    t0 = time.perf_counter()
+    res = simulate(arm, law, 30.0)
+    wall = time.perf_counter() - t0
+    own = sum(law.seconds.values())
+    calls = sum(law.calls.values())
+    rest = wall - own - b_best
+    print(
+        f"    of one such run's {wall:.2f} s: the law's own Python {own:.2f} s in {calls} calls "
+        f"({', '.join(f'{k} {law.calls[k]} x {law.seconds[k] / max(law.calls[k], 1) * 1e6:.0f} us' for k in law.calls)}), "
+        f"the built-in run's time {b_best:.2f} s, and {rest:.2f} s more: the callbacks' own cost, "
+        f"{rest / calls * 1e6:.1f} us per call",
+        flush=True,
+    )
+
+
+class _ClockedLaw(NumpyFixedLaw):
+    """:class:`NumpyFixedLaw` with the time spent in each of its methods added up."""
+
+    def __init__(self, inner, analytic: bool):
+        super().__init__(inner, analytic)
+        self.seconds = {"output": 0.0, "jacobian": 0.0, "diverged": 0.0}
+        self.calls = {"output": 0, "jacobian": 0, "diverged": 0}
+
+    def _clock(self, what, fn, *args):
+        t0 = time.perf_counter()
+        out = fn(*args)
+        self.seconds[what] += time.perf_counter() - t0
+        self.calls[what] += 1
+        return out
+
+    def output(self, t, y, z):
+        return self._clock("output", super().output, t, y, z)
+
+    def jacobian(self, t, y, z):
+        return self._clock("jacobian", super().jacobian, t, y, z)
+
+    def diverged(self, t, y, z):
+        return self._clock("diverged", super().diverged, t, y, z)
 
 
 def first_use() -> None:
