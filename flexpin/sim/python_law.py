@@ -143,14 +143,7 @@ class PythonLaw:
         return "torque function" if self.plain else f"controller {type(self.ctrl).__name__}"
 
     def _checked(self, a, shape, what: str, t: float) -> np.ndarray:
-        if type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64:
-            return a  # (the common case, without a conversion)
-        a = np.asarray(a, dtype=float)
-        if a.shape != shape:
-            raise InputError(
-                f"torque: the {self._what()} returned {what} of shape {np.shape(a)} at t = {t:.6g} s; expected {shape}"
-            )
-        return a
+        return law_array(a, shape, what, self._what(), t)
 
     def output(self, t, q, v, z, rho, rho_dot):
         """(τ, ż) of the law, shape-checked."""
@@ -198,6 +191,22 @@ class PythonLaw:
             out[:nj, ny + nz] = self._checked(time[0], (nj,), "dtau/dt", t)
             out[nj:, ny + nz] = self._checked(time[1], (nz,), "dzdot/dt", t)
         return out
+
+
+def law_array(a, shape: tuple, what: str, who: str, t: float) -> np.ndarray:
+    """``a`` (a law's output or a piece of its Jacobian) as a float array of ``shape``.
+
+    Raises
+    ------
+    InputError
+        Naming the law (``who``), the quantity and both shapes, when the shapes differ.
+    """
+    if type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64:
+        return a  # (the common case, without a conversion)
+    a = np.asarray(a, dtype=float)
+    if a.shape != shape:
+        raise InputError(f"torque: the {who} returned {what} of shape {np.shape(a)} at t = {t:.6g} s; expected {shape}")
+    return a
 
 
 def _forward_differences(fn, t, q, v, tau0):

@@ -203,3 +203,20 @@ def test_a_jacobian_of_the_wrong_length_is_named(arm, compiled):
     bad = TorqueFunction(open_loop, jacobian=lambda t, q, v: (np.zeros((6, arm.nq)),))
     with pytest.raises(flexpin.InputError, match=r"returned 1 items; expected 2"):
         flexpin.simulate(arm, bad, 0.1, compiled=compiled)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_a_jacobian_of_the_wrong_shape_is_named(arm, compiled):
+    class Narrow(PythonJointPD):
+        def jacobian(self, t, y, z):
+            J = super().jacobian(t, y, z)
+            return (J[0][:, :5], *J[1:])
+
+    with pytest.raises(
+        flexpin.InputError, match=r"controller Narrow returned dtau/dy of shape \(6, 5\).*expected \(6, 24\)"
+    ):
+        flexpin.simulate(arm, Narrow(np.zeros(6), 2e5, 2e6, analytic=True), 0.1, compiled=compiled)
+    zero = np.zeros((6, arm.nq))
+    bad_t = TorqueFunction(open_loop, jacobian=lambda t, q, v: (zero, zero, np.zeros(2)))
+    with pytest.raises(flexpin.InputError, match=r"torque function returned a time derivative dtau/dt of shape \(2,\)"):
+        flexpin.simulate(arm, bad_t, 0.1, compiled=compiled)
