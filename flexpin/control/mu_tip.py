@@ -200,7 +200,10 @@ class MuTipController(Controller):
 
         self._kern = plant
         self._chain = kin._chain
-        self._cycloid = None
+        # the kernels called from here get the rigid chains as RigidChain views, the type the
+        # compiled step loop passes them: one compiled specialisation of each kernel, not two
+        self._rigid_chain = None if self._chain is None else rigid_view(self._chain)
+        self._cycloid = self._cycloid_rigid = None
         if type(trajectory) is CycloidalTrajectory and trajectory.kinematics._chain is not None:
             tr = trajectory
             self._cycloid = (
@@ -209,13 +212,14 @@ class MuTipController(Controller):
                 np.array(tr.theta_final, dtype=float),
                 float(tr.T),
             )
+            self._cycloid_rigid = (rigid_view(self._cycloid[0]), *self._cycloid[1:])
 
     # ------------------------------------------------------------------ pieces
     def _desired(self, t: float):
         """(ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)), cached for the last few times."""
         c = self._des_cache.get(t)
         if c is None and self._cycloid is not None:
-            c = self._kern.cycloid_desired(*self._cycloid, t)
+            c = self._kern.cycloid_desired(*self._cycloid_rigid, t)
             if c[0][4] != c[0][4]:  # NaN: Euler singularity; the generic path below explains it
                 c = None
             else:
@@ -347,7 +351,7 @@ class MuTipController(Controller):
         rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d = self._desired(float(t))
         if self._chain is not None:
             p, R, J_hat = self._kern.rigid_placement_and_jacobian(
-                self._chain, np.ascontiguousarray(y.theta, dtype=float)
+                self._rigid_chain, np.ascontiguousarray(y.theta, dtype=float)
             )
         else:
             M, J_hat = self._rigid_placement(np.asarray(y.theta, dtype=float))

@@ -439,7 +439,7 @@ class FlexibleArm(Potentials, TipFrames):
         if self._stiff:
             n += self._geometric_force(q)
         Mt = pin.updateFramePlacement(m, d, self.ee_id)
-        R = Mt.rotation
+        R = np.ascontiguousarray(Mt.rotation)  # (Pinocchio's is column-major: the kernels' type is C)
         rho = K.rho_of(R, Mt.translation)
         if rho[4] != rho[4]:  # NaN: the kernel's mark of the Euler singularity
             rho_from_se3(Mt)  # raises SingularityError with the explanation
@@ -457,7 +457,8 @@ class FlexibleArm(Potentials, TipFrames):
             nu = pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector
         dnu_dq, _ = pin.getFrameVelocityDerivatives(m, d, self.ee_id, pin.LOCAL)
         Jb = pin.getFrameJacobian(m, d, self.ee_id, pin.LOCAL)
-        return self._kernels.tip_rate_jacobians(rho, Mt.rotation, nu, Jb, dnu_dq, self._T_csr, self.nq)
+        R = np.ascontiguousarray(Mt.rotation)  # (C order, the type the compiled step loop passes)
+        return self._kernels.tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, self._T_csr, self.nq)
 
     def _tip_derivatives_after_rnea_numpy(self, rho: np.ndarray, nu: np.ndarray | None = None):
         """Reference numpy implementation of :meth:`_tip_derivatives_after_rnea` (for the tests)."""

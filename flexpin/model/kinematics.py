@@ -336,7 +336,7 @@ class RigidKinematics:
         from .._kernels import plant  # (deferred for start-up time: numba's import costs ~0.3 s)
 
         # ρ = F(θ), ρ̇ = P_t⁻¹ ν, ρ̈ = P_t⁻¹ (ν̇ − Ṗ_t ρ̇)  (compiled; _rho_derivatives_numpy is the same in numpy)
-        return plant.rho_rates_of(M.rotation, M.translation, nu, nu_dot)
+        return plant.rho_rates_of(np.ascontiguousarray(M.rotation), M.translation, nu, nu_dot)
 
     def _rho_derivatives_numpy(self, theta: np.ndarray, theta_dot: np.ndarray, theta_ddot: np.ndarray):
         """Reference numpy implementation of :meth:`_rho_derivatives` (for the tests)."""

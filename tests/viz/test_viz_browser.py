@@ -12,6 +12,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 from pathlib import Path
 
 import numpy as np
@@ -176,6 +177,8 @@ def test_live_page_over_loopback(browser, run, run_file):
         proc = subprocess.Popen(
             [
                 sys.executable,
+                "-X",
+                "faulthandler",  # (SIGABRT on a hang below dumps every thread's stack to stderr)
                 "-m",
                 "flexpin.cli",
                 "view",
@@ -195,8 +198,8 @@ def test_live_page_over_loopback(browser, run, run_file):
             stderr=subprocess.PIPE,
             text=True,
         )
+        lines, errors, url = [], [], None
         try:
-            lines, url = [], None
             got_url = threading.Event()
 
             def read():
@@ -205,8 +208,13 @@ def test_live_page_over_loopback(browser, run, run_file):
                     if "open http://" in line:
                         got_url.set()
 
+            def read_errors():  # (a full stderr pipe would block the process's exit)
+                for line in proc.stderr:
+                    errors.append(line)
+
             threading.Thread(target=read, daemon=True).start()
-            assert got_url.wait(60), f"no URL printed: {lines} / {proc.stderr.read() if proc.poll() else ''}"
+            threading.Thread(target=read_errors, daemon=True).start()
+            assert got_url.wait(60), f"no URL printed: {lines} / {''.join(errors)}"
             url = lines[-1].split("open ", 1)[1].split()[0]
             assert url.startswith("http://127.0.0.1:") and not url.startswith(f"http://127.0.0.1:{port}/")
             assert any(f"port {port} is in use" in x for x in lines)
@@ -227,9 +235,14 @@ def test_live_page_over_loopback(browser, run, run_file):
             try:
                 rc = proc.wait(20)
             except subprocess.TimeoutExpired:
-                proc.kill()
-                rc = proc.wait()
-    assert rc == 0
+                proc.send_signal(signal.SIGABRT)  # the stacks of the hang, then the process ends
+                try:
+                    rc = proc.wait(10)
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    rc = proc.wait()
+    time.sleep(0.2)  # (the reader threads' last lines)
+    assert rc == 0, f"flexpin view exited with {rc} after Ctrl-C; its stderr:\n{''.join(errors)[-6000:]}"
 
 
 def test_paper_length_run_screenshots(browser, report_dir, tmp_path):
