@@ -268,9 +268,7 @@ def linearize(
         y = Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
         tau_c, _ = controller.output(t, y, z)
         tau_total = tau_total + np.asarray(tau_c, dtype=float)
-        dtau_dy, dtau_dz, dzd_dy, dzd_dz = (
-            np.asarray(a, dtype=float) for a in controller_jacobian(controller, t, y, z)[:4]
-        )
+        dtau_dy, dtau_dz, dzd_dy, dzd_dz = controller_jacobian(controller, t, y, z, nj, nz)[:4]
     else:
         z = np.zeros(0)
     M = arm.mass_matrix(q)

@@ -155,38 +155,61 @@ class TorqueFunction(Controller):
         return packed(self.fn) if callable(packed) else None
 
 
-def controller_jacobian(ctrl: Controller, t: float, y: Measurement, z: np.ndarray):
-    """``ctrl.jacobian(t, y, z)`` checked for its length: (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z, time),
-    where time is (∂τ/∂t, ∂ż/∂t) when the controller returned them, else None.
+def law_array(a, shape: tuple, what: str, who: str, t: float) -> np.ndarray:
+    """``a`` (a law's output or a piece of its Jacobian) as a float array of ``shape``.
 
     Raises
     ------
     InputError
-        When the controller returned neither 4 nor 6 items.
+        Naming the law (``who``), the quantity and both shapes, when the shapes differ.
+    """
+    if type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64:
+        return a  # (the common case, without a conversion)
+    a = np.asarray(a, dtype=float)
+    if a.shape != shape:
+        raise InputError(f"torque: the {who} returned {what} of shape {np.shape(a)} at t = {t:.6g} s; expected {shape}")
+    return a
+
+
+def controller_jacobian(ctrl: Controller, t: float, y: Measurement, z: np.ndarray, n_joints: int, n_states: int):
+    """``ctrl.jacobian(t, y, z)`` checked: (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z, time) as float arrays of
+    their shapes (y has 2 n_joints + 12 entries), where time is (∂τ/∂t, ∂ż/∂t) when the controller
+    returned them, else None.
+
+    Raises
+    ------
+    InputError
+        When the controller returned neither 4 nor 6 items, or a piece of the wrong shape.
     """
     J = tuple(ctrl.jacobian(t, y, z))
-    if len(J) == 4:
-        return (*J, None)
-    if len(J) == 6:
-        return (*J[:4], (J[4], J[5]))
-    raise InputError(
-        f"controller: {type(ctrl).__name__}.jacobian returned {len(J)} items; expected 4 "
-        "(dtau/dy, dtau/dz, dzdot/dy, dzdot/dz) or 6 (those, then dtau/dt, dzdot/dt)"
-    )
+    if len(J) not in (4, 6):
+        raise InputError(
+            f"controller: {type(ctrl).__name__}.jacobian returned {len(J)} items; expected 4 "
+            "(dtau/dy, dtau/dz, dzdot/dy, dzdot/dz) or 6 (those, then dtau/dt, dzdot/dt)"
+        )
+    who, nj, nz, ny = f"controller {type(ctrl).__name__}", n_joints, n_states, 2 * n_joints + 12
+    shapes = [((nj, ny), "dtau/dy"), ((nj, nz), "dtau/dz"), ((nz, ny), "dzdot/dy"), ((nz, nz), "dzdot/dz")]
+    shapes += [((nj,), "dtau/dt"), ((nz,), "dzdot/dt")]
+    J = [law_array(a, shape, what, who, t) for a, (shape, what) in zip(J, shapes)]
+    return (*J[:4], (J[4], J[5]) if len(J) == 6 else None)
 
 
-def torque_jacobian(fn: TorqueFunction, t: float, q: np.ndarray, v: np.ndarray):
-    """``fn.jacobian_fn(t, q, v)`` checked for its length: (∂τ/∂q, ∂τ/∂v, ∂τ/∂t or None).
+def torque_jacobian(fn: TorqueFunction, t: float, q: np.ndarray, v: np.ndarray, n_joints: int):
+    """``fn.jacobian_fn(t, q, v)`` checked: (∂τ/∂q, ∂τ/∂v, ∂τ/∂t or None) as float arrays of
+    shapes (n_joints, nq), (n_joints, nq), (n_joints,).
 
     Raises
     ------
     InputError
-        When the Jacobian returned neither 2 nor 3 items.
+        When the Jacobian returned neither 2 nor 3 items, or a piece of the wrong shape.
     """
     J = tuple(fn.jacobian_fn(t, q, v))
-    if len(J) in (2, 3):
-        return J[0], J[1], (J[2] if len(J) == 3 else None)
-    raise InputError(
-        f"torque: the Jacobian of the torque function returned {len(J)} items; expected 2 "
-        "(dtau/dq, dtau/dv) or 3 (those, then dtau/dt)"
-    )
+    if len(J) not in (2, 3):
+        raise InputError(
+            f"torque: the Jacobian of the torque function returned {len(J)} items; expected 2 "
+            "(dtau/dq, dtau/dv) or 3 (those, then dtau/dt)"
+        )
+    nj, n = n_joints, q.size
+    shapes = [((nj, n), "a Jacobian dtau/dq"), ((nj, n), "a Jacobian dtau/dv"), ((nj,), "a time derivative dtau/dt")]
+    J = [law_array(a, shape, what, "torque function", t) for a, (shape, what) in zip(J, shapes)]
+    return J[0], J[1], (J[2] if len(J) == 3 else None)

@@ -17,7 +17,7 @@ from ..control.mu_tip import MuTipController
 from ..errors import InputError, SingularityError
 from ..model.arm import FlexibleArm
 from .derivatives import _fine_derivatives
-from .python_law import _forward_differences, law_array
+from .python_law import _forward_differences
 
 
 class _ClosedLoop:
@@ -142,29 +142,18 @@ class _ClosedLoop:
         # user code first (torque functions and controllers may use Pinocchio on arm.data,
         # which would overwrite the RNEA-derivative matrices Pinocchio returns by reference)
         if self._plain:
-            who = "torque function"
             dtq, dtv, dtz, dtau_dt = self._fd_torque(t, q, v)
-            dtq = law_array(dtq, (nj, n), "a Jacobian dtau/dq", who, t)
-            dtv = law_array(dtv, (nj, n), "a Jacobian dtau/dv", who, t)
             dzq = dzv = np.zeros((0, n))
             dzz = np.zeros((0, 0))
             if dtau_dt is None:
                 dtau_dt = (np.asarray(self.ctrl.fn(t + dt, q, v), dtype=float) - tau) / dt
-            dtau_dt = law_array(dtau_dt, (nj,), "a time derivative dtau/dt", who, t)
             dzdt = np.zeros(0)
         else:
-            who, nz, ny = f"controller {type(self.ctrl).__name__}", zdot.size, 2 * nj + 12
-            dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, y, z)
-            dtau_dy = law_array(dtau_dy, (nj, ny), "dtau/dy", who, t)
-            dtau_dz = law_array(dtau_dz, (nj, nz), "dtau/dz", who, t)
-            dzd_dy = law_array(dzd_dy, (nz, ny), "dzdot/dy", who, t)
-            dzd_dz = law_array(dzd_dz, (nz, nz), "dzdot/dz", who, t)
+            dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, y, z, nj, zdot.size)
             if time is None:
                 tau1, zdot1 = self.ctrl.output(t + dt, y, z)
-                dtau_dt, dzdt = (tau1 - tau) / dt, (zdot1 - zdot) / dt
-            else:
-                dtau_dt = law_array(time[0], (nj,), "dtau/dt", who, t)
-                dzdt = law_array(time[1], (nz,), "dzdot/dt", who, t)
+                time = ((tau1 - tau) / dt, (zdot1 - zdot) / dt)
+            dtau_dt, dzdt = time
         # RNEA derivatives at (q, q̇, q̈); the pass also leaves the tip-velocity derivatives
         qf, vf = T @ q, T @ v
         dtau_q, dtau_v, _ = pin.computeRNEADerivatives(arm.model, arm.data, qf, vf, T @ qdd)
@@ -254,8 +243,8 @@ class _ClosedLoop:
         matrix)."""
         fn = self.ctrl.fn
         if self.ctrl.jacobian_fn is not None:
-            dq, dv, dtau_dt = torque_jacobian(self.ctrl, t, q, v)
-            return np.asarray(dq, dtype=float), np.asarray(dv, dtype=float), np.zeros((self.nj, 0)), dtau_dt
+            dq, dv, dtau_dt = torque_jacobian(self.ctrl, t, q, v, self.nj)
+            return dq, dv, np.zeros((self.nj, 0)), dtau_dt
         tau0 = np.asarray(fn(t, q, v), dtype=float)
         dq, dv = _forward_differences(fn, t, q, v, tau0)
         return dq, dv, np.zeros((self.nj, 0)), None

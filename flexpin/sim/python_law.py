@@ -33,9 +33,8 @@ from .._kernels.layouts import (
     LawData,
     RigidChain,
 )
-from ..control.base import Controller, Measurement, TorqueFunction, controller_jacobian, torque_jacobian
+from ..control.base import Controller, Measurement, TorqueFunction, controller_jacobian, law_array, torque_jacobian
 from ..control.digital import SampledLaw
-from ..errors import InputError
 from ..model.arm import FlexibleArm
 
 #: handle → the :class:`PythonLaw` of a running compiled integration
@@ -165,48 +164,24 @@ class PythonLaw:
             fn = self.ctrl
             dtau_dt = None
             if fn.jacobian_fn is not None:
-                dq, dv, dtau_dt = torque_jacobian(fn, t, q, v)
-                out[:, :n] = self._checked(dq, (nj, n), "a Jacobian dtau/dq", t)
-                out[:, n : 2 * n] = self._checked(dv, (nj, n), "a Jacobian dtau/dv", t)
+                out[:, :n], out[:, n : 2 * n], dtau_dt = torque_jacobian(fn, t, q, v, nj)
             else:
                 out[:, :n], out[:, n : 2 * n] = _forward_differences(fn.fn, t, q, v, tau)
             if dtau_dt is None:
                 tau1 = self._checked(fn.fn(t + dt, q, v), (nj,), "a torque", t)
-                out[:, 2 * n] = (tau1 - tau) / dt
-            else:
-                out[:, 2 * n] = self._checked(dtau_dt, (nj,), "a time derivative dtau/dt", t)
+                dtau_dt = (tau1 - tau) / dt
+            out[:, 2 * n] = dtau_dt
             return out
         y = self._measurement(q, v, rho, rho_dot)
         ny = 2 * nj + 12
-        dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, y, z)
-        out[:nj, :ny] = self._checked(dtau_dy, (nj, ny), "dtau/dy", t)
-        out[:nj, ny : ny + nz] = self._checked(dtau_dz, (nj, nz), "dtau/dz", t)
-        out[nj:, :ny] = self._checked(dzd_dy, (nz, ny), "dzdot/dy", t)
-        out[nj:, ny : ny + nz] = self._checked(dzd_dz, (nz, nz), "dzdot/dz", t)
+        dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, y, z, nj, nz)
+        out[:nj, :ny], out[:nj, ny : ny + nz] = dtau_dy, dtau_dz
+        out[nj:, :ny], out[nj:, ny : ny + nz] = dzd_dy, dzd_dz
         if time is None:
             tau1, zdot1 = self.output(t + dt, q, v, z, rho, rho_dot)
-            out[:nj, ny + nz] = (tau1 - tau) / dt
-            out[nj:, ny + nz] = (zdot1 - zdot) / dt
-        else:
-            out[:nj, ny + nz] = self._checked(time[0], (nj,), "dtau/dt", t)
-            out[nj:, ny + nz] = self._checked(time[1], (nz,), "dzdot/dt", t)
+            time = ((tau1 - tau) / dt, (zdot1 - zdot) / dt)
+        out[:nj, ny + nz], out[nj:, ny + nz] = time
         return out
-
-
-def law_array(a, shape: tuple, what: str, who: str, t: float) -> np.ndarray:
-    """``a`` (a law's output or a piece of its Jacobian) as a float array of ``shape``.
-
-    Raises
-    ------
-    InputError
-        Naming the law (``who``), the quantity and both shapes, when the shapes differ.
-    """
-    if type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64:
-        return a  # (the common case, without a conversion)
-    a = np.asarray(a, dtype=float)
-    if a.shape != shape:
-        raise InputError(f"torque: the {who} returned {what} of shape {np.shape(a)} at t = {t:.6g} s; expected {shape}")
-    return a
 
 
 def _forward_differences(fn, t, q, v, tau0):
