@@ -19,6 +19,7 @@ import contextlib
 import html
 import io
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -238,6 +239,7 @@ class LiveServer:
         lines = []
 
         def reader():
+            _block_stop_signals()
             for raw in self.process.stdout:
                 line = raw.decode("utf-8", "replace").strip()
                 lines.append(line)
@@ -261,6 +263,7 @@ class LiveServer:
         return info
 
     def _drain(self):
+        _block_stop_signals()
         with contextlib.suppress(Exception):
             for _ in self.process.stdout:
                 pass
@@ -293,6 +296,13 @@ class LiveServer:
                 proc.wait()
         with contextlib.suppress(Exception):
             self._stderr.close()
+
+
+def _block_stop_signals() -> None:
+    """Block SIGINT and SIGTERM in the calling (helper) thread, so that the OS delivers them to the
+    main thread, where Python raises KeyboardInterrupt (POSIX; a no-op elsewhere)."""
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT, signal.SIGTERM})
 
 
 def _port(port) -> int:

@@ -29,6 +29,7 @@ than real time, so it lasts ``t_end / speed`` seconds.
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import time
@@ -463,6 +464,10 @@ def play(
     return LiveView(server.url, server, info)
 
 
+#: how often a live viewer's main thread wakes to notice Ctrl-C (s)
+_WAKE_S = 0.2
+
+
 def _raise_interrupt(signum, frame):
     """SIGTERM handler of a live viewer: stop the server as Ctrl-C does."""
     raise KeyboardInterrupt
@@ -485,11 +490,12 @@ def serve(live, what: str, hold: float | None = None) -> None:
         if live.server.moved:
             print(f"port {live.server.requested_port} is in use; using {live.server.port}")
         print(f"flexpin view: open {live.url}  ({what}; Ctrl-C to stop)", flush=True)
-        if hold is not None:
-            time.sleep(hold)
-        else:
-            while True:
-                time.sleep(3600)
+        # Short sleeps: Linux may deliver Ctrl-C's SIGINT to another thread (a pipe reader), where
+        # Python only sets a flag that this thread reads when it wakes; one long sleep then
+        # outlasts the interrupt (seen as a viewer that did not stop on Ctrl-C)
+        end = math.inf if hold is None else time.monotonic() + hold
+        while (left := end - time.monotonic()) > 0:
+            time.sleep(min(left, _WAKE_S))
     except KeyboardInterrupt:
         print("flexpin view: stopped", file=sys.stderr)
     finally:

@@ -249,6 +249,38 @@ def test_busy_port_moves_to_the_next_free_one_on_loopback(run):
         assert live.server.process.poll() is not None  # closed with the context
 
 
+_SERVE_WITH_A_SIGNAL_TO_ANOTHER_THREAD = """
+import signal, sys, threading, time
+from types import SimpleNamespace
+from flexpin.viz.viewer import serve
+closed = []
+live = SimpleNamespace(url="http://127.0.0.1:1/", server=SimpleNamespace(moved=False), close=lambda: closed.append(1))
+def interrupt():  # SIGINT delivered to this helper thread, as Linux may deliver a Ctrl-C
+    time.sleep(0.5)
+    signal.pthread_kill(threading.get_ident(), signal.SIGINT)
+    time.sleep(60)
+threading.Thread(target=interrupt, daemon=True).start()
+t0 = time.monotonic()
+serve(live, "test")
+print("stopped after", round(time.monotonic() - t0, 2), "s; closed", len(closed), file=sys.stderr)
+"""
+
+
+def test_serve_stops_on_an_interrupt_delivered_to_another_thread():
+    """The live viewer's wait wakes often: Python runs a signal's handler only in the main thread,
+    so a SIGINT the OS hands to a helper thread must still stop it within a moment (before, one
+    3600 s sleep outlasted it: a viewer that did not exit on Ctrl-C)."""
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-c", _SERVE_WITH_A_SIGNAL_TO_ANOTHER_THREAD], capture_output=True, text=True, timeout=30
+    )
+    assert r.returncode == 0, r.stderr
+    took = float(re.search(r"stopped after ([0-9.]+) s; closed 1", r.stderr).group(1))
+    assert 0.5 <= took < 2.0, r.stderr
+
+
 def test_no_free_port_is_an_input_error(run, monkeypatch):
     from flexpin.viz import meshcat_server as viz_meshcat
 
