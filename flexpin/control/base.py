@@ -13,6 +13,11 @@ import numpy as np
 from ..errors import InputError
 
 
+#: forward-difference step of ∂τ/∂t, ∂ż/∂t, relative to max(1, |t|): the integrators' step, and
+#: the step of the laws that return ∂/∂t from their Jacobian themselves
+DT_REL = 1e-7
+
+
 @dataclass(frozen=True)
 class Measurement:
     """What a controller may measure at time t (paper, Summary step 1).

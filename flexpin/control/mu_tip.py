@@ -74,12 +74,12 @@ from .payload_regressor import (
     _EMPTY,
     _P,
     _P_dot,
-    _P_inv,
-    _cross_apply,
+    _block_diag,
+    _P_apply,
     _crossT_apply,
-    _M_apply,
     _regressor,
     _wrap_angles,
+    _wrench_apply,
     _Yt_apply,
 )
 from .trajectory import CycloidalTrajectory
@@ -192,6 +192,7 @@ class MuTipController(Controller):
         self._Gam = np.ascontiguousarray(gains.Gamma)
         self._est_scale = _estimate_scale(gains.a_design)
         self._des_cache: dict = {}
+        self._last_terms = None  # (t, the inputs, _terms' output) of the last numpy evaluation
         self._zero_ff = False  # PD: â ≡ 0, no feed-forward
         _mu_tip_kernel()  # load (or compile once, then cache on disk) the numba kernels
         # compiled rigid kinematics of the controller's chain and, for the paper's cycloidal path,
@@ -252,63 +253,82 @@ class MuTipController(Controller):
         return M, pin.getFrameJacobian(m, d, self._ee, pin.LOCAL)
 
     def _rigid(self, theta):
-        """F(θ), Ĵ_θ(θ, 0) = the rigid body (LOCAL) Jacobian, and P_t⁻¹(F(θ))."""
+        """F(θ), Ĵ_θ(θ, 0) = the rigid body (LOCAL) Jacobian, and the two blocks R(θ), S⁻¹(ψ(F))
+        of P_t⁻¹(F(θ)) = diag{R, S⁻¹}: R is Pinocchio's rotation, and S⁻¹ is formed from its
+        entries (cos ψ2 = |R[:2, 0]|, R[2, 1:] = cos ψ2 [sin ψ1, cos ψ1]), without trigonometry."""
         M, Jb = self._rigid_placement(theta)
         R = M.rotation
+        (r00, _, _), (r10, _, _), (r20, r21, r22) = R.tolist()
         # 3-2-1 angles of R (kinematics.euler_321 without the singularity check)
-        F = np.empty(6)
-        F[:3] = M.translation
-        F[3] = math.atan2(R[2, 1], R[2, 2])
-        F[4] = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
-        F[5] = math.atan2(R[1, 0], R[0, 0])
-        return F, Jb, _P_inv(F)
+        c2 = math.hypot(r00, r10)
+        x, y, z = M.translation.tolist()
+        F = np.array((x, y, z, math.atan2(r21, r22), math.atan2(-r20, c2), math.atan2(r10, r00)))
+        # S⁻¹(ψ) = [[1, s1 t2, c1 t2], [0, c1, −s1], [0, s1/c2, c1/c2]], t2 = s2/c2, s2 = −R[2, 0]
+        s1, c1 = r21 / c2, r22 / c2
+        k = -r20 / c2
+        Sinv = np.array((1.0, s1 * k, c1 * k, 0.0, c1, -s1, 0.0, s1 / c2, c1 / c2)).reshape(3, 3)
+        return F, Jb, R, Sinv
 
     def a_hat_of(self, z: np.ndarray) -> np.ndarray:
         """â used by the torque law for controller state z."""
         raise NotImplementedError
 
-    def _terms(self, t: float, y: Measurement, z: np.ndarray, want_W: bool):
+    def _measured(self, y: Measurement) -> tuple:
+        """The law's terms that depend on the measurement alone (not on t or z): θ, θ̇, ρ, ρ̇,
+        F(θ), Ĵ_θ(θ, 0), the blocks R, S⁻¹ of P_t⁻¹(F), J_θ(θ, 0) θ̇ and ν_t = P_t(ρ) ρ̇ (eq. 3)."""
         theta = np.asarray(y.theta, dtype=float)
         theta_dot = np.asarray(y.theta_dot, dtype=float)
         rho = np.asarray(y.rho, dtype=float)
         rho_dot = np.asarray(y.rho_dot, dtype=float)
+        F, Jb, R_F, Sinv_F = self._rigid(theta)
+        # J_θ(θ, 0) θ̇ = P_t⁻¹(F) Ĵ_θ θ̇ = col{R v̂, S⁻¹ ω̂}, col{v̂, ω̂} = Ĵ_θ θ̇
+        tw = Jb.dot(theta_dot)
+        rho_dot_F = np.concatenate((R_F.dot(tw[:3]), Sinv_F.dot(tw[3:])))
+        nu_t = _P_apply(rho, rho_dot)  # ν_t = P_t(ρ) ρ̇ = col{C(ψ) ṙ, S(ψ) ψ̇}
+        return theta, theta_dot, rho, rho_dot, F, Jb, R_F, Sinv_F, rho_dot_F, nu_t
+
+    def _terms(self, t: float, y: Measurement, z: np.ndarray, want_W: bool, measured: tuple | None = None):
+        # (the reference implementation, evaluated once per integrator stage when a law runs in
+        # numpy: block-diagonal P_t products are applied block by block, and ndarray.dot is used
+        # for the small products, about 1 us each against 2 us for the @ operator.  ``measured``:
+        # :meth:`_measured` of y, when the caller has it)
+        m = self._measured(y) if measured is None else measured
+        theta, theta_dot, rho, rho_dot, F, Jb, R_F, Sinv_F, rho_dot_F, nu_t = m
         mu, Lam = self.mu, self._Lam
         rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d = self._desired(float(t))
-        F, Jb, Pinv_F = self._rigid(theta)
         # (28)-(29): μ-tip errors from the measured ρ, ρ̇ and the rigid F(θ), J_θ(θ, 0) θ̇
         e = mu * rho + (1.0 - mu) * F - rho_d
         if abs(e[3]) > math.pi or abs(e[4]) > math.pi or abs(e[5]) > math.pi:
             e = mu * _wrap_angles(rho - rho_d) + (1.0 - mu) * _wrap_angles(F - rho_d)
-        e_dot = mu * rho_dot + (1.0 - mu) * (Pinv_F @ (Jb @ theta_dot)) - rho_dot_d
-        s = e_dot + Lam @ e
-        P_rho = _P(rho)
-        nu_t = P_rho @ rho_dot
+        e_dot = mu * rho_dot + (1.0 - mu) * rho_dot_F - rho_dot_d
+        s = e_dot + Lam.dot(e)
         if self.P_t_of == "rho_d":
             P_r, Pdot_r = P_d, Pdot_d
         else:
-            P_r, Pdot_r = P_rho, _P_dot(rho, rho_dot)
-        x = rho_dot_d - Lam @ e
-        nu_r = P_r @ x
+            P_r, Pdot_r = _P(rho), _P_dot(rho, rho_dot)
+        x = rho_dot_d - Lam.dot(e)
+        nu_r = P_r.dot(x)
         # ν̇_r = Ṗ_t P_t⁻¹ ν_r + P_t [ρ̈_d − Λ ρ̃̇_μ]  (Ṗ_t P_t⁻¹ ν_r = Ṗ_t x)
-        nu_r_dot = Pdot_r @ x + P_r @ (rho_ddot_d - Lam @ e_dot)
+        nu_r_dot = Pdot_r.dot(x) + P_r.dot(rho_ddot_d - Lam.dot(e_dot))
         a_hat = self.a_hat_of(z)
         # W(ν̇_r, ν_r, ν_t) â = M̂_t ν̇_r + ν_r^⊗ M̂_t ν_t
         W = _regressor(nu_r_dot, nu_r, nu_t) if want_W else None
         if self._zero_ff:
             wrench = np.zeros(6)
         else:
-            wrench = _M_apply(a_hat, nu_r_dot) + _cross_apply(nu_r, _M_apply(a_hat, nu_t))
-        Ks = self._Kd @ s
-        # eq. (30): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ = Ĵ_θᵀ [W â − P_t^{-T}(F(θ)) K_d s_μ]
+            wrench = _wrench_apply(a_hat, nu_r_dot, nu_r, nu_t)
+        Ks = self._Kd.dot(s)
+        # eq. (30): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ = Ĵ_θᵀ [W â − P_t^{-T}(F(θ)) K_d s_μ],
+        # P_t^{-T}(F) K_d s_μ = col{Rᵀ f, S^{-T} n} for K_d s_μ = col{f, n}
         if self.eq30 == "hat_on_feedforward":
-            tau = Jb.T @ (wrench - Pinv_F.T @ Ks)
+            tau = Jb.T.dot(wrench - np.concatenate((R_F.T.dot(Ks[:3]), Sinv_F.T.dot(Ks[3:]))))
         else:  # the literal typography of (30): J_θᵀ W â − Ĵ_θᵀ K_d s_μ (diagnostic only)
-            tau = (Pinv_F @ Jb).T @ wrench - Jb.T @ Ks
+            tau = _block_diag(R_F, Sinv_F).dot(Jb).T.dot(wrench) - Jb.T.dot(Ks)
         if self.adaptive:
             # eq. (25), summary step 4: â̇ = −Γ Wᵀ u, u = P_t(ρ_d) s_μ, with
             # Wᵀ u = Y(ν̇_r)ᵀ u + Y(ν_t)ᵀ (ν_r^⊗)ᵀ u
-            u = P_r @ s
-            a_hat_dot = -self._Gam @ (_Yt_apply(nu_r_dot, u) + _Yt_apply(nu_t, _crossT_apply(nu_r, u)))
+            u = P_r.dot(s)
+            a_hat_dot = -self._Gam.dot(_Yt_apply(nu_r_dot, u) + _Yt_apply(nu_t, _crossT_apply(nu_r, u)))
         else:
             u, a_hat_dot = None, _EMPTY
         cache = (
@@ -318,11 +338,11 @@ class MuTipController(Controller):
             rho_dot,
             F,
             Jb,
-            Pinv_F,
+            (R_F, Sinv_F),
             e,
             e_dot,
             s,
-            P_rho,
+            None,  # (P_t(ρ): formed by the Jacobian)
             P_r,
             Pdot_r,
             x,
@@ -334,8 +354,26 @@ class MuTipController(Controller):
             wrench,
             Ks,
             u,
+            m,
         )
         return tau, a_hat_dot, cache, (rho_d, rho_dot_d, rho_ddot_d)
+
+    def _terms_at_last(self, t: float, y: Measurement, z: np.ndarray, want_W: bool):
+        """:meth:`_terms`, reusing the last evaluation when it was at the same (t, y, z) and â: the
+        integrator asks for the Jacobian at the point of its last output (the first stage of the
+        step).  The inputs are kept as a copy, so a caller may change its arrays in between."""
+        key = np.concatenate((y.theta, y.theta_dot, y.rho, y.rho_dot, z, self.a_hat_of(z)))
+        last = self._last_terms
+        if last is not None and last[0] == t and np.array_equal(last[1], key):
+            out = last[2]
+            if want_W and out[2][18] is None:  # W(ν̇_r, ν_r, ν_t), eq. (9)
+                c = out[2]
+                out = (out[0], out[1], (*c[:18], _regressor(c[16], c[15], c[14]), *c[19:]), out[3])
+                self._last_terms = (t, key, out)
+            return out
+        out = self._terms(t, y, z, want_W)
+        self._last_terms = (t, key, out)
+        return out
 
     def _kernel_args(self, t: float, y: Measurement, z: np.ndarray):
         """The arguments of the compiled kernels (see :func:`flexpin._mu_tip_kernel.mu_tip_output`)."""
@@ -432,7 +470,7 @@ class MuTipController(Controller):
 
     def _output_numpy(self, t: float, y: Measurement, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`output` in numpy (the reference implementation; any configuration)."""
-        tau, zdot, _, _ = self._terms(t, y, z, False)
+        tau, zdot, _, _ = self._terms_at_last(t, y, z, False)
         return tau, zdot
 
     def signals_many(self, t, theta, theta_dot, rho, rho_dot, z) -> np.ndarray:
@@ -482,7 +520,7 @@ class MuTipController(Controller):
     def terms(self, t: float, y: Measurement, z: np.ndarray) -> MuTipTerms:
         """All the summary's intermediate quantities at one instant (for result files and tests)."""
         tau, zdot, c, des = self._terms(t, y, z, True)
-        (_, _, _, _, _, _, _, e, e_dot, s, _, _, _, _, nu_t, nu_r, nu_r_dot, a_hat, W, _, _, _) = c
+        (_, _, _, _, _, _, _, e, e_dot, s, _, _, _, _, nu_t, nu_r, nu_r_dot, a_hat, W, _, _, _, _) = c
         return MuTipTerms(des[0], des[1], des[2], e, e_dot, s, nu_t, nu_r, nu_r_dot, W, a_hat, tau, zdot)
 
     def jacobian(self, t: float, y: Measurement, z: np.ndarray):

@@ -32,32 +32,61 @@ _P_inv = P_t_inv_fast
 _P_dot = P_t_dot_fast
 
 
+def _block_diag(A, B) -> np.ndarray:
+    """diag{A, B} (6×6) of two 3×3 blocks, as P_t = diag{C, S}."""
+    P = np.zeros((6, 6))
+    P[:3, :3] = A
+    P[3:, 3:] = B
+    return P
+
+
+def _floats(x) -> list:
+    """The entries of a small vector as Python floats: scalar arithmetic on them is about 3× faster
+    than on numpy scalars, with the same IEEE double results."""
+    return x.tolist() if type(x) is np.ndarray else [float(v) for v in x]
+
+
 def _C_S(psi) -> tuple[np.ndarray, np.ndarray]:
     """C_{N+1,0} = Rᵀ and S(ψ) for R = Rz(ψ3)Ry(ψ2)Rx(ψ1)."""
     return rotation_321(psi).T, S(psi)
 
 
-def _dPx_drho(rho, x) -> np.ndarray:
-    """∂(P_t(ρ) x)/∂ρ (6×6; only the ψ columns are non-zero)."""
-    psi = rho[3:]
-    C, S = _C_S(psi)
-    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
-    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+def _P_apply(rho, x) -> np.ndarray:
+    """P_t(ρ) x = col{C(ψ) x_v, S(ψ) x_ψ} (eq. 3) without forming P_t: the body twist ν_t of ρ̇ = x
+    (hot path: every evaluation of a law in numpy)."""
+    _, _, _, p1, p2, p3 = _floats(rho)
+    a0, a1, a2, d1, d2, d3 = _floats(x)
+    c1, s1 = math.cos(p1), math.sin(p1)
+    c2, s2 = math.cos(p2), math.sin(p2)
+    c3, s3 = math.cos(p3), math.sin(p3)
+    # C = Rᵀ, R = Rz(ψ3) Ry(ψ2) Rx(ψ1) (kinematics.rotation_321)
+    return np.array(
+        (
+            c3 * c2 * a0 + s3 * c2 * a1 - s2 * a2,
+            (c3 * s2 * s1 - s3 * c1) * a0 + (s3 * s2 * s1 + c3 * c1) * a1 + c2 * s1 * a2,
+            (c3 * s2 * c1 + s3 * s1) * a0 + (s3 * s2 * c1 - c3 * s1) * a1 + c2 * c1 * a2,
+            d1 - s2 * d3,
+            c1 * d2 + s1 * c2 * d3,
+            -s1 * d2 + c1 * c2 * d3,
+        )
+    )
+
+
+def _dPx_drho(rho, x, C=None, S=None) -> np.ndarray:
+    """∂(P_t(ρ) x)/∂ρ (6×6; only the ψ columns are non-zero); C, S: :func:`_C_S` of ρ's angles
+    when the caller has them."""
+    p1, p2 = rho[3:5].tolist()
+    if C is None:
+        C, S = _C_S(rho[3:])
+    c1, s1 = math.cos(p1), math.sin(p1)
+    c2, s2 = math.cos(p2), math.sin(p2)
     D = np.zeros((6, 6))
     # d(C x_v) = −(S dψ) × (C x_v) = (C x_v)^× S dψ
-    D[:3, 3:] = _sk(C @ x[:3]) @ S
-    x1, x2 = x[4], x[5]
+    D[:3, 3:] = _sk(C.dot(x[:3])).dot(S)
+    x1, x2 = x[4:6].tolist()
     D[3:, 3] = (0.0, -s1 * x1 + c1 * c2 * x2, -c1 * x1 - s1 * c2 * x2)
     D[3:, 4] = (-c2 * x2, -s1 * s2 * x2, -c1 * s2 * x2)
     return D
-
-
-def _ad(xi) -> np.ndarray:
-    """ad_ξ for ξ = col{v, ω}: [[ω^×, v^×], [0, ω^×]] (Pinocchio's motion cross product)."""
-    A = np.zeros((6, 6))
-    A[:3, :3] = A[3:, 3:] = _sk(xi[3:])
-    A[:3, 3:] = _sk(xi[:3])
-    return A
 
 
 def _wrap_angles(e) -> np.ndarray:
@@ -73,17 +102,18 @@ def mass_times(nu) -> np.ndarray:
 
     M_t ν = col{m_t v − c_t × ω, c_t × v + J_t ω} for ν = col{v, ω} (eq. 5).
     """
-    nu = np.asarray(nu, dtype=float)
-    v, w = nu[:3], nu[3:]
-    Y = np.zeros((6, 10))
-    Y[:3, 0] = v
-    Y[:3, 1:4] = _sk(w)  # −c × ω = ω × c
-    Y[3:, 1:4] = -_sk(v)  # c × v = −v × c
-    # J ω with j = [J11, J22, J33, J12, J13, J23]
-    Y[3, 4], Y[3, 7], Y[3, 8] = w[0], w[1], w[2]
-    Y[4, 5], Y[4, 7], Y[4, 9] = w[1], w[0], w[2]
-    Y[5, 6], Y[5, 8], Y[5, 9] = w[2], w[0], w[1]
-    return Y
+    v0, v1, v2, w0, w1, w2 = np.asarray(nu, dtype=float).tolist()
+    # columns: m_t | c_t (−c × ω = ω × c; c × v = −v × c) | j_t = [J11, J22, J33, J12, J13, J23]
+    return np.array(
+        (
+            (v0, 0.0, -w2, w1, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+            (v1, w2, 0.0, -w0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+            (v2, -w1, w0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0),
+            (0.0, 0.0, v2, -v1, w0, 0.0, 0.0, w1, w2, 0.0),
+            (0.0, -v2, 0.0, v0, 0.0, w1, 0.0, w0, 0.0, w2),
+            (0.0, v1, -v0, 0.0, 0.0, 0.0, w2, 0.0, w0, w1),
+        )
+    )
 
 
 def cross_op_right(x) -> np.ndarray:
@@ -91,13 +121,17 @@ def cross_op_right(x) -> np.ndarray:
 
     For x = col{f, n}: ν^⊗ x = col{ω × f, v × f + ω × n}, hence X̄ = [[0, −f^×], [−f^×, −n^×]].
     """
-    x = np.asarray(x, dtype=float)
-    X = np.zeros((6, 6))
-    fx = _sk(x[:3])
-    X[:3, 3:] = -fx
-    X[3:, :3] = -fx
-    X[3:, 3:] = -_sk(x[3:])
-    return X
+    f0, f1, f2, n0, n1, n2 = np.asarray(x, dtype=float).tolist()
+    return np.array(
+        (
+            (0.0, 0.0, 0.0, 0.0, f2, -f1),
+            (0.0, 0.0, 0.0, -f2, 0.0, f0),
+            (0.0, 0.0, 0.0, f1, -f0, 0.0),
+            (0.0, f2, -f1, 0.0, n2, -n1),
+            (-f2, 0.0, f0, -n2, 0.0, n0),
+            (f1, -f0, 0.0, n1, -n0, 0.0),
+        )
+    )
 
 
 def regressor(nu_r_dot, nu_r, nu_t) -> np.ndarray:
@@ -128,8 +162,8 @@ def _regressor(nu_r_dot, nu_r, nu_t) -> np.ndarray:
 
 def _M_apply(a, nu) -> np.ndarray:
     """M_t(a) ν = col{m v − c × ω, c × v + J ω} without forming M_t (hot path)."""
-    m, c0, c1, c2, J11, J22, J33, J12, J13, J23 = a
-    v0, v1, v2, w0, w1, w2 = nu
+    m, c0, c1, c2, J11, J22, J33, J12, J13, J23 = _floats(a)
+    v0, v1, v2, w0, w1, w2 = _floats(nu)
     return np.array(
         [
             m * v0 - (c1 * w2 - c2 * w1),
@@ -142,10 +176,40 @@ def _M_apply(a, nu) -> np.ndarray:
     )
 
 
+def _wrench_apply(a, nu_r_dot, nu_r, nu_t) -> np.ndarray:
+    """W(ν̇_r, ν_r, ν_t) a = M_t(a) ν̇_r + ν_r^⊗ M_t(a) ν_t without forming W (the laws' hot path):
+    :func:`_M_apply` twice and :func:`_cross_apply`, in one pass over Python floats."""
+    m, c0, c1, c2, J11, J22, J33, J12, J13, J23 = _floats(a)
+    v0, v1, v2, w0, w1, w2 = _floats(nu_t)
+    # h = M_t ν_t = col{f, n}
+    f0, f1, f2 = m * v0 - (c1 * w2 - c2 * w1), m * v1 - (c2 * w0 - c0 * w2), m * v2 - (c0 * w1 - c1 * w0)
+    n0 = c1 * v2 - c2 * v1 + J11 * w0 + J12 * w1 + J13 * w2
+    n1 = c2 * v0 - c0 * v2 + J12 * w0 + J22 * w1 + J23 * w2
+    n2 = c0 * v1 - c1 * v0 + J13 * w0 + J23 * w1 + J33 * w2
+    # ν_r^⊗ h = col{ω_r × f, v_r × f + ω_r × n}
+    v0, v1, v2, w0, w1, w2 = _floats(nu_r)
+    a0, a1, a2 = w1 * f2 - w2 * f1, w2 * f0 - w0 * f2, w0 * f1 - w1 * f0
+    b0 = v1 * f2 - v2 * f1 + w1 * n2 - w2 * n1
+    b1 = v2 * f0 - v0 * f2 + w2 * n0 - w0 * n2
+    b2 = v0 * f1 - v1 * f0 + w0 * n1 - w1 * n0
+    # + M_t ν̇_r
+    v0, v1, v2, w0, w1, w2 = _floats(nu_r_dot)
+    return np.array(
+        (
+            (m * v0 - (c1 * w2 - c2 * w1)) + a0,
+            (m * v1 - (c2 * w0 - c0 * w2)) + a1,
+            (m * v2 - (c0 * w1 - c1 * w0)) + a2,
+            (c1 * v2 - c2 * v1 + J11 * w0 + J12 * w1 + J13 * w2) + b0,
+            (c2 * v0 - c0 * v2 + J12 * w0 + J22 * w1 + J23 * w2) + b1,
+            (c0 * v1 - c1 * v0 + J13 * w0 + J23 * w1 + J33 * w2) + b2,
+        )
+    )
+
+
 def _Yt_apply(nu, u) -> np.ndarray:
     """Y(ν)ᵀ u (10,) without forming Y: col{v·u₁, u₁ × ω + v × u₂, Ω(ω)ᵀ u₂}."""
-    v0, v1, v2, w0, w1, w2 = nu
-    a0, a1, a2, b0, b1, b2 = u
+    v0, v1, v2, w0, w1, w2 = _floats(nu)
+    a0, a1, a2, b0, b1, b2 = _floats(u)
     return np.array(
         [
             v0 * a0 + v1 * a1 + v2 * a2,
@@ -164,8 +228,8 @@ def _Yt_apply(nu, u) -> np.ndarray:
 
 def _crossT_apply(nu, u) -> np.ndarray:
     """(ν^⊗)ᵀ u = col{u₂ × v + u₁ × ω, u₂ × ω} for ν = col{v, ω}, u = col{u₁, u₂}."""
-    v0, v1, v2, w0, w1, w2 = nu
-    a0, a1, a2, b0, b1, b2 = u
+    v0, v1, v2, w0, w1, w2 = _floats(nu)
+    a0, a1, a2, b0, b1, b2 = _floats(u)
     return np.array(
         [
             b1 * v2 - b2 * v1 + a1 * w2 - a2 * w1,
@@ -180,8 +244,8 @@ def _crossT_apply(nu, u) -> np.ndarray:
 
 def _cross_apply(nu, x) -> np.ndarray:
     """ν^⊗ x = col{ω × f, v × f + ω × n} for x = col{f, n} (eq. 4)."""
-    v0, v1, v2, w0, w1, w2 = nu
-    f0, f1, f2, n0, n1, n2 = x
+    v0, v1, v2, w0, w1, w2 = _floats(nu)
+    f0, f1, f2, n0, n1, n2 = _floats(x)
     a0, a1, a2 = w1 * f2 - w2 * f1, w2 * f0 - w0 * f2, w0 * f1 - w1 * f0
     return np.array(
         [

@@ -23,6 +23,12 @@ from ..errors import InputError, SingularityError
 from .packing import rigid_chain_data
 
 
+def _floats3(x) -> list:
+    """The three entries of a small vector as Python floats (the matrices below are built from
+    scalar arithmetic, which is about 3× faster on floats than on numpy scalars; same results)."""
+    return x.tolist() if type(x) is np.ndarray and x.ndim == 1 else [float(v) for v in x]
+
+
 def skew(w: np.ndarray) -> np.ndarray:
     """The 3×3 cross-product matrix w^× with w^× u = w × u.
 
@@ -34,7 +40,8 @@ def skew(w: np.ndarray) -> np.ndarray:
     -------
     ndarray (3, 3)
     """
-    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+    w0, w1, w2 = _floats3(w)
+    return np.array((0.0, -w2, w1, w2, 0.0, -w0, -w1, w0, 0.0)).reshape(3, 3)
 
 
 def rotation_321(psi: np.ndarray) -> np.ndarray:
@@ -49,16 +56,23 @@ def rotation_321(psi: np.ndarray) -> np.ndarray:
     -------
     ndarray (3, 3)
     """
-    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
-    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
-    c3, s3 = math.cos(psi[2]), math.sin(psi[2])
+    p1, p2, p3 = _floats3(psi)
+    c1, s1 = math.cos(p1), math.sin(p1)
+    c2, s2 = math.cos(p2), math.sin(p2)
+    c3, s3 = math.cos(p3), math.sin(p3)
     return np.array(
-        [
-            [c3 * c2, c3 * s2 * s1 - s3 * c1, c3 * s2 * c1 + s3 * s1],
-            [s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1],
-            [-s2, c2 * s1, c2 * c1],
-        ]
-    )
+        (
+            c3 * c2,
+            c3 * s2 * s1 - s3 * c1,
+            c3 * s2 * c1 + s3 * s1,
+            s3 * c2,
+            s3 * s2 * s1 + c3 * c1,
+            s3 * s2 * c1 - c3 * s1,
+            -s2,
+            c2 * s1,
+            c2 * c1,
+        )
+    ).reshape(3, 3)
 
 
 def euler_321(R: np.ndarray) -> np.ndarray:
@@ -100,17 +114,19 @@ def S(psi: np.ndarray) -> np.ndarray:
     -------
     ndarray (3, 3)
     """
-    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
-    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
-    return np.array([[1.0, 0.0, -s2], [0.0, c1, s1 * c2], [0.0, -s1, c1 * c2]])
+    p1, p2 = _floats3(psi)[:2]
+    c1, s1 = math.cos(p1), math.sin(p1)
+    c2, s2 = math.cos(p2), math.sin(p2)
+    return np.array((1.0, 0.0, -s2, 0.0, c1, s1 * c2, 0.0, -s1, c1 * c2)).reshape(3, 3)
 
 
 def S_inv(psi: np.ndarray) -> np.ndarray:
     """S(ψ)⁻¹ in closed form (singular at |ψ2| = π/2; no check: see :func:`P_t_inv`)."""
-    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
-    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    p1, p2 = _floats3(psi)[:2]
+    c1, s1 = math.cos(p1), math.sin(p1)
+    c2, s2 = math.cos(p2), math.sin(p2)
     t2 = s2 / c2
-    return np.array([[1.0, s1 * t2, c1 * t2], [0.0, c1, -s1], [0.0, s1 / c2, c1 / c2]])
+    return np.array((1.0, s1 * t2, c1 * t2, 0.0, c1, -s1, 0.0, s1 / c2, c1 / c2)).reshape(3, 3)
 
 
 def S_dot(psi: np.ndarray, psi_dot: np.ndarray) -> np.ndarray:

@@ -14,7 +14,6 @@ import pinocchio as pin
 
 from .._checks import matrix, vector
 from ..errors import InputError
-from .kinematics import skew
 
 #: Order of the six independent entries of J_t inside a.
 J_INDEX = ((0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2))
@@ -33,28 +32,33 @@ def cross_op(nu) -> np.ndarray:
     -------
     ndarray (6, 6)
     """
-    nu = np.asarray(nu, dtype=float)
-    v, w = nu[:3], nu[3:]
-    X = np.zeros((6, 6))
-    X[:3, :3] = skew(w)
-    X[3:, :3] = skew(v)
-    X[3:, 3:] = skew(w)
-    return X
+    v0, v1, v2, w0, w1, w2 = np.asarray(nu, dtype=float).tolist()
+    # (built from Python floats in one array: the controllers' Jacobians form it every step)
+    return np.array(
+        (
+            (0.0, -w2, w1, 0.0, 0.0, 0.0),
+            (w2, 0.0, -w0, 0.0, 0.0, 0.0),
+            (-w1, w0, 0.0, 0.0, 0.0, 0.0),
+            (0.0, -v2, v1, 0.0, -w2, w1),
+            (v2, 0.0, -v0, w2, 0.0, -w0),
+            (-v1, v0, 0.0, -w1, w0, 0.0),
+        )
+    )
 
 
 def mass_matrix_from_params(a) -> np.ndarray:
     """M_t(a) = [[m_t 1, −c_t^×], [c_t^×, J_t]] (eq. 5); linear in a, any a allowed."""
-    a = np.asarray(a, dtype=float)
-    J = np.zeros((3, 3))
-    for k, (i, j) in enumerate(J_INDEX):
-        J[i, j] = J[j, i] = a[4 + k]
-    cx = skew(a[1:4])
-    M = np.zeros((6, 6))
-    M[:3, :3] = a[0] * np.eye(3)
-    M[:3, 3:] = -cx
-    M[3:, :3] = cx
-    M[3:, 3:] = J
-    return M
+    m, c0, c1, c2, J11, J22, J33, J12, J13, J23 = np.asarray(a, dtype=float).tolist()
+    return np.array(
+        (
+            (m, 0.0, 0.0, 0.0, c2, -c1),
+            (0.0, m, 0.0, -c2, 0.0, c0),
+            (0.0, 0.0, m, c1, -c0, 0.0),
+            (0.0, -c2, c1, J11, J12, J13),
+            (c2, 0.0, -c0, J12, J22, J23),
+            (-c1, c0, 0.0, J13, J23, J33),
+        )
+    )
 
 
 @dataclass(frozen=True)

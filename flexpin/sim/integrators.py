@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._kernels.layouts import STALL_FRACTION, STALL_STEPS
+from ..control.base import DT_REL
 
 #: cos ψ2 below which a run whose step size collapsed or stalled is explained by the nearby 3-2-1
 #: Euler singularity (S⁻¹ ~ 1/cos ψ2 = 20 there)
@@ -337,7 +338,7 @@ class Rosenbrock:
         else:
             J = self.jac(t, y)
             # ∂f/∂t by a forward difference (one evaluation per step)
-            dt = 1e-7 * max(1.0, abs(t))
+            dt = DT_REL * max(1.0, abs(t))
             dfdt = (self._f(t + dt, y) - f0) / dt
         reject_last = False
         while True:

@@ -33,15 +33,20 @@ from .._kernels.layouts import (
     LawData,
     RigidChain,
 )
-from ..control.base import Controller, Measurement, TorqueFunction, controller_jacobian, law_array, torque_jacobian
+from ..control.base import (
+    DT_REL,
+    Controller,
+    Measurement,
+    TorqueFunction,
+    controller_jacobian,
+    law_array,
+    torque_jacobian,
+)
 from ..control.digital import SampledLaw
 from ..model.arm import FlexibleArm
 
 #: handle → the :class:`PythonLaw` of a running compiled integration
 _LAW_PASSES: dict = {}
-
-#: forward-difference step of ∂τ/∂t, ∂ż/∂t, relative to max(1, |t|) (the Python path's)
-DT_REL = 1e-7
 
 
 class PythonLaw:
@@ -129,8 +134,10 @@ class PythonLaw:
         return float(b[0]), b[1 : 1 + n], b[1 + n : 1 + 2 * n], b[1 + 2 * n : o], b[o : o + 6], b[o + 6 : o + 12]
 
     def _measurement(self, q, v, rho, rho_dot) -> Measurement:
-        nj = self.nj  # (copies: q itself goes on to the torque function's own arguments)
-        return Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
+        # (views of the buffer copy _unpack made: a measurement is built only for a controller,
+        # which gets no q or q̇ besides)
+        nj = self.nj
+        return Measurement(q[:nj], v[:nj], rho, rho_dot)
 
     def hold(self, t: float, y: Measurement) -> None:
         """A sampled law's sample at t_k: τ_k into ``cb_out``, with the next sample time."""
@@ -172,7 +179,7 @@ class PythonLaw:
                 dtau_dt = (tau1 - tau) / dt
             out[:, 2 * n] = dtau_dt
             return out
-        y = self._measurement(q, v, rho, rho_dot)
+        y = self._measurement(q.copy(), v.copy(), rho.copy(), rho_dot.copy())  # (q, v, … serve ∂/∂t below)
         ny = 2 * nj + 12
         dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, y, z, nj, nz)
         out[:nj, :ny], out[:nj, ny : ny + nz] = dtau_dy, dtau_dz

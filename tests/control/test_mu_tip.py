@@ -13,6 +13,8 @@ from flexpin.control import gains as G
 from flexpin.control import payload_regressor as R
 from flexpin.errors import InputError
 from flexpin.control.base import Measurement
+from flexpin.control.mu_tip_jacobian import rigid_jacobian_derivatives
+from flexpin.model.kinematics import S_inv
 from flexpin.model.payload import cross_op, mass_matrix_from_params
 
 
@@ -49,6 +51,9 @@ def test_mass_times_and_transpose_identities():
         np.testing.assert_allclose(C.cross_op_right(u) @ nu, cross_op(nu) @ u, atol=1e-13)
         np.testing.assert_allclose(R._cross_apply(nu, u), cross_op(nu) @ u, atol=1e-13)
         np.testing.assert_allclose(R._crossT_apply(nu, u), cross_op(nu).T @ u, atol=1e-13)
+        # W(ν̇_r, ν_r, ν_t) a without forming W
+        n1 = rng.normal(size=6)
+        np.testing.assert_allclose(R._wrench_apply(a, n1, nu, u), C.regressor(n1, nu, u) @ a, atol=1e-13)
 
 
 def test_nu_transpose_nu_cross_is_zero():
@@ -69,6 +74,7 @@ def test_fast_P_t_helpers_match_kinematics():
     for _ in range(10):
         rho, rd, x = rng.normal(size=6) * 0.6, rng.normal(size=6), rng.normal(size=6)
         np.testing.assert_allclose(R._P(rho), flexpin.P_t(rho), atol=1e-15)
+        np.testing.assert_allclose(R._P_apply(rho, x), flexpin.P_t(rho) @ x, atol=1e-14)
         np.testing.assert_allclose(R._P_inv(rho), flexpin.P_t_inv(rho), atol=1e-14)
         np.testing.assert_allclose(R._P_dot(rho, rd), flexpin.P_t_dot(rho, rd), atol=1e-14)
         h = 1e-6
@@ -76,21 +82,25 @@ def test_fast_P_t_helpers_match_kinematics():
         np.testing.assert_allclose(R._dPx_drho(rho, x), D, atol=1e-8)
 
 
-def test_body_jacobian_derivative_identity(setup):
-    """∂Ĵ_θ[:, j]/∂θ_k = ad(Ĵ_θ[:, j]) Ĵ_θ[:, k] (k > j), used by the analytic controller Jacobian."""
+def test_rigid_jacobian_derivatives_match_central_differences(setup):
+    """∂Ĵ_θ/∂θ_k (the serial-chain identity ad(ξ_j) ξ_k, k > j) and ∂J_θ/∂θ_k of
+    :func:`rigid_jacobian_derivatives`, used by the analytic controller Jacobian."""
     _, arm, _, _ = setup
     kin = arm.rigid
     th = np.array([0.3, -0.2, 0.5, 0.1, -0.4, 0.7])
-    Jb = kin.body_jacobian(th)
+    M = kin.placement(th)
+    F = kin.F(th)
+    J_theta, dJb, dJt = rigid_jacobian_derivatives(kin.body_jacobian(th), M.rotation, S_inv(F[3:]), F[3:])
+    np.testing.assert_allclose(J_theta, kin.J_theta(th), rtol=0, atol=1e-13)
     h = 1e-6
     for k in range(6):
         e = np.zeros(6)
         e[k] = h
         dJ = (kin.body_jacobian(th + e) - kin.body_jacobian(th - e)) / (2 * h)
-        pred = np.zeros((6, 6))
-        for j in range(k):
-            pred[:, j] = R._ad(Jb[:, j]) @ Jb[:, k]
-        np.testing.assert_allclose(dJ, pred, atol=1e-7)
+        np.testing.assert_allclose(dJb[k], dJ, rtol=0, atol=1e-7)
+        assert not dJb[k][:, k:].any()  # a joint moves only the columns before it
+        dJ = (kin.J_theta(th + e) - kin.J_theta(th - e)) / (2 * h)
+        np.testing.assert_allclose(dJt[k], dJ, rtol=0, atol=1e-7)
 
 
 # ---------------------------------------------------------------- gains
@@ -219,6 +229,32 @@ def test_analytic_jacobian_matches_finite_differences(setup, name):
             assert a_.shape == b_.shape
             if b_.size:
                 np.testing.assert_allclose(a_, b_, rtol=1e-5, atol=1e-6 * max(1.0, np.abs(b_).max()))
+
+
+@pytest.mark.parametrize("name", ["fixed", "adaptive"])
+def test_numpy_jacobian_returns_the_time_derivative(setup, name):
+    """The numpy Jacobian's 5th and 6th items, (∂τ/∂t, ∂ż/∂t) (so the integrator does not take
+    that difference itself), against central differences of the output in t; its four pieces equal
+    the compiled Jacobian's also when the output before it was at the same point (reused terms)."""
+    pl, arm, traj, g = setup
+    c = C.make_controller(name, arm, traj, g)
+    rng = np.random.default_rng(11)
+    for t in (2.0, 4.1, 11.0):
+        y = _measurement(arm, rng)
+        z = G._estimate_scale(pl.params) * rng.uniform(0.5, 1.5, 10) if name == "adaptive" else np.zeros(0)
+        c._output_numpy(t, y, z)  # (the integrator's order: the step's first stage, then its Jacobian)
+        J = c._jacobian_numpy(t, y, z)
+        assert len(J) == 6
+        for a_, b_ in zip(J[:4], c.jacobian(t, y, z)):
+            assert a_.shape == b_.shape
+            if b_.size:
+                np.testing.assert_allclose(a_, b_, rtol=1e-9, atol=1e-12 * np.abs(b_).max())
+        h = 1e-4
+        (tp, zp), (tm, zm) = c._output_numpy(t + h, y, z), c._output_numpy(t - h, y, z)
+        for a_, b_ in zip(J[4:], ((tp - tm) / (2 * h), (zp - zm) / (2 * h))):
+            assert a_.shape == b_.shape
+            if b_.size:
+                np.testing.assert_allclose(a_, b_, rtol=1e-5, atol=1e-6 * np.abs(b_).max())
 
 
 def test_controller_never_needs_q_e(setup):
