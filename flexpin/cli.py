@@ -50,14 +50,15 @@ def _table2(args) -> int:
 
 def _compile(args) -> int:
     """Compile the kernels now (numba's on-disk cache) by running a 0.3 s version of the paper's
-    runs, so that the first real command does not wait for them."""
+    runs on two processes (which split a cold cache's compilation), so that the first real
+    command does not wait for them."""
     if args.force:
         removed = clear_cache()
         print(f"flexpin compile: cleared {removed} cached kernel files", file=sys.stderr)
     t0 = time.perf_counter()
     tmp = tempfile.mkdtemp(prefix="flexpin-compile-")
     try:
-        reproduce(tmp, t_final=0.3, jobs=1, progress=False, diagnostics=True)
+        reproduce(tmp, t_final=0.3, jobs=2, progress=False, diagnostics=True)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     print(f"flexpin compile: kernels compiled and cached in {time.perf_counter() - t0:.1f} s")

@@ -104,7 +104,7 @@ def python_law(law, mode, t, q, v, z, rho, rho_dot):
 def _python_output(law, t, q, v, z, rho, rho_dot):
     """(τ, ż) of a Python law (NaN when its call failed)."""
     nj = law.cb_out.size - z.size
-    if not python_law(law, CB_OUTPUT, t, q, v, z, rho, rho_dot):
+    if not python_law(law, np.int64(CB_OUTPUT), t, q, v, z, rho, rho_dot):
         return np.full(nj, np.nan), np.full(z.size, np.nan)
     return law.cb_out[:nj].copy(), law.cb_out[nj:].copy()
 
@@ -116,7 +116,7 @@ def _python_jacobian(law, t, q, v, z, rho, rho_dot, tau, zdot):
     nj = tau.size
     law.cb_out[:nj] = tau
     law.cb_out[nj:] = zdot
-    if not python_law(law, CB_JACOBIAN, t, q, v, z, rho, rho_dot):
+    if not python_law(law, np.int64(CB_JACOBIAN), t, q, v, z, rho, rho_dot):
         return np.full(law.cb_jac.shape, np.nan)
     return law.cb_jac.copy()
 

@@ -310,7 +310,7 @@ def advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, d
     if law.cb[CB_CHECKS] != 0:  # a Python controller's own divergence check
         ok = python_law(
             law,
-            CB_DIVERGED,
+            np.int64(CB_DIVERGED),
             t_new,
             y_new[:n].copy(),
             y_new[n : 2 * n].copy(),
@@ -431,7 +431,9 @@ def integrate(
         if held:  # a sampled law: steps end at its samples, where it is called back
             t_next = law.cb_out[nj]
             if t >= t_next - 1e-12 * max(1.0, abs(t_next)):
-                if not python_law(law, CB_SAMPLE, t, y[:n].copy(), y[n : 2 * n].copy(), np.zeros(0), end[5], end[6]):
+                if not python_law(
+                    law, np.int64(CB_SAMPLE), t, y[:n].copy(), y[n : 2 * n].copy(), np.zeros(0), end[5], end[6]
+                ):
                     return CALLBACK, t, y, end, h, k, t_good
                 if law.cb[CB_DONE] == 2:  # the law says it has diverged
                     return TIP_OR_ESTIMATE, t, y, end, h, k, t_good

@@ -548,15 +548,16 @@ class MuTipController(Controller):
         if self._cycloid is not None:  # compiled: one call (runs after every integrator step)
             from .._kernels import closed_loop  # (deferred for start-up time, as _mu_tip_kernel)
 
+            c = np.ascontiguousarray  # (the types the step loop passes: one compiled specialisation)
             finite, ep, ea, r_max, m = closed_loop.tip_divergence(
-                *self._cycloid,
+                *self._cycloid_rigid,
                 float(t),
-                np.asarray(y.theta, dtype=float),
-                np.asarray(y.theta_dot, dtype=float),
-                np.asarray(y.rho, dtype=float),
-                np.asarray(y.rho_dot, dtype=float),
-                z if self.adaptive else np.zeros(0),
-                self._est_scale,
+                c(y.theta, dtype=float),
+                c(y.theta_dot, dtype=float),
+                c(y.rho, dtype=float),
+                c(y.rho_dot, dtype=float),
+                c(z) if self.adaptive else np.zeros(0),
+                c(self._est_scale, dtype=float),
             )
         else:
             finite = bool(np.all(np.isfinite(y.as_vector())) and np.all(np.isfinite(z)))

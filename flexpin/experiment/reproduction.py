@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from . import passivity_report, plots, report
 from .cases import COORDS, PAPER_CASES, _positive, _tqdm, run_case, write_case
 from .diagnostics import DIAGNOSTICS, feedforward_wrench_error, run_diagnostic, static_tip_compliance
 from .summary import case_summary, summarize
+from .warmup import compile_in_two, step_loop_cached
 
 __all__ = ["reproduce", "add_cli", "unstable_unexpected"]
 
@@ -199,6 +201,14 @@ def reproduce(
             mgr = ctx.Manager()
             ex = cf.ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx)
             try:
+                if not step_loop_cached():  # a first use: the kernels compiled in both processes at once
+                    print(
+                        "flexpin: compiling the kernels in two processes (first use only; "
+                        "about 2 minutes on 2 cores)",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    compile_in_two(ex, mgr)
                 q = mgr.Queue()
                 # the analysis' measurements (one task per payload) and its modes figure are independent
                 # of the runs: scheduled among them, longest first (the cases' hints are for 30 s runs)
