@@ -203,8 +203,7 @@ def reproduce(
             try:
                 if not step_loop_cached():  # a first use: the kernels compiled in both processes at once
                     print(
-                        "flexpin: compiling the kernels in two processes (first use only; "
-                        "about 2 minutes on 2 cores)",
+                        "flexpin: compiling the kernels in two processes (first use only; about 2 minutes on 2 cores)",
                         file=sys.stderr,
                         flush=True,
                     )

@@ -21,6 +21,7 @@ def step_loop_cached() -> bool:
 
     return cached()
 
+
 #: how long the step loop's process waits for the other's closed loop before compiling it itself (s)
 PLANT_WAIT_S = 900.0
 
