@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import os
 
+import numba
 import numpy as np
 from numba import typeof, types
 
@@ -33,7 +34,10 @@ from . import rosenbrock as rb
 def step_loop_cached() -> bool:
     """True when numba's on-disk cache holds ``closed_loop_f`` and ``integrate`` (compiled for some
     signature: every packed law has the same types).  Reads the cache files' paths from numba's
-    cache objects; False when they cannot be read."""
+    cache objects; False when they cannot be read, True when numba's JIT is disabled (nothing to
+    compile)."""
+    if numba.config.DISABLE_JIT:
+        return True
     for kernel in (cl.closed_loop_f, rb.integrate):
         try:
             index = kernel._cache._cache_file._index_path
