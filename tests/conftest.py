@@ -16,6 +16,38 @@ import flexpin
 THETA_PAPER = np.full(6, 0.4)
 
 
+def pytest_sessionstart(session):
+    """A cold numba cache (a fresh clone's CI) is compiled first, in two processes at once, as a
+    first ``flexpin reproduce`` does (:func:`flexpin.experiment.warmup.compile_in_two`): about 110 s
+    instead of the 150 s the first integrating test would take in one.  It also runs that path from
+    a really empty cache, which the warm tests of ``test_warmup.py`` cannot.  A failure is reported
+    and left to the tests, which then compile what they need themselves."""
+    import concurrent.futures as cf
+    import multiprocessing as mp
+    import sys
+    import time
+
+    from flexpin.experiment import warmup
+
+    if warmup.step_loop_cached() or "fork" not in mp.get_all_start_methods():
+        return
+    t0 = time.perf_counter()
+    ctx = mp.get_context("fork")
+    ex, mgr = cf.ProcessPoolExecutor(max_workers=2, mp_context=ctx), ctx.Manager()
+    try:
+        halves = warmup.compile_in_two(ex, mgr)
+        print(
+            f"\nconftest: compiled the kernels in two processes in {time.perf_counter() - t0:.0f} s "
+            f"(halves {halves[0]:.0f} s, {halves[1]:.0f} s)",
+            file=sys.stderr,
+        )
+    except Exception as exc:  # (reported; the tests then show what is wrong)
+        print(f"\nconftest: the two-process compile failed ({type(exc).__name__}: {exc})", file=sys.stderr)
+    finally:
+        ex.shutdown(wait=True)
+        mgr.shutdown()
+
+
 @pytest.fixture(scope="session")
 def srms_urdf():
     """Path of the packaged SRMS URDF."""
