@@ -74,6 +74,7 @@ from .payload_regressor import (
     _EMPTY,
     _P,
     _P_dot,
+    _S_inv,
     _block_diag,
     _P_apply,
     _crossT_apply,
@@ -263,6 +264,8 @@ class MuTipController(Controller):
         c2 = math.hypot(r00, r10)
         x, y, z = M.translation.tolist()
         F = np.array((x, y, z, math.atan2(r21, r22), math.atan2(-r20, c2), math.atan2(r10, r00)))
+        if c2 == 0.0:  # exactly at the Euler singularity: S⁻¹ of the angles (about 1e16), as before
+            return F, Jb, R, _S_inv(F[3:])
         # S⁻¹(ψ) = [[1, s1 t2, c1 t2], [0, c1, −s1], [0, s1/c2, c1/c2]], t2 = s2/c2, s2 = −R[2, 0]
         s1, c1 = r21 / c2, r22 / c2
         k = -r20 / c2

@@ -257,6 +257,22 @@ def test_numpy_jacobian_returns_the_time_derivative(setup, name):
                 np.testing.assert_allclose(a_, b_, rtol=1e-5, atol=1e-6 * np.abs(b_).max())
 
 
+def test_rigid_terms_exactly_at_the_euler_singularity_do_not_raise(setup, monkeypatch):
+    """F(θ) and S⁻¹ at a rigid pose with cos ψ2 exactly 0 (R[0, 0] = R[1, 0] = 0): the numpy law
+    evaluates (huge S⁻¹, as S⁻¹ of the angles gives) instead of raising ZeroDivisionError; the step
+    loop explains the singularity."""
+    import pinocchio as pin
+
+    pl, arm, traj, g = setup
+    c = C.make_controller("fixed", arm, traj, g)
+    R = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])  # Ry(π/2)
+    monkeypatch.setattr(c, "_rigid_placement", lambda theta: (pin.SE3(R, np.zeros(3)), np.eye(6)))
+    F, Jb, R_F, Sinv = c._rigid(np.zeros(6))
+    assert F[4] == pytest.approx(np.pi / 2)
+    np.testing.assert_array_equal(R_F, R)
+    assert np.all(np.isfinite(Sinv)) and np.abs(Sinv).max() > 1e15
+
+
 def test_controller_never_needs_q_e(setup):
     """The controller works from a Measurement only; its inputs are the paper's θ, θ̇, ρ, ρ̇."""
     pl, arm, traj, g = setup
