@@ -12,7 +12,7 @@ machine), the step loop :func:`~flexpin._kernels.rosenbrock.integrate` with the 
   other half, and then compiles ``integrate`` alone, by a 1 ms run that loads the rest from
   numba's cache.
 
-Measured on the 2-core machine (a cold cache, the fixed law of the paper): the first half's
+Measured on the 2-core machine (a cold cache, the paper's adaptive law): the first half's
 closed loop and law Jacobian were cached after 69 s, the second half's ``integrate`` after 105 s,
 and the first ``flexpin reproduce`` took 119 s in all, against 170 s with both workers compiling
 everything side by side.
