@@ -469,7 +469,7 @@ _WAKE_S = 0.2
 
 
 def _raise_interrupt(signum, frame):
-    """SIGTERM handler of a live viewer: stop the server as Ctrl-C does."""
+    """SIGINT and SIGTERM handler of a live viewer: stop the server (KeyboardInterrupt)."""
     raise KeyboardInterrupt
 
 
@@ -485,18 +485,22 @@ def serve(live, what: str, hold: float | None = None) -> None:
     hold : float, optional
         Serve for this long (s); until interrupted by default.
     """
-    signal.signal(signal.SIGTERM, _raise_interrupt)  # `kill PID` stops the server too
+    # Ctrl-C and `kill PID` stop the server, also in a process started with SIGINT ignored (a
+    # shell's background job inherits that, and Python then installs no KeyboardInterrupt), as
+    # `flexpin run` handles both; the previous handlers come back afterwards
+    old = {s: signal.signal(s, _raise_interrupt) for s in (signal.SIGINT, signal.SIGTERM)}
     try:
         if live.server.moved:
             print(f"port {live.server.requested_port} is in use; using {live.server.port}")
         print(f"flexpin view: open {live.url}  ({what}; Ctrl-C to stop)", flush=True)
-        # Short sleeps: Linux may deliver Ctrl-C's SIGINT to another thread (a pipe reader), where
-        # Python only sets a flag that this thread reads when it wakes; one long sleep then
-        # outlasts the interrupt (seen as a viewer that did not stop on Ctrl-C)
+        # Short sleeps: a signal the OS hands to another thread (a pipe reader) only sets a flag
+        # in Python, which this thread reads when it wakes; one long sleep would outlast it
         end = math.inf if hold is None else time.monotonic() + hold
         while (left := end - time.monotonic()) > 0:
             time.sleep(min(left, _WAKE_S))
     except KeyboardInterrupt:
         print("flexpin view: stopped", file=sys.stderr)
     finally:
+        for s, h in old.items():
+            signal.signal(s, h)
         live.close()

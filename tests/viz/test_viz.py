@@ -253,6 +253,7 @@ _SERVE_WITH_A_SIGNAL_TO_ANOTHER_THREAD = """
 import signal, sys, threading, time
 from types import SimpleNamespace
 from flexpin.viz.viewer import serve
+signal.signal(signal.SIGINT, signal.SIG_IGN)  # as a shell's background job inherits it: serve sets its own
 closed = []
 live = SimpleNamespace(url="http://127.0.0.1:1/", server=SimpleNamespace(moved=False), close=lambda: closed.append(1))
 def interrupt():  # SIGINT delivered to this helper thread, as Linux may deliver a Ctrl-C
@@ -267,9 +268,10 @@ print("stopped after", round(time.monotonic() - t0, 2), "s; closed", len(closed)
 
 
 def test_serve_stops_on_an_interrupt_delivered_to_another_thread():
-    """The live viewer's wait wakes often: Python runs a signal's handler only in the main thread,
-    so a SIGINT the OS hands to a helper thread must still stop it within a moment (before, one
-    3600 s sleep outlasted it: a viewer that did not exit on Ctrl-C)."""
+    """The live viewer stops on SIGINT within a moment also when the OS hands the signal to a helper
+    thread (Python runs handlers only in the main thread, so its wait must wake often: one 3600 s
+    sleep outlasted it) and when the process started with SIGINT ignored, as a shell's background
+    job does (serve installs its own handler: Python installs none for an ignored SIGINT)."""
     import subprocess
     import sys
 
