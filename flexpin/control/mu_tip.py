@@ -77,10 +77,11 @@ from .payload_regressor import (
     _S_inv,
     _block_diag,
     _P_apply,
+    _cross_apply,
     _crossT_apply,
+    _M_apply,
     _regressor,
     _wrap_angles,
-    _wrench_apply,
     _Yt_apply,
 )
 from .trajectory import CycloidalTrajectory
@@ -319,7 +320,7 @@ class MuTipController(Controller):
         if self._zero_ff:
             wrench = np.zeros(6)
         else:
-            wrench = _wrench_apply(a_hat, nu_r_dot, nu_r, nu_t)
+            wrench = _M_apply(a_hat, nu_r_dot) + _cross_apply(nu_r, _M_apply(a_hat, nu_t))
         Ks = self._Kd.dot(s)
         # eq. (30): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ = Ĵ_θᵀ [W â − P_t^{-T}(F(θ)) K_d s_μ],
         # P_t^{-T}(F) K_d s_μ = col{Rᵀ f, S^{-T} n} for K_d s_μ = col{f, n}

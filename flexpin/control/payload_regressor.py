@@ -176,36 +176,6 @@ def _M_apply(a, nu) -> np.ndarray:
     )
 
 
-def _wrench_apply(a, nu_r_dot, nu_r, nu_t) -> np.ndarray:
-    """W(ν̇_r, ν_r, ν_t) a = M_t(a) ν̇_r + ν_r^⊗ M_t(a) ν_t without forming W (the laws' hot path):
-    :func:`_M_apply` twice and :func:`_cross_apply`, in one pass over Python floats."""
-    m, c0, c1, c2, J11, J22, J33, J12, J13, J23 = _floats(a)
-    v0, v1, v2, w0, w1, w2 = _floats(nu_t)
-    # h = M_t ν_t = col{f, n}
-    f0, f1, f2 = m * v0 - (c1 * w2 - c2 * w1), m * v1 - (c2 * w0 - c0 * w2), m * v2 - (c0 * w1 - c1 * w0)
-    n0 = c1 * v2 - c2 * v1 + J11 * w0 + J12 * w1 + J13 * w2
-    n1 = c2 * v0 - c0 * v2 + J12 * w0 + J22 * w1 + J23 * w2
-    n2 = c0 * v1 - c1 * v0 + J13 * w0 + J23 * w1 + J33 * w2
-    # ν_r^⊗ h = col{ω_r × f, v_r × f + ω_r × n}
-    v0, v1, v2, w0, w1, w2 = _floats(nu_r)
-    a0, a1, a2 = w1 * f2 - w2 * f1, w2 * f0 - w0 * f2, w0 * f1 - w1 * f0
-    b0 = v1 * f2 - v2 * f1 + w1 * n2 - w2 * n1
-    b1 = v2 * f0 - v0 * f2 + w2 * n0 - w0 * n2
-    b2 = v0 * f1 - v1 * f0 + w0 * n1 - w1 * n0
-    # + M_t ν̇_r
-    v0, v1, v2, w0, w1, w2 = _floats(nu_r_dot)
-    return np.array(
-        (
-            (m * v0 - (c1 * w2 - c2 * w1)) + a0,
-            (m * v1 - (c2 * w0 - c0 * w2)) + a1,
-            (m * v2 - (c0 * w1 - c1 * w0)) + a2,
-            (c1 * v2 - c2 * v1 + J11 * w0 + J12 * w1 + J13 * w2) + b0,
-            (c2 * v0 - c0 * v2 + J12 * w0 + J22 * w1 + J23 * w2) + b1,
-            (c0 * v1 - c1 * v0 + J13 * w0 + J23 * w1 + J33 * w2) + b2,
-        )
-    )
-
-
 def _Yt_apply(nu, u) -> np.ndarray:
     """Y(ν)ᵀ u (10,) without forming Y: col{v·u₁, u₁ × ω + v × u₂, Ω(ω)ᵀ u₂}."""
     v0, v1, v2, w0, w1, w2 = _floats(nu)

@@ -51,9 +51,6 @@ def test_mass_times_and_transpose_identities():
         np.testing.assert_allclose(C.cross_op_right(u) @ nu, cross_op(nu) @ u, atol=1e-13)
         np.testing.assert_allclose(R._cross_apply(nu, u), cross_op(nu) @ u, atol=1e-13)
         np.testing.assert_allclose(R._crossT_apply(nu, u), cross_op(nu).T @ u, atol=1e-13)
-        # W(ν̇_r, ν_r, ν_t) a without forming W
-        n1 = rng.normal(size=6)
-        np.testing.assert_allclose(R._wrench_apply(a, n1, nu, u), C.regressor(n1, nu, u) @ a, atol=1e-13)
 
 
 def test_nu_transpose_nu_cross_is_zero():
