@@ -15,6 +15,7 @@ import numpy as np
 
 from .._checks import vector
 from ..model.kinematics import P_t_dot_fast, P_t_fast, P_t_inv_fast, S, S_dot, S_inv, rotation_321, skew
+from ..model.kinematics import floats_of as _floats  # (the kernels of this module use it too)
 from ..model.payload import cross_op
 
 __all__ = ["regressor", "mass_times", "cross_op_right"]
@@ -38,12 +39,6 @@ def _block_diag(A, B) -> np.ndarray:
     P[:3, :3] = A
     P[3:, 3:] = B
     return P
-
-
-def _floats(x) -> list:
-    """The entries of a small vector as Python floats: scalar arithmetic on them is about 3× faster
-    than on numpy scalars, with the same IEEE double results."""
-    return x.tolist() if type(x) is np.ndarray else [float(v) for v in x]
 
 
 def _C_S(psi) -> tuple[np.ndarray, np.ndarray]:

@@ -23,9 +23,10 @@ from ..errors import InputError, SingularityError
 from .packing import rigid_chain_data
 
 
-def _floats3(x) -> list:
-    """The three entries of a small vector as Python floats (the matrices below are built from
-    scalar arithmetic, which is about 3× faster on floats than on numpy scalars; same results)."""
+def floats_of(x) -> list:
+    """The entries of a small vector as Python floats: the matrices here and the controllers'
+    products are built from scalar arithmetic, about 3× faster on floats than on numpy scalars,
+    with the same IEEE double results."""
     return x.tolist() if type(x) is np.ndarray and x.ndim == 1 else [float(v) for v in x]
 
 
@@ -40,7 +41,7 @@ def skew(w: np.ndarray) -> np.ndarray:
     -------
     ndarray (3, 3)
     """
-    w0, w1, w2 = _floats3(w)
+    w0, w1, w2 = floats_of(w)
     return np.array((0.0, -w2, w1, w2, 0.0, -w0, -w1, w0, 0.0)).reshape(3, 3)
 
 
@@ -56,7 +57,7 @@ def rotation_321(psi: np.ndarray) -> np.ndarray:
     -------
     ndarray (3, 3)
     """
-    p1, p2, p3 = _floats3(psi)
+    p1, p2, p3 = floats_of(psi)
     c1, s1 = math.cos(p1), math.sin(p1)
     c2, s2 = math.cos(p2), math.sin(p2)
     c3, s3 = math.cos(p3), math.sin(p3)
@@ -114,7 +115,7 @@ def S(psi: np.ndarray) -> np.ndarray:
     -------
     ndarray (3, 3)
     """
-    p1, p2 = _floats3(psi)[:2]
+    p1, p2 = floats_of(psi)[:2]
     c1, s1 = math.cos(p1), math.sin(p1)
     c2, s2 = math.cos(p2), math.sin(p2)
     return np.array((1.0, 0.0, -s2, 0.0, c1, s1 * c2, 0.0, -s1, c1 * c2)).reshape(3, 3)
@@ -122,7 +123,7 @@ def S(psi: np.ndarray) -> np.ndarray:
 
 def S_inv(psi: np.ndarray) -> np.ndarray:
     """S(ψ)⁻¹ in closed form (singular at |ψ2| = π/2; no check: see :func:`P_t_inv`)."""
-    p1, p2 = _floats3(psi)[:2]
+    p1, p2 = floats_of(psi)[:2]
     c1, s1 = math.cos(p1), math.sin(p1)
     c2, s2 = math.cos(p2), math.sin(p2)
     t2 = s2 / c2
