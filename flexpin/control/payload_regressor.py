@@ -15,7 +15,7 @@ import numpy as np
 
 from .._checks import vector
 from ..model.kinematics import P_t_dot_fast, P_t_fast, P_t_inv_fast, S, S_dot, S_inv, rotation_321, skew
-from ..model.kinematics import floats_of as _floats  # (the kernels of this module use it too)
+from ..model.kinematics import floats_of as _floats
 from ..model.payload import cross_op
 
 __all__ = ["regressor", "mass_times", "cross_op_right"]
