@@ -66,7 +66,7 @@ from .._kernels.layouts import MU_TIP, LawData, no_callback
 from ..errors import InputError
 from ..model.kinematics import RigidKinematics
 from ..model.packing import rigid_view
-from ..model.payload import PARAM_NAMES
+from ..model.payload import PARAM_NAMES, mass_matrix_from_params
 from .base import Controller, Measurement
 from .gains import DivergenceBounds, PaperGains, _estimate_scale
 from .mu_tip_jacobian import jacobian_numpy
@@ -79,7 +79,6 @@ from .payload_regressor import (
     _P_apply,
     _cross_apply,
     _crossT_apply,
-    _M_apply,
     _regressor,
     _wrap_angles,
     _Yt_apply,
@@ -195,6 +194,7 @@ class MuTipController(Controller):
         self._est_scale = _estimate_scale(gains.a_design)
         self._des_cache: dict = {}
         self._last_terms = None  # (t, the inputs, _terms' output) of the last numpy evaluation
+        self._M_hat = (None, None)  # (â as bytes, M_t(â)) of the last numpy evaluation
         self._zero_ff = False  # PD: â ≡ 0, no feed-forward
         _mu_tip_kernel()  # load (or compile once, then cache on disk) the numba kernels
         # compiled rigid kinematics of the controller's chain and, for the paper's cycloidal path,
@@ -273,6 +273,13 @@ class MuTipController(Controller):
         Sinv = np.array((1.0, s1 * k, c1 * k, 0.0, c1, -s1, 0.0, s1 / c2, c1 / c2)).reshape(3, 3)
         return F, Jb, R, Sinv
 
+    def _M_t_of(self, a_hat: np.ndarray) -> np.ndarray:
+        """M_t(â) (eq. 6), kept while â is unchanged: every evaluation of a fixed-parameter law."""
+        key = a_hat.tobytes()
+        if self._M_hat[0] != key:
+            self._M_hat = (key, mass_matrix_from_params(a_hat))
+        return self._M_hat[1]
+
     def a_hat_of(self, z: np.ndarray) -> np.ndarray:
         """â used by the torque law for controller state z."""
         raise NotImplementedError
@@ -320,7 +327,8 @@ class MuTipController(Controller):
         if self._zero_ff:
             wrench = np.zeros(6)
         else:
-            wrench = _M_apply(a_hat, nu_r_dot) + _cross_apply(nu_r, _M_apply(a_hat, nu_t))
+            Mh = self._M_t_of(a_hat)
+            wrench = Mh.dot(nu_r_dot) + _cross_apply(nu_r, Mh.dot(nu_t))
         Ks = self._Kd.dot(s)
         # eq. (30): τ = Ĵ_θᵀ W â − J_θᵀ K_d s_μ = Ĵ_θᵀ [W â − P_t^{-T}(F(θ)) K_d s_μ],
         # P_t^{-T}(F) K_d s_μ = col{Rᵀ f, S^{-T} n} for K_d s_μ = col{f, n}

@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from ..model.payload import cross_op, mass_matrix_from_params
+from ..model.payload import cross_op
 from .base import DT_REL, Measurement
 from .payload_regressor import _C_S, _dPx_drho, _sk, cross_op_right, mass_times
 
@@ -155,7 +155,7 @@ def jacobian_numpy(ctrl, t: float, y: Measurement, z: np.ndarray):
     dnu_r = -PL.dot(de)
     dnu_r_dot = -Pdot_r.dot(Lam).dot(de) - PL.dot(dedot)
     # ---- wrench w = W â = M̂ ν̇_r + ν_r^⊗ M̂ ν_t
-    Mh = mass_matrix_from_params(a_hat)
+    Mh = ctrl._M_t_of(a_hat)
     dw = Mh.dot(dnu_r_dot) + cross_op_right(Mh.dot(nu_t)).dot(dnu_r) + cross_op(nu_r).dot(Mh).dot(dnu_t)
     # ---- τ = Ĵ_θᵀ w − J_θᵀ K_d s
     dtau_dy = Jb.T.dot(dw) - Jt.T.dot(ctrl._Kd).dot(ds)

@@ -23,6 +23,7 @@ from .._kernels.layouts import (
     CB_CHECKS,
     CB_DIVERGED,
     CB_DONE,
+    CB_FAILED,
     CB_HANDLE,
     CB_MODE,
     CB_OUTPUT,
@@ -124,6 +125,25 @@ class PythonLaw:
     def __exit__(self, *exc):
         _LAW_PASSES.pop(id(self), None)
         return False
+
+    def sample_outputs(self, kargs: tuple, ts: np.ndarray, X: np.ndarray) -> tuple:
+        """(τ, ρ, ρ̇) at the output samples (rows of X at times ts) from the compiled
+        ``sample_outputs``: the tip states in one kernel call, the law called back once per sample.
+
+        Rows where the law failed (and every later row: a failed law is not called again) or the
+        tip angles are undefined are not finite; the caller redoes them in Python, where a flexpin
+        error becomes a NaN torque and any other exception propagates.  A KeyboardInterrupt the law
+        saw is raised here."""
+        from .._kernels import closed_loop  # (deferred for start-up time, as in _integrate_compiled)
+
+        self.cb[CB_FAILED], self.error = 0, None
+        with self:
+            out = closed_loop.sample_outputs(*kargs, np.ascontiguousarray(ts), np.ascontiguousarray(X))
+        error, self.error = self.error, None
+        self.cb[CB_FAILED] = 0
+        if error is not None and not isinstance(error, Exception):
+            raise error
+        return out
 
     # ------------------------------------------------------------------ what the callback computes
     def _unpack(self):

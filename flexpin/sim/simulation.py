@@ -242,9 +242,12 @@ def simulate(
     T = t_out[: len(X)]
     Q, V, Z = X[:, :n], X[:, n : 2 * n], X[:, 2 * n :]
     taus, rhos, rhods = [], [], []
-    kernel_samples = law is not None and python_law is None
+    kernel_samples = law is not None
     if kernel_samples:  # compiled, one call; rows that are not finite are redone below (explained)
-        st, sr, srd = loop._ck.sample_outputs(*loop._kargs, np.ascontiguousarray(T), np.ascontiguousarray(X))
+        if python_law is None:
+            st, sr, srd = loop._ck.sample_outputs(*loop._kargs, np.ascontiguousarray(T), np.ascontiguousarray(X))
+        else:  # (the law called back per sample)
+            st, sr, srd = python_law.sample_outputs(kargs, T, X)
         good = np.isfinite(st).all(axis=1) & np.isfinite(sr).all(axis=1)
     nj = arm.n_joints
     for i, (ti, qi, vi, zi) in enumerate(zip(T, Q, V, Z)):

@@ -220,3 +220,53 @@ def test_a_jacobian_of_the_wrong_shape_is_named(arm, compiled):
     bad_t = TorqueFunction(open_loop, jacobian=lambda t, q, v: (zero, zero, np.zeros(2)))
     with pytest.raises(flexpin.InputError, match=r"torque function returned a time derivative dtau/dt of shape \(2,\)"):
         flexpin.simulate(arm, bad_t, 0.1, compiled=compiled)
+
+
+class _FailsAtOneSample(Controller):
+    """The joint PD, raising ``exc`` at exactly t = 0.5 s: an output sample's time, which no
+    integrator stage of this run reaches, so only the output sampling sees the error."""
+
+    name = "fails_at_one_sample"
+
+    def __init__(self, exc):
+        self.pd, self.exc, self.calls = PythonJointPD(np.full(6, 0.01), 2e5, 2e6), exc, 0
+
+    def output(self, t, y, z):
+        self.calls += 1
+        if t == 0.5:
+            raise self.exc
+        return self.pd.output(t, y, z)
+
+
+def test_the_output_samples_of_a_python_law_are_its_own_outputs(arm):
+    # the compiled sampling (tip states in one kernel call, the law called back per sample) gives
+    # exactly what the law returns at the sampled state and tip state
+    ctrl = PythonJointPD(np.full(6, 0.01), 2e5, 2e6)
+    res = flexpin.simulate(arm, ctrl, 1.0)
+    nj = arm.n_joints
+    for i in range(0, len(res.t), 7):
+        q, v = res.q[i], res.v[i]
+        rho, rho_dot = arm._tip_state(q, v)
+        y = flexpin.Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
+        np.testing.assert_array_equal(res.tau[i], ctrl.output(res.t[i], y, res.z[i])[0])
+        np.testing.assert_array_equal(res.tip_pose[i, :6], rho)
+    torque = flexpin.simulate(arm, open_loop, 1.0)
+    np.testing.assert_array_equal(torque.tau, np.array([open_loop(t, None, None) for t in torque.t]))
+
+
+def test_a_flexpin_error_at_an_output_sample_gives_a_nan_torque_there_only(arm):
+    ctrl = _FailsAtOneSample(flexpin.SingularityError("undefined here"))
+    res = flexpin.simulate(arm, ctrl, 1.0)
+    assert res.status == "ok"
+    bad = np.flatnonzero(~np.isfinite(res.tau).all(axis=1))
+    assert res.t[bad].tolist() == [0.5]
+    ref = flexpin.simulate(arm, ctrl.pd, 1.0)  # the same law without the error: every other sample
+    keep = res.t != 0.5
+    np.testing.assert_array_equal(res.tau[keep], ref.tau[keep])
+    np.testing.assert_array_equal(res.q, ref.q)
+
+
+def test_a_users_bug_at_an_output_sample_propagates_unchanged(arm):
+    ctrl = _FailsAtOneSample(TypeError("a bug in the law"))
+    with pytest.raises(TypeError, match="a bug in the law"):
+        flexpin.simulate(arm, ctrl, 1.0)
