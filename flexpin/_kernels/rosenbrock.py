@@ -278,7 +278,7 @@ def advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, d
             h_next = hh * (min(fac, 1.0) if reject_last else fac)
             break
         n_rej += 1
-        h = hh * (0.1 if reject_last else fac)
+        h = hh * fac  # (as flexpin.sim.integrators.Rosenbrock.step)
         reject_last = True
         if h < 1e-14 * max(1.0, abs(t)):
             return UNDERFLOW, t, y, f0, end, h, k, n_att, n_rej, n_ev, n_lu

@@ -141,3 +141,42 @@ def test_dense_output_is_third_order_accurate_inside_steps(tableau):
         errs.append(e)
     orders = np.log2(np.array(errs[:-1]) / np.array(errs[1:]))
     assert np.all(orders > 2.7), orders
+
+
+def test_a_rejected_step_is_retried_at_the_size_its_error_asks_for():
+    """Step-size control after rejections (as Hairer and Wanner's RODAS): the retry is h times
+    clip(0.9 / err^(1/4), 0.2, 6), after a second rejection in a row too (not h/10), and the step
+    after a rejection does not grow."""
+    lam = -50.0
+    attempts = []
+
+    class Logged(Rosenbrock):
+        def _attempt(self, t, y, f0, J, dfdt, h):
+            out = super()._attempt(t, y, f0, J, dfdt, h)
+            attempts.append((t, h, out[1]))
+            return out
+
+    # a first step of 1 s on y' = λ y + sin(20 t) at rtol 1e-10: rejected several times in a row
+    s = Logged(
+        lambda t, y: lam * y + np.sin(20 * t),
+        lambda t, y: np.array([[lam]]),
+        0.0,
+        np.array([1.0]),
+        2.0,
+        rtol=1e-10,
+        atol=1e-10,
+        h0=1.0,
+    )
+    _run(s)
+    clip = lambda e: min(6.0, max(0.2, 0.9 / e**0.25))  # noqa: E731
+    rejected = in_a_row = 0
+    for (t0, h0, e0), (t1, h1, e1), (_, h2, _) in zip(attempts, attempts[1:], attempts[2:] + [(0, np.inf, 0)]):
+        if e0 > 1.0:  # rejected: retried from the same point at the size its error asks for
+            assert t1 == t0
+            np.testing.assert_allclose(h1, h0 * clip(e0), rtol=1e-15)
+            rejected += 1
+            in_a_row += e1 > 1.0
+            if e1 <= 1.0:  # the step accepted after a rejection: the next one is no larger
+                assert h2 <= h1
+    assert in_a_row >= 2  # (the case the rule is about)
+    assert s.stats.n_rejected == rejected
