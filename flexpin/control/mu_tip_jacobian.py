@@ -105,7 +105,7 @@ def jacobian_numpy(ctrl, t: float, y: Measurement, z: np.ndarray):
         The four pieces, then (∂τ/∂t, ∂ż/∂t) by a forward difference in t of the terms that depend
         on t (steps ``DT_REL``·max(1, |t|)).
     """
-    tau, zdot, c, _ = ctrl._terms_at_last(t, y, z, True)
+    tau, zdot, c, _ = ctrl._terms_at_last(t, y, z, ctrl.adaptive)  # (W, eq. 9: for ∂τ/∂â only)
     (
         theta,
         theta_dot,
