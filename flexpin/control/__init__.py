@@ -8,6 +8,7 @@
   analytic Jacobian in numpy, :mod:`.paper_laws` the three cases of §4: PD, fixed, adaptive;
 * :mod:`.joint_pd` — a joint-space PD (a baseline, and a compiled-path example);
 * :mod:`.approx` — the large-payload approximate model of eqs. (6)–(7), for analysis and tests.
+* :mod:`.law_packing` — a law packed for the compiled kernels (one ``LawData`` type for all).
 """
 
 from .approx import ElasticPayloadModel, RigidPayloadModel

@@ -12,10 +12,11 @@ from __future__ import annotations
 import numpy as np
 
 from .._checks import matrix
-from .._kernels.layouts import JOINT_PD, LawData, no_callback
+from .._kernels.layouts import JOINT_PD
 from ..errors import InputError
 from ..model.packing import rigid_view
 from .base import Controller, Measurement
+from .law_packing import pack_law
 from .trajectory import CycloidalTrajectory
 
 
@@ -71,27 +72,8 @@ class JointPDController(Controller):
             return None
         cd = tr.kinematics._chain
         rigid = rigid_view(cd)
-        zero66 = np.zeros((6, 6))
-        return LawData(
-            JOINT_PD,
-            rigid,
-            rigid,
-            np.array(tr.theta_start, dtype=float),
-            np.array(tr.theta_final, dtype=float),
-            float(tr.T),
-            0.0,
-            zero66,
-            zero66,
-            zero66,
-            np.zeros(10),
-            True,
-            False,
-            False,
-            self.K_p,
-            self.K_d,
-            cd,
-            *no_callback(),
-        )
+        path = (np.array(tr.theta_start, dtype=float), np.array(tr.theta_final, dtype=float), float(tr.T))
+        return pack_law(JOINT_PD, rigid, rigid, cd, path=path, Kp_joint=self.K_p, Kd_joint=self.K_d)
 
     def jacobian(self, t: float, y: Measurement, z: np.ndarray):
         """Exact (∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z), y = col{θ, θ̇, ρ, ρ̇}."""

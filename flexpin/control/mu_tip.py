@@ -54,21 +54,20 @@ are tested against, and serves every other configuration.
 
 from __future__ import annotations
 
-from __future__ import annotations
-
 import math
 from dataclasses import dataclass
 
 import numpy as np
 import pinocchio as pin
 
-from .._kernels.layouts import MU_TIP, LawData, no_callback
+from .._kernels.layouts import MU_TIP
 from ..errors import InputError
 from ..model.kinematics import RigidKinematics
 from ..model.packing import rigid_view
 from ..model.payload import PARAM_NAMES, mass_matrix_from_params
 from .base import Controller, Measurement
 from .gains import DivergenceBounds, PaperGains, _estimate_scale
+from .law_packing import pack_law
 from .mu_tip_jacobian import jacobian_numpy
 from .payload_regressor import (
     _EMPTY,
@@ -439,26 +438,20 @@ class MuTipController(Controller):
             return None
         tcd, th0, thT, T = self._cycloid
         a_fixed = np.zeros(10) if self.adaptive else np.array(self.a_hat_of(np.zeros(0)), dtype=float)
-        zero66 = np.zeros((6, 6))
-        return LawData(
+        return pack_law(
             MU_TIP,
             rigid_view(self._chain),
             rigid_view(tcd),
-            th0,
-            thT,
-            T,
-            float(self.mu),
-            self._Lam,
-            self._Kd,
-            self._Gam,
-            a_fixed,
-            bool(self._zero_ff),
-            bool(self.adaptive),
-            self.eq30 == "as_printed",
-            zero66,
-            zero66,
             self._chain,
-            *no_callback(),
+            path=(th0, thT, T),
+            mu=self.mu,
+            Lam=self._Lam,
+            Kd=self._Kd,
+            Gam=self._Gam,
+            a_fixed=a_fixed,
+            zero_ff=self._zero_ff,
+            adaptive=self.adaptive,
+            as_printed=self.eq30 == "as_printed",
         )
 
     def _uses_kernel(self) -> bool:

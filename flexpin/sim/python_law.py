@@ -44,6 +44,7 @@ from ..control.base import (
     torque_jacobian,
 )
 from ..control.digital import SampledLaw
+from ..control.law_packing import pack_law
 from ..model.arm import FlexibleArm
 
 #: handle → the :class:`PythonLaw` of a running compiled integration
@@ -91,32 +92,8 @@ class PythonLaw:
         (one compiled specialisation for every law)."""
         cd = self.arm._chain
         rigid = RigidChain(cd.jtype, cd.axis, cd.relR, cd.relp, cd.ee, cd.eeR, cd.eep, cd.nq)  # (unused)
-        zero66 = np.zeros((6, 6))
-        zj = np.zeros(self.nj)
         kind = PY_HELD if self.sampled is not None else (PY_STATE if self.plain else PY_MEASURED)
-        return LawData(
-            kind,
-            rigid,
-            rigid,
-            zj,
-            zj.copy(),
-            1.0,
-            0.0,
-            zero66,
-            zero66,
-            zero66,
-            np.zeros(10),
-            True,
-            False,
-            False,
-            zero66,
-            zero66,
-            self.arm._chain,
-            self.cb,
-            self.cb_in,
-            self.cb_out,
-            self.cb_jac,
-        )
+        return pack_law(kind, rigid, rigid, cd, callback=(self.cb, self.cb_in, self.cb_out, self.cb_jac))
 
     def __enter__(self):
         _LAW_PASSES[id(self)] = self
