@@ -78,7 +78,9 @@ def simulate(
         joint rates, ω_i × 1 m for the rate of an elastic coordinate with cantilever frequency
         ω_i (an energy norm: undamped high-frequency ripple of sub-nanometre amplitude no longer
         sets the step size), max(1, |z(0)|) for controller states.  ``atol="unit"``: 1 m/s for
-        the elastic rates too (what :func:`flexpin.experiment.run_case` uses).
+        the elastic rates too (what :func:`flexpin.experiment.run_case` uses): about twice the
+        steps of a closed loop and a tip closer to the exact motion (20 s of the SRMS under a
+        joint PD at rtol 1e-6: 584 steps and 0.07 mm off, against 278 steps and 1.6 mm).
     max_step : float
         Largest step the integrator may take (s).
     elastic_bound : float, optional
