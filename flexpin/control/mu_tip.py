@@ -273,7 +273,7 @@ class MuTipController(Controller):
         return F, Jb, R, Sinv
 
     def _M_t_of(self, a_hat: np.ndarray) -> np.ndarray:
-        """M_t(â) (eq. 6), kept while â is unchanged: every evaluation of a fixed-parameter law."""
+        """M_t(â) (eq. 5), kept while â is unchanged: every evaluation of a fixed-parameter law."""
         key = a_hat.tobytes()
         if self._M_hat[0] != key:
             self._M_hat = (key, mass_matrix_from_params(a_hat))
