@@ -121,11 +121,13 @@ def joint_pd_run(arm, pd, t_final, reference: bool) -> None:
     ref = simulate(arm, pd, t_final, rtol=1e-9) if reference else None
     if ref is not None:
         print(f"  reference rtol=1e-9: wall {ref.stats['wall_s']:.1f} s, steps {ref.stats['n_steps']}")
-    for rtol in (1e-6, 1e-5):
-        r = simulate(arm, pd, t_final, rtol=rtol)
+    # the default (energy) error norm at two tolerances, then the unit norm of the paper's runs
+    for rtol, atol in ((1e-6, None), (1e-5, None), (1e-6, "unit")):
+        r = simulate(arm, pd, t_final, rtol=rtol, atol=atol)
         s = r.stats
+        norm = "" if atol is None else f" atol={atol!r}"
         line = (
-            f"  {s['method']} rtol={rtol:g}: wall {s['wall_s']:.2f} s ({t_final / s['wall_s']:.0f}x real "
+            f"  {s['method']} rtol={rtol:g}{norm}: wall {s['wall_s']:.2f} s ({t_final / s['wall_s']:.0f}x real "
             f"time), steps {s['n_steps']}, f-evals {s['nfev']}, Jacobians {s['njev']}, LUs {s['nlu']}, "
             f"status {r.status}"
         )
