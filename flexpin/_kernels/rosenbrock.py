@@ -128,7 +128,7 @@ def reduced_solve(LU, piv, J, c, n, r):
 # ============================================================================ one step attempt
 @njit(cache=True, inline="always")
 def rosenbrock_attempt(
-    plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, t, y, f0, J, dfdt, h, rtol, atol, start
+    plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, t, y, f0, J, dfdt, h, rtol, atol, filt, start
 ):
     """One attempted Rosenbrock step of size h from (t, y) (the arithmetic of
     :meth:`flexpin.integrators.Rosenbrock._attempt`); ``start`` is :func:`closed_loop_f`'s output
@@ -137,7 +137,8 @@ def rosenbrock_attempt(
     Returns (ok, y_new, err_norm, hk, n_evals, end): ``ok`` False when the matrix is singular; hk
     the dense-output rows H K; ``end`` the :func:`closed_loop_f` output at (t + h, y_new) when the
     step is accepted (err_norm ≤ 1; counted in n_evals), to be the next step's first stage, and
-    ``start`` itself otherwise (no evaluation).
+    ``start`` itself otherwise (no evaluation).  ``filt``: measure (I − hγJ)⁻¹ e instead of the
+    error estimate e (:class:`flexpin.sim.integrators.Rosenbrock`'s ``filter_error``).
     """
     n = plant.nq
     N = y.size
@@ -172,17 +173,22 @@ def rosenbrock_attempt(
                 rhs[r] += g * dfdt[r]
         Kst[i] = reduced_solve(G, piv, J, c, n, rhs)
     y_new = y.copy()
+    ev = np.zeros(N)
+    for r in range(N):
+        s = 0.0
+        for i in range(ns):
+            s += Mw[i] * Kst[i, r]
+            ev[r] += E[i] * Kst[i, r]
+        y_new[r] += s
+    if filt:  # (I − hγJ)⁻¹ e = c (c I − J)⁻¹ e
+        ev = reduced_solve(G, piv, J, c, n, ev)
+        for r in range(N):
+            ev[r] *= c
     acc = 0.0
     finite = True
     for r in range(N):
-        s = 0.0
-        e = 0.0
-        for i in range(ns):
-            s += Mw[i] * Kst[i, r]
-            e += E[i] * Kst[i, r]
-        y_new[r] += s
         sc = atol[r] + rtol * max(abs(y[r]), abs(y_new[r]))
-        er = e / sc
+        er = ev[r] / sc
         if er != er or math.isinf(er):
             finite = False
         acc += er * er
@@ -244,7 +250,7 @@ def advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, d
     n_attempts, n_rejected, n_evals, n_lu); status RUNNING or FINISHED after an accepted step
     whose samples were written, else the reason it stopped (no samples written)."""
     gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order = tab
-    safety, fac_min, fac_max, max_step, rtol, atol = ctl
+    safety, fac_min, fac_max, max_step, rtol, atol, filt = ctl
     dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq = deriv
     elastic_bound, tip_checks, bounds, est_scale = checks
     n = plant.nq
@@ -260,7 +266,7 @@ def advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, d
             return CALLBACK, t, y, f0, end, h, k, n_att, n_rej, n_ev, n_lu
         hh = min(h, max_step, t_bound - t)
         ok, y_new, err, hk, ne, new_end = rosenbrock_attempt(
-            plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, t, y, f0, J, dfdt, hh, rtol, atol, end
+            plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, t, y, f0, J, dfdt, hh, rtol, atol, filt, end
         )
         n_ev += ne
         if law.cb[CB_FAILED] != 0:
@@ -375,6 +381,7 @@ def integrate(
     t_bound,
     rtol,
     atol,
+    filt,
     T_csr,
     t,
     y,
@@ -410,7 +417,8 @@ def integrate(
     into the others and, last, 1 into done[0] (:func:`flexpin.simulate._derivative_pass`; a
     callback whose exception escaped it returns no defined value, hence the flag).
 
-    ``end`` is :func:`closed_loop_f`'s output at (t, y); ``counts`` (steps, f-evaluations,
+    ``filt`` turns on the filtered error estimate of :func:`rosenbrock_attempt`.  ``end`` is
+    :func:`closed_loop_f`'s output at (t, y); ``counts`` (steps, f-evaluations,
     Jacobians, LU factorisations, rejected attempts) is updated in place, and the dense-output
     samples are written into X_out from row k.  Returns (status, t, y, end, h, k, t_good): t_good
     the time of the last step of this call that passed the divergence checks (the start time if
@@ -453,7 +461,7 @@ def integrate(
             D,
             law,
             (gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, order),
-            (safety, fac_min, fac_max, max_step, rtol, atol),
+            (safety, fac_min, fac_max, max_step, rtol, atol, filt),
             (dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq),
             (elastic_bound, tip_checks, bounds, est_scale),
             t_stop,

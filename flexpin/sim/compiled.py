@@ -159,9 +159,11 @@ def _integrate_compiled(
     tab,
     elastic_bound,
     progress,
+    filter_error: bool = False,
 ):
     """The integration loop of :func:`simulate` on the compiled plant: a built-in law packed for
-    the kernels, or a Python law (``python_law``) they call back.  ``kargs`` = (plant, K, D, law).
+    the kernels, or a Python law (``python_law``) they call back.  ``kargs`` = (plant, K, D, law);
+    ``filter_error``: the filtered error estimate (:class:`~flexpin.sim.integrators.Rosenbrock`).
 
     The steps run in :func:`flexpin._closed_loop_kernel.integrate`: per step, Pinocchio's
     derivative pass at the current state (:func:`_derivative_pass`, called back through a C
@@ -200,16 +202,35 @@ def _integrate_compiled(
                     progress,
                     cl,
                     ck,
+                    filter_error,
                 )
             except FlexpinError as exc:
                 if isinstance(exc, InputError) or python_law.partial is None:
                     raise
                 X, t_good, cnt = python_law.partial
                 return X, "failed", f"integrator failed at t = {t_good:.6g} s: {exc}", t_good, cnt
-    return _integrate(loop, kargs, None, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress, cl, ck)
+    return _integrate(
+        loop, kargs, None, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress, cl, ck, filter_error
+    )
 
 
-def _integrate(loop, kargs, python_law, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress, cl, ck):
+def _integrate(
+    loop,
+    kargs,
+    python_law,
+    x0,
+    t_out,
+    t_final,
+    rtol,
+    atol,
+    max_step,
+    tab,
+    elastic_bound,
+    progress,
+    cl,
+    ck,
+    filter_error,
+):
     """:func:`_integrate_compiled`'s loop (``python_law`` registered for its callback)."""
     arm, ctrl = loop.arm, loop.ctrl
     law = kargs[3]
@@ -233,6 +254,7 @@ def _integrate(loop, kargs, python_law, x0, t_out, t_final, rtol, atol, max_step
         float(t_final),
         float(rtol),
         np.broadcast_to(np.asarray(atol, dtype=float), x0.shape).copy(),
+        bool(filter_error),
     )
     tip_checks = law.kind == MU_TIP
     if tip_checks:

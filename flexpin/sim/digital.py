@@ -49,7 +49,18 @@ def held_plant_law(ctrl: Controller, loop: DigitalLoop, n_joints: int, n_coords:
 
 
 def integrate_sampled_python(
-    loop: _ClosedLoop, sampled: SampledLaw, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress
+    loop: _ClosedLoop,
+    sampled: SampledLaw,
+    x0,
+    t_out,
+    t_final,
+    rtol,
+    atol,
+    max_step,
+    tab,
+    elastic_bound,
+    progress,
+    filter_error: bool = False,
 ):
     """The Python evaluation path of a digital run: per sample interval [t_k, t_{k+1}], the law's
     sample at t_k, then one Rosenbrock integration of the plant with τ_k held (its step size
@@ -85,6 +96,7 @@ def integrate_sampled_python(
             max_step=max_step,
             jac_gives_dfdt=True,
             tableau=tab,
+            filter_error=filter_error,
         )
         while solver.status == "running":
             try:

@@ -290,6 +290,12 @@ class Rosenbrock:
     max_step : largest step
     tableau : RosenbrockTableau
         :data:`RODAS4` (default) or :data:`ROS4`.
+    filter_error : bool
+        Measure the error estimate e after the method's own damping, (I − hγJ)⁻¹ e (one more
+        solve with the step's factors), instead of e itself.  Components the L-stable method
+        damps (|hγλ| ≫ 1: the undamped high-frequency ripple of a flexible arm, left unresolved)
+        then no longer set the step size; the smooth ones (|hγλ| ≪ 1) are measured as before.
+        :func:`flexpin.simulate` turns it on with its default energy norm.
     """
 
     safety, fac_min, fac_max = 0.9, 0.2, 6.0
@@ -307,8 +313,10 @@ class Rosenbrock:
         max_step: float = np.inf,
         jac_gives_dfdt: bool = False,
         tableau: RosenbrockTableau = RODAS4,
+        filter_error: bool = False,
     ):
         self.tab = tableau
+        self.filter_error = bool(filter_error)
         self.fun, self.jac = fun, jac
         self.jac_gives_dfdt = jac_gives_dfdt
         self.t = float(t0)
@@ -411,7 +419,10 @@ class Rosenbrock:
             K[i] = _getrs(lu, piv, rhs)[0]
         y_new = y + tab.M @ K
         scale = self.atol + self.rtol * np.maximum(np.abs(y), np.abs(y_new))
-        err = (tab.E @ K) / scale
+        e = tab.E @ K
+        if self.filter_error:  # (I − hγJ)⁻¹ e = (1/(hγ)) G⁻¹ e
+            e = _getrs(lu, piv, e)[0] / (h * tab.gamma)
+        err = e / scale
         err_norm = max(float(np.sqrt(np.mean(err * err))), 1e-10) if np.all(np.isfinite(err)) else np.inf
         return y_new, err_norm, (tab.H @ K if tab.H is not None else None)
 
@@ -444,7 +455,9 @@ def stall_message(h: float, span: float) -> str:
 TABLEAUS = {"rodas4": RODAS4, "rodas5p": RODAS5P, "ros4": ROS4}
 
 
-def start_solver(system, y0, t_final: float, method: str, rtol: float, atol, max_step: float):
+def start_solver(
+    system, y0, t_final: float, method: str, rtol: float, atol, max_step: float, filter_error: bool = False
+):
     """The step-by-step integrator of ``system`` from t = 0 and how to read its dense output.
 
     Parameters
@@ -458,6 +471,8 @@ def start_solver(system, y0, t_final: float, method: str, rtol: float, atol, max
         A key of :data:`TABLEAUS`, or "radau" (the caller has checked it).
     rtol, atol, max_step
         The tolerances and the largest step.
+    filter_error : bool
+        :class:`Rosenbrock`'s filtered error estimate (Radau ignores it).
 
     Returns
     -------
@@ -476,6 +491,7 @@ def start_solver(system, y0, t_final: float, method: str, rtol: float, atol, max
             max_step=max_step,
             jac_gives_dfdt=True,
             tableau=TABLEAUS[method],
+            filter_error=filter_error,
         )
         return solver, lambda s: s.dense
     from scipy.integrate import Radau  # (imported here: scipy.integrate costs 0.4 s to import)

@@ -77,7 +77,11 @@ def simulate(
         (:func:`flexpin.sim.tolerances.default_atol`): 1 m or rad for coordinates, 1 rad/s for
         joint rates, ω_i × 1 m for the rate of an elastic coordinate with cantilever frequency
         ω_i (an energy norm: undamped high-frequency ripple of sub-nanometre amplitude no longer
-        sets the step size), max(1, |z(0)|) for controller states.  ``atol="unit"``: 1 m/s for
+        sets the step size), max(1, |z(0)|) for controller states; with it, the Rosenbrock
+        methods measure their error estimate after their own damping, (I − hγJ)⁻¹ e
+        (``filter_error`` of :class:`~flexpin.sim.integrators.Rosenbrock`), so that ripple the
+        L-stable method leaves unresolved does not set the step size either.  ``atol="unit"``
+        (or an explicit atol): the estimate itself, and 1 m/s for
         the elastic rates too (what :func:`flexpin.experiment.run_case` uses): about twice the
         steps of a closed loop and a tip closer to the exact motion (20 s of the SRMS under a
         joint PD at rtol 1e-6: 584 steps and 0.07 mm off, against 278 steps and 1.6 mm).
@@ -159,6 +163,10 @@ def simulate(
     x0 = np.concatenate([q0, v0, z0])
     if elastic_bound is None:
         elastic_bound = 0.25 * min([lk.beam.length for lk in arm.links], default=1.0)
+    # the energy norm measures the error estimate after the method's damping (undamped ripple the
+    # L-stable method leaves unresolved does not set the step size); the unit norm and an explicit
+    # atol measure the estimate itself, as the paper's runs always have
+    filter_error = atol is None or (isinstance(atol, str) and atol == "energy")
     if atol is None or isinstance(atol, str):
         atol = default_atol(arm, rtol, z0, "energy" if atol is None else atol)
     t_out = np.arange(0.0, t_final + 0.5 * dt_out, dt_out)
@@ -181,16 +189,39 @@ def simulate(
         if method not in TABLEAUS:
             raise InputError(f"method: a digital loop integrates with a Rosenbrock method {sorted(TABLEAUS)}")
         X, status, message, t_good, counts = integrate_sampled_python(
-            loop, sampled, x0, t_out, t_final, rtol, atol, max_step, TABLEAUS[method], elastic_bound, progress
+            loop,
+            sampled,
+            x0,
+            t_out,
+            t_final,
+            rtol,
+            atol,
+            max_step,
+            TABLEAUS[method],
+            elastic_bound,
+            progress,
+            filter_error,
         )
         xs = list(X)
     elif law is not None:
         X, status, message, t_good, counts = _integrate_compiled(
-            loop, kargs, python_law, x0, t_out, t_final, rtol, atol, max_step, TABLEAUS[method], elastic_bound, progress
+            loop,
+            kargs,
+            python_law,
+            x0,
+            t_out,
+            t_final,
+            rtol,
+            atol,
+            max_step,
+            TABLEAUS[method],
+            elastic_bound,
+            progress,
+            filter_error,
         )
         xs = list(X)
     elif method in TABLEAUS or method == "radau":
-        solver, dense_of = start_solver(loop, x0, t_final, method, rtol, atol, max_step)
+        solver, dense_of = start_solver(loop, x0, t_final, method, rtol, atol, max_step, filter_error)
     else:
         raise InputError(f"method: must be one of {sorted(TABLEAUS) + ['radau']}, got {method!r}")
     k = 1

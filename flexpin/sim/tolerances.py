@@ -10,8 +10,14 @@ as the mode's energy ½ m (v² + ω² q²) does: the velocity tolerance of an el
 rtol × ω_i × 1 m, ω_i its cantilever frequency (never below 1 rad/s).  Joint coordinates, joint
 rates and the controller's states keep rtol × 1 (m, rad, m/s, rad/s) and rtol × max(1, |z(0)|).
 
-The "unit" norm (rtol × 1 m/s for every rate too) is kept for runs whose accuracy is measured in
-rates of the slow modes: on the paper's closed-loop runs, which are limited by the first bending
+With the energy norm :func:`flexpin.simulate` also filters the Rosenbrock error estimate e,
+measuring (I − hγJ)⁻¹ e (:class:`flexpin.sim.integrators.Rosenbrock`'s ``filter_error``, one more
+solve with the step's factors): a component with |hγλ| ≫ 1, which the L-stable method damps
+instead of resolving, no longer sets the step size, and a smooth one (|hγλ| ≪ 1) is measured as
+before.
+
+The "unit" norm (rtol × 1 m/s for every rate too, and no filter) is kept for runs whose accuracy
+is measured in rates of the slow modes: on the paper's closed-loop runs, which are limited by the first bending
 modes (≈ 35 rad/s) and not by ripple, the energy norm saves 20–25 % of the steps but moves their
 RMS tip figures 5× further from rtol = 1e-9 references (2.7e-4 instead of 4.7e-5 relative on
 the fixed-parameter run), so :func:`flexpin.experiment.run_case` keeps the unit norm.

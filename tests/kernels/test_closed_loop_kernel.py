@@ -146,8 +146,10 @@ def test_q_eliminated_solve_equals_a_dense_solve(arm, setup):
         assert np.abs(k - k_ref).max() <= bound * np.abs(k_ref).max()
 
 
-def test_attempt_equals_the_python_attempt(arm, setup):
-    """One RODAS4 attempt: compiled (q-eliminated LU, compiled stages) = Python (LAPACK, f calls)."""
+@pytest.mark.parametrize("filt", [False, True], ids=["raw", "filtered"])
+def test_attempt_equals_the_python_attempt(arm, setup, filt):
+    """One RODAS4 attempt: compiled (q-eliminated LU, compiled stages) = Python (LAPACK, f calls),
+    with the error estimate itself and with the filtered one, (I − hγJ)⁻¹ e."""
     ctrl = setup[3]["adaptive"]
     py, cl = _loops(arm, ctrl)
     x = _state(arm, 10, np.random.default_rng(7))
@@ -156,7 +158,17 @@ def test_attempt_equals_the_python_attempt(arm, setup):
     f0 = py(t, x)
     J, dfdt = py.jacobian_and_time_derivative(t, x)
     for h in (1e-4, 3e-4, 1e-3):  # (larger steps blow this random state's stages up to NaN on both paths)
-        ref = Rosenbrock(py, py.jacobian_and_time_derivative, t, x, 30.0, rtol=1e-6, atol=atol, jac_gives_dfdt=True)
+        ref = Rosenbrock(
+            py,
+            py.jacobian_and_time_derivative,
+            t,
+            x,
+            30.0,
+            rtol=1e-6,
+            atol=atol,
+            jac_gives_dfdt=True,
+            filter_error=filt,
+        )
         y_py, err_py, hk_py = ref._attempt(t, x, f0, J, dfdt, h)
         tab = RODAS4
         start = CK.closed_loop_f(*cl._kargs, t, x)
@@ -179,6 +191,7 @@ def test_attempt_equals_the_python_attempt(arm, setup):
             h,
             1e-6,
             atol,
+            filt,
             start,
         )
         assert ok
@@ -216,6 +229,7 @@ def test_attempt_equals_the_python_attempt(arm, setup):
         0.5,
         1e-6,
         atol,
+        filt,
         start,
     )
     assert ok and not err <= 1.0 and ne == sum(tab.new_f[1:])

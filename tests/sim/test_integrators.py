@@ -180,3 +180,27 @@ def test_a_rejected_step_is_retried_at_the_size_its_error_asks_for():
                 assert h2 <= h1
     assert in_a_row >= 2  # (the case the rule is about)
     assert s.stats.n_rejected == rejected
+
+
+@pytest.mark.parametrize("tableau", [RODAS4, RODAS5P, ROS4], ids=lambda t: t.name)
+@pytest.mark.parametrize("lam", [-3.0, -3e3, 3e3j])
+def test_the_filtered_error_estimate_is_the_estimate_after_the_methods_damping(tableau, lam):
+    """``filter_error``: the estimate e measured as (I − hγJ)⁻¹ e.  On y' = λ y (as the real
+    2×2 system of λ, λ̄ for an undamped oscillator) that divides every component by 1 − hγλ: a
+    smooth component (|hγλ| ≪ 1) keeps its estimate, an unresolved stiff one (|hγλ| ≫ 1) is
+    measured after the L-stable method's damping."""
+    if np.iscomplexobj(lam):
+        w = abs(lam)
+        A = np.array([[0.0, w], [-w, 0.0]])
+    else:
+        A = np.array([[lam]])
+    y0 = np.ones(A.shape[0])
+    h = 1e-2
+    errs = []
+    for filt in (False, True):
+        s = Rosenbrock(
+            lambda t, y: A @ y, lambda t, y: A, 0.0, y0, 1.0, rtol=1e-6, atol=1e-6, filter_error=filt, tableau=tableau
+        )
+        errs.append(s._attempt(0.0, y0, A @ y0, A.copy(), np.zeros_like(y0), h)[1])
+    # |1 − hγλ| for both components of the oscillator (|1 − hγ(±iw)|, the rotation aside)
+    np.testing.assert_allclose(errs[1], errs[0] / abs(1.0 - h * tableau.gamma * lam), rtol=1e-10)
