@@ -311,20 +311,32 @@ def python_law_runs(repeat: int, t_final: float = 20.0) -> None:
     gains = experiment_cases._design_gains(None, arm.payload, traj)
     inner = experiment_cases.make_controller("fixed", arm, traj, gains)
     ref = simulate(arm, inner, 30.0, rtol=1e-9)
-    built, b_best, b_med = _timed(lambda: simulate(arm, inner, 30.0), repeat)
+    # the three timed in turn, run after run: the machine's speed drifts by 10-30 % within minutes,
+    # and a ratio of two blocks timed one after the other measured that drift (2.5x once, where
+    # alternating runs gave 3.9-4.2x)
+    laws = {"built-in": inner, True: NumpyFixedLaw(inner, True), False: NumpyFixedLaw(inner, False)}
+    walls = {k: [] for k in laws}
+    results = {}
+    for _ in range(repeat):
+        for k, law in laws.items():
+            t0 = time.perf_counter()
+            results[k] = simulate(arm, law, 30.0)
+            walls[k].append(time.perf_counter() - t0)
+    b_best, b_med = min(walls["built-in"]), float(np.median(walls["built-in"]))
+    built = results["built-in"]
     print(
         f"  paper's fixed-parameter run, 30 s, built-in law            : {b_best:5.2f} s [{b_med:.2f}], "
         f"steps {built.stats['n_steps']}; max |tip position - reference| {_tip_error_mm(built, ref):.3f} mm",
         flush=True,
     )
     for analytic in (True, False):
-        law = NumpyFixedLaw(inner, analytic)
-        res, best, med = _timed(lambda law=law: simulate(arm, law, 30.0), repeat)
+        res, best, med = results[analytic], min(walls[analytic]), float(np.median(walls[analytic]))
+        ratios = np.array(walls[analytic]) / np.array(walls["built-in"])
         what = "its analytic Jacobian" if analytic else "finite-difference Jacobian"
         print(
             f"  the same law as a numpy Controller ({what:26s}): {best:5.2f} s [{med:.2f}] = "
-            f"{best / b_best:.1f}x the built-in, steps {res.stats['n_steps']}, {res.status}; max |tip position - "
-            f"reference| {_tip_error_mm(res, ref):.3f} mm",
+            f"{best / b_best:.1f}x the built-in (run by run {ratios.min():.1f}-{ratios.max():.1f}x), steps "
+            f"{res.stats['n_steps']}, {res.status}; max |tip position - reference| {_tip_error_mm(res, ref):.3f} mm",
             flush=True,
         )
     # where the analytic-Jacobian run's time goes: the law's own Python, and the rest

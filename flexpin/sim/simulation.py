@@ -84,7 +84,7 @@ def simulate(
         (or an explicit atol): the estimate itself, and 1 m/s for
         the elastic rates too (what :func:`flexpin.experiment.run_case` uses): about twice the
         steps of a closed loop and a tip closer to the exact motion (20 s of the SRMS under a
-        joint PD at rtol 1e-6: 584 steps and 0.07 mm off, against 278 steps and 1.6 mm).
+        joint PD at rtol 1e-6: 584 steps and 0.07 mm off, against 290 steps and 1.2 mm).
     max_step : float
         Largest step the integrator may take (s).
     elastic_bound : float, optional
