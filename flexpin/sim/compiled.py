@@ -17,7 +17,7 @@ from ..errors import FlexpinError, InputError
 from ..model.arm import FlexibleArm
 from .closed_loop import _ClosedLoop
 from .derivatives import _pinocchio_derivatives_fine
-from .integrators import STALL_NEAR_EULER, Rosenbrock, stall_message
+from .integrators import STALL_NEAR_EULER, Rosenbrock, StepControl, stall_message
 from .python_law import PythonLaw, _law_pass
 
 
@@ -153,17 +153,13 @@ def _integrate_compiled(
     x0,
     t_out,
     t_final,
-    rtol,
-    atol,
-    max_step,
-    tab,
+    ctl: StepControl,
     elastic_bound,
     progress,
-    filter_error: bool = False,
 ):
     """The integration loop of :func:`simulate` on the compiled plant: a built-in law packed for
     the kernels, or a Python law (``python_law``) they call back.  ``kargs`` = (plant, K, D, law);
-    ``filter_error``: the filtered error estimate (:class:`~flexpin.sim.integrators.Rosenbrock`).
+    ``ctl``: the method, tolerances, largest step and error filter.
 
     The steps run in :func:`flexpin._closed_loop_kernel.integrate`: per step, Pinocchio's
     derivative pass at the current state (:func:`_derivative_pass`, called back through a C
@@ -194,48 +190,27 @@ def _integrate_compiled(
                     x0,
                     t_out,
                     t_final,
-                    rtol,
-                    atol,
-                    max_step,
-                    tab,
+                    ctl,
                     elastic_bound,
                     progress,
                     cl,
                     ck,
-                    filter_error,
                 )
             except FlexpinError as exc:
                 if isinstance(exc, InputError) or python_law.partial is None:
                     raise
                 X, t_good, cnt = python_law.partial
                 return X, "failed", f"integrator failed at t = {t_good:.6g} s: {exc}", t_good, cnt
-    return _integrate(
-        loop, kargs, None, x0, t_out, t_final, rtol, atol, max_step, tab, elastic_bound, progress, cl, ck, filter_error
-    )
+    return _integrate(loop, kargs, None, x0, t_out, t_final, ctl, elastic_bound, progress, cl, ck)
 
 
-def _integrate(
-    loop,
-    kargs,
-    python_law,
-    x0,
-    t_out,
-    t_final,
-    rtol,
-    atol,
-    max_step,
-    tab,
-    elastic_bound,
-    progress,
-    cl,
-    ck,
-    filter_error,
-):
+def _integrate(loop, kargs, python_law, x0, t_out, t_final, ctl, elastic_bound, progress, cl, ck):
     """:func:`_integrate_compiled`'s loop (``python_law`` registered for its callback)."""
     arm, ctrl = loop.arm, loop.ctrl
     law = kargs[3]
     n, nj = arm.nq, arm.n_joints
     c = np.ascontiguousarray
+    tab = ctl.tableau
     tab_args = (
         tab.gamma,
         c(tab.alpha, dtype=float),
@@ -250,11 +225,11 @@ def _integrate(
         Rosenbrock.safety,
         Rosenbrock.fac_min,
         Rosenbrock.fac_max,
-        float(max_step),
+        float(ctl.max_step),
         float(t_final),
-        float(rtol),
-        np.broadcast_to(np.asarray(atol, dtype=float), x0.shape).copy(),
-        bool(filter_error),
+        float(ctl.rtol),
+        np.broadcast_to(np.asarray(ctl.atol, dtype=float), x0.shape).copy(),
+        bool(ctl.filter_error),
     )
     tip_checks = law.kind == MU_TIP
     if tip_checks:

@@ -14,7 +14,7 @@ from ..control.base import Controller, TorqueFunction
 from ..control.digital import DigitalLoop, SampledLaw
 from ..errors import FlexpinError, InputError
 from .closed_loop import _ClosedLoop
-from .integrators import Rosenbrock
+from .integrators import Rosenbrock, StepControl
 
 
 def digital_loop(digital, control_rate) -> DigitalLoop | None:
@@ -54,13 +54,9 @@ def integrate_sampled_python(
     x0,
     t_out,
     t_final,
-    rtol,
-    atol,
-    max_step,
-    tab,
+    ctl: StepControl,
     elastic_bound,
     progress,
-    filter_error: bool = False,
 ):
     """The Python evaluation path of a digital run: per sample interval [t_k, t_{k+1}], the law's
     sample at t_k, then one Rosenbrock integration of the plant with τ_k held (its step size
@@ -90,13 +86,13 @@ def integrate_sampled_python(
             t,
             x,
             t_next,
-            rtol=rtol,
-            atol=atol,
+            rtol=ctl.rtol,
+            atol=ctl.atol,
             h0=h,
-            max_step=max_step,
+            max_step=ctl.max_step,
             jac_gives_dfdt=True,
-            tableau=tab,
-            filter_error=filter_error,
+            tableau=ctl.tableau,
+            filter_error=ctl.filter_error,
         )
         while solver.status == "running":
             try:

@@ -261,6 +261,29 @@ ROS4 = RosenbrockTableau(
 )
 
 
+@dataclass(frozen=True)
+class StepControl:
+    """What sets the steps of a Rosenbrock integration, as :func:`flexpin.simulate` resolved it
+    (passed together to the compiled step loop and to the digital loop's Python path).
+
+    Attributes
+    ----------
+    tableau : RosenbrockTableau
+    rtol : float
+    atol : ndarray
+        Per state.
+    max_step : float
+    filter_error : bool
+        :class:`Rosenbrock`'s filtered error estimate.
+    """
+
+    tableau: RosenbrockTableau
+    rtol: float
+    atol: np.ndarray
+    max_step: float
+    filter_error: bool = False
+
+
 @dataclass
 class StepStats:
     """Work counters of one integration."""

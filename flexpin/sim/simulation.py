@@ -21,7 +21,7 @@ from ..errors import FlexpinError, InputError, SingularityError
 from ..model.arm import FlexibleArm
 from .closed_loop import _ClosedLoop
 from .compiled import _integrate_compiled
-from .integrators import STALL_NEAR_EULER, TABLEAUS, start_solver
+from .integrators import STALL_NEAR_EULER, TABLEAUS, StepControl, start_solver
 from .digital import digital_loop, final_sample, held_plant_law, integrate_sampled_python, sampled_outputs
 from .python_law import pack_python_law
 from .prescribed import simulate_prescribed
@@ -185,39 +185,17 @@ def simulate(
         python_law = pack_python_law(arm, ctrl, sampled)
         law = python_law.law_data()
         kargs = (arm._chain, np.ascontiguousarray(arm.stiffness), np.ascontiguousarray(arm.damping), law)
+    ctl = StepControl(TABLEAUS[method], rtol, atol, max_step, filter_error) if method in TABLEAUS else None
     if sampled is not None and law is None:  # a digital loop on the Python path
         if method not in TABLEAUS:
             raise InputError(f"method: a digital loop integrates with a Rosenbrock method {sorted(TABLEAUS)}")
         X, status, message, t_good, counts = integrate_sampled_python(
-            loop,
-            sampled,
-            x0,
-            t_out,
-            t_final,
-            rtol,
-            atol,
-            max_step,
-            TABLEAUS[method],
-            elastic_bound,
-            progress,
-            filter_error,
+            loop, sampled, x0, t_out, t_final, ctl, elastic_bound, progress
         )
         xs = list(X)
     elif law is not None:
         X, status, message, t_good, counts = _integrate_compiled(
-            loop,
-            kargs,
-            python_law,
-            x0,
-            t_out,
-            t_final,
-            rtol,
-            atol,
-            max_step,
-            TABLEAUS[method],
-            elastic_bound,
-            progress,
-            filter_error,
+            loop, kargs, python_law, x0, t_out, t_final, ctl, elastic_bound, progress
         )
         xs = list(X)
     elif method in TABLEAUS or method == "radau":
