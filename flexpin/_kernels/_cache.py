@@ -16,7 +16,18 @@ import os
 from pathlib import Path
 
 #: the modules whose numba functions call one another (all of this package's kernel modules)
-KERNEL_MODULES = ("chain", "closed_loop", "frames", "layouts", "mu_tip", "plant", "rigid", "rosenbrock", "tip_algebra")
+KERNEL_MODULES = (
+    "calls",
+    "chain",
+    "closed_loop",
+    "frames",
+    "layouts",
+    "mu_tip",
+    "plant",
+    "rigid",
+    "rosenbrock",
+    "tip_algebra",
+)
 STAMP = "flexpin_kernels.sha256"
 _checked: set = set()
 

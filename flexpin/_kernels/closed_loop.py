@@ -18,6 +18,7 @@ import numpy as np
 from numba import njit
 from numba.core.extending import intrinsic
 
+from .calls import call_kernel
 from .chain import tip_jacobian
 from .layouts import (
     CB_ADDRESS,
@@ -125,8 +126,8 @@ def _python_jacobian(law, t, q, v, z, rho, rho_dot, tau, zdot):
 def _mu_tip_inputs(law, t, theta, z):
     """What a μ-tip law needs besides the measurement: the rigid end-effector placement and
     Ĵ_θ(θ, 0), the desired motion (ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t) at t, and â."""
-    p, R, Jb = rigid_placement_and_jacobian(law.rcd, theta)
-    rho_d, rd, rdd, P_d, Pdot_d = cycloid_desired(law.tcd, law.th0, law.thT, law.T, t)
+    p, R, Jb = call_kernel(rigid_placement_and_jacobian, law.rcd, theta)
+    rho_d, rd, rdd, P_d, Pdot_d = call_kernel(cycloid_desired, law.tcd, law.th0, law.thT, law.T, t)
     a_hat = z.copy() if law.adaptive else law.a_fixed
     return p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat
 
@@ -146,15 +147,32 @@ def law_output(law, t, theta, theta_dot, rho, rho_dot, z, q, v):
     if law.kind == TRUE_JACOBIAN:
         # τ = Ĵ_θᵀ(θ, q_e) W a − J_θᵀ(θ, q_e) K_d s_μ, Ĵ_θ(θ, q_e) the joint columns of the LOCAL tip
         # Jacobian and J_θ = P_t(ρ)⁻¹ Ĵ_θ (experiment._TrueJacobianFixedLaw)
-        terms = mu_tip_terms(
-            theta_dot, rho, rho_dot, p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, law.mu, law.Lam, law.Kd, a_hat, law.zero_ff
+        terms = call_kernel(
+            mu_tip_terms,
+            theta_dot,
+            rho,
+            rho_dot,
+            p,
+            R,
+            Jb,
+            rho_d,
+            rd,
+            rdd,
+            P_d,
+            Pdot_d,
+            law.mu,
+            law.Lam,
+            law.Kd,
+            a_hat,
+            law.zero_ff,
         )
         wrench, Ks = terms[9], terms[10]
         nj = theta.size
-        Jl = np.ascontiguousarray(tip_jacobian(law.fcd, q)[2][:, :nj])
+        Jl = np.ascontiguousarray(call_kernel(tip_jacobian, law.fcd, q)[2][:, :nj])
         Jt = mat_mul(P_t_inv(rho), Jl)
         return mat_t_vec(Jl, wrench) - mat_t_vec(Jt, Ks), np.zeros(0)
-    return mu_tip_output(
+    return call_kernel(
+        mu_tip_output,
         theta_dot,
         rho,
         rho_dot,
@@ -201,7 +219,8 @@ def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q, v)
         dtau_dz, dzd_dy, dzd_dz = np.zeros((n, 0)), np.zeros((0, 2 * n + 12)), np.zeros((0, 0))
     else:
         p, R, Jb, rho_d, rd, rdd, P_d, Pdot_d, a_hat = _mu_tip_inputs(law, t, theta, z)
-        dtau_dy, dtau_dz, dzd_dy, dzd_dz = mu_tip_jacobian(
+        dtau_dy, dtau_dz, dzd_dy, dzd_dz = call_kernel(
+            mu_tip_jacobian,
             theta_dot,
             rho,
             rho_dot,
@@ -230,7 +249,7 @@ def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q, v)
 def _truth_torque(plant, law, t, q, v):
     """τ(t, q, q̇) of a TRUE_JACOBIAN law: the measurement from the plant's tip state, then the law."""
     nj = plant.jtype.shape[0]
-    rho, rho_dot = chain_tip_state(plant, q, v)[:2]
+    rho, rho_dot = call_kernel(chain_tip_state, plant, q, v)[:2]
     return law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, np.zeros(0), q, v)[0]
 
 
@@ -256,7 +275,7 @@ def _truth_torque_derivatives(plant, law, t, q, v, tau, dt):
     return dq, dv, (_truth_torque(plant, law, t + dt, q, v) - tau) / dt
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def jacobian(
     plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq, dt
 ):
@@ -279,8 +298,11 @@ def jacobian(
             dtq, dtv = np.ascontiguousarray(jac[:, :n]), np.ascontiguousarray(jac[:, n : 2 * n])
             dtau_dt = jac[:, 2 * n].copy()
         else:  # TRUE_JACOBIAN: forward differences, as _fd_torque
-            dtq, dtv, dtau_dt = _truth_torque_derivatives(plant, law, t, x[:n].copy(), x[n : 2 * n].copy(), tau, dt)
-        return closed_loop_jacobian(
+            dtq, dtv, dtau_dt = call_kernel(
+                _truth_torque_derivatives, plant, law, t, x[:n].copy(), x[n : 2 * n].copy(), tau, dt
+            )
+        return call_kernel(
+            closed_loop_jacobian,
             M,
             project(dtau_q, ptr, col, val, n),
             project(dtau_v, ptr, col, val, n),
@@ -297,15 +319,16 @@ def jacobian(
         )
     theta, theta_dot = x[:nj].copy(), x[n : n + nj].copy()
     z = x[2 * n :].copy()
-    dtau_dy, dtau_dz, dzd_dy, dzd_dz, dtau_dt, dzdt = law_jacobian(
-        law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, x[:n].copy(), x[n : 2 * n].copy()
+    dtau_dy, dtau_dz, dzd_dy, dzd_dz, dtau_dt, dzdt = call_kernel(
+        law_jacobian, law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, x[:n].copy(), x[n : 2 * n].copy()
     )
     Jtip, drho_dot_dq = tip_rate_jacobians(rho, R_tip, nu_tip, Jb_tip, dnu_dq, T_csr, n)
     dtq = _chain(dtau_dy, Jtip, drho_dot_dq, nj, True)
     dtv = _chain(dtau_dy, Jtip, drho_dot_dq, nj, False)
     dzq = _chain(dzd_dy, Jtip, drho_dot_dq, nj, True)
     dzv = _chain(dzd_dy, Jtip, drho_dot_dq, nj, False)
-    return closed_loop_jacobian(
+    return call_kernel(
+        closed_loop_jacobian,
         M,
         project(dtau_q, ptr, col, val, n),
         project(dtau_v, ptr, col, val, n),
@@ -364,7 +387,7 @@ def sample_outputs(plant, K, D, law, ts, X):
     for i in range(m):
         x = X[i]
         # the tip state from the chain's forward kinematics, then the law
-        rho, rho_dot = chain_tip_state(plant, x[:n].copy(), x[n : 2 * n].copy())[:2]
+        rho, rho_dot = call_kernel(chain_tip_state, plant, x[:n].copy(), x[n : 2 * n].copy())[:2]
         tau, _ = law_output(
             law,
             ts[i],
@@ -397,7 +420,7 @@ def tip_divergence(tcd, th0, thT, T, t, theta, theta_dot, rho, rho_dot, z, est_s
             finite = False
     if not finite:
         return False, 0.0, 0.0, 0.0, 0
-    rho_d = cycloid_desired(tcd, th0, thT, T, t)[0]
+    rho_d = call_kernel(cycloid_desired, tcd, th0, thT, T, t)[0]
     ep = max(abs(rho[0] - rho_d[0]), abs(rho[1] - rho_d[1]), abs(rho[2] - rho_d[2]))
     ea = 0.0
     for i in range(3, 6):

@@ -17,6 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .calls import call_kernel
 from .chain import inverse_dynamics, mass_matrix, tip_motion
 from .rigid import rigid_ee_motion
 from .rigid import rigid_placement_and_jacobian  # noqa: F401  (control calls it through this module)
@@ -205,8 +206,8 @@ def chain_state_terms(cd, K, D, q, v):
     """(M, n, ρ, ρ̇) of :meth:`flexpin.arm.FlexibleArm._state_terms` from the compiled chain
     dynamics (:mod:`flexpin._chain_kernel`) instead of the fine Pinocchio model; n includes the
     geometric-stiffening force of the links that have it (:func:`add_geometric_force`)."""
-    h, R, p, nu, _ = inverse_dynamics(cd, q, v, np.zeros(q.size))
-    M = mass_matrix(cd, q)
+    h, R, p, nu, _ = call_kernel(inverse_dynamics, cd, q, v, np.zeros(q.size))
+    M = call_kernel(mass_matrix, cd, q)
     n = h + mat_vec(K, q) + mat_vec(D, v)
     if cd.ngeo:
         add_geometric_force(cd, q, n)

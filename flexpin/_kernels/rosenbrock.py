@@ -37,6 +37,7 @@ import math
 import numpy as np
 from numba import njit
 
+from .calls import call_kernel
 from .closed_loop import closed_loop_f, call_address, jacobian, python_law, tip_divergence
 from .layouts import CB_CHECKS, CB_DIVERGED, CB_DONE, CB_FAILED, CB_SAMPLE, PY_HELD, STALL_FRACTION, STALL_STEPS
 from .plant import mat_mul
@@ -159,7 +160,7 @@ def rosenbrock_attempt(
                 if a != 0.0:
                     for r in range(N):
                         yi[r] += a * Kst[j, r]
-            Fi = closed_loop_f(plant, K, D, law, t + alpha[i] * h, yi)[0]
+            Fi = call_kernel(closed_loop_f, plant, K, D, law, t + alpha[i] * h, yi)[0]
             n_evals += 1
         rhs = Fi.copy()
         for j in range(i):
@@ -196,7 +197,7 @@ def rosenbrock_attempt(
     hk = mat_mul(H, Kst)
     if err_norm > 1.0:  # rejected: no end point
         return True, y_new, err_norm, hk, n_evals, start
-    end = closed_loop_f(plant, K, D, law, t + h, y_new)  # the next step's first stage
+    end = call_kernel(closed_loop_f, plant, K, D, law, t + h, y_new)  # the next step's first stage
     return True, y_new, err_norm, hk, n_evals + 1, end
 
 
@@ -256,8 +257,27 @@ def advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, d
     n = plant.nq
     nj = plant.jtype.shape[0]
     _, M, qdd, tau, zdot, rho, rho_dot = end
-    J, dfdt = jacobian(
-        plant, K, D, law, t, y, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq, dt
+    J, dfdt = call_kernel(
+        jacobian,
+        plant,
+        K,
+        D,
+        law,
+        t,
+        y,
+        M,
+        tau,
+        zdot,
+        rho,
+        rho_dot,
+        dtau_q,
+        dtau_v,
+        T_csr,
+        R_tip,
+        nu_tip,
+        Jb_tip,
+        dnu_dq,
+        dt,
     )
     reject_last = False
     n_att = n_rej = n_ev = n_lu = 0
@@ -298,7 +318,8 @@ def advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, d
             return ELASTIC, t_new, y_new, new_end[0], new_end, h_next, k, n_att, n_rej, n_ev, n_lu
     if tip_checks:
         rho1, rho_dot1 = new_end[5], new_end[6]
-        finite, ep, ea, r_max, _ = tip_divergence(
+        finite, ep, ea, r_max, _ = call_kernel(
+            tip_divergence,
             law.tcd,
             law.th0,
             law.thT,
@@ -314,7 +335,8 @@ def advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, d
         if not finite or ep > bounds[0] or ea > bounds[1] or (law.adaptive and r_max > bounds[2]):
             return TIP_OR_ESTIMATE, t_new, y_new, new_end[0], new_end, h_next, k, n_att, n_rej, n_ev, n_lu
     if law.cb[CB_CHECKS] != 0:  # a Python controller's own divergence check
-        ok = python_law(
+        ok = call_kernel(
+            python_law,
             law,
             np.int64(CB_DIVERGED),
             t_new,
@@ -439,13 +461,21 @@ def integrate(
         if held:  # a sampled law: steps end at its samples, where it is called back
             t_next = law.cb_out[nj]
             if t >= t_next - 1e-12 * max(1.0, abs(t_next)):
-                if not python_law(
-                    law, np.int64(CB_SAMPLE), t, y[:n].copy(), y[n : 2 * n].copy(), np.zeros(0), end[5], end[6]
+                if not call_kernel(
+                    python_law,
+                    law,
+                    np.int64(CB_SAMPLE),
+                    t,
+                    y[:n].copy(),
+                    y[n : 2 * n].copy(),
+                    np.zeros(0),
+                    end[5],
+                    end[6],
                 ):
                     return CALLBACK, t, y, end, h, k, t_good
                 if law.cb[CB_DONE] == 2:  # the law says it has diverged
                     return TIP_OR_ESTIMATE, t, y, end, h, k, t_good
-                end = closed_loop_f(plant, K, D, law, t, y)  # f jumps with the new τ_k
+                end = call_kernel(closed_loop_f, plant, K, D, law, t, y)  # f jumps with the new τ_k
                 counts[1] += 1
                 t_next = law.cb_out[nj]
             t_stop = min(t_bound, t_next)

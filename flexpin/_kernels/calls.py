@@ -1,0 +1,138 @@
+"""Calls between compiled kernels through the callee's address, so that compiling a caller does
+not compile its callee again.
+
+numba links a compiled callee's LLVM code into every caller and optimises and assembles the
+whole again: a kernel's compilation repeats the work of everything it calls, level after level.
+On the 2-core machine the step loop :func:`~flexpin._kernels.rosenbrock.integrate` took 36 s with
+all of its callees already compiled and cached, most of it spent on their code.
+
+:func:`call_kernel` calls a kernel through a pointer instead.  At the caller's compilation it types
+the call (which compiles the callee or loads it from numba's cache, as a direct call does) but
+links nothing.  The caller keeps the callee's address in a variable of its own, zero in every
+process that loads the caller; the first call resolves it with :func:`jit_address` (under the
+GIL, by the callee's module, name and signature, so the cached caller holds no process-specific
+value) and later calls only load it.  The call itself uses numba's calling convention, so arrays,
+records and tuples pass as in a direct call, a new reference is returned, and an exception the
+callee raises propagates to the caller.
+
+What a boundary costs at run time: the callee is not inlined into the caller, and the callee counts a
+reference to each array of its arguments on entry and exit, which inlined code may not.  Use it where a callee is large and its
+caller large too, not on small helpers.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+import numba
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.core.extending import intrinsic
+from numba.core.typing import signature
+
+__all__ = ["call_kernel", "jit_address"]
+
+
+def jit_address(module: str, qualname: str, sig) -> int:
+    """The address of kernel ``module.qualname`` compiled for ``sig`` (numba's calling convention),
+    compiling it or loading it from numba's cache if this process has not yet.
+
+    Parameters
+    ----------
+    module, qualname : str
+        Where the kernel (a numba dispatcher) is defined.
+    sig : numba.core.typing.Signature
+        The signature the caller was compiled against.
+
+    Returns
+    -------
+    int
+        The entry point's address.
+    """
+    kernel = getattr(importlib.import_module(module), qualname)
+    args = tuple(sig.args)
+    if args not in kernel.overloads:
+        # by the argument types alone, as a direct call compiles it: that is the key of numba's
+        # cache index (a full signature would miss what a direct call cached, and compile again)
+        kernel.compile(args)
+    cres = kernel.overloads[args]
+    if cres.signature.return_type != sig.return_type:
+        raise TypeError(
+            f"{module}.{qualname}{args}: returns {cres.signature.return_type}, its caller was compiled "
+            f"for {sig.return_type}; clear the kernel cache (flexpin compile --force)"
+        )
+    return cres.library.get_pointer_to_function(cres.fndesc.llvm_func_name)
+
+
+def _resolve_address(context, builder, slot, module: str, qualname: str, sig) -> None:
+    """Store :func:`jit_address` of the callee in ``slot`` (acquiring the GIL for the call); on an
+    exception, return it from the compiled caller."""
+    mod = builder.module
+    pyapi = context.get_python_api(builder)
+    gil = pyapi.gil_ensure()
+    helper_module = pyapi.import_module(context.insert_const_string(mod, __name__))
+    with builder.if_then(cgutils.is_null(builder, helper_module), likely=False):
+        pyapi.gil_release(gil)
+        context.call_conv.return_exc(builder)
+    helper = pyapi.object_getattr_string(helper_module, "jit_address")
+    pyapi.decref(helper_module)
+    args = (
+        pyapi.string_from_string(context.insert_const_string(mod, module)),
+        pyapi.string_from_string(context.insert_const_string(mod, qualname)),
+        pyapi.unserialize(pyapi.serialize_object(sig)),
+    )
+    address = pyapi.call_function_objargs(helper, args)
+    for obj in (helper, *args):
+        pyapi.decref(obj)
+    with builder.if_then(cgutils.is_null(builder, address), likely=False):
+        pyapi.gil_release(gil)
+        context.call_conv.return_exc(builder)
+    builder.store(pyapi.long_as_voidptr(address), slot)
+    pyapi.decref(address)
+    pyapi.gil_release(gil)
+
+
+@intrinsic
+def _call_kernel(typingctx, kernel, *args):
+    if not isinstance(kernel, types.Dispatcher):
+        return None
+    template = kernel.get_call_type(typingctx, args, {})  # compiles (or loads) the callee
+    callee_sig = signature(template.return_type, *template.args)
+    py_func = kernel.dispatcher.py_func
+    module, qualname = py_func.__module__, py_func.__qualname__
+
+    def codegen(context, builder, sig, llargs):
+        have_types = sig.args[1].types  # the arguments, packed by numba into one aggregate
+        values = [
+            context.cast(builder, builder.extract_value(llargs[1], i), have, want)
+            for i, (have, want) in enumerate(zip(have_types, callee_sig.args))
+        ]
+        for omitted in callee_sig.args[len(have_types) :]:  # defaults of the callee the call left out
+            values.append(context.get_constant_generic(builder, omitted, omitted.value))
+        mod = builder.module
+        voidptr = ir.IntType(8).as_pointer()
+        slot = ir.GlobalVariable(mod, voidptr, name=mod.get_unique_name(f"flexpin.call.{qualname}"))
+        slot.linkage = "internal"
+        slot.initializer = ir.Constant(voidptr, None)
+        with builder.if_then(cgutils.is_null(builder, builder.load(slot)), likely=False):
+            _resolve_address(context, builder, slot, module, qualname, callee_sig)
+        fnty = context.call_conv.get_function_type(callee_sig.return_type, callee_sig.args)
+        callee = builder.bitcast(builder.load(slot), fnty.as_pointer())
+        status, result = context.call_conv.call_function(
+            builder, callee, callee_sig.return_type, callee_sig.args, values
+        )
+        with cgutils.if_unlikely(builder, status.is_error):
+            context.call_conv.return_status_propagate(builder, status)
+        return result
+
+    return signature(callee_sig.return_type, kernel, types.StarArgTuple(args)), codegen
+
+
+def _call_directly(kernel, *args):
+    return kernel(*args)
+
+
+#: ``call_kernel(kernel, arg, ...)``: ``kernel(arg, ...)`` through its address (in compiled code;
+#: with numba's JIT disabled, a plain call)
+call_kernel = _call_directly if numba.config.DISABLE_JIT else _call_kernel

@@ -1,0 +1,122 @@
+"""Kernel calls through the callee's address (flexpin._kernels.calls): the same values and errors as
+a direct call, no callee code in the caller, and a cached caller that works in a new process."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+from numba import njit
+from numpy.testing import assert_allclose, assert_array_equal
+
+from flexpin._kernels.calls import call_kernel
+
+
+@njit
+def _callee(a, b, s):
+    if s < 0.0:
+        raise ValueError("s must be non-negative")
+    out = np.empty(a.size)
+    for i in range(a.size):
+        out[i] = a[i] * s + b[i, 0]
+    return out, a.sum()
+
+
+@njit
+def _through_address(a, b, s):
+    acc = np.zeros(a.size)
+    total = 0.0
+    for k in range(3):
+        out, tot = call_kernel(_callee, a, b, s + k)
+        acc += out
+        total += tot
+    return acc, total
+
+
+@njit
+def _int_argument(a, b, k):
+    return call_kernel(_callee, a, b, k)  # an int64 where the callee was typed with a float64
+
+
+def test_a_call_through_the_address_returns_what_a_direct_call_returns():
+    rng = np.random.default_rng(0)
+    a, b = rng.standard_normal(7), rng.standard_normal((7, 2))
+    acc, total = _through_address(a, b, 0.5)
+    expected = sum(_callee(a, b, 0.5 + k)[0] for k in range(3))
+    assert_array_equal(acc, expected)
+    assert total == pytest.approx(3 * a.sum(), rel=1e-15)
+
+
+def test_the_callee_is_not_compiled_into_the_caller():
+    a, b = np.ones(3), np.ones((3, 2))
+    _through_address(a, b, 1.0)
+    ir = _through_address.inspect_llvm(_through_address.signatures[0])
+    defined = [line for line in ir.splitlines() if line.startswith("define")]
+    assert defined, "no function defined in the caller's module"
+    assert not any("_callee" in line for line in defined), defined
+
+
+def test_an_exception_of_the_callee_reaches_the_caller_unchanged():
+    with pytest.raises(ValueError, match="s must be non-negative"):
+        _through_address(np.ones(3), np.ones((3, 2)), -5.0)
+
+
+def test_arguments_are_cast_to_the_callee_signature():
+    a, b = np.arange(4.0), np.ones((4, 1))
+    out, total = _int_argument(a, b, 2)
+    assert_allclose(out, 2 * a + 1)
+    assert total == a.sum()
+
+
+@njit
+def _scaled(a, s=3.0):
+    return a * s
+
+
+@njit
+def _default_left_out(a):
+    return call_kernel(_scaled, a), call_kernel(_scaled, a, 0.5)
+
+
+def test_a_default_the_call_leaves_out_is_the_callee_default():
+    a = np.arange(3.0)
+    left_out, given = _default_left_out(a)
+    assert_array_equal(left_out, 3.0 * a)
+    assert_array_equal(given, 0.5 * a)
+
+
+_MODULE = """
+import numpy as np
+from numba import njit
+from flexpin._kernels.calls import call_kernel
+
+@njit(cache=True)
+def callee(x):
+    return 2.0 * x + 1.0
+
+@njit(cache=True)
+def caller(x):
+    return call_kernel(callee, x).sum()
+"""
+
+_RUN = """
+import numpy as np, cachedmod
+print(cachedmod.caller(np.arange(5.0)), sum(cachedmod.caller.stats.cache_hits.values()),
+      sum(cachedmod.callee.stats.cache_hits.values()), sum(cachedmod.callee.stats.cache_misses.values()))
+"""
+
+
+def test_a_cached_caller_resolves_its_callee_in_a_new_process(tmp_path):
+    (tmp_path / "cachedmod.py").write_text(textwrap.dedent(_MODULE))
+    env = {**os.environ, "PYTHONPATH": str(tmp_path), "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    runs = [
+        subprocess.run([sys.executable, "-c", _RUN], env=env, capture_output=True, text=True, check=True).stdout.split()
+        for _ in range(2)
+    ]
+    assert runs[0] == ["25.0", "0", "0", "1"]  # both compiled, the callee once
+    # the caller loaded from the cache; its callee resolved anew, loaded from the cache and not compiled again
+    assert runs[1] == ["25.0", "1", "1", "0"]
