@@ -31,7 +31,16 @@ from numba.core import cgutils
 from numba.core.extending import intrinsic
 from numba.core.typing import signature
 
-__all__ = ["call_kernel", "jit_address"]
+__all__ = ["call_kernel", "jit_address", "kernel_only"]
+
+
+#: ``@kernel_only``: numba's ``njit(cache=True)`` for a kernel that only other kernels call (through
+#: :func:`call_kernel` or directly), without the CPython and C wrappers numba builds for a call from
+#: Python.  For a kernel of the packed plant or law (NamedTuples of a hundred arrays) the
+#: wrappers' unboxing code was a third of its compilation (law_jacobian 5.7 -> 3.7 s).  Calling
+#: such a kernel from Python crashes the interpreter: ``tests/kernels/test_calls.py`` checks that
+#: no module outside the kernels does.
+kernel_only = numba.njit(cache=True, no_cpython_wrapper=True, no_cfunc_wrapper=True)
 
 
 def jit_address(module: str, qualname: str, sig) -> int:

@@ -7,7 +7,7 @@ laws, eq. 30 as printed included; the joint PD and the true-Jacobian diagnostic 
 path's; the tests compare the two.  The step loop around them is :mod:`flexpin._kernels.rosenbrock`.
 
 The plant's part of the Jacobian is Pinocchio's RNEA derivatives on the fine model, once per step
-(:func:`jacobian` takes them as arguments).
+(:func:`_jacobian` takes them as arguments).
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 from numba.core.extending import intrinsic
 
-from .calls import call_kernel
+from .calls import call_kernel, kernel_only
 from .chain import tip_jacobian
 from .layouts import (
     CB_ADDRESS,
@@ -101,7 +101,7 @@ def python_law(law, mode, t, q, v, z, rho, rho_dot):
     return True
 
 
-@njit(cache=True)
+@kernel_only
 def _python_output(law, t, q, v, z, rho, rho_dot):
     """(τ, ż) of a Python law (NaN when its call failed)."""
     nj = law.cb_out.size - z.size
@@ -110,7 +110,7 @@ def _python_output(law, t, q, v, z, rho, rho_dot):
     return law.cb_out[:nj].copy(), law.cb_out[nj:].copy()
 
 
-@njit(cache=True)
+@kernel_only
 def _python_jacobian(law, t, q, v, z, rho, rho_dot, tau, zdot):
     """The Jacobian rows [τ; ż] of a Python law at (τ, ż) = its output there (NaN when its call
     failed); columns as :attr:`~flexpin._kernels.layouts.LawData.cb_jac`."""
@@ -195,10 +195,20 @@ def law_output(law, t, theta, theta_dot, rho, rho_dot, z, q, v):
     )
 
 
-@njit(cache=True)
-def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q, v):
+#: :func:`law_output` as a kernel of its own, for the callers off the hot path (the Jacobian's time
+#: difference, the true-Jacobian law's torque, the output samples), which call it through its
+#: address: inlined, its branches over the packed law (about a hundred arrays) cost each of them
+#: several seconds of compilation.  :func:`closed_loop_f`, called at every stage, inlines it.
+@kernel_only
+def _law_output(law, t, theta, theta_dot, rho, rho_dot, z, q, v):
+    """:func:`law_output`, compiled once."""
+    return law_output(law, t, theta, theta_dot, rho, rho_dot, z, q, v)
+
+
+@kernel_only
+def _law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q, v):
     """(∂τ/∂y, ∂τ/∂z, ∂ż/∂y, ∂ż/∂z, ∂τ/∂t, ∂ż/∂t) of the packed law (a measurement law: not
-    TRUE_JACOBIAN, whose torque depends on q_e, see :func:`jacobian`), y =
+    TRUE_JACOBIAN, whose torque depends on q_e, see :func:`_jacobian`), y =
     col{θ, θ̇, ρ, ρ̇}; ∂/∂t by a forward difference dt of :func:`law_output` (τ, ż its value at t)."""
     n = theta.size
     if law.kind == PY_MEASURED:  # the law's own Jacobian (or its finite differences), from Python
@@ -241,7 +251,7 @@ def law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q, v)
             law.adaptive,
             law.as_printed,
         )
-    tau1, zdot1 = law_output(law, t + dt, theta, theta_dot, rho, rho_dot, z, q, v)
+    tau1, zdot1 = call_kernel(_law_output, law, t + dt, theta, theta_dot, rho, rho_dot, z, q, v)
     return dtau_dy, dtau_dz, dzd_dy, dzd_dz, (tau1 - tau) / dt, (zdot1 - zdot) / dt
 
 
@@ -250,10 +260,10 @@ def _truth_torque(plant, law, t, q, v):
     """τ(t, q, q̇) of a TRUE_JACOBIAN law: the measurement from the plant's tip state, then the law."""
     nj = plant.jtype.shape[0]
     rho, rho_dot = call_kernel(chain_tip_state, plant, q, v)[:2]
-    return law_output(law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, np.zeros(0), q, v)[0]
+    return call_kernel(_law_output, law, t, q[:nj].copy(), v[:nj].copy(), rho, rho_dot, np.zeros(0), q, v)[0]
 
 
-@njit(cache=True)
+@kernel_only
 def _truth_torque_derivatives(plant, law, t, q, v, tau, dt):
     """(∂τ/∂q, ∂τ/∂q̇, ∂τ/∂t) of a TRUE_JACOBIAN law by forward differences, the arithmetic of
     :meth:`flexpin.simulate._ClosedLoop._fd_torque` for a torque callable (steps 1e-7·max(1, |x_i|);
@@ -275,15 +285,15 @@ def _truth_torque_derivatives(plant, law, t, q, v, tau, dt):
     return dq, dv, (_truth_torque(plant, law, t + dt, q, v) - tau) / dt
 
 
-@njit(cache=True)
-def jacobian(
+@kernel_only
+def _jacobian(
     plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq, dt
 ):
     """(∂f/∂x, ∂f/∂t) of the compiled closed loop, the arithmetic of
     :meth:`flexpin.simulate._ClosedLoop.jacobian_and_time_derivative`: the plant from Pinocchio's
     RNEA derivatives on the fine model (dtau_q, dtau_v, projected with T_csr = (ptr, col, val),
     the rows of T) and its tip frame (R, LOCAL twist, Jacobian and velocity derivatives, after
-    that pass), the law from :func:`law_jacobian` (a TRUE_JACOBIAN law, a torque of the full
+    that pass), the law from :func:`_law_jacobian` (a TRUE_JACOBIAN law, a torque of the full
     state, by the forward differences of :func:`_truth_torque_derivatives`)."""
     n = plant.nq
     nj = plant.jtype.shape[0]
@@ -320,7 +330,7 @@ def jacobian(
     theta, theta_dot = x[:nj].copy(), x[n : n + nj].copy()
     z = x[2 * n :].copy()
     dtau_dy, dtau_dz, dzd_dy, dzd_dz, dtau_dt, dzdt = call_kernel(
-        law_jacobian, law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, x[:n].copy(), x[n : 2 * n].copy()
+        _law_jacobian, law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, x[:n].copy(), x[n : 2 * n].copy()
     )
     Jtip, drho_dot_dq = tip_rate_jacobians(rho, R_tip, nu_tip, Jb_tip, dnu_dq, T_csr, n)
     dtq = _chain(dtau_dy, Jtip, drho_dot_dq, nj, True)
@@ -342,6 +352,36 @@ def jacobian(
         dzv,
         np.ascontiguousarray(dzd_dz),
         dzdt,
+    )
+
+
+@njit(cache=True)
+def jacobian(
+    plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq, dt
+):
+    """:func:`_jacobian` for a call from Python (the Python step loop of a compiled closed loop,
+    :meth:`flexpin.sim.closed_loop._ClosedLoop.jacobian_and_time_derivative`)."""
+    return call_kernel(
+        _jacobian,
+        plant,
+        K,
+        D,
+        law,
+        t,
+        x,
+        M,
+        tau,
+        zdot,
+        rho,
+        rho_dot,
+        dtau_q,
+        dtau_v,
+        T_csr,
+        R_tip,
+        nu_tip,
+        Jb_tip,
+        dnu_dq,
+        dt,
     )
 
 
@@ -388,7 +428,8 @@ def sample_outputs(plant, K, D, law, ts, X):
         x = X[i]
         # the tip state from the chain's forward kinematics, then the law
         rho, rho_dot = call_kernel(chain_tip_state, plant, x[:n].copy(), x[n : 2 * n].copy())[:2]
-        tau, _ = law_output(
+        tau, _ = call_kernel(
+            _law_output,
             law,
             ts[i],
             x[:nj].copy(),

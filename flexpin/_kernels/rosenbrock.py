@@ -4,7 +4,7 @@ A 30 s paper run takes ~2 000 Rosenbrock steps of six stages each.  Evaluated fr
 stage pays for a dozen calls (plant, desired motion, rigid kinematics, law, solve) and their
 argument conversion.  Here :func:`rosenbrock_attempt` does one step attempt — the Rosenbrock
 matrix, its factorisation, the six stages with their closed-loop evaluations, the error estimate
-and the dense-output rows — :func:`advance` one whole accepted step around it (Jacobian
+and the dense-output rows — :func:`_advance` one whole accepted step around it (Jacobian
 assembly, step-size control, divergence checks, dense output), and :func:`integrate` the steps
 of a run, in one compiled call that :func:`flexpin.sim.simulation` makes once (again after each
 progress report).
@@ -22,9 +22,9 @@ Gaussian elimination with partial pivoting.
 
 Compile time: numba compiles every called ``@njit`` function into a library of its own, which
 links, re-optimises and emits as machine code everything it calls.  Called from one place only,
-:func:`advance`, :func:`rosenbrock_attempt` and :func:`~flexpin._kernels.closed_loop.jacobian`
+:func:`_advance`, :func:`rosenbrock_attempt` and :func:`~flexpin._kernels.closed_loop._jacobian`
 are therefore inlined (``inline="always"``) into :func:`integrate`, whose library is the only one
-that holds the whole step; :func:`advance` takes its 40 inputs in five tuples because numba
+that holds the whole step; :func:`_advance` takes its 40 inputs in five tuples because numba
 inlines no call of more than 30 arguments (Python passes those as ``*args``).  A cold compile of
 the paper's kernels went from 211 s to 174 s (two compiles side by side on 2 cores), with the
 same results bit for bit and the same speed.
@@ -37,8 +37,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .calls import call_kernel
-from .closed_loop import closed_loop_f, call_address, jacobian, python_law, tip_divergence
+from .calls import call_kernel, kernel_only
+from .closed_loop import _jacobian, closed_loop_f, call_address, python_law, tip_divergence
 from .layouts import CB_CHECKS, CB_DIVERGED, CB_DONE, CB_FAILED, CB_SAMPLE, PY_HELD, STALL_FRACTION, STALL_STEPS
 from .plant import mat_mul
 
@@ -202,7 +202,7 @@ def rosenbrock_attempt(
 
 
 # ============================================================================ one whole step
-#: status codes of :func:`advance` and :func:`integrate` (EULER: only from :func:`integrate`;
+#: status codes of :func:`_advance` and :func:`integrate` (EULER: only from :func:`integrate`;
 #: CALLBACK: the derivative pass or a Python law raised, the caller re-raises its exception)
 RUNNING, FINISHED, SINGULAR, UNDERFLOW, NOT_FINITE, ELASTIC, TIP_OR_ESTIMATE, EULER, CALLBACK, STALLED = (
     0,
@@ -238,10 +238,10 @@ def _dense_into(out, hk, y_old, y_new, f_old, f_new, h, s):
             out[r] = h00 * y_old[r] + h10 * h * f_old[r] + h01 * y_new[r] + h11 * h * f_new[r]
 
 
-@njit(cache=True, inline="always")
-def advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, dt, h, t_out, k, X_out):
+@kernel_only
+def _advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, dt, h, t_out, k, X_out):
     """One accepted step of the compiled closed loop, everything :func:`flexpin.simulate.simulate`
-    does per step: the Jacobian (from Pinocchio's derivative pass at (t, y), see :func:`jacobian`),
+    does per step: the Jacobian (from Pinocchio's derivative pass at (t, y), see :func:`_jacobian`),
     the attempts of :meth:`flexpin.integrators.Rosenbrock.step` with its step-size control, the
     divergence checks of the loop (non-finite state, elastic bound, and for the μ-tip laws the
     tip error and estimate bounds of :meth:`~flexpin.control.MuTipController.diverged`), and the
@@ -258,7 +258,7 @@ def advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, d
     nj = plant.jtype.shape[0]
     _, M, qdd, tau, zdot, rho, rho_dot = end
     J, dfdt = call_kernel(
-        jacobian,
+        _jacobian,
         plant,
         K,
         D,
@@ -423,9 +423,9 @@ def integrate(
     dt_rel,
     counts,
 ):
-    """Accepted steps of :func:`advance` from (t, y) — each after Pinocchio's derivative pass at its
+    """Accepted steps of :func:`_advance` from (t, y) — each after Pinocchio's derivative pass at its
     start state — until t ≥ ``t_yield`` (status RUNNING: call again to go on), the end
-    (FINISHED), or a stop: a status of :func:`advance`, EULER when the new state's tip (or the
+    (FINISHED), or a stop: a status of :func:`_advance`, EULER when the new state's tip (or the
     desired path) is at the Euler singularity (the caller explains it), CALLBACK when the
     derivative pass raised (the caller re-raises), or STALLED when :data:`STALL_STEPS` accepted
     steps advanced less than :data:`STALL_FRACTION` × t_bound (a step size that collapsed without
@@ -485,7 +485,8 @@ def integrate(
         done[0] = 0
         if call_address(callback, handle) != 0 or done[0] != 1:  # (done: set last by the callback)
             return CALLBACK, t, y, end, h, k, t_good
-        code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = advance(
+        code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = call_kernel(
+            _advance,
             plant,
             K,
             D,

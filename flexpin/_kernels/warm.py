@@ -1,21 +1,24 @@
-"""The step loop's callees compiled on their own, for a cold cache's first use in two processes.
+"""The kernels of a first run compiled on their own, for a cold cache's first use in two processes.
 
-numba compiles a kernel's callees while it types the kernel, one after the other:
-:func:`~flexpin._kernels.rosenbrock.integrate` waits for :func:`~flexpin._kernels.closed_loop.closed_loop_f`
-and then for the Jacobian's callees before its own compilation starts.  Compiled beforehand (and
-cached on disk), they are loaded instead.  :func:`compile_step_callees` compiles them for the types
-``integrate`` passes, while another process compiles ``closed_loop_f``; ``integrate`` then only
-compiles itself (see :mod:`flexpin.experiment.warmup`).
+A kernel calls its large callees through their addresses (:mod:`flexpin._kernels.calls`), so each
+kernel is compiled once, for itself; but a caller's compilation still waits for its callees'
+(numba types a call by compiling the callee, or loading it from its on-disk cache).  Two processes
+share the work (:mod:`flexpin.sim.precompile`) along the calls' dependencies:
 
-Two processes share law_output's callees (the built-in laws' kernels, which ``closed_loop_f``
-and the true-Jacobian law's ``_truth_torque`` inline): ``closed_loop_f`` reaches them after the
-chain's inverse dynamics and mass matrix (about 40 s), so the other process compiles them first,
-by way of ``_truth_torque_derivatives``, and the first loads them.
+- :func:`plant_side`: the μ-tip law's Jacobian (a leaf of the other side's longer chain of calls)
+  and the chain's dynamics, which :func:`~flexpin._kernels.closed_loop.closed_loop_f` calls (that
+  process compiles it next, and the output sampling after it);
+- :func:`step_side`: the law's kernels (which the closed loop then loads), the Jacobian's, the
+  chain's kinematics and the step's divergence checks; the step itself (``_advance``,
+  ``integrate``) comes last, once the closed loop is cached.
+
+Measured on the 2-core machine (a cold cache): the closed loop's side took 61 s, the step's 72 s
+(against 68 s and 84 s when the split still followed the linked kernels).
 
 The types are those of sample values: the packed plant and law and the derivative pass's arrays
-as the caller passes them to ``integrate``, C-contiguous float64 arrays for the arrays ``integrate``
-creates, float64 times and int64 sizes, and the literal flags of the call sites.  A signature that
-differed from a call site's would only be compiled once more (by ``integrate``), never used wrongly.
+as the caller passes them to ``integrate``, C-contiguous float64 arrays for the arrays the kernels
+create, float64 times and int64 sizes, and the literal flags of the call sites.  A signature that
+differed from a call site's would only be compiled once more (by its caller), never used wrongly.
 """
 
 from __future__ import annotations
@@ -26,7 +29,9 @@ import numba
 import numpy as np
 from numba import typeof, types
 
+from . import chain as ch
 from . import closed_loop as cl
+from . import mu_tip as mt
 from . import plant as pl
 from . import rosenbrock as rb
 
@@ -48,9 +53,40 @@ def step_loop_cached() -> bool:
     return True
 
 
-def step_callees(plant, K, D, law, T_csr, io, x, est_scale) -> list:
-    """(kernel, argument types) of the kernels :func:`~flexpin._kernels.rosenbrock.integrate` calls
-    besides :func:`~flexpin._kernels.closed_loop.closed_loop_f`.
+def plant_side(plant, K, D, law, x) -> list:
+    """(kernel, argument types) of the μ-tip law's Jacobian and of the chain's dynamics that
+    :func:`~flexpin._kernels.closed_loop.closed_loop_f` calls, in the order to compile them.
+
+    Parameters
+    ----------
+    plant, K, D, law
+        The kernel arguments of the closed loop (``_ClosedLoop.use_compiled``).
+    x : ndarray
+        A state of the closed loop, col{q, q̇, z}.
+
+    Returns
+    -------
+    list of (Dispatcher, tuple of numba types)
+    """
+    q = np.zeros(plant.nq)
+    nj = plant.jtype.shape[0]
+    z0 = np.zeros
+    j, r, v3, m3, m6, a = z0(nj), z0(6), z0(3), z0((3, 3)), z0((6, 6)), z0(x.size - 2 * plant.nq)
+    if a.size == 0:  # (â: the state's copy for an adaptive law, else law.a_fixed; both C-contiguous)
+        a = law.a_fixed
+    mu_tip = (j, r, r, v3, m3, z0((6, nj)), r, r, r, m6, m6, law.mu, law.Lam, law.Kd, law.Gam, a)
+    calls = [  # the μ-tip Jacobian first: a leaf of the other half's (long) chain to the step
+        (mt.mu_tip_jacobian, mu_tip + (law.zero_ff, law.adaptive, law.as_printed)),
+        (ch.inverse_dynamics, (plant, q, q, q)),
+        (ch.mass_matrix, (plant, q)),
+    ]
+    return _typed(calls)
+
+
+def step_side(plant, K, D, law, T_csr, io, x, est_scale) -> list:
+    """(kernel, argument types) of the law's kernels, the Jacobian's and the step's checks, in the
+    order to compile them (the tip Jacobian first: the other process's closed loop needs it
+    early).
 
     Parameters
     ----------
@@ -78,9 +114,10 @@ def step_callees(plant, K, D, law, T_csr, io, x, est_scale) -> list:
     z0 = np.zeros
     q, j, r, z, e = z0(n), z0(nj), z0(6), z0(nz), z0(0)
     M = z0((n, n))
-    calls = [  # (the first compiles law_output's callees, which closed_loop_f shares: see the module)
-        (cl._truth_torque_derivatives, (plant, law, 0.0, q, q, j, 0.0)),
-        (cl.law_jacobian, (law, 0.0, j, j, r, r, z, j, z, 0.0, q, q)),
+    calls = [
+        (ch.tip_jacobian, (law.fcd, q)),
+        (cl._law_output, (law, 0.0, j, j, r, r, z, q, q)),
+        (cl._law_jacobian, (law, 0.0, j, j, r, r, z, j, z, 0.0, q, q)),
         (pl.tangent_stiffness, (plant, K, q)),
         (cl._python_jacobian, (law, 0.0, q, q, e, r, r, j, z)),
         (pl.tip_rate_jacobians, (r, R_tip, nu_tip, Jb_tip, dnu_dq, T_csr, n)),
@@ -91,20 +128,29 @@ def step_callees(plant, K, D, law, T_csr, io, x, est_scale) -> list:
             pl.closed_loop_jacobian,
             (M, M, M, M, D, z0((nj, n)), z0((nj, n)), z0((nj, nz)), j, z0((nz, n)), z0((nz, n))) + (z0((nz, nz)), z),
         ),
+        (pl.chain_tip_state, (plant, q, q)),
+        (cl._truth_torque_derivatives, (plant, law, 0.0, q, q, j, 0.0)),
+        (
+            cl._jacobian,
+            (plant, K, D, law, 0.0, x, M, j, z, r, r, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq, 0.0),
+        ),
         (cl.python_law, (law, np.int64(0), 0.0, q, q, z, r, r)),
         (cl.tip_divergence, (law.tcd, law.th0, law.thT, law.T, 0.0, j, j, r, r, z, est_scale)),
     ]
+    return _typed(calls)
+
+
+def _typed(calls) -> list:
     return [(f, tuple(a if isinstance(a, types.Type) else typeof(a) for a in args)) for f, args in calls]
 
 
-def compile_step_callees(plant, K, D, law, T_csr, io, x, est_scale, names=None, skip=()) -> int:
-    """Compile (and cache) :func:`step_callees`, in their order; returns how many signatures were
-    compiled or loaded.
+def compile_kernels(calls, names=None, skip=()) -> int:
+    """Compile (or load from numba's cache) the kernels of :func:`plant_side` or :func:`step_side`,
+    in their order; returns how many signatures were compiled or loaded.
 
     Parameters
     ----------
-    plant, K, D, law, T_csr, io, x, est_scale
-        As for :func:`step_callees`.
+    calls : list of (Dispatcher, tuple of numba types)
     names : collection of str, optional
         Only the kernels of these names (default: all).
     skip : collection of str
@@ -115,7 +161,7 @@ def compile_step_callees(plant, K, D, law, T_csr, io, x, est_scale, names=None, 
     int
     """
     done = 0
-    for f, sig in step_callees(plant, K, D, law, T_csr, io, x, est_scale):
+    for f, sig in calls:
         name = f.py_func.__name__
         if (names is None or name in names) and name not in skip:
             f.compile(sig)

@@ -18,16 +18,21 @@ from flexpin.experiment.cases import _design_gains
 from flexpin.sim.closed_loop import _ClosedLoop
 from flexpin.sim.compiled import _DerivativeIO
 
-#: what integrate's Jacobian and divergence checks call besides closed_loop_f
-STEP_CALLEES = {
+#: what the closed loop calls of the chain, and what the step side compiles before the step itself
+PLANT_SIDE = {"mu_tip_jacobian", "inverse_dynamics", "mass_matrix"}
+STEP_SIDE = {
+    "tip_jacobian",
+    "_law_output",
+    "_law_jacobian",
     "tangent_stiffness",
     "_python_jacobian",
-    "_truth_torque_derivatives",
-    "law_jacobian",
     "tip_rate_jacobians",
     "_chain",
     "project",
     "closed_loop_jacobian",
+    "chain_tip_state",
+    "_truth_torque_derivatives",
+    "_jacobian",
     "python_law",
     "tip_divergence",
 }
@@ -40,22 +45,48 @@ def paper():
     return arm, flexpin.make_controller("adaptive", arm, traj, _design_gains(None, arm.payload, traj))
 
 
-def test_step_callee_signatures_fit_their_kernels(paper):
+def test_the_split_signatures_fit_their_kernels(paper):
     arm, ctrl = paper
     kargs = _ClosedLoop(arm, ctrl).use_compiled(ctrl._law_data())
     x0 = np.zeros(2 * arm.nq + ctrl.n_states)
     io = _DerivativeIO(arm, x0, np.zeros(arm.nq)).io
-    sigs = warm.step_callees(*kargs, arm._T_csr, io, x0, np.ones(1))
-    assert {f.py_func.__name__ for f, _ in sigs} == STEP_CALLEES
-    for f, sig in sigs:
+    plant = warm.plant_side(*kargs, x0)
+    step = warm.step_side(*kargs, arm._T_csr, io, x0, np.ones(1))
+    assert {f.py_func.__name__ for f, _ in plant} == PLANT_SIDE
+    assert {f.py_func.__name__ for f, _ in step} == STEP_SIDE
+    for f, sig in plant + step:
         assert len(sig) == len(inspect.signature(f.py_func).parameters), f.py_func.__name__
         assert all(isinstance(t, types.Type) for t in sig)
-        # the arrays integrate creates are C-contiguous float64 (a copy, np.zeros, a kernel's output)
+        # the arrays the kernels create are C-contiguous float64 (a copy, np.zeros, a kernel's output)
         arrays = [t for t in sig if isinstance(t, types.Array)]
-        assert arrays and all(t.layout == "C" for t in arrays), f.py_func.__name__
+        assert arrays and all(t.layout == "C" for t in arrays), (f.py_func.__name__, sig)
     # the flags _chain is called with are literals at its call sites (one specialisation each)
-    chain = [sig[-1] for f, sig in sigs if f.py_func.__name__ == "_chain"]
+    chain = [sig[-1] for f, sig in step if f.py_func.__name__ == "_chain"]
     assert sorted(t.literal_value for t in chain) == [False, True]
+
+
+def test_the_split_signatures_are_those_of_the_run(paper):
+    """Each signature the split compiles is the one a run of the law uses: after a run, every kernel
+    it called holds it (a differing one would be compiled once more in the run)."""
+    arm, ctrl = paper
+    flexpin.simulate(arm, ctrl, 1e-3)
+    kargs = _ClosedLoop(arm, ctrl).use_compiled(ctrl._law_data())
+    x0 = np.zeros(2 * arm.nq + ctrl.n_states)
+    io = _DerivativeIO(arm, x0, np.zeros(arm.nq)).io
+    used = set()
+    for f, sig in warm.plant_side(*kargs, x0) + warm.step_side(*kargs, arm._T_csr, io, x0, np.ones(1)):
+        if f.overloads:  # (the run loads a kernel when it first calls it: not the other laws' kernels)
+            used.add(f.py_func.__name__)
+            assert sig in f.overloads, (f.py_func.__name__, sig, list(f.overloads))
+    assert used >= {
+        "mu_tip_jacobian",
+        "inverse_dynamics",
+        "mass_matrix",
+        "chain_tip_state",
+        "_law_output",
+        "_law_jacobian",
+        "_jacobian",
+    }
 
 
 def _pool():

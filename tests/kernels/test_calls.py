@@ -120,3 +120,37 @@ def test_a_cached_caller_resolves_its_callee_in_a_new_process(tmp_path):
     assert runs[0] == ["25.0", "0", "0", "1"]  # both compiled, the callee once
     # the caller loaded from the cache; its callee resolved anew, loaded from the cache and not compiled again
     assert runs[1] == ["25.0", "1", "1", "0"]
+
+
+def _kernel_only_names() -> set[str]:
+    import importlib
+
+    from flexpin._kernels._cache import KERNEL_MODULES
+
+    names = set()
+    for m in KERNEL_MODULES:
+        for name, obj in vars(importlib.import_module(f"flexpin._kernels.{m}")).items():
+            if getattr(obj, "targetoptions", {}).get("no_cpython_wrapper"):
+                names.add(name)
+    return names
+
+
+def test_no_code_outside_the_kernels_calls_a_kernel_without_a_python_wrapper():
+    """A call from Python of a kernel_only kernel would crash the interpreter: outside
+    flexpin/_kernels such a kernel may only be compiled (``kernel.compile(sig)``)."""
+    import re
+    from pathlib import Path
+
+    names = _kernel_only_names()
+    assert {"_advance", "_jacobian", "_law_jacobian", "_law_output"} <= names
+    root = Path(__file__).resolve().parents[2]
+    sources = [p for d in ("flexpin", "scripts", "tests") for p in (root / d).rglob("*.py")]
+    sources = [p for p in sources if "_kernels" not in p.parts]
+    call = re.compile(r"(?<![\w.])(?:\w+\.)*(" + "|".join(sorted(names)) + r")\s*\(")
+    offenders = [
+        f"{p.relative_to(root)}:{i}: {line.strip()}"
+        for p in sources
+        for i, line in enumerate(p.read_text().splitlines(), 1)
+        if call.search(line) and not line.lstrip().startswith(("def ", "#"))
+    ]
+    assert not offenders, offenders
