@@ -28,6 +28,7 @@ import numba
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
+from numba.core.errors import TypingError
 from numba.core.extending import intrinsic
 from numba.core.typing import signature
 
@@ -59,7 +60,9 @@ def jit_address(module: str, qualname: str, sig) -> int:
     int
         The entry point's address.
     """
-    kernel = getattr(importlib.import_module(module), qualname)
+    kernel = importlib.import_module(module)
+    for part in qualname.split("."):
+        kernel = getattr(kernel, part)
     args = tuple(sig.args)
     if args not in kernel.overloads:
         # by the argument types alone, as a direct call compiles it: that is the key of numba's
@@ -110,6 +113,8 @@ def _call_kernel(typingctx, kernel, *args):
     callee_sig = signature(template.return_type, *template.args)
     py_func = kernel.dispatcher.py_func
     module, qualname = py_func.__module__, py_func.__qualname__
+    if "<locals>" in qualname:  # (the first call finds the callee by its module and name)
+        raise TypingError(f"call_kernel: {qualname} is defined in a function; define the kernel at module level")
 
     def codegen(context, builder, sig, llargs):
         have_types = sig.args[1].types  # the arguments, packed by numba into one aggregate

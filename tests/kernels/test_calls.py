@@ -89,6 +89,21 @@ def test_a_default_the_call_leaves_out_is_the_callee_default():
     assert_array_equal(given, 0.5 * a)
 
 
+def test_a_kernel_defined_in_a_function_is_refused_with_the_fix():
+    from numba.core.errors import TypingError
+
+    @njit
+    def local(x):
+        return x
+
+    @njit
+    def caller(x):
+        return call_kernel(local, x)
+
+    with pytest.raises(TypingError, match="define the kernel at module level"):
+        caller(1.0)
+
+
 _MODULE = """
 import numpy as np
 from numba import njit
