@@ -427,7 +427,7 @@ class MuTipController(Controller):
         )
 
     def _law_data(self):
-        """The law packed for :mod:`flexpin._closed_loop_kernel` (the built-in PD, fixed and
+        """The law packed for :mod:`flexpin._kernels.closed_loop` (the built-in PD, fixed and
         adaptive laws with P_t of ρ_d on a compiled cycloidal path), else None."""
         if (
             not type(self).__dict__.get("_packs_as_builtin", False)  # (not a subclass of one: it may differ)

@@ -44,7 +44,7 @@ class _ClosedLoop:
         self._kargs = None  # (plant, K, D, law) once use_compiled() is called
 
     def use_compiled(self, law) -> tuple:
-        """Evaluate with the compiled closed loop (:mod:`flexpin._closed_loop_kernel`) of the packed
+        """Evaluate with the compiled closed loop (:mod:`flexpin._kernels.closed_loop`) of the packed
         law; returns its kernel arguments (plant, K, D, law)."""
         from .._kernels import closed_loop  # (deferred for start-up time: numba's import costs ~0.3 s)
 

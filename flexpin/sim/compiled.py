@@ -23,7 +23,7 @@ from .python_law import PythonLaw, _law_pass
 
 class _DerivativeIO:
     """What a running compiled integration shares with its derivative pass: the arm, the arrays
-    of :func:`flexpin._closed_loop_kernel.integrate`'s ``io`` and the exception of a failed pass."""
+    of :func:`flexpin._kernels.rosenbrock.integrate`'s ``io`` and the exception of a failed pass."""
 
     def __init__(self, arm: FlexibleArm, x0, qdd0):
         nf = arm.T.shape[0]
@@ -161,10 +161,10 @@ def _integrate_compiled(
     the kernels, or a Python law (``python_law``) they call back.  ``kargs`` = (plant, K, D, law);
     ``ctl``: the method, tolerances, largest step and error filter.
 
-    The steps run in :func:`flexpin._closed_loop_kernel.integrate`: per step, Pinocchio's
+    The steps run in :func:`flexpin._kernels.rosenbrock.integrate`: per step, Pinocchio's
     derivative pass at the current state (:func:`_derivative_pass`, called back through a C
     function pointer), then
-    :func:`~flexpin._closed_loop_kernel.advance` (Jacobian, attempts with step-size control,
+    :func:`~flexpin._kernels.rosenbrock._advance` (Jacobian, attempts with step-size control,
     end-point evaluation, divergence checks, dense output).  The same steps and arithmetic as the
     Python loop with :class:`~flexpin.integrators.Rosenbrock`, without its per-step Python work.
     Python takes over for ``progress`` (every t_final/100 of simulated time) and for the

@@ -103,7 +103,7 @@ def simulate(
         True (default): with a Rosenbrock method, a built-in law (PD, fixed, adaptive — eq. 30 as
         printed too —, :class:`~flexpin.JointPDController` on the cycloidal path, and the
         true-Jacobian diagnostic of :mod:`flexpin.experiment`) and a serial-chain arm, the step
-        loop runs compiled (:mod:`flexpin._closed_loop_kernel`, the same arithmetic as the Python
+        loop runs compiled (:mod:`flexpin._kernels.closed_loop`, the same arithmetic as the Python
         path); False forces the Python evaluation path.  (Not used with ``prescribed``.)
     prescribed : callable or trajectory, optional
         Prescribed joint motion ``path(t) -> (θ, θ̇, θ̈)`` (arrays over the joints), or an object
