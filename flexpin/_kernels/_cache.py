@@ -46,13 +46,37 @@ def sources_digest(package_dir: Path) -> str:
     return h.hexdigest()
 
 
+def cache_dirs(package_dir: Path | None = None) -> list[Path]:
+    """The folders where numba caches this package's kernels: ``__pycache__`` beside the sources,
+    and, when the environment sets ``NUMBA_CACHE_DIR``, numba's folder for them under it
+    (``<folder name>_<SHA-1 of its absolute path>``, numba's ``get_suitable_cache_subpath``).
+
+    Parameters
+    ----------
+    package_dir : Path, optional
+        The kernel package's folder (default: this one).
+
+    Returns
+    -------
+    list of Path
+    """
+    package_dir = Path(package_dir or Path(__file__).parent)
+    dirs = [package_dir / "__pycache__"]
+    root = os.environ.get("NUMBA_CACHE_DIR")
+    if root:
+        src = os.path.abspath(package_dir)
+        dirs.append(Path(root) / f"{os.path.basename(src)}_{hashlib.sha1(src.encode()).hexdigest()}")
+    return dirs
+
+
 def ensure_fresh(package_dir: Path | None = None) -> bool:
     """Clear flexpin's numba cache files when the kernel sources changed since they were written.
 
     Parameters
     ----------
     package_dir : Path, optional
-        The kernel package's folder (default: this one); its ``__pycache__`` holds numba's cache.
+        The kernel package's folder (default: this one); numba caches its kernels in the folders
+        of :func:`cache_dirs`, each of which keeps its own stamp of the sources.
 
     Returns
     -------
@@ -63,17 +87,23 @@ def ensure_fresh(package_dir: Path | None = None) -> bool:
     if package_dir in _checked:
         return False
     _checked.add(package_dir)
-    cache = package_dir / "__pycache__"
     digest = sources_digest(package_dir)
+    removed = False
+    for cache in cache_dirs(package_dir):
+        removed |= _ensure_fresh_dir(cache, digest)
+    return removed
+
+
+def _ensure_fresh_dir(cache: Path, digest: str) -> bool:
     stamp = cache / STAMP
     try:
         if stamp.read_text().strip() == digest:
             return False
     except OSError:
         pass
-    removed = clear_cache(package_dir) > 0
+    removed = _clear_dir(cache) > 0
     try:
-        cache.mkdir(exist_ok=True)
+        cache.mkdir(parents=True, exist_ok=True)
         tmp = cache / f"{STAMP}.{os.getpid()}"
         tmp.write_text(digest)
         os.replace(tmp, stamp)
@@ -83,7 +113,8 @@ def ensure_fresh(package_dir: Path | None = None) -> bool:
 
 
 def clear_cache(package_dir: Path | None = None) -> int:
-    """Remove numba's cached kernels of this package (``flexpin compile --force``).
+    """Remove numba's cached kernels of this package (``flexpin compile --force``), in every
+    folder of :func:`cache_dirs`.
 
     Parameters
     ----------
@@ -95,7 +126,10 @@ def clear_cache(package_dir: Path | None = None) -> int:
     int
         How many cache files were removed.
     """
-    cache = Path(package_dir or Path(__file__).parent) / "__pycache__"
+    return sum(_clear_dir(cache) for cache in cache_dirs(package_dir))
+
+
+def _clear_dir(cache: Path) -> int:
     removed = 0
     if cache.is_dir():
         for f in cache.iterdir():

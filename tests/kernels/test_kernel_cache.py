@@ -62,3 +62,27 @@ def test_edit_of_the_layouts_clears_the_cache_too(tmp_path):
     jc._checked.discard(pkg)
     assert jc.ensure_fresh(pkg)
     assert not any(f.exists() for f in files)
+
+
+def test_a_numba_cache_dir_of_the_environment_is_kept_fresh_too(tmp_path, monkeypatch):
+    """With NUMBA_CACHE_DIR set, numba caches the kernels under it, in the folder its own locator
+    names; an edit of a kernel module clears that folder too (and flexpin compile --force)."""
+    from numba.core.caching import _CacheLocator
+
+    pkg = _package(tmp_path)
+    root = tmp_path / "numba-cache"
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(root))
+    numba_dir = root / _CacheLocator.get_suitable_cache_subpath(str(pkg / "chain.py"))
+    assert jc.cache_dirs(pkg) == [pkg / "__pycache__", numba_dir]
+    jc.ensure_fresh(pkg)  # stamps both folders
+    assert (numba_dir / jc.STAMP).read_text() == jc.sources_digest(pkg)
+    stale = [numba_dir / "closed_loop.closed_loop_f-350.py311.nbi", numba_dir / "chain.mass_matrix-339.py311.1.nbc"]
+    for f in stale:
+        f.write_text("x")
+    (pkg / "chain.py").write_text("# edited\n")
+    jc._checked.discard(pkg)
+    assert jc.ensure_fresh(pkg)
+    assert not any(f.exists() for f in stale)
+    for f in stale:
+        f.write_text("x")
+    assert jc.clear_cache(pkg) == 2
