@@ -69,7 +69,7 @@ def test_the_split_signatures_are_those_of_the_run(paper):
     """Each signature the split compiles is the one a run of the law uses: after a run, every kernel
     it called holds it (a differing one would be compiled once more in the run)."""
     arm, ctrl = paper
-    flexpin.simulate(arm, ctrl, 1e-3)
+    flexpin.simulate(arm, ctrl, 0.05)  # (steps: a run shorter than half an output interval takes none)
     kargs = _ClosedLoop(arm, ctrl).use_compiled(ctrl._law_data())
     x0 = np.zeros(2 * arm.nq + ctrl.n_states)
     io = _DerivativeIO(arm, x0, np.zeros(arm.nq)).io
