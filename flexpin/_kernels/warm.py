@@ -12,8 +12,8 @@ share the work (:mod:`flexpin.sim.precompile`) along the calls' dependencies:
   chain's kinematics and the step's divergence checks; the step itself (``_advance``,
   ``integrate``) comes last, once the closed loop is cached.
 
-Measured on the 2-core machine (a cold cache): the closed loop's side took 61 s, the step's 72 s
-(against 68 s and 84 s when the split still followed the linked kernels).
+Measured on the 2-core machine (a cold cache, a quiet phase of it): the closed loop's side took
+54 s, the step's 66 s (against 68 s and 84 s when the split still followed the linked kernels).
 
 The types are those of sample values: the packed plant and law and the derivative pass's arrays
 as the caller passes them to ``integrate``, C-contiguous float64 arrays for the arrays the kernels
@@ -144,26 +144,18 @@ def _typed(calls) -> list:
     return [(f, tuple(a if isinstance(a, types.Type) else typeof(a) for a in args)) for f, args in calls]
 
 
-def compile_kernels(calls, names=None, skip=()) -> int:
+def compile_kernels(calls) -> int:
     """Compile (or load from numba's cache) the kernels of :func:`plant_side` or :func:`step_side`,
     in their order; returns how many signatures were compiled or loaded.
 
     Parameters
     ----------
     calls : list of (Dispatcher, tuple of numba types)
-    names : collection of str, optional
-        Only the kernels of these names (default: all).
-    skip : collection of str
-        Not the kernels of these names.
 
     Returns
     -------
     int
     """
-    done = 0
     for f, sig in calls:
-        name = f.py_func.__name__
-        if (names is None or name in names) and name not in skip:
-            f.compile(sig)
-            done += 1
-    return done
+        f.compile(sig)
+    return len(calls)
