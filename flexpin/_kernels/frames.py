@@ -1,8 +1,12 @@
 """3-vector, rotation and point-motion helpers of the chain kernels (:mod:`flexpin._kernels.chain`).
 
 3-vectors are tuples (stack values in numba: no allocation in the inner loops); a rotation is a
-9-tuple in row-major order.  Every function is ``inline="always"``: numba copies it into its
-callers, which then keep their temporaries on the stack.
+9-tuple in row-major order.  Every function is ``forceinline=True``: numba compiles it once per
+signature and marks it ``alwaysinline``, so LLVM copies it into each caller, which keeps its
+temporaries in registers.  (numba's own ``inline="always"`` gives the same machine code but inlines
+numba IR and types it again at every call site: with the hundreds of calls of the chain kernels
+that cost most of their compilation, ``inverse_dynamics`` 15.4 s against 3.1 s now, ``mass_matrix``
+8.6 against 4.4 s, on a cold cache of the 2-core machine.)
 """
 
 from __future__ import annotations
@@ -15,32 +19,32 @@ from numba import njit
 
 # ============================================================================ 3-vector helpers
 # 3-vectors are tuples (stack values in numba: no allocation in the inner loops)
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _dot(a, b):
     return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _add(a, b):
     return (a[0] + b[0], a[1] + b[1], a[2] + b[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _sub(a, b):
     return (a[0] - b[0], a[1] - b[1], a[2] - b[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _scale(s, a):
     return (s * a[0], s * a[1], s * a[2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _mv(R, a):
     """R a for a 3×3 array R (an inertia; rotations are 9-tuples, see :func:`_rv`)."""
     return (
@@ -50,7 +54,7 @@ def _mv(R, a):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _vec(x, i):
     return (x[i, 0], x[i, 1], x[i, 2])
 
@@ -60,19 +64,19 @@ def _vec(x, i):
 _I9 = (1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _r9(X, i):
     """X[i] of an (n, 3, 3) array as a 9-tuple."""
     return (X[i, 0, 0], X[i, 0, 1], X[i, 0, 2], X[i, 1, 0], X[i, 1, 1], X[i, 1, 2], X[i, 2, 0], X[i, 2, 1], X[i, 2, 2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _m9(X):
     """A 3×3 array as a 9-tuple."""
     return (X[0, 0], X[0, 1], X[0, 2], X[1, 0], X[1, 1], X[1, 2], X[2, 0], X[2, 1], X[2, 2])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _rr(A, B):
     """A B."""
     return (
@@ -88,7 +92,7 @@ def _rr(A, B):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _rv(R, a):
     """R a."""
     return (
@@ -98,7 +102,7 @@ def _rv(R, a):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _rtv(R, a):
     """Rᵀ a."""
     return (
@@ -108,19 +112,19 @@ def _rtv(R, a):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _put9(X, i, R):
     """X[i, :] = R for an (n, 9) array."""
     for c in range(9):
         X[i, c] = R[c]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _get9(X, i):
     return (X[i, 0], X[i, 1], X[i, 2], X[i, 3], X[i, 4], X[i, 5], X[i, 6], X[i, 7], X[i, 8])
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _array33(R):
     out = np.empty((3, 3))
     for r in range(3):
@@ -129,7 +133,7 @@ def _array33(R):
     return out
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _axis_rotation(ax, qi):
     """Rotation about the unit axis ``ax`` by qi."""
     c, s = math.cos(qi), math.sin(qi)
@@ -148,7 +152,7 @@ def _axis_rotation(ax, qi):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _modal(S, k, r, off, nm, q):
     """(S_k q_e)[r] for shapes S[k] (3 × NM)."""
     acc = 0.0
@@ -157,7 +161,7 @@ def _modal(S, k, r, off, nm, q):
     return acc
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _section(tz, ty):
     """(c_x, c_y, ∂c_x/∂ϑ_z, ∂c_x/∂ϑ_y, ∂c_y/∂ϑ_z) of the ZYX section rotation (beam frame)."""
     cz, sz, cy, sy = math.cos(tz), math.sin(tz), math.cos(ty), math.sin(ty)
@@ -166,7 +170,7 @@ def _section(tz, ty):
     return cx_, cy_, (-sz * cy, cz * cy, 0.0), (-cz * sy, -sz * sy, -cy), (-cz, -sz, 0.0)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _section_motion(S3, k, off, nm, q, v, a):
     """Relative angular velocity w and acceleration ẇ (beam frame) and c_x, c_y of a section."""
     tx, ty, tz = _modal(S3, k, 0, off, nm, q), _modal(S3, k, 1, off, nm, q), _modal(S3, k, 2, off, nm, q)
@@ -183,7 +187,7 @@ def _section_motion(S3, k, off, nm, q, v, a):
     return w, wd, cx_, cy_, (tx, ty, tz)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _zyx(tx, ty, tz):
     """R_z(tz) R_y(ty) R_x(tx)."""
     cz, sz, cy, sy, cx, sx = math.cos(tz), math.sin(tz), math.cos(ty), math.sin(ty), math.cos(tx), math.sin(tx)
@@ -200,7 +204,7 @@ def _zyx(tx, ty, tz):
     )
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _point_motion(vel, acc, w, al, d, udw, uaw):
     """Velocity and acceleration of a point at d (world offset from a frame origin moving with
     (vel, acc) and angular (w, al)) that moves relative to the frame with udw, uaw (world)."""
@@ -209,13 +213,13 @@ def _point_motion(vel, acc, w, al, d, udw, uaw):
     return vp, ap
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _modal3(S, k, off, nm, x):
     """(S_k x_e) as a 3-tuple."""
     return (_modal(S, k, 0, off, nm, x), _modal(S, k, 1, off, nm, x), _modal(S, k, 2, off, nm, x))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _rigid_wrench(R, m, c, Ic, acc, al, w):
     """(F, N about the frame origin) of a rigid body (mass m, centre c and inertia Ic in frame R)."""
     r = _rv(R, c)
@@ -224,6 +228,6 @@ def _rigid_wrench(R, m, c, Ic, acc, al, w):
     return F, _add(N, _cross(r, F))
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, forceinline=True)
 def _set(X, i, a):
     X[i, 0], X[i, 1], X[i, 2] = a[0], a[1], a[2]
