@@ -32,7 +32,7 @@ from numba.core.errors import TypingError
 from numba.core.extending import intrinsic
 from numba.core.typing import signature
 
-__all__ = ["call_kernel", "jit_address", "kernel_only"]
+__all__ = ["call_kernel", "call_kernel_returning", "jit_address", "kernel_only"]
 
 
 #: ``@kernel_only``: numba's ``njit(cache=True)`` for a kernel that only other kernels call (through
@@ -105,21 +105,14 @@ def _resolve_address(context, builder, slot, module: str, qualname: str, sig) ->
     pyapi.gil_release(gil)
 
 
-@intrinsic
-def _call_kernel(typingctx, kernel, *args):
-    if not isinstance(kernel, types.Dispatcher):
-        return None
-    template = kernel.get_call_type(typingctx, args, {})  # compiles (or loads) the callee
-    callee_sig = signature(template.return_type, *template.args)
-    py_func = kernel.dispatcher.py_func
-    module, qualname = py_func.__module__, py_func.__qualname__
-    if "<locals>" in qualname:  # (the first call finds the callee by its module and name)
-        raise TypingError(f"call_kernel: {qualname} is defined in a function; define the kernel at module level")
+def _codegen(callee_sig, module: str, qualname: str, star: int):
+    """The code of a call through the callee's address: the arguments are the ``star``-th argument
+    of the intrinsic (numba packs ``*args`` into one aggregate), cast to ``callee_sig``'s."""
 
     def codegen(context, builder, sig, llargs):
-        have_types = sig.args[1].types  # the arguments, packed by numba into one aggregate
+        have_types = sig.args[star].types
         values = [
-            context.cast(builder, builder.extract_value(llargs[1], i), have, want)
+            context.cast(builder, builder.extract_value(llargs[star], i), have, want)
             for i, (have, want) in enumerate(zip(have_types, callee_sig.args))
         ]
         for omitted in callee_sig.args[len(have_types) :]:  # defaults of the callee the call left out
@@ -140,7 +133,67 @@ def _call_kernel(typingctx, kernel, *args):
             context.call_conv.return_status_propagate(builder, status)
         return result
 
-    return signature(callee_sig.return_type, kernel, types.StarArgTuple(args)), codegen
+    return codegen
+
+
+def _where(kernel) -> tuple[str, str]:
+    """(module, qualname) of a kernel, by which the first call finds it."""
+    py_func = kernel.py_func
+    if "<locals>" in py_func.__qualname__:
+        raise TypingError(
+            f"call_kernel: {py_func.__qualname__} is defined in a function; define the kernel at module level"
+        )
+    return py_func.__module__, py_func.__qualname__
+
+
+@intrinsic
+def _call_kernel(typingctx, kernel, *args):
+    if not isinstance(kernel, types.Dispatcher):
+        return None
+    template = kernel.get_call_type(typingctx, args, {})  # compiles (or loads) the callee
+    callee_sig = signature(template.return_type, *template.args)
+    module, qualname = _where(kernel.dispatcher)
+    return signature(callee_sig.return_type, kernel, types.StarArgTuple(args)), _codegen(
+        callee_sig, module, qualname, 1
+    )
+
+
+def call_kernel_returning(kernel, returns):
+    """``call(arg, ...)``: :func:`call_kernel` of ``kernel`` whose return type ``returns(argument
+    types)`` gives, so that typing the call compiles nothing.  The caller can then be compiled
+    before the callee, or beside it in another process; the callee is compiled (or loaded from
+    numba's cache) at the caller's first call, for the arguments' types (literals as their plain
+    types), and :func:`jit_address` checks that it returns the declared type.
+
+    Parameters
+    ----------
+    kernel : numba Dispatcher
+        Defined at module level.
+    returns : callable
+        ``returns(tuple of numba types) -> numba type``.
+
+    Returns
+    -------
+    callable
+        An intrinsic for compiled code (with numba's JIT disabled, a plain call of ``kernel``).
+    """
+    if numba.config.DISABLE_JIT:
+        return kernel
+    module, qualname = _where(kernel)
+
+    @intrinsic
+    def call(typingctx, *args):
+        argtypes = tuple(types.unliteral(a) for a in args)
+        ret = returns(argtypes)
+        known = kernel.overloads.get(argtypes)
+        if known is not None and known.signature.return_type != ret:
+            raise TypingError(
+                f"call_kernel_returning: {qualname}{argtypes} returns {known.signature.return_type}, "
+                f"its declared return type is {ret}: correct the declaration"
+            )
+        return signature(ret, types.StarArgTuple(args)), _codegen(signature(ret, *argtypes), module, qualname, 0)
+
+    return call
 
 
 def _call_directly(kernel, *args):

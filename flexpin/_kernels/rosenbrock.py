@@ -20,14 +20,13 @@ Jacobian's first block row is exactly [0 I 0] (q̇ = v), so each linear system
 an (n + n_z)-square system (28 instead of 46 for the adaptive law), factorised once per attempt by
 Gaussian elimination with partial pivoting.
 
-Compile time: numba compiles every called ``@njit`` function into a library of its own, which
-links, re-optimises and emits as machine code everything it calls.  Called from one place only,
-:func:`_advance`, :func:`rosenbrock_attempt` and :func:`~flexpin._kernels.closed_loop._jacobian`
-are therefore inlined (``inline="always"``) into :func:`integrate`, whose library is the only one
-that holds the whole step; :func:`_advance` takes its 40 inputs in five tuples because numba
-inlines no call of more than 30 arguments (Python passes those as ``*args``).  A cold compile of
-the paper's kernels went from 211 s to 174 s (two compiles side by side on 2 cores), with the
-same results bit for bit and the same speed.
+Compile time: :func:`rosenbrock_attempt`, called from one place, is inlined (``inline="always"``)
+into :func:`_advance`, one accepted step, which takes its 40 inputs in five tuples.
+:func:`integrate` and :func:`_advance` call each other's kernels (the step, the closed loop, its
+Jacobian) through their addresses (:mod:`flexpin._kernels.calls`), so that no kernel's compilation
+repeats its callees'; the call of
+:func:`_advance` is typed by a declared return type (:func:`_advance_returns`), so that the two
+are compiled side by side in the two processes of a first use (:mod:`flexpin._kernels.warm`).
 """
 
 from __future__ import annotations
@@ -35,9 +34,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from numba import njit, types
 
-from .calls import call_kernel, kernel_only
+from .calls import call_kernel, call_kernel_returning, kernel_only
 from .closed_loop import _jacobian, closed_loop_f, call_address, python_law, tip_divergence
 from .layouts import CB_CHECKS, CB_DIVERGED, CB_DONE, CB_FAILED, CB_SAMPLE, PY_HELD, STALL_FRACTION, STALL_STEPS
 from .plant import mat_mul
@@ -358,6 +357,20 @@ def _advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, 
     return status, t_new, y_new, f_new, new_end, h_next, k, n_att, n_rej, n_ev, n_lu
 
 
+def _advance_returns(argtypes: tuple) -> types.Type:
+    """The type :func:`_advance` returns for its argument types: (status, t, y, f, end, h, k,
+    n_attempts, n_rejected, n_evals, n_lu), with y, f and end of the types of its arguments y, f0
+    and end (a test checks it against the compiled kernel)."""
+    y, f0, end = argtypes[10], argtypes[11], argtypes[12]
+    return types.Tuple((types.int64, types.float64, y, f0, end, types.float64) + (types.int64,) * 5)
+
+
+#: ``_advance(...)`` through its address, typed by :func:`_advance_returns`: compiling
+#: :func:`integrate` compiles no step, so the two can be compiled side by side
+#: (:mod:`flexpin._kernels.warm`)
+_call_advance = call_kernel_returning(_advance, _advance_returns)
+
+
 # ============================================================================ the whole run
 @njit(cache=True, inline="always")
 def _all_finite(a):
@@ -485,8 +498,7 @@ def integrate(
         done[0] = 0
         if call_address(callback, handle) != 0 or done[0] != 1:  # (done: set last by the callback)
             return CALLBACK, t, y, end, h, k, t_good
-        code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = call_kernel(
-            _advance,
+        code, t1, y1, _, end1, h, k, n_att, n_rej, n_ev, n_lu = _call_advance(
             plant,
             K,
             D,

@@ -5,15 +5,19 @@ kernel is compiled once, for itself; but a caller's compilation still waits for 
 (numba types a call by compiling the callee, or loading it from its on-disk cache).  Two processes
 share the work (:mod:`flexpin.sim.precompile`) along the calls' dependencies:
 
-- :func:`plant_side`: the μ-tip law's Jacobian (a leaf of the other side's longer chain of calls)
-  and the chain's dynamics, which :func:`~flexpin._kernels.closed_loop.closed_loop_f` calls (that
-  process compiles it next, and the output sampling after it);
-- :func:`step_side`: the law's kernels (which the closed loop then loads), the Jacobian's, the
-  chain's kinematics and the step's divergence checks; the step itself (``_advance``,
-  ``integrate``) comes last, once the closed loop is cached.
+- :func:`plant_side`: the μ-tip law's Jacobian (a leaf of the other side's longer chain of calls),
+  the chain's dynamics, which :func:`~flexpin._kernels.closed_loop.closed_loop_f` calls (that
+  process compiles it next), and the true-Jacobian terms; then the step loop
+  :func:`~flexpin._kernels.rosenbrock.integrate`, whose call of the step is typed by a declared
+  return type (it compiles no step), and the μ-tip signals;
+- :func:`step_side`: the law's kernels (which the closed loop then loads), the Jacobian's and the
+  step's divergence checks; then, once the closed loop is cached, the step
+  (``_advance``, by :func:`advance_signature`) beside the other side's ``integrate``, and the
+  output sampling.
 
-Measured on the 2-core machine (a cold cache, a quiet phase of it): the closed loop's side took
-54 s, the step's 66 s (against 68 s and 84 s when the split still followed the linked kernels).
+Measured on the 2-core machine (a cold cache, a quiet phase of it): the two sides took 45.6 s and
+55.4 s with the step after ``integrate`` in the step's process, against 54 s and 66 s before the
+frame helpers were inlined by LLVM (:mod:`flexpin._kernels.frames`).
 
 The types are those of sample values: the packed plant and law and the derivative pass's arrays
 as the caller passes them to ``integrate``, C-contiguous float64 arrays for the arrays the kernels
@@ -79,6 +83,11 @@ def plant_side(plant, K, D, law, x) -> list:
         (mt.mu_tip_jacobian, mu_tip + (law.zero_ff, law.adaptive, law.as_printed)),
         (ch.inverse_dynamics, (plant, q, q, q)),
         (ch.mass_matrix, (plant, q)),
+        # the true-Jacobian terms (the other side's Jacobian calls them; the law's output they
+        # call is in the cache by now, from the other side) and the tip state the output sampling
+        # calls too
+        (pl.chain_tip_state, (plant, q, q)),
+        (cl._truth_torque_derivatives, (plant, law, 0.0, q, q, j, 0.0)),
     ]
     return _typed(calls)
 
@@ -128,8 +137,6 @@ def step_side(plant, K, D, law, T_csr, io, x, est_scale) -> list:
             pl.closed_loop_jacobian,
             (M, M, M, M, D, z0((nj, n)), z0((nj, n)), z0((nj, nz)), j, z0((nz, n)), z0((nz, n))) + (z0((nz, nz)), z),
         ),
-        (pl.chain_tip_state, (plant, q, q)),
-        (cl._truth_torque_derivatives, (plant, law, 0.0, q, q, j, 0.0)),
         (
             cl._jacobian,
             (plant, K, D, law, 0.0, x, M, j, z, r, r, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq, 0.0),
@@ -138,6 +145,29 @@ def step_side(plant, K, D, law, T_csr, io, x, est_scale) -> list:
         (cl.tip_divergence, (law.tcd, law.th0, law.thT, law.T, 0.0, j, j, r, r, z, est_scale)),
     ]
     return _typed(calls)
+
+
+def advance_signature(integrate_types: tuple) -> tuple:
+    """The argument types of :func:`~flexpin._kernels.rosenbrock._advance` at its call in
+    :func:`~flexpin._kernels.rosenbrock.integrate`, for integrate's argument types (the tuples it
+    packs of its arguments, t_stop, the state and dt as float64).
+
+    Parameters
+    ----------
+    integrate_types : tuple of numba types
+        Of ``integrate``'s arguments, in its order.
+
+    Returns
+    -------
+    tuple of numba types
+    """
+    s = integrate_types
+    pack = types.BaseTuple.from_types
+    io, end, f64 = s[36].types, s[25], types.float64
+    tab, ctl = pack(s[4:14]), pack((*s[14:18], *s[19:22]))
+    deriv = pack((io[1], io[2], s[22], io[3], io[4], io[5], io[6]))
+    checks = pack(s[30:34])
+    return (*s[:4], tab, ctl, deriv, checks, f64, f64, s[24], end.types[0], end, f64, f64, s[27], s[28], s[29])
 
 
 def _typed(calls) -> list:

@@ -12,7 +12,7 @@ import threading
 import numpy as np
 
 from .._kernels.layouts import MU_TIP
-from ..control.base import Measurement
+from ..control.base import Controller, Measurement
 from ..errors import FlexpinError, InputError
 from ..model.arm import FlexibleArm
 from .closed_loop import _ClosedLoop
@@ -204,11 +204,24 @@ def _integrate_compiled(
     return _integrate(loop, kargs, None, x0, t_out, t_final, ctl, elastic_bound, progress, cl, ck)
 
 
-def _integrate(loop, kargs, python_law, x0, t_out, t_final, ctl, elastic_bound, progress, cl, ck):
-    """:func:`_integrate_compiled`'s loop (``python_law`` registered for its callback)."""
-    arm, ctrl = loop.arm, loop.ctrl
-    law = kargs[3]
-    n, nj = arm.nq, arm.n_joints
+def step_constants(ctrl: Controller, law, ctl: StepControl, t_final: float, x0) -> tuple:
+    """What :func:`~flexpin._kernels.rosenbrock.integrate` takes besides the state, the same at every
+    call of a run: (the tableau and step control's arguments, tip_checks, bounds, est_scale).
+
+    Parameters
+    ----------
+    ctrl : Controller
+    law : LawData
+        ``ctrl``'s packed law.
+    ctl : StepControl
+    t_final : float
+    x0 : ndarray
+        The initial state (its size sets atol's).
+
+    Returns
+    -------
+    tuple
+    """
     c = np.ascontiguousarray
     tab = ctl.tableau
     tab_args = (
@@ -238,6 +251,44 @@ def _integrate(loop, kargs, python_law, x0, t_out, t_final, ctl, elastic_bound, 
         est_scale = c(ctrl._est_scale, dtype=float)
     else:
         bounds, est_scale = np.zeros(3), np.ones(1)
+    return tab_args, tip_checks, bounds, est_scale
+
+
+def integrate_arguments(kargs, consts, T_csr, t, y, end, h, t_out, k, X, elastic_bound, handle, io, t_yield, counts):
+    """The arguments of :func:`~flexpin._kernels.rosenbrock.integrate`, in its order: ``kargs`` =
+    (plant, K, D, law), ``consts`` of :func:`step_constants`, the state (t, y, end, h, k) and the
+    output and callback arrays (see the kernel)."""
+    tab_args, tip_checks, bounds, est_scale = consts
+    return (
+        *kargs,
+        *tab_args,
+        T_csr,
+        t,
+        y,
+        end,
+        h,
+        t_out,
+        k,
+        X,
+        elastic_bound,
+        tip_checks,
+        bounds,
+        est_scale,
+        _CALLBACK_ADDRESS,
+        handle,
+        io,
+        t_yield,
+        _ClosedLoop.dt_rel,
+        counts,
+    )
+
+
+def _integrate(loop, kargs, python_law, x0, t_out, t_final, ctl, elastic_bound, progress, cl, ck):
+    """:func:`_integrate_compiled`'s loop (``python_law`` registered for its callback)."""
+    arm, ctrl = loop.arm, loop.ctrl
+    law = kargs[3]
+    n, nj = arm.nq, arm.n_joints
+    consts = step_constants(ctrl, law, ctl, t_final, x0)
     X = np.empty((len(t_out), x0.size))
     X[0] = x0
     t, y = 0.0, x0.copy()
@@ -273,9 +324,9 @@ def _integrate(loop, kargs, python_law, x0, t_out, t_final, ctl, elastic_bound, 
     try:
         with _CallbackErrors(ent):
             while True:
-                args = (
-                    *kargs,
-                    *tab_args,
+                args = integrate_arguments(
+                    kargs,
+                    consts,
                     arm._T_csr,
                     t,
                     y,
@@ -285,14 +336,9 @@ def _integrate(loop, kargs, python_law, x0, t_out, t_final, ctl, elastic_bound, 
                     k,
                     X,
                     elastic_bound,
-                    tip_checks,
-                    bounds,
-                    est_scale,
-                    _CALLBACK_ADDRESS,
                     handle,
                     ent.io,
                     t + chunk,
-                    _ClosedLoop.dt_rel,
                     counts,
                 )
                 gc.disable()  # (during the steps only: they make no cycles; collections were 2–3 % of a PD run)

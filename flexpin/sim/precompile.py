@@ -6,11 +6,11 @@ Every kernel is compiled once, for itself (its large callees are called through 
 
 - :func:`compile_plant` compiles the chain's kernels and then the closed loop
   :func:`~flexpin._kernels.closed_loop.closed_loop_f` (the law's kernels it calls are by then in the
-  cache, from the other process), says so, and goes on with the output sampling and the μ-tip
-  signals of the result files;
+  cache, from the other process), says so, and goes on with the step loop ``integrate`` (typing its
+  call of the step compiles no step) and the μ-tip signals of the result files;
 - :func:`compile_step_loop` compiles the law's kernels, the Jacobian and the step's checks, waits
-  for the closed loop, and then compiles the step (``_advance``, ``integrate``) by a 1 ms run that
-  loads everything else from numba's cache.
+  for the closed loop, and then compiles the step ``_advance`` (beside the other's ``integrate``)
+  and the output sampling.
 """
 
 from __future__ import annotations
@@ -18,15 +18,17 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numba import typeof
 
 from .._kernels import closed_loop as cl
-from .._kernels.warm import compile_kernels, plant_side, step_side
+from .._kernels import rosenbrock as rb
+from .._kernels.warm import advance_signature, compile_kernels, plant_side, step_side
 from ..control.base import Controller
 from ..errors import InputError
 from ..model.arm import FlexibleArm
 from .closed_loop import _ClosedLoop
-from .compiled import _DerivativeIO
-from .simulation import simulate
+from .compiled import _DerivativeIO, integrate_arguments, step_constants
+from .integrators import TABLEAUS, StepControl
 
 __all__ = ["compile_plant", "compile_step_loop"]
 
@@ -50,9 +52,21 @@ def _step_extras(arm: FlexibleArm, ctrl: Controller, x0) -> tuple:
     return arm._T_csr, io, x0, est_scale
 
 
+def _integrate_types(arm: FlexibleArm, ctrl: Controller, kargs, x0, end) -> tuple:
+    """The types of :func:`~flexpin._kernels.rosenbrock.integrate`'s arguments as ``simulate``
+    passes them (any Rosenbrock method and tolerances: the types are the same); ``end`` is
+    ``closed_loop_f``'s output at x0."""
+    ctl = StepControl(TABLEAUS["rodas4"], 1e-6, np.full(x0.size, 1e-6), np.inf)
+    consts = step_constants(ctrl, kargs[3], ctl, 1.0, x0)
+    io = _DerivativeIO(arm, x0, end[2]).io
+    t_out, X, counts = np.zeros(2), np.zeros((2, x0.size)), np.zeros(5, dtype=np.int64)
+    args = integrate_arguments(kargs, consts, arm._T_csr, 0.0, x0, end, 1e-4, t_out, 1, X, 1.0, 0, io, 1.0, counts)
+    return tuple(typeof(a) for a in args)
+
+
 def compile_plant(arm: FlexibleArm, ctrl: Controller, plant_done: Callable[[], None] | None = None) -> None:
-    """Compile the chain's kernels and the closed loop of ``ctrl`` on ``arm``, then the output
-    sampling and the signals.
+    """Compile the chain's kernels and the closed loop of ``ctrl`` on ``arm``, then the step loop
+    ``integrate`` (its step is the other process's) and the signals.
 
     Parameters
     ----------
@@ -64,21 +78,19 @@ def compile_plant(arm: FlexibleArm, ctrl: Controller, plant_done: Callable[[], N
     """
     _, kargs, x0 = _packed(arm, ctrl)
     compile_kernels(plant_side(*kargs, x0))
-    cl.closed_loop_f(*kargs, 0.0, x0.copy())
+    end = cl.closed_loop_f(*kargs, 0.0, x0.copy())
     if plant_done is not None:
         plant_done()
-    ts = np.array([0.0, 0.01])
-    cl.sample_outputs(*kargs, ts, np.ascontiguousarray(np.stack([x0, x0])))
+    rb.integrate.compile(_integrate_types(arm, ctrl, kargs, x0, end))
     if hasattr(ctrl, "signals_many"):
         nj, n = arm.n_joints, arm.nq
-        X = np.stack([x0, x0])
-        six = np.zeros((2, 6))
+        ts, X, six = np.array([0.0, 0.01]), np.stack([x0, x0]), np.zeros((2, 6))
         ctrl.signals_many(ts, X[:, :nj], X[:, n : n + nj], six, six, X[:, 2 * n :])
 
 
 def compile_step_loop(arm: FlexibleArm, ctrl: Controller, wait_for_plant: Callable[[], object] | None = None) -> None:
-    """Compile the step loop of ``ctrl`` on ``arm``: the law's kernels, the Jacobian and the checks,
-    then (after ``wait_for_plant`` returns) the step itself.
+    """Compile the law's kernels, the Jacobian and the checks of ``ctrl`` on ``arm``, then (after
+    ``wait_for_plant`` returns) the step and the output sampling.
 
     Parameters
     ----------
@@ -93,4 +105,6 @@ def compile_step_loop(arm: FlexibleArm, ctrl: Controller, wait_for_plant: Callab
     compile_kernels(step_side(*kargs, *_step_extras(arm, ctrl, x0)))
     if wait_for_plant is not None:
         wait_for_plant()
-    simulate(arm, ctrl, 1e-3)
+    end = cl.closed_loop_f(*kargs, 0.0, x0.copy())
+    rb._advance.compile(advance_signature(_integrate_types(arm, ctrl, kargs, x0, end)))
+    cl.sample_outputs(*kargs, np.array([0.0, 0.01]), np.ascontiguousarray(np.stack([x0, x0])))

@@ -12,14 +12,17 @@ import pytest
 from numba import types
 
 import flexpin
+from flexpin._kernels import closed_loop as cl
+from flexpin._kernels import rosenbrock as rb
 from flexpin._kernels import warm
 from flexpin.experiment import warmup
 from flexpin.experiment.cases import _design_gains
 from flexpin.sim.closed_loop import _ClosedLoop
+from flexpin.sim import precompile
 from flexpin.sim.compiled import _DerivativeIO
 
 #: what the closed loop calls of the chain, and what the step side compiles before the step itself
-PLANT_SIDE = {"mu_tip_jacobian", "inverse_dynamics", "mass_matrix"}
+PLANT_SIDE = {"mu_tip_jacobian", "inverse_dynamics", "mass_matrix", "chain_tip_state", "_truth_torque_derivatives"}
 STEP_SIDE = {
     "tip_jacobian",
     "_law_output",
@@ -30,8 +33,6 @@ STEP_SIDE = {
     "_chain",
     "project",
     "closed_loop_jacobian",
-    "chain_tip_state",
-    "_truth_torque_derivatives",
     "_jacobian",
     "python_law",
     "tip_divergence",
@@ -78,6 +79,14 @@ def test_the_split_signatures_are_those_of_the_run(paper):
         if f.overloads:  # (the run loads a kernel when it first calls it: not the other laws' kernels)
             used.add(f.py_func.__name__)
             assert sig in f.overloads, (f.py_func.__name__, sig, list(f.overloads))
+    # the step loop and the step, each compiled in one process for the other's signature
+    end = cl.closed_loop_f(*kargs, 0.0, x0)
+    sig = precompile._integrate_types(arm, ctrl, kargs, x0, end)
+    assert sig in rb.integrate.overloads, (sig, list(rb.integrate.overloads))
+    step = warm.advance_signature(sig)
+    assert step in rb._advance.overloads, (step, list(rb._advance.overloads))
+    # and the return type integrate's call of the step declares is the step's
+    assert rb._advance.overloads[step].signature.return_type == rb._advance_returns(step)
     assert used >= {
         "mu_tip_jacobian",
         "inverse_dynamics",

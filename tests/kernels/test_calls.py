@@ -13,7 +13,9 @@ import pytest
 from numba import njit
 from numpy.testing import assert_allclose, assert_array_equal
 
-from flexpin._kernels.calls import call_kernel
+from numba import types
+
+from flexpin._kernels.calls import call_kernel, call_kernel_returning
 
 
 @njit
@@ -104,10 +106,97 @@ def test_a_kernel_defined_in_a_function_is_refused_with_the_fix():
         caller(1.0)
 
 
+@njit
+def _declared_callee(a, s):
+    return a * s, a.size
+
+
+def _declared_returns(argtypes):
+    a, _ = argtypes
+    return types.Tuple((a, types.int64))
+
+
+_call_declared = call_kernel_returning(_declared_callee, _declared_returns)
+
+
+@njit
+def _declared_caller(a, s):
+    out, n = _call_declared(a, s)
+    return out.sum() + n
+
+
+@njit
+def _never_called_callee(a):
+    return a + 1.0
+
+
+@njit
+def _declared_caller_not_run(a, run):
+    if run:
+        return _call_never(a)
+    return a
+
+
+_call_never = call_kernel_returning(_never_called_callee, lambda argtypes: argtypes[0])
+
+
+def test_a_declared_call_compiles_no_callee_until_it_runs():
+    a = np.arange(4.0)
+    assert_array_equal(_declared_caller_not_run(a, False), a)
+    assert _declared_caller_not_run.signatures  # the caller compiled,
+    assert not _never_called_callee.signatures  # its callee not, since the call never ran
+    assert_array_equal(_declared_caller_not_run(a, True), a + 1.0)  # the first call compiles it
+    assert len(_never_called_callee.signatures) == 1
+
+
+def test_a_declared_call_returns_what_a_direct_call_returns():
+    a = np.arange(5.0)
+    assert _declared_caller(a, 2.0) == (a * 2.0).sum() + 5
+
+
+@njit
+def _uncompiled_callee(a, s):
+    return a * s, a.size
+
+
+@njit
+def _compiled_callee(a, s):
+    return a * s, a.size
+
+
+@njit
+def _wrong_at_run_time(a, s):
+    return _call_uncompiled(a, s)
+
+
+@njit
+def _wrong_at_typing(a, s):
+    return _call_compiled(a, s)
+
+
+_call_uncompiled = call_kernel_returning(_uncompiled_callee, lambda argtypes: argtypes[0])
+_call_compiled = call_kernel_returning(_compiled_callee, lambda argtypes: argtypes[0])
+
+
+def test_a_wrong_declaration_is_refused_naming_the_kernel():
+    from numba.core.errors import TypingError
+
+    a = np.arange(3.0)
+    # the callee not yet compiled: its first call finds the real return type and refuses it
+    with pytest.raises(TypeError, match="_uncompiled_callee"):
+        _wrong_at_run_time(a, 1.0)
+    # the callee compiled before its caller: typing the call refuses it, naming the fix
+    _compiled_callee(a, 1.0)
+    with pytest.raises(TypingError, match="correct the declaration"):
+        _wrong_at_typing(a, 1.0)
+
+
 _MODULE = """
 import numpy as np
 from numba import njit
-from flexpin._kernels.calls import call_kernel
+from numba import types
+
+from flexpin._kernels.calls import call_kernel, call_kernel_returning
 
 @njit(cache=True)
 def callee(x):
