@@ -201,21 +201,30 @@ def reproduce(
             mgr = ctx.Manager()
             ex = cf.ProcessPoolExecutor(max_workers=int(jobs), mp_context=ctx)
             try:
-                if not step_loop_cached():  # a first use: the kernels compiled in both processes at once
-                    print(
-                        "flexpin: compiling the kernels in two processes (first use only; about 2 minutes on 2 cores)",
-                        file=sys.stderr,
-                        flush=True,
-                    )
-                    compile_in_two(ex, mgr)
                 q = mgr.Queue()
                 # the analysis' measurements (one task per payload) and its modes figure are independent
                 # of the runs: scheduled among them, longest first (the cases' hints are for 30 s runs)
                 subs = [(_COST_HINT.get(c[0], 1.0) * t_final / 30.0, "case", c) for c in tasks]
+                an_subs = []
                 if analysis:
-                    subs += [(_ANALYSIS_COST["measure"], "measure", m) for m in passivity_report.MASSES]
-                    subs += [(_ANALYSIS_COST["figure"], "figure", (passivity_report.FIGURES[0], None))]
+                    an_subs += [(_ANALYSIS_COST["measure"], "measure", m) for m in passivity_report.MASSES]
+                    an_subs += [(_ANALYSIS_COST["figure"], "figure", (passivity_report.FIGURES[0], None))]
                 futs, an_futs = [], {}
+                if not step_loop_cached():  # a first use: the kernels compiled in both processes at once
+                    print(
+                        "flexpin: compiling the kernels in two processes (first use only; about a minute on 2 cores)",
+                        file=sys.stderr,
+                        flush=True,
+                    )
+                    halves = compile_in_two(ex, mgr, wait=False)
+                    # the analysis (which needs none of the step's kernels) goes to the process that
+                    # finishes its half first, while the other still compiles
+                    for _, kind, arg in an_subs:
+                        an_futs[arg if kind == "measure" else arg[0]] = ex.submit(_analysis_worker, kind, arg, str(out))
+                    an_subs = []
+                    for half in halves:
+                        half.result()
+                subs += an_subs
                 for _, kind, arg in sorted(subs, key=lambda x: -x[0]):
                     if kind == "case":
                         futs.append(ex.submit(_worker, *arg, t_final, str(out), q))

@@ -45,7 +45,7 @@ def _compile_worker(part: str, plant_cached) -> float:
     return time.perf_counter() - t0
 
 
-def compile_in_two(executor: cf.Executor, manager) -> tuple[float, float]:
+def compile_in_two(executor: cf.Executor, manager, wait: bool = True):
     """Compile the kernels of the paper's runs in two of ``executor``'s processes at once.
 
     Parameters
@@ -54,13 +54,19 @@ def compile_in_two(executor: cf.Executor, manager) -> tuple[float, float]:
         With at least two worker processes.
     manager : multiprocessing.managers.SyncManager
         For the Event the two halves share.
+    wait : bool
+        Wait for both halves (else return their futures at once: the caller may queue other work
+        that needs none of the step's kernels, which the first process to finish takes up).
 
     Returns
     -------
-    tuple of float
-        The wall times of the two halves (closed loop, step loop), s.
+    tuple of float, or of two futures
+        The wall times of the two halves (closed loop, step loop), s; with ``wait=False``, the
+        futures of these.
     """
     plant_cached = manager.Event()
     plant = executor.submit(_compile_worker, "plant", plant_cached)
     step = executor.submit(_compile_worker, "step", plant_cached)
+    if not wait:
+        return plant, step
     return plant.result(), step.result()
