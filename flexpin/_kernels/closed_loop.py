@@ -72,7 +72,7 @@ def call_address(typingctx, address, handle):
     return sig, codegen
 
 
-@njit(cache=True)
+@kernel_only
 def python_law(law, mode, t, q, v, z, rho, rho_dot):
     """Ask a Python law (PY_MEASURED, PY_STATE) for its output (mode CB_OUTPUT: τ, ż into
     ``law.cb_out``) or its Jacobian (CB_JACOBIAN, at the τ, ż in ``cb_out``: into ``law.cb_jac``)
@@ -255,7 +255,7 @@ def _law_jacobian(law, t, theta, theta_dot, rho, rho_dot, z, tau, zdot, dt, q, v
     return dtau_dy, dtau_dz, dzd_dy, dzd_dz, (tau1 - tau) / dt, (zdot1 - zdot) / dt
 
 
-@njit(cache=True)
+@kernel_only
 def _truth_torque(plant, law, t, q, v):
     """τ(t, q, q̇) of a TRUE_JACOBIAN law: the measurement from the plant's tip state, then the law."""
     nj = plant.jtype.shape[0]

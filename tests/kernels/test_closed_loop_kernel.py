@@ -8,11 +8,13 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from numba import njit
 from numpy.testing import assert_array_equal
 
 import flexpin
 from flexpin._kernels import closed_loop as CK
 from flexpin._kernels import rosenbrock as RB
+from flexpin._kernels.calls import call_kernel
 from flexpin._kernels.layouts import TRUE_JACOBIAN
 from flexpin.experiment.diagnostics import _TrueJacobianFixedLaw
 from flexpin.sim.integrators import RODAS4, Rosenbrock
@@ -79,6 +81,12 @@ def test_f_and_jacobian_equal_the_python_path(arm, setup, law):
         np.testing.assert_allclose(out[0], f_py, rtol=1e-11, atol=1e-11 * np.abs(f_py).max())
 
 
+@njit
+def _truth_torque_from_python(plant, law, t, q, v):
+    # (CK._truth_torque is kernel_only: only kernels call it, so Python reaches it through a kernel)
+    return call_kernel(CK._truth_torque, plant, law, t, q, v)
+
+
 def test_true_jacobian_law_equals_the_torque_callable(arm, setup):
     """The compiled TRUE_JACOBIAN law (Ĵ_θ(θ, q_e) from the chain's tip Jacobian) = the numpy
     callable of experiment.py (Pinocchio's frame Jacobian), at states with real deflections."""
@@ -89,7 +97,7 @@ def test_true_jacobian_law_equals_the_torque_callable(arm, setup):
     for t in (2.0, 11.0, 24.0):
         q, v = random_state(arm, rng, theta_scale=0.3, elastic_energy=100.0, rate=0.02)
         ref = law.fn(t, q, v)
-        tau = CK._truth_torque(arm._chain, packed, t, q, v)
+        tau = _truth_torque_from_python(arm._chain, packed, t, q, v)
         np.testing.assert_allclose(tau, ref, rtol=0, atol=1e-11 * np.abs(ref).max())
         # and q_e matters: the rigid-Jacobian law differs at the same state
         y = sim._ClosedLoop(arm, setup[3]["fixed"]).measurement(q, v)
