@@ -15,9 +15,10 @@ share the work (:mod:`flexpin.sim.precompile`) along the calls' dependencies:
   (``_advance``, by :func:`advance_signature`) beside the other side's ``integrate``, and the
   output sampling.
 
-Measured on the 2-core machine (a cold cache, a quiet phase of it): the two sides took 45.6 s and
-55.4 s with the step after ``integrate`` in the step's process, against 54 s and 66 s before the
-frame helpers were inlined by LLVM (:mod:`flexpin._kernels.frames`).
+Measured on the 2-core machine (a cold cache, a quick phase of it, inside a first
+``flexpin reproduce``): the closed loop's side ended at 41.6 s (``integrate`` at 39.7 s), the
+step's at 43.2 s (``_advance`` at 41.0 s); 54 s and 66 s before the frame helpers were inlined by
+LLVM (:mod:`flexpin._kernels.frames`) and the step compiled beside ``integrate``.
 
 The types are those of sample values: the packed plant and law and the derivative pass's arrays
 as the caller passes them to ``integrate``, C-contiguous float64 arrays for the arrays the kernels
