@@ -8,9 +8,7 @@ from __future__ import annotations
 import argparse
 import gc
 import json
-import shutil
 import sys
-import tempfile
 import time
 
 from ._kernels._cache import clear_cache
@@ -18,7 +16,7 @@ from .control.trajectory import TABLE2_PAPER, CycloidalTrajectory, table2
 from .errors import EXIT_BAD_INPUT, EXIT_OK, EXIT_UNSTABLE, FlexpinError
 from .experiment import add_cli as add_experiment_cli
 from .experiment.digital_rates import add_cli as add_digital_cli
-from .experiment.reproduction import reproduce
+from .experiment.warmup import compile_kernels
 from .model.presets import srms
 from .scenario import add_cli as add_scenario_cli
 from .scenario.analysis_commands import add_cli as add_analysis_cli
@@ -49,19 +47,18 @@ def _table2(args) -> int:
 
 
 def _compile(args) -> int:
-    """Compile the kernels now (numba's on-disk cache) by running a 0.3 s version of the paper's
-    runs on two processes (which split a cold cache's compilation), so that the first real
-    command does not wait for them."""
+    """Compile the kernels now (numba's on-disk cache), split between two processes as a first
+    ``flexpin reproduce`` does (:func:`flexpin.experiment.warmup.compile_kernels`, which the
+    editable install also runs), so that the first real command does not wait for them."""
     if args.force:
         removed = clear_cache()
         print(f"flexpin compile: cleared {removed} cached kernel files", file=sys.stderr)
     t0 = time.perf_counter()
-    tmp = tempfile.mkdtemp(prefix="flexpin-compile-")
-    try:
-        reproduce(tmp, t_final=0.3, jobs=2, progress=False, diagnostics=True)
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    print(f"flexpin compile: kernels compiled and cached in {time.perf_counter() - t0:.1f} s")
+    plant, step = compile_kernels()
+    print(
+        f"flexpin compile: kernels compiled and cached in {time.perf_counter() - t0:.1f} s "
+        f"(the two halves {plant:.1f} s and {step:.1f} s)"
+    )
     return EXIT_OK
 
 
@@ -93,9 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
     cp = sub.add_parser(
         "compile",
         help="compile the numba kernels now (later commands start without waiting)",
-        description="Compiles flexpin's kernels into numba's on-disk cache by running a short "
-        "version of the paper's runs. Any command compiles what it needs on first "
-        "use anyway; this only moves the wait.",
+        description="Compiles flexpin's kernels into numba's on-disk cache, split between two "
+        "processes (an editable install already did, unless FLEXPIN_COMPILE_AT_INSTALL=0). Any "
+        "command compiles what it needs on first use anyway; this only moves the wait.",
         epilog="example:\n  flexpin compile --force",
         formatter_class=_RAW,
     )

@@ -17,10 +17,11 @@ THETA_PAPER = np.full(6, 0.4)
 
 
 def pytest_sessionstart(session):
-    """A cold numba cache (a fresh clone's CI) is compiled first, in two processes at once, as a
-    first ``flexpin reproduce`` does (:func:`flexpin.experiment.warmup.compile_in_two`): about 110 s
-    instead of the 150 s the first integrating test would take in one.  It also runs that path from
-    a really empty cache, which the warm tests of ``test_warmup.py`` cannot.  A failure is reported
+    """A cold numba cache (an edited kernel, or an install with ``FLEXPIN_COMPILE_AT_INSTALL=0``;
+    README's editable install compiles the kernels itself, by the same function) is compiled first,
+    in two processes at once, as a first ``flexpin reproduce`` does
+    (:func:`flexpin.experiment.warmup.compile_in_two`): about a minute instead of the 150 s the first
+    integrating tests would take in one.  A failure is reported
     and left to the tests, which then compile what they need themselves."""
     import concurrent.futures as cf
     import multiprocessing as mp

@@ -12,7 +12,7 @@ from ..model.payload import Payload
 from ..model.presets import srms
 from .cases import _design_gains
 
-__all__ = ["step_loop_cached", "compile_in_two"]
+__all__ = ["step_loop_cached", "compile_in_two", "compile_kernels"]
 
 
 def step_loop_cached() -> bool:
@@ -70,3 +70,20 @@ def compile_in_two(executor: cf.Executor, manager, wait: bool = True):
     if not wait:
         return plant, step
     return plant.result(), step.result()
+
+
+def compile_kernels() -> tuple[float, float]:
+    """Compile the kernels of the paper's runs into numba's cache in two new processes at once
+    (what a first ``flexpin reproduce`` compiles; the editable install runs this).
+
+    Returns
+    -------
+    tuple of float
+        The wall times of the two halves (closed loop, step loop), s.
+    """
+    import multiprocessing as mp
+
+    # fork (Linux) as flexpin.reproduce: the workers inherit the imported modules and sys.path
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
+    with ctx.Manager() as manager, cf.ProcessPoolExecutor(max_workers=2, mp_context=ctx) as executor:
+        return compile_in_two(executor, manager)
