@@ -29,9 +29,9 @@ Figures:
    under open-loop torques, and the paper's fixed-parameter run with the law as a ``Controller``
    subclass in plain numpy (its analytic Jacobian, and the default finite differences) against
    the built-in law.
-8. ``--first-use``: README's first command after ``pip install`` in a fresh clone, measured on a
-   copy of the package with an empty numba cache (``flexpin reproduce`` with the kernels compiled
-   on first use), then again with the cache filled.
+8. ``--first-use``: on copies of the package with an empty numba cache, ``flexpin reproduce``
+   with the kernels compiled on first use, then again with the cache filled; and
+   ``flexpin compile`` (the compilation ``pip install -e`` runs) followed by the first reproduce.
 9. Sweeps (``--sweeps`` runs only this section): the machine (cores, load), then
    ``flexpin.sweep`` of the packaged ``payload-montecarlo`` (200 adaptive 30 s runs) and
    ``payload-boundary`` (the bisection of the three gain sets) on every core: wall time (fastest
@@ -381,28 +381,41 @@ class _ClockedLaw(NumpyFixedLaw):
         return self._clock("diverged", super().diverged, t, y, z)
 
 
+def _package_copy(d: str, src: str) -> None:
+    """A copy of the source tree in ``d`` with no numba cache (its package data linked in)."""
+    for sub in ("flexpin", "urdf", "scenarios"):
+        shutil.copytree(os.path.join(src, sub), os.path.join(d, sub), ignore=shutil.ignore_patterns("__pycache__"))
+    os.symlink(os.path.join(d, "urdf"), os.path.join(d, "flexpin", "model", "urdf"))
+    os.symlink(os.path.join(d, "scenarios"), os.path.join(d, "flexpin", "scenario", "packaged"))
+
+
 def first_use() -> None:
-    """``flexpin reproduce`` from a copy of the source tree with no numba cache, then again."""
+    """From copies of the source tree with no numba cache: ``flexpin reproduce`` twice (a first use
+    that compiles), and ``flexpin compile`` (what the editable install runs) then ``flexpin reproduce``."""
     src = os.path.dirname(os.path.dirname(os.path.abspath(flexpin.__file__)))
-    with tempfile.TemporaryDirectory() as d:
-        for sub in ("flexpin", "urdf", "scenarios"):
-            shutil.copytree(os.path.join(src, sub), os.path.join(d, sub), ignore=shutil.ignore_patterns("__pycache__"))
-        os.symlink(os.path.join(d, "urdf"), os.path.join(d, "flexpin", "model", "urdf"))
-        os.symlink(os.path.join(d, "scenarios"), os.path.join(d, "flexpin", "scenario", "packaged"))
-        code = "import sys; from flexpin.cli import console; sys.exit(console())"
-        print("\nFirst use: flexpin reproduce from a fresh copy of the package (empty numba cache):")
-        for label in ("first run (kernels compiled)", "second run (from numba's cache)"):
-            with tempfile.TemporaryDirectory() as out:
-                t0 = time.perf_counter()
-                subprocess.run(
-                    [sys.executable, "-c", code, "reproduce", "--out", out, "--quiet"],
-                    check=False,
-                    stdout=subprocess.DEVNULL,
-                    stderr=subprocess.DEVNULL,
-                    env=dict(os.environ, PYTHONPATH=d),
-                    cwd=d,
-                )
-                print(f"  {label:34s}: {time.perf_counter() - t0:6.1f} s", flush=True)
+    code = "import sys; from flexpin.cli import console; sys.exit(console())"
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"}
+    print("\nFirst use, from fresh copies of the package (empty numba cache):")
+    plans = (
+        (("reproduce", "first reproduce (kernels compiled)"), ("reproduce", "second reproduce (numba's cache)")),
+        (("compile", "flexpin compile (as pip install -e)"), ("reproduce", "then the first reproduce")),
+    )
+    for plan in plans:
+        with tempfile.TemporaryDirectory() as d:
+            _package_copy(d, src)
+            for command, label in plan:
+                with tempfile.TemporaryDirectory() as out:
+                    args = ["reproduce", "--out", out, "--quiet"] if command == "reproduce" else ["compile"]
+                    t0 = time.perf_counter()
+                    subprocess.run(
+                        [sys.executable, "-c", code, *args],
+                        check=False,
+                        stdout=subprocess.DEVNULL,
+                        stderr=subprocess.DEVNULL,
+                        env=dict(env, PYTHONPATH=d),
+                        cwd=d,
+                    )
+                    print(f"  {label:38s}: {time.perf_counter() - t0:6.1f} s", flush=True)
 
 
 def machine() -> str:
@@ -461,7 +474,7 @@ def main() -> None:
     ap.add_argument("--sweeps", action="store_true", help="only the sweeps section (9)")
     ap.add_argument("--sweep-repeat", type=int, default=1, help="runs of each sweep (the fastest is reported)")
     ap.add_argument("--python-laws", action="store_true", help="only the laws written in Python (section 7)")
-    ap.add_argument("--first-use", action="store_true", help="only the first-use timing (section 8; ~5 min)")
+    ap.add_argument("--first-use", action="store_true", help="only the first-use timing (section 8; ~6 min)")
     args = ap.parse_args()
     print(f"machine: {os.cpu_count()} cores, {_cpu_name()}")
     if args.python_laws:
