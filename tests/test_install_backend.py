@@ -77,6 +77,7 @@ def test_target_versions_are_this_environments():
     assert v["numba"] == numba.__version__ and v["numpy"] == numpy.__version__
 
 
+@pytest.mark.filterwarnings("ignore:Editable installation")  # (setuptools' note on every editable build)
 def test_editable_wheel_resolves_to_the_checkout(tmp_path, monkeypatch):
     """The site folder compile_kernels builds from the editable wheel: with nothing else on the
     path (``python -I -S``), flexpin and its package data mapped from urdf/ and scenarios/ resolve

@@ -1,6 +1,6 @@
 """Compiled dynamics of a serial chain with assumed-modes links (the truth model's fast path).
 
-:class:`flexpin.arm.FlexibleArm` builds its dynamics from a fine Pinocchio model — each beam a
+:class:`flexpin.model.arm.FlexibleArm` builds its dynamics from a fine Pinocchio model — each beam a
 chain of Gauss-station point bodies on 6-dof joints — and projects it onto the modal
 coordinates (M = Tᵀ M_fine T).  That is exact and general, but a 114-dof model and its
 projection per evaluation.  This module computes the *same* Lagrangian dynamics (same

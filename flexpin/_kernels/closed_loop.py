@@ -266,7 +266,7 @@ def _truth_torque(plant, law, t, q, v):
 @kernel_only
 def _truth_torque_derivatives(plant, law, t, q, v, tau, dt):
     """(∂τ/∂q, ∂τ/∂q̇, ∂τ/∂t) of a TRUE_JACOBIAN law by forward differences, the arithmetic of
-    :meth:`flexpin.simulate._ClosedLoop._fd_torque` for a torque callable (steps 1e-7·max(1, |x_i|);
+    :meth:`flexpin.sim.closed_loop._ClosedLoop._fd_torque` for a torque callable (steps 1e-7·max(1, |x_i|);
     ∂τ/∂t from τ, the law's value at (t, q, q̇), and step dt)."""
     n = q.size
     nj = plant.jtype.shape[0]
@@ -290,7 +290,7 @@ def _jacobian(
     plant, K, D, law, t, x, M, tau, zdot, rho, rho_dot, dtau_q, dtau_v, T_csr, R_tip, nu_tip, Jb_tip, dnu_dq, dt
 ):
     """(∂f/∂x, ∂f/∂t) of the compiled closed loop, the arithmetic of
-    :meth:`flexpin.simulate._ClosedLoop.jacobian_and_time_derivative`: the plant from Pinocchio's
+    :meth:`flexpin.sim.closed_loop._ClosedLoop.jacobian_and_time_derivative`: the plant from Pinocchio's
     RNEA derivatives on the fine model (dtau_q, dtau_v, projected with T_csr = (ptr, col, val),
     the rows of T) and its tip frame (R, LOCAL twist, Jacobian and velocity derivatives, after
     that pass), the law from :func:`_law_jacobian` (a TRUE_JACOBIAN law, a torque of the full
@@ -394,7 +394,7 @@ def closed_loop_f(plant, K, D, law, t, x):
 @njit(cache=True, inline="always")
 def _closed_loop_f(plant, K, D, law, t, x):
     """:func:`closed_loop_f`'s body, with the law's and the plant's wrappers it calls inlined
-    (:func:`law_output`, :func:`_mu_tip_inputs`, :func:`~flexpin._kernels.chain_state_terms`): a
+    (:func:`law_output`, :func:`_mu_tip_inputs`, :func:`~flexpin._kernels.plant.chain_state_terms`): a
     compiled call counts a reference to every array of its NamedTuple arguments on entry and
     exit — the packed plant and law hold about a hundred — and those atomic operations were 14 %
     of an evaluation (21.5 → 18.5 µs inlined).  The step (:mod:`flexpin._kernels.rosenbrock`)

@@ -4,7 +4,7 @@ The integrator evaluates the closed loop ~10⁴ times per run; each evaluation i
 C++ passes (CRBA, NLE) followed by a few dozen small-array operations (the modal projection
 M = Tᵀ M_fine T, the 3-2-1 angles of the tip, ρ̇ from the tip twist) whose cost in numpy is
 dominated by per-call overhead.  These kernels do that arithmetic in one compiled call.  They
-compute exactly what the numpy code in :mod:`flexpin.kinematics` and :mod:`flexpin.arm`
+compute exactly what the numpy code in :mod:`flexpin.model.kinematics` and :mod:`flexpin.model.arm`
 computes (tests compare the two); they do no input checking beyond the Euler singularity.
 
 Compiled on first use and cached on disk (``cache=True``).
@@ -203,8 +203,8 @@ def tangent_stiffness(cd, K, q):
 
 @njit(cache=True, inline="always")
 def chain_state_terms(cd, K, D, q, v):
-    """(M, n, ρ, ρ̇) of :meth:`flexpin.arm.FlexibleArm._state_terms` from the compiled chain
-    dynamics (:mod:`flexpin._chain_kernel`) instead of the fine Pinocchio model; n includes the
+    """(M, n, ρ, ρ̇) of :meth:`flexpin.model.arm.FlexibleArm._state_terms` from the compiled chain
+    dynamics (:mod:`flexpin._kernels.chain`) instead of the fine Pinocchio model; n includes the
     geometric-stiffening force of the links that have it (:func:`add_geometric_force`)."""
     h, R, p, nu, _ = call_kernel(inverse_dynamics, cd, q, v, np.zeros(q.size))
     M = call_kernel(mass_matrix, cd, q)
@@ -226,7 +226,7 @@ def chain_tip_state(cd, q, v):
 
 @njit(cache=True)
 def cycloid_joint(theta_start, theta_final, T, t):
-    """θ_d, θ̇_d, θ̈_d of :meth:`flexpin.trajectory.CycloidalTrajectory.joint` (same formulas)."""
+    """θ_d, θ̇_d, θ̈_d of :meth:`flexpin.control.trajectory.CycloidalTrajectory.joint` (same formulas)."""
     n = theta_start.size
     if t >= T:
         return theta_final.copy(), np.zeros(n), np.zeros(n)
@@ -243,7 +243,7 @@ def cycloid_joint(theta_start, theta_final, T, t):
 
 @njit(cache=True)
 def cycloid_desired(cd, theta_start, theta_final, T, t):
-    """(ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)) of :class:`flexpin.trajectory.CycloidalTrajectory`
+    """(ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)) of :class:`flexpin.control.trajectory.CycloidalTrajectory`
     at time t through the rigid chain ``cd`` (ρ_d NaN-marked at the Euler singularity)."""
     th, thd, thdd = cycloid_joint(theta_start, theta_final, T, t)
     R, p, nu, nu_dot = rigid_ee_motion(cd, th, thd, thdd)
@@ -336,7 +336,7 @@ def tip_rate_jacobians(rho, R, nu, Jb, dnu_dq, T_csr, n):
 
     J = P_t⁻¹ Ĵ T and ∂ρ̇/∂q = P_t⁻¹ (∂ν/∂q) T + ∂(P_t⁻¹(ρ) ν)/∂ψ · J[3:], the ψ-derivative by
     central differences (step 1e-6) of the closed forms R(ψ), S(ψ)⁻¹ — the arithmetic of
-    :meth:`flexpin.arm.FlexibleArm._tip_derivatives_after_rnea_numpy`.  T (fine × n) by its rows
+    :meth:`flexpin.model.arm.FlexibleArm._tip_derivatives_after_rnea_numpy`.  T (fine × n) by its rows
     ``T_csr`` (:func:`times_T`: 6 × 186 products for the SRMS instead of 6 × 114 × 18).
     """
     Pinv = np.zeros((6, 6))

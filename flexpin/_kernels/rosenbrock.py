@@ -131,7 +131,7 @@ def rosenbrock_attempt(
     plant, K, D, law, gamma, alpha, gamma_i, A, C, Mw, E, H, new_f, t, y, f0, J, dfdt, h, rtol, atol, filt, start
 ):
     """One attempted Rosenbrock step of size h from (t, y) (the arithmetic of
-    :meth:`flexpin.integrators.Rosenbrock._attempt`); ``start`` is :func:`closed_loop_f`'s output
+    :meth:`flexpin.sim.integrators.Rosenbrock._attempt`); ``start`` is :func:`closed_loop_f`'s output
     at (t, y) (f0 its first item).
 
     Returns (ok, y_new, err_norm, hk, n_evals, end): ``ok`` False when the matrix is singular; hk
@@ -239,9 +239,9 @@ def _dense_into(out, hk, y_old, y_new, f_old, f_new, h, s):
 
 @kernel_only
 def _advance(plant, K, D, law, tab, ctl, deriv, checks, t_bound, t, y, f0, end, dt, h, t_out, k, X_out):
-    """One accepted step of the compiled closed loop, everything :func:`flexpin.simulate.simulate`
+    """One accepted step of the compiled closed loop, everything :func:`flexpin.sim.simulation.simulate`
     does per step: the Jacobian (from Pinocchio's derivative pass at (t, y), see :func:`_jacobian`),
-    the attempts of :meth:`flexpin.integrators.Rosenbrock.step` with its step-size control, the
+    the attempts of :meth:`flexpin.sim.integrators.Rosenbrock.step` with its step-size control, the
     divergence checks of the loop (non-finite state, elastic bound, and for the μ-tip laws the
     tip error and estimate bounds of :meth:`~flexpin.control.MuTipController.diverged`), and the
     dense-output samples t_out[k:] ≤ t_new written into X_out.
@@ -449,7 +449,7 @@ def integrate(
     for success) with ``handle``; ``io`` = (fine_in, dtau_q, dtau_v, R_tip, nu_tip, Jb_tip,
     dnu_dq, done) are the arrays it shares with the caller: this kernel writes the fine
     coordinates (T q, T q̇, T q̈) into the rows of fine_in, the callback writes Pinocchio's results
-    into the others and, last, 1 into done[0] (:func:`flexpin.simulate._derivative_pass`; a
+    into the others and, last, 1 into done[0] (:func:`flexpin.sim.compiled._derivative_pass`; a
     callback whose exception escaped it returns no defined value, hence the flag).
 
     ``filt`` turns on the filtered error estimate of :func:`rosenbrock_attempt`.  ``end`` is

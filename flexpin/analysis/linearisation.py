@@ -10,7 +10,7 @@ with the measurement y = col{θ, θ̇, ρ, ρ̇}.  The Jacobians are analytic:
 
 * ∂q̈/∂(q, v) = M⁻¹ [B ∂τ − Tᵀ ∂RNEA/∂(q_f, v_f) T − (K, D)], Pinocchio's RNEA derivatives on the
   fine model evaluated at (T q, T v, T q̈) — the ∂M/∂q q̈ term is inside ∂RNEA/∂q — projected by
-  the fine map T (as ``flexpin.simulate._ClosedLoop`` does for the integrator);
+  the fine map T (as ``flexpin.sim.closed_loop._ClosedLoop`` does for the integrator);
 * the tip: ``arm.tip_state_derivatives`` (J = ∂ρ/∂q and ∂ρ̇/∂q from Pinocchio's frame-velocity
   derivatives);
 * the controller: its analytic ``jacobian()`` in y, chained to (q, v) through ∂y/∂q =

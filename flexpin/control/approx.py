@@ -19,7 +19,7 @@ What appears where (derived for this module):
   Ĵ_e = P_t J_e.
 
 :class:`RigidPayloadModel` is eq. (6) alone for an arm given by its rigid kinematics (massless
-links): the state is (θ, θ̇), ρ = F(θ), and any :class:`~flexpin.interfaces.Controller` can be run
+links): the state is (θ, θ̇), ρ = F(θ), and any :class:`~flexpin.control.base.Controller` can be run
 on it.  :class:`ElasticPayloadModel` is the small test system for eq. (7): constant M̂_ee, D_ee,
 K_ee and a constant ρ-coordinate elastic Jacobian J_e (so ρ_μ is the exact integral of ρ̇_μ and
 C_e = 0 satisfies the skew-symmetry of 2C_e + dM̂_ee/dt).  :func:`analysis_closed_loop` runs it

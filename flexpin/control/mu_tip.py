@@ -47,7 +47,7 @@ mass matrix M_t** — in the paper that is the true payload (the designer's nomi
 
 Implementation: in the default configuration (``P_t_of="rho_d"``, ``eq30="hat_on_feedforward"``)
 :meth:`MuTipController.output` and :meth:`MuTipController.jacobian` run numba kernels
-(:mod:`flexpin._mu_tip_kernel`, loaded on the first controller built); the numpy code
+(:mod:`flexpin._kernels.mu_tip`, loaded on the first controller built); the numpy code
 (``_output_numpy``, ``_jacobian_numpy``, :meth:`MuTipController.terms`) is the reference they
 are tested against, and serves every other configuration.
 """
@@ -387,7 +387,7 @@ class MuTipController(Controller):
         return out
 
     def _kernel_args(self, t: float, y: Measurement, z: np.ndarray):
-        """The arguments of the compiled kernels (see :func:`flexpin._mu_tip_kernel.mu_tip_output`)."""
+        """The arguments of the compiled kernels (see :func:`flexpin._kernels.mu_tip.mu_tip_output`)."""
         theta_dot = np.ascontiguousarray(y.theta_dot, dtype=float)
         rho = np.ascontiguousarray(y.rho, dtype=float)
         rho_dot = np.ascontiguousarray(y.rho_dot, dtype=float)
@@ -466,7 +466,7 @@ class MuTipController(Controller):
     def output(self, t: float, y: Measurement, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(τ, ż): the torque of eq. (30) and, for the adaptive law, â̇ of eq. (25).
 
-        Compiled (:mod:`flexpin._mu_tip_kernel`) in the default configuration; the same
+        Compiled (:mod:`flexpin._kernels.mu_tip`) in the default configuration; the same
         arithmetic as :meth:`_output_numpy` to rounding.
         """
         if not self._output_compiled():

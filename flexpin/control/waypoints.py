@@ -18,7 +18,7 @@ from .trajectory import CycloidalTrajectory
 class WaypointTrajectory(CycloidalTrajectory):
     """Rest-to-rest cycloidal blends through joint waypoints.
 
-    Behaves like :class:`~flexpin.trajectory.CycloidalTrajectory` (same ``T``, ``theta_start``,
+    Behaves like :class:`~flexpin.control.trajectory.CycloidalTrajectory` (same ``T``, ``theta_start``,
     ``theta_final``, ``joint``, ``__call__`` and ``sample``), with ``T`` the total duration.
 
     Parameters

@@ -67,7 +67,7 @@ def _worker(name: str, controller: str, mass: float, t_final: float, out_dir: st
 
 
 def _figure_worker(key: str, npz: dict, out_dir: str) -> str:
-    """Draw figure ``key`` of :func:`flexpin.plots.paper_figures` from its runs' result files
+    """Draw figure ``key`` of :func:`flexpin.experiment.plots.paper_figures` from its runs' result files
     (in a worker process of :func:`reproduce`); returns the PNG's path."""
 
     return str(plots.paper_figure(key, {n: load_result(p) for n, p in npz.items()}, out_dir))

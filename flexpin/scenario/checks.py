@@ -32,7 +32,7 @@ def prepare(scenario: Scenario) -> list[Prepared]:
 
     Checks URDF existence and syntax, link and frame names, beam lengths against the URDF,
     joint-vector lengths, and the prescribed path against kinematic and Euler singularities
-    (:func:`flexpin.validate.check_path`; with ``trajectory.drive = "prescribed"`` the Euler
+    (:func:`flexpin.scenario.validate.check_path`; with ``trajectory.drive = "prescribed"`` the Euler
     singularity of the tip angles only: no law inverts J_θ, and any number of joints).  Simulates
     nothing, writes nothing.
 

@@ -64,7 +64,7 @@ class RunInterrupted(Interrupted):
 def write_outputs(result, out_dir, name: str, files=OUTPUT_FILES) -> list[Path]:
     """Write one run's files atomically; returns the files written.
 
-    ``npz`` alone: :func:`flexpin.results.save_result`; with ``csv``:
+    ``npz`` alone: :func:`flexpin.sim.result.save_result`; with ``csv``:
     :func:`flexpin.experiment.write_case` (``name.npz`` + ``name_errors.csv``).
     """
     out_dir = Path(out_dir)

@@ -139,7 +139,7 @@ class RobotSpec:
         return {} if self.rigid else dict(self.flexible)
 
     def build(self, payload: Payload | None, controlled: bool = True):
-        """The :class:`~flexpin.arm.FlexibleArm` (parses the URDF; URDF and name errors named;
+        """The :class:`~flexpin.model.arm.FlexibleArm` (parses the URDF; URDF and name errors named;
         ``controlled`` False: a prescribed run, which needs no 6 joints for the μ-tip laws)."""
 
         path = str(srms_urdf_path()) if self.preset == "srms" else self.urdf
@@ -208,7 +208,7 @@ class PayloadSpec:
         )
 
     def build(self) -> Payload:
-        """The :class:`~flexpin.payload.Payload`."""
+        """The :class:`~flexpin.model.payload.Payload`."""
         return Payload(
             float(self.mass),
             np.array(self.first_moment, dtype=float),

@@ -166,7 +166,7 @@ def _integrate_compiled(
     function pointer), then
     :func:`~flexpin._kernels.rosenbrock._advance` (Jacobian, attempts with step-size control,
     end-point evaluation, divergence checks, dense output).  The same steps and arithmetic as the
-    Python loop with :class:`~flexpin.integrators.Rosenbrock`, without its per-step Python work.
+    Python loop with :class:`~flexpin.sim.integrators.Rosenbrock`, without its per-step Python work.
     Python takes over for ``progress`` (every t_final/100 of simulated time) and for the
     explanation of a stop: an accepted state at the Euler singularity is re-evaluated on the
     Python path, which raises the explained :class:`~flexpin.errors.SingularityError`; a run whose

@@ -64,8 +64,8 @@ def simulate(
     arm : FlexibleArm
         The truth model.
     torque : callable, Controller or None
-        ``torque(t, q, v) -> τ`` (sees the full state), or a :class:`~flexpin.interfaces.Controller`
-        (sees only the :class:`~flexpin.interfaces.Measurement`); None with ``prescribed``.
+        ``torque(t, q, v) -> τ`` (sees the full state), or a :class:`~flexpin.control.base.Controller`
+        (sees only the :class:`~flexpin.control.base.Measurement`); None with ``prescribed``.
     t_final : float
         End time (s).
     q0, v0 : array_like, optional
@@ -96,7 +96,7 @@ def simulate(
     meta : dict, optional
         Stored in :attr:`Result.meta`.
     method : {"rodas4", "rodas5p", "ros4", "radau"}
-        Integrator: RODAS4 (default; :mod:`flexpin.integrators`, linearly implicit, one exact
+        Integrator: RODAS4 (default; :mod:`flexpin.sim.integrators`, linearly implicit, one exact
         Jacobian and LU per step), the Rosenbrock alternatives Rodas5P and ROS4 (measured slower
         on the paper's runs), or scipy's Radau IIA (simplified Newton).
     compiled : bool

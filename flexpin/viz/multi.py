@@ -90,7 +90,7 @@ def draw_many(vis, runs: list, layout: str = "offset", speed: float = 1.0) -> di
     ----------
     vis : meshcat.Visualizer
     runs : list of (ArmDrawing, Frames, label, StrainField or None)
-        From :func:`flexpin.prepare` (one magnification for all) and
+        From :func:`flexpin.viz.frames.prepare` (one magnification for all) and
         :func:`flexpin.viz.strain.strain_field`.
     layout : {"offset", "overlay"}
     speed : float
@@ -247,7 +247,7 @@ def export_html_many(
         Output ``.html``.
     layout : {"offset", "overlay"}
     fps, magnification, n_segments
-        As :func:`flexpin.prepare` (one magnification for all runs; default the smallest of
+        As :func:`flexpin.viz.frames.prepare` (one magnification for all runs; default the smallest of
         their own defaults).
     speed : float
         Playback speed.

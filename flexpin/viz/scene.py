@@ -79,7 +79,7 @@ class BoomDrawing:
 
 @dataclass
 class ArmDrawing:
-    """The drawable parts of a :class:`~flexpin.arm.FlexibleArm`.
+    """The drawable parts of a :class:`~flexpin.model.arm.FlexibleArm`.
 
     Build it with :func:`arm_drawing`.
     """
@@ -251,7 +251,7 @@ def _segment_pose(p0: np.ndarray, p1: np.ndarray, R0: np.ndarray) -> np.ndarray:
 
 
 def _zyx_stack(z: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """Rz(z) Ry(y) Rx(x) for arrays of angles: (S, 3, 3) (as ``flexpin.arm._zyx``)."""
+    """Rz(z) Ry(y) Rx(x) for arrays of angles: (S, 3, 3) (as ``flexpin.model.fine_model._zyx``)."""
     cz, sz, cy, sy, cx, sx = np.cos(z), np.sin(z), np.cos(y), np.sin(y), np.cos(x), np.sin(x)
     R = np.empty(z.shape + (3, 3))
     R[..., 0, 0], R[..., 0, 1], R[..., 0, 2] = cz * cy, cz * sy * sx - sz * cx, cz * sy * cx + sz * sx

@@ -6,7 +6,7 @@ the transverse deflections are v(x) = Σ ψ_k(x) v_k (along local y) and w(x) = 
 
     M_z(x) = EI_z v''(x),   M_y(x) = EI_y w''(x),   |M|(x) = sqrt(M_y² + M_z²),
 
-with ψ_k'' the second derivatives of the clamped-free shapes (:func:`flexpin.modes._bending`).
+with ψ_k'' the second derivatives of the clamped-free shapes (:func:`flexpin.model.beam._bending`).
 Stretch and torsion do not enter.  Each boom segment k of N is coloured by |M| at its midpoint
 x = (k + ½) L / N, on one colour scale 0 … max over the whole run, so colours compare across
 time; the peak over the run (finer stations, every output sample) is reported with its link,

@@ -14,7 +14,7 @@ Around it: :mod:`flexpin.viz.frames` (the run sampled for drawing: :func:`prepar
 :mod:`flexpin.viz.meshes` (``package://`` meshes of any URDF), :mod:`flexpin.viz.anim` (the
 animation as whole arrays) and :mod:`flexpin.viz.commands` (the command line).
 
-The viewer knows nothing of control: it reads a :class:`~flexpin.simulate.Result` (or its file)
+The viewer knows nothing of control: it reads a :class:`~flexpin.sim.result.Result` (or its file)
 and rebuilds the arm from ``result.meta["arm"]`` (:func:`flexpin.arm_from_description`).
 
 What is drawn, and where (scene paths below ``/meshcat``; see :mod:`flexpin.viz.scene`):
