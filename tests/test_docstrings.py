@@ -4,9 +4,11 @@
 from __future__ import annotations
 
 import ast
+import importlib
 import inspect
 import re
 import textwrap
+from pathlib import Path
 
 import pytest
 
@@ -87,3 +89,34 @@ def test_the_check_sees_missing_sections():
 
     assert _takes_parameters(f) and _returns_value(f)
     assert not _section(inspect.getdoc(f), "Parameters")
+
+
+# ---- cross-references: every ``flexpin.a.b`` named in a docstring or comment exists, so a reader
+# following one after the package was reorganised is not sent to a module that is gone
+PACKAGE = Path(__file__).resolve().parent.parent / "flexpin"
+REFERENCE = re.compile(r"`~?(flexpin(?:\.[A-Za-z_][A-Za-z0-9_]*)+)`")
+
+
+def _resolves(name: str) -> bool:
+    parts = name.split(".")
+    for i in range(len(parts), 0, -1):  # the longest importable prefix, then attributes
+        try:
+            obj = importlib.import_module(".".join(parts[:i]))
+        except ImportError:
+            continue
+        for p in parts[i:]:
+            if not hasattr(obj, p):
+                return False
+            obj = getattr(obj, p)
+        return True
+    return False
+
+
+def test_cross_references_resolve():
+    refs = {}
+    for f in sorted(PACKAGE.rglob("*.py")):
+        for m in REFERENCE.finditer(f.read_text(encoding="utf-8")):
+            refs.setdefault(m.group(1), set()).add(str(f.relative_to(PACKAGE.parent)))
+    assert len(refs) > 50  # (the pattern still finds the references)
+    broken = {name: sorted(files) for name, files in refs.items() if not _resolves(name)}
+    assert not broken, f"docstring references to objects that do not exist: {broken}"
