@@ -56,8 +56,8 @@ def _compile(args) -> int:
     t0 = time.perf_counter()
     plant, step = compile_kernels()
     print(
-        f"flexpin compile: kernels compiled and cached in {time.perf_counter() - t0:.1f} s "
-        f"(the two halves {plant:.1f} s and {step:.1f} s)"
+        f"flexpin compile: the kernels are in numba's cache after {time.perf_counter() - t0:.1f} s "
+        f"(the two halves {plant:.1f} s and {step:.1f} s; a second or two when they were already)"
     )
     return EXIT_OK
 

@@ -66,3 +66,13 @@ def test_the_console_script_is_main_in_a_frozen_heap():
     assert p.returncode == EXIT_OK, p.stderr
     assert set(json.loads(p.stdout)) == set(TABLE2_PAPER)
     assert p.stderr.strip().endswith("True")
+
+
+def test_compile_leaves_the_step_loop_cached(capsys):
+    """``flexpin compile`` (the compilation the editable install runs): afterwards numba's cache
+    holds the step loop, which is what a first ``flexpin reproduce`` checks before compiling."""
+    from flexpin.experiment.warmup import step_loop_cached
+
+    assert main(["compile"]) == EXIT_OK
+    assert "numba's cache" in capsys.readouterr().out
+    assert step_loop_cached()
