@@ -15,18 +15,22 @@ build requirements (:func:`get_requires_for_build_editable`).  When the target e
 llvmlite or numpy (a re-install), the build environment is pinned to those versions, since
 numba discards a cache written by another version of itself.
 
-Set ``FLEXPIN_COMPILE_AT_INSTALL=0`` to skip the compilation (and the extra build
-requirements); the first command then compiles what it needs, as ``flexpin compile`` does.  A
-failed compilation never fails the install: it prints why, and the kernels are compiled on first
-use.  A regular (non-editable) wheel is built by setuptools alone: its installed files are
+Set ``FLEXPIN_COMPILE_AT_INSTALL=0`` to skip the compilation and the extra build requirements
+(an offline install whose index lacks their wheels needs it); the first command then compiles
+what it needs, as ``flexpin compile`` does.  A failed compilation never fails the install: it
+prints why (pip shows it with ``-v``), writes the outcome to :data:`MARKER` (which the test suite
+checks), and the kernels are compiled on first use.  The compilation forks its workers, so on
+platforms without ``fork`` it needs the installed package (it then fails and first use compiles).  A regular (non-editable) wheel is built by setuptools alone: its installed files are
 copies, whose cache numba would not find here.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import re
+import signal
 import subprocess
 import sys
 import tempfile
@@ -50,6 +54,11 @@ PINNED = ("numba", "llvmlite", "numpy")
 #: the runtime dependencies that :func:`flexpin.experiment.warmup.compile_kernels` imports
 COMPILE_NEEDS = ("numba", "numpy", "scipy", "pin", "tomli")
 SWITCH = "FLEXPIN_COMPILE_AT_INSTALL"
+#: the longest the compilation may take (s); then it and its worker processes are killed
+TIMEOUT_S = 1800.0
+#: the outcome of the last install-time compilation, beside the cache (tests/test_install_backend.py
+#: reads it: a failed compilation would otherwise pass unnoticed, pip hiding a build's messages)
+MARKER = Path("flexpin", "_kernels", "__pycache__", "install_compile.json")
 
 
 def compile_enabled() -> bool:
@@ -93,7 +102,9 @@ def _target_versions() -> dict[str, str]:
 
 def build_requirements(dependencies: list[str], installed: dict[str, str]) -> list[str]:
     """The compilation's runtime dependencies, with ``name==version`` added for each installed one of
-    :data:`PINNED` (so the build's numba writes a cache the target's numba reads).
+    :data:`PINNED` (so the build's numba writes a cache the target's numba reads) whose version
+    the project's own bound for it admits (an installed numpy the project rejects is not pinned:
+    pip replaces it in the target too).
 
     Parameters
     ----------
@@ -106,7 +117,23 @@ def build_requirements(dependencies: list[str], installed: dict[str, str]) -> li
     -------
     list of str
     """
-    return list(dependencies) + [f"{n}=={v}" for n, v in installed.items() if n in PINNED]
+    from packaging.requirements import Requirement  # (a build requirement)
+    from packaging.version import InvalidVersion
+
+    bounds = {}
+    for d in dependencies:
+        r = Requirement(d)
+        bounds[r.name.lower()] = r.specifier
+    pins = []
+    for n, v in installed.items():
+        if n not in PINNED:
+            continue
+        try:
+            if v in bounds.get(n, ()) or n not in bounds:
+                pins.append(f"{n}=={v}")
+        except InvalidVersion:
+            pass
+    return list(dependencies) + pins
 
 
 def get_requires_for_build_editable(config_settings=None):
@@ -126,15 +153,60 @@ print(f"closed-loop half {plant:.1f} s, step half {step:.1f} s")
 """
 
 
-def compile_kernels(wheel: Path) -> bool:
+def _run(args: list[str], cwd: str, timeout: float) -> tuple[bool, str]:
+    """Run ``args`` in a new process group: (succeeded, its output).  On a timeout the whole group
+    is killed (the compilation's worker processes and manager too, not the bootstrap alone)."""
+    try:
+        p = subprocess.Popen(
+            args, cwd=cwd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True
+        )
+    except OSError as exc:
+        return False, repr(exc)
+    try:
+        out, _ = p.communicate(timeout=timeout)
+        return p.returncode == 0, out.strip()
+    except subprocess.TimeoutExpired:
+        try:
+            os.killpg(p.pid, signal.SIGKILL)
+        except OSError:
+            pass
+        out, _ = p.communicate()
+        return False, f"{out.strip()}\n(killed after {timeout:.0f} s)"
+
+
+def _sources_digest(root: Path) -> str | None:
+    """:func:`flexpin._kernels._cache.sources_digest` of the checkout at ``root`` (the module loaded
+    by its path: importing flexpin here would need the whole package), or None."""
+    try:
+        spec = importlib.util.spec_from_file_location("_flexpin_cache", root / "flexpin" / "_kernels" / "_cache.py")
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+        return mod.sources_digest(root / "flexpin" / "_kernels")
+    except Exception:  # (numpy missing, say: the marker then matches no digest)
+        return None
+
+
+def _write_marker(root: Path, record: dict) -> None:
+    path = root / MARKER
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(record, indent=1))
+    except OSError:  # (a read-only checkout)
+        pass
+
+
+def compile_kernels(wheel: Path, root: Path = ROOT) -> bool:
     """Compile the kernels of the package of the editable ``wheel``
     (:func:`flexpin.experiment.warmup.compile_kernels`, two processes); True when it succeeded.
+    The outcome is written to :data:`MARKER` with the kernel sources' digest.
 
     Parameters
     ----------
     wheel : Path
         The editable wheel just built (its ``.pth`` file and path finder are unpacked into a
         temporary folder that the compiling interpreter adds as a site directory).
+    root : Path
+        The checkout (where the marker goes).
 
     Returns
     -------
@@ -149,26 +221,20 @@ def compile_kernels(wheel: Path) -> bool:
     with tempfile.TemporaryDirectory(prefix="flexpin-editable-") as site_dir:
         with zipfile.ZipFile(wheel) as z:
             z.extractall(site_dir)
-        try:
-            out = subprocess.run(
-                [sys.executable, "-c", _BOOTSTRAP, site_dir],
-                cwd=tempfile.gettempdir(),  # (not the checkout: its folder would shadow the path finder)
-                capture_output=True,
-                text=True,
-                timeout=1800,
-            )
-            ok, log = out.returncode == 0, (out.stdout + out.stderr).strip()
-        except (OSError, subprocess.SubprocessError) as exc:
-            ok, log = False, repr(exc)
+        # run in the site folder itself (it holds only the wheel's files): a folder named flexpin
+        # in the working directory would otherwise shadow the path finder, which comes after it
+        ok, log = _run([sys.executable, "-c", _BOOTSTRAP, site_dir], site_dir, TIMEOUT_S)
     dt = time.perf_counter() - t0
+    lines = log.splitlines()
+    _write_marker(root, {"ok": ok, "seconds": round(dt, 1), "digest": _sources_digest(root), "log": lines[-15:]})
     if ok:
         print(
-            f"flexpin: kernels compiled in {dt:.1f} s ({log.splitlines()[-1] if log else ''})",
+            f"flexpin: kernels compiled in {dt:.1f} s ({lines[-1] if lines else ''})",
             file=sys.stderr,
             flush=True,
         )
     else:
-        tail = "\n".join(log.splitlines()[-15:])
+        tail = "\n".join(lines[-15:])
         print(
             f"flexpin: WARNING: compiling the kernels at install failed after {dt:.1f} s; the first "
             f"command will compile them instead (or run `flexpin compile`).\n{tail}",

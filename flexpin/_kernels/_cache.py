@@ -15,6 +15,8 @@ import hashlib
 import os
 from pathlib import Path
 
+import numpy as np
+
 #: the modules whose numba functions call one another (all of this package's kernel modules)
 KERNEL_MODULES = (
     "calls",
@@ -37,8 +39,13 @@ DIGESTED_MODULES = KERNEL_MODULES
 
 
 def sources_digest(package_dir: Path) -> str:
-    """SHA-256 of the kernel modules' sources (and of :data:`DIGESTED_MODULES`)."""
+    """SHA-256 of the kernel modules' sources (:data:`DIGESTED_MODULES`) and of numpy's version.
+
+    numba's own cache check covers numba's version but not numpy's, so a cache written where
+    another numpy was installed (pip's build environment, for one) is cleared, not loaded.
+    """
     h = hashlib.sha256()
+    h.update(f"numpy {np.__version__}\n".encode())
     for m in DIGESTED_MODULES:
         f = package_dir / f"{m}.py"
         h.update(m.encode())
