@@ -4,24 +4,27 @@
 here, compiles flexpin's numba kernels into numba's on-disk cache beside the sources
 (``flexpin/_kernels/__pycache__``), so the first ``flexpin`` command loads them instead of
 compiling for about a minute.  The compilation is the one a first ``flexpin reproduce`` does
-(:func:`flexpin.experiment.warmup.compile_kernels`, two processes), run in pip's build environment on the checkout's own files: the editable wheel's path hook is added to that
+(:func:`flexpin.experiment.warmup.compile_kernels`, two processes), run in pip's build
+environment on the checkout's own files: the editable wheel's path hook is added to that
 environment's ``sys.path`` (:func:`site.addsitedir` of the unpacked wheel), so the kernels are
-compiled from the very files the installed package imports, which is what numba's cache is keyed
-on (source path, modification time and size, byte code, numba's version and the CPU).
+compiled from the very files the installed package imports, which is what numba's cache is
+keyed on (source path, modification time and size, byte code, numba's version and the CPU).
 
-The build environment therefore gets the runtime dependencies the kernels' compilation imports
+The build environment therefore gets the runtime dependencies the compilation imports
 (:data:`COMPILE_NEEDS`: numba, numpy, scipy and Pinocchio, with the project's version bounds) as
-build requirements (:func:`get_requires_for_build_editable`).  When the target environment already has numba,
-llvmlite or numpy (a re-install), the build environment is pinned to those versions, since
-numba discards a cache written by another version of itself.
+build requirements (:func:`get_requires_for_build_editable`).  When the target environment
+already has numba, llvmlite or numpy (a re-install), the build environment is pinned to those
+versions where the project's bounds admit them, since numba discards a cache written by another
+version of itself (and flexpin's stamp one written against another numpy).
 
 Set ``FLEXPIN_COMPILE_AT_INSTALL=0`` to skip the compilation and the extra build requirements
 (an offline install whose index lacks their wheels needs it); the first command then compiles
 what it needs, as ``flexpin compile`` does.  A failed compilation never fails the install: it
-prints why (pip shows it with ``-v``), writes the outcome to :data:`MARKER` (which the test suite
-checks), and the kernels are compiled on first use.  The compilation forks its workers, so on
-platforms without ``fork`` it needs the installed package (it then fails and first use compiles).  A regular (non-editable) wheel is built by setuptools alone: its installed files are
-copies, whose cache numba would not find here.
+prints why (pip shows it with ``-v``), writes the outcome to :data:`MARKER` (which the test
+suite checks), and the kernels are compiled on first use.  The compilation forks its workers; on
+platforms without ``fork`` they would not see the unpacked path hook, so there it fails and the
+first use compiles.  A regular (non-editable) wheel is built by setuptools alone: its installed
+files are copies, whose cache numba would not find here.
 """
 
 from __future__ import annotations
