@@ -20,10 +20,9 @@ def pytest_sessionstart(session):
     """A cold numba cache (an edited kernel, or an install with ``FLEXPIN_COMPILE_AT_INSTALL=0``;
     README's editable install compiles the kernels itself, by the same function) is compiled first,
     in two processes at once, as a first ``flexpin reproduce`` does
-    (:func:`flexpin.experiment.warmup.compile_in_two`): about a minute instead of the 150 s the first
-    integrating tests would take in one.  A failure is reported
-    and left to the tests, which then compile what they need themselves."""
-    import concurrent.futures as cf
+    (:func:`flexpin.experiment.warmup.compile_kernels`): about a minute instead of the 150 s the
+    first integrating tests would take in one.  A failure is reported and left to the tests, which
+    then compile what they need themselves."""
     import multiprocessing as mp
     import sys
     import time
@@ -33,10 +32,8 @@ def pytest_sessionstart(session):
     if warmup.step_loop_cached() or "fork" not in mp.get_all_start_methods():
         return
     t0 = time.perf_counter()
-    ctx = mp.get_context("fork")
-    ex, mgr = cf.ProcessPoolExecutor(max_workers=2, mp_context=ctx), ctx.Manager()
     try:
-        halves = warmup.compile_in_two(ex, mgr)
+        halves = warmup.compile_kernels()
         print(
             f"\nconftest: compiled the kernels in two processes in {time.perf_counter() - t0:.0f} s "
             f"(halves {halves[0]:.0f} s, {halves[1]:.0f} s)",
@@ -44,9 +41,6 @@ def pytest_sessionstart(session):
         )
     except Exception as exc:  # (reported; the tests then show what is wrong)
         print(f"\nconftest: the two-process compile failed ({type(exc).__name__}: {exc})", file=sys.stderr)
-    finally:
-        ex.shutdown(wait=True)
-        mgr.shutdown()
 
 
 @pytest.fixture(scope="session")
