@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, SimulationDiverged
 
 
 #: forward-difference step of ∂τ/∂t, ∂ż/∂t, relative to max(1, |t|): the integrators' step, and
@@ -94,7 +94,8 @@ class Controller:
         """
         yv = y.as_vector()
         n = y.theta.size
-        tau0, zd0 = (np.asarray(a, dtype=float) for a in self.output(t, y, z))
+        # (copies: an output that returns its own buffer, refilled by the next call, is fine)
+        tau0, zd0 = (np.array(a, dtype=float) for a in self.output(t, Measurement.from_vector(yv.copy(), n), z))
         z = np.asarray(z, dtype=float)
         ny, nz = yv.size, z.size
         dtau_dy = np.zeros((tau0.size, ny))
@@ -112,7 +113,7 @@ class Controller:
             h = 1e-7 * max(1.0, abs(z[i]))
             zp_ = z.copy()
             zp_[i] += h
-            tp, zp = self.output(t, y, zp_)
+            tp, zp = self.output(t, Measurement.from_vector(yv.copy(), n), zp_)
             dtau_dz[:, i] = (np.asarray(tp) - tau0) / h
             dzd_dz[:, i] = (np.asarray(zp) - zd0) / h
         return dtau_dy, dtau_dz, dzd_dy, dzd_dz
@@ -148,6 +149,13 @@ class TorqueFunction(Controller):
     name = "torque_function"
 
     def __init__(self, fn, jacobian=None):
+        if not callable(fn):
+            raise InputError(f"torque: TorqueFunction needs a callable fn(t, q, v) -> tau, got {type(fn).__name__}")
+        if jacobian is not None and not callable(jacobian):
+            raise InputError(
+                f"torque: the jacobian of a TorqueFunction must be None or a callable jacobian(t, q, v) -> "
+                f"(dtau/dq, dtau/dv), got {type(jacobian).__name__}"
+            )
         self.fn = fn
         self.jacobian_fn = jacobian
 
@@ -160,20 +168,71 @@ class TorqueFunction(Controller):
         return packed(self.fn) if callable(packed) else None
 
 
-def law_array(a, shape: tuple, what: str, who: str, t: float) -> np.ndarray:
+def law_array(a, shape: tuple, what: str, who: str, t: float, finite: bool = True) -> np.ndarray:
     """``a`` (a law's output or a piece of its Jacobian) as a float array of ``shape``.
+
+    ``finite`` False lets NaN and inf through: a law's output at a Rosenbrock stage, a trial
+    point whose non-finite evaluation rejects the step (the caller notes it with
+    :func:`nonfinite_note`, for the message of a run that then fails); a Jacobian, taken at an
+    accepted state, must be finite.
 
     Raises
     ------
     InputError
-        Naming the law (``who``), the quantity and both shapes, when the shapes differ.
+        Naming the law (``who``), the quantity and both shapes, when the shapes differ or ``a`` is
+        not an array of real numbers (a bug in the law: it propagates).
+    SimulationDiverged
+        With ``finite``, when an entry is NaN or inf (the run ends as a failed
+        :class:`~flexpin.Result` naming the law, the quantity and the time).
     """
-    if type(a) is np.ndarray and a.shape == shape and a.dtype == np.float64:
-        return a  # (the common case, without a conversion)
-    a = np.asarray(a, dtype=float)
+    if type(a) is not np.ndarray or a.dtype != np.float64:
+        if np.iscomplexobj(a):
+            raise InputError(
+                f"torque: the {who} returned complex numbers as {what} at t = {t:.6g} s; expected real ones"
+            )
+        try:
+            a = np.asarray(a, dtype=float)
+        except (TypeError, ValueError) as exc:
+            raise InputError(
+                f"torque: the {who} returned {what} that is not an array of numbers at t = {t:.6g} s: "
+                f"{type(a).__name__} {a!r:.60}; expected shape {shape}"
+            ) from exc
     if a.shape != shape:
         raise InputError(f"torque: the {who} returned {what} of shape {np.shape(a)} at t = {t:.6g} s; expected {shape}")
+    if finite and not np.isfinite(a).all():
+        raise SimulationDiverged(nonfinite_note(a, what, who, t), t)
     return a
+
+
+def nonfinite_note(a: np.ndarray, what: str, who: str, t: float) -> str | None:
+    """The words for a law's output ``a`` that is not finite ("the torque function returned a
+    torque that is not finite at t = …"), or None when it is finite."""
+    if np.isfinite(a).all():
+        return None
+    return f"the {who} returned {what} that is not finite at t = {t:.6g} s: {a}"
+
+
+def controller_output(ctrl: Controller, t: float, y: Measurement, z: np.ndarray, n_joints: int, n_states: int):
+    """``ctrl.output(t, y, z)`` checked: (τ, ż) as float arrays of shapes (n_joints,), (n_states,).
+
+    Raises
+    ------
+    InputError
+        When the controller returned anything but a pair, or a piece of the wrong shape.
+    NaN and inf pass (a stage is a trial point: see :func:`law_array`).
+    """
+    who = f"controller {type(ctrl).__name__}"
+    out = ctrl.output(t, y, z)
+    if not isinstance(out, (tuple, list)) or len(out) != 2:
+        got = f"{len(out)} items" if isinstance(out, (tuple, list)) else f"{type(out).__name__}"
+        raise InputError(
+            f"controller: {type(ctrl).__name__}.output returned {got} at t = {t:.6g} s; expected the pair "
+            f"(tau, zdot) of shapes ({n_joints},), ({n_states},)"
+        )
+    return (
+        law_array(out[0], (n_joints,), "a torque", who, t, finite=False),
+        law_array(out[1], (n_states,), "a state rate", who, t, finite=False),
+    )
 
 
 def controller_jacobian(ctrl: Controller, t: float, y: Measurement, z: np.ndarray, n_joints: int, n_states: int):
@@ -186,7 +245,8 @@ def controller_jacobian(ctrl: Controller, t: float, y: Measurement, z: np.ndarra
     InputError
         When the controller returned neither 4 nor 6 items, or a piece of the wrong shape.
     """
-    J = tuple(ctrl.jacobian(t, y, z))
+    J = ctrl.jacobian(t, y, z)
+    J = tuple(J) if isinstance(J, (tuple, list)) else (J,)
     if len(J) not in (4, 6):
         raise InputError(
             f"controller: {type(ctrl).__name__}.jacobian returned {len(J)} items; expected 4 "
@@ -208,7 +268,8 @@ def torque_jacobian(fn: TorqueFunction, t: float, q: np.ndarray, v: np.ndarray, 
     InputError
         When the Jacobian returned neither 2 nor 3 items, or a piece of the wrong shape.
     """
-    J = tuple(fn.jacobian_fn(t, q, v))
+    J = fn.jacobian_fn(t, q, v)
+    J = tuple(J) if isinstance(J, (tuple, list)) else (J,)
     if len(J) not in (2, 3):
         raise InputError(
             f"torque: the Jacobian of the torque function returned {len(J)} items; expected 2 "

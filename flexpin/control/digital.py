@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from .base import Controller, Measurement
+from .base import Controller, Measurement, controller_output, law_array
 
 #: the measured signals noise and quantisation may act on, with their sizes (n = joints)
 SIGNALS = ("theta", "theta_dot", "rho", "rho_dot")
@@ -181,19 +181,17 @@ class SampledLaw:
         """
         y_k = self.measure(y)
         z_k = self.z
-        tau, zdot = self.law.output(t, y_k, z_k)
-        tau = np.asarray(tau, dtype=float)
-        if tau.shape != (self.nj,):
-            raise InputError(
-                f"torque: the controller {type(self.law).__name__} returned a torque of shape {tau.shape} "
-                f"at t = {t:.6g} s; expected ({self.nj},)"
-            )
+        # (checked; a sample is no trial point: a NaN or inf output ends the run, naming the law)
+        tau, zdot = controller_output(self.law, t, y_k, z_k.copy(), self.nj, z_k.size)
+        who = f"controller {type(self.law).__name__}"
+        tau = law_array(tau, (self.nj,), "a torque", who, t)
+        zdot = law_array(zdot, z_k.shape, "a state rate", who, t)
         applied = tau if self.limit is None else np.clip(tau, -self.limit, self.limit)
         self.log_t.append(float(t))
         self.log_command.append(tau.copy())
         self.log_tau.append(applied.copy())
         self.log_z.append(z_k.copy())
-        self.z = z_k + self.T * np.asarray(zdot, dtype=float)
+        self.z = z_k + self.T * zdot
         self.k += 1
         self.tau = applied
         if self.diverged_message is None:

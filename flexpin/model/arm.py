@@ -411,10 +411,12 @@ class FlexibleArm(Potentials, TipFrames):
             Mf = np.triu(Mf) + np.triu(Mf, 1).T
         return self._Tt @ Mf @ self.T
 
-    def _state_terms(self, q: np.ndarray, v: np.ndarray):
+    def _state_terms(self, q: np.ndarray, v: np.ndarray, explain: bool = True):
         """Everything one closed-loop evaluation needs from the plant, in two C++ passes.
 
-        Returns (M, n, ρ, ρ̇) with n = h + D q̇ + K q, so that M q̈ = B τ − n.  The CRBA runs in
+        Returns (M, n, ρ, ρ̇) with n = h + D q̇ + K q, so that M q̈ = B τ − n.  At the 3-2-1 Euler
+        singularity of the tip it raises :class:`SingularityError` explaining it, or with
+        ``explain`` False returns ρ, ρ̇ with NaN angles (M and n are defined there).  The CRBA runs in
         the WORLD convention, which leaves ``data.oMi`` current (the tip placement), and the
         NLE leaves the LOCAL joint velocities ``data.v`` (the tip twist): no separate
         forward-kinematics pass.
@@ -423,7 +425,7 @@ class FlexibleArm(Potentials, TipFrames):
         cd = self._chain
         if cd is not None:
             M, n, rho, rho_dot = K.chain_state_terms(cd, self.stiffness, self.damping, q, v)
-            if rho[4] != rho[4] and np.all(np.isfinite(q)):  # NaN: the kernel's mark of the Euler singularity
+            if explain and rho[4] != rho[4] and np.all(np.isfinite(q)):  # NaN: the kernel's mark of the singularity
                 rho_from_se3(self.tip_placement(q))  # raises SingularityError with the explanation
             return M, n, rho, rho_dot
         m, d, T = self.model, self.data, self.T
@@ -441,7 +443,7 @@ class FlexibleArm(Potentials, TipFrames):
         Mt = pin.updateFramePlacement(m, d, self.ee_id)
         R = np.ascontiguousarray(Mt.rotation)  # (Pinocchio's is column-major: the kernels' type is C)
         rho = K.rho_of(R, Mt.translation)
-        if rho[4] != rho[4]:  # NaN: the kernel's mark of the Euler singularity
+        if explain and rho[4] != rho[4]:  # NaN: the kernel's mark of the Euler singularity
             rho_from_se3(Mt)  # raises SingularityError with the explanation
         return M, n, rho, K.rho_dot_of(rho, R, pin.getFrameVelocity(m, d, self.ee_id, pin.LOCAL).vector)
 

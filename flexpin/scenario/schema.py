@@ -55,6 +55,7 @@ from ..model.beam import Beam, srms_beams
 from ..model.payload import Payload
 from ..model.presets import srms_urdf_path
 from ..model.urdf_tags import read_beam_tags, tagged_links
+from ..sim.run_inputs import output_count
 from . import validate as V
 from .urdf_file import _check_names, _parse_urdf
 
@@ -475,6 +476,7 @@ class Scenario:
             raise InputError(
                 f"integrator.dt_out: {self.integrator.dt_out:g} s is longer than t_final = {self.t_final:g} s"
             )
+        output_count(self.t_final, self.integrator.dt_out, "integrator.dt_out")
         seen = set()
         for c in self.cases:
             n = c.file_name

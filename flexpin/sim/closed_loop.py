@@ -12,12 +12,26 @@ import numpy as np
 import pinocchio as pin
 
 from .._kernels.layouts import EULER_SINGULAR_COS, MU_TIP
-from ..control.base import Controller, Measurement, TorqueFunction, controller_jacobian, torque_jacobian
+from ..control.base import (
+    Controller,
+    Measurement,
+    TorqueFunction,
+    controller_jacobian,
+    controller_output,
+    law_array,
+    nonfinite_note,
+    torque_jacobian,
+)
 from ..control.mu_tip import MuTipController
-from ..errors import InputError, SingularityError
+from ..errors import SingularityError
 from ..model.arm import FlexibleArm
 from .derivatives import _fine_derivatives
 from .python_law import _forward_differences
+
+
+def _own(y: Measurement) -> Measurement:
+    """A copy of y with arrays of its own (what a law gets)."""
+    return Measurement(y.theta.copy(), y.theta_dot.copy(), y.rho.copy(), y.rho_dot.copy())
 
 
 class _ClosedLoop:
@@ -42,6 +56,8 @@ class _ClosedLoop:
         self._plain = isinstance(controller, TorqueFunction)
         self._last = None  # (t, x, M, qdd, tau, zdot, measurement) of the last evaluation
         self._kargs = None  # (plant, K, D, law) once use_compiled() is called
+        #: the last output of the law that was not finite (words for a failed run's message), or None
+        self.nonfinite: str | None = None
 
     def use_compiled(self, law) -> tuple:
         """Evaluate with the compiled closed loop (:mod:`flexpin._kernels.closed_loop`) of the packed
@@ -70,10 +86,27 @@ class _ClosedLoop:
         q, v, _ = self.split(x)
         return self.measurement(q, v)
 
-    def torque(self, t, q, v, z):
+    def _what(self) -> str:
+        return "torque function" if self._plain else f"controller {type(self.ctrl).__name__}"
+
+    def _law(self, t, q, v, z, y: Measurement):
+        """(τ, ż) of the law at (q, q̇, z) with measurement y, checked (:func:`law_array`); the law
+        gets arrays of its own, as on the compiled path, so changing them in place changes neither
+        the state nor the cached evaluation."""
         if self._plain:
-            return np.asarray(self.ctrl.fn(t, q, v), dtype=float), np.zeros(0)
-        return self.ctrl.output(t, self.measurement(q, v), z)
+            tau = law_array(self.ctrl.fn(t, q.copy(), v.copy()), (self.nj,), "a torque", self._what(), t, finite=False)
+            zdot = np.zeros(0)
+        else:
+            tau, zdot = controller_output(self.ctrl, t, _own(y), z.copy(), self.nj, self.nz)
+        # (a stage's non-finite output rejects the step; if the run then fails, its message says why)
+        for a, what in ((tau, "a torque"), (zdot, "a state rate")):
+            note = nonfinite_note(a, what, self._what(), t)
+            if note is not None:
+                self.nonfinite = note
+        return tau, zdot
+
+    def torque(self, t, q, v, z):
+        return self._law(t, q, v, z, None if self._plain else self.measurement(q, v))
 
     def _evaluate(self, t, x):
         """(M, q̈, τ, ż, y): one plant evaluation and one controller output."""
@@ -86,19 +119,11 @@ class _ClosedLoop:
                 return M, qdd, tau, zdot, y
             # not finite: the Python path explains an Euler singularity (or returns the same NaN)
         q, v, z = self.split(x)
-        M, nvec, rho, rho_dot = self.arm._state_terms(q, v)
+        # (a torque function does not see the tip angles: NaN where they are undefined, as compiled)
+        M, nvec, rho, rho_dot = self.arm._state_terms(q, v, explain=not self._plain)
         nj = self.nj
         y = Measurement(q[:nj].copy(), v[:nj].copy(), rho, rho_dot)
-        if self._plain:
-            tau, zdot = np.asarray(self.ctrl.fn(t, q, v), dtype=float), np.zeros(0)
-        else:
-            tau, zdot = self.ctrl.output(t, y, z)
-        if tau.shape != (nj,):
-            what = "torque function" if self._plain else f"controller {type(self.ctrl).__name__}"
-            raise InputError(
-                f"torque: the {what} returned an array of shape {np.shape(tau)} at t = {t:.6g} s; "
-                f"expected ({nj},), one torque per joint"
-            )
+        tau, zdot = self._law(t, q, v, z, y)
         qdd = self.arm._kernels.accel(M, nvec, tau)
         self._last = (t, x.copy(), M, qdd, tau, zdot, y)  # a copy: callers may reuse x
         return M, qdd, tau, zdot, y
@@ -146,12 +171,12 @@ class _ClosedLoop:
             dzq = dzv = np.zeros((0, n))
             dzz = np.zeros((0, 0))
             if dtau_dt is None:
-                dtau_dt = (np.asarray(self.ctrl.fn(t + dt, q, v), dtype=float) - tau) / dt
+                dtau_dt = (self._law(t + dt, q, v, z, y)[0] - tau) / dt
             dzdt = np.zeros(0)
         else:
-            dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, y, z, nj, zdot.size)
+            dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, _own(y), z.copy(), nj, zdot.size)
             if time is None:
-                tau1, zdot1 = self.ctrl.output(t + dt, y, z)
+                tau1, zdot1 = self._law(t + dt, q, v, z, y)
                 time = ((tau1 - tau) / dt, (zdot1 - zdot) / dt)
             dtau_dt, dzdt = time
         # RNEA derivatives at (q, q̇, q̈); the pass also leaves the tip-velocity derivatives
@@ -243,8 +268,8 @@ class _ClosedLoop:
         matrix)."""
         fn = self.ctrl.fn
         if self.ctrl.jacobian_fn is not None:
-            dq, dv, dtau_dt = torque_jacobian(self.ctrl, t, q, v, self.nj)
+            dq, dv, dtau_dt = torque_jacobian(self.ctrl, t, q.copy(), v.copy(), self.nj)
             return dq, dv, np.zeros((self.nj, 0)), dtau_dt
-        tau0 = np.asarray(fn(t, q, v), dtype=float)
+        tau0 = law_array(fn(t, q.copy(), v.copy()), (self.nj,), "a torque", "torque function", t)
         dq, dv = _forward_differences(fn, t, q, v, tau0)
         return dq, dv, np.zeros((self.nj, 0)), None

@@ -40,6 +40,7 @@ from ..model.arm import FlexibleArm
 from .integrators import TABLEAUS, start_solver
 from .result import Result
 from .tip_output import tip_quaternions
+from .run_inputs import check_callbacks, check_elastic_bound, check_max_step, check_rtol, output_times
 from .tolerances import default_atol
 
 _NAMES = ("theta", "theta_dot", "theta_ddot")
@@ -142,19 +143,7 @@ class _PrescribedElastic:
         (compiled chain kernels for a serial chain, else the fine Pinocchio model).  Where the tip
         is at the 3-2-1 Euler singularity (which that method refuses) the same M and n with NaN
         ρ, ρ̇: the tip angles are outputs here, and the prescribed motion is defined there."""
-        arm = self.arm
-        try:
-            return arm._state_terms(q, v)
-        except SingularityError:
-            pass
-        cd = arm._chain
-        if cd is not None:
-            M, n, _, _ = arm._kernels.chain_state_terms(cd, self._K, self._D, q, v)
-        else:
-            qf = arm.T @ q
-            M = arm._mass(qf)
-            n = arm._Tt @ pin.nonLinearEffects(arm.model, arm.data, qf, arm.T @ v) + self._K @ q + self._D @ v
-        return M, n, np.full(6, np.nan), np.full(6, np.nan)
+        return self.arm._state_terms(q, v, explain=False)
 
     def _state(self, t: float, y: np.ndarray, finite: bool = True):
         th, thd, thdd = self.joint(t, finite)
@@ -364,17 +353,17 @@ def simulate_prescribed(
         raise InputError(f"arm: expected a flexpin.FlexibleArm, got {type(arm).__name__}")
     t_final = positive(t_final, "t_final")
     dt_out = positive(dt_out, "dt_out")
+    rtol, max_step = check_rtol(rtol), check_max_step(max_step)
+    meta = check_callbacks(progress, meta)
+    t_out = output_times(t_final, dt_out)
     if method not in TABLEAUS and method != "radau":
         raise InputError(f"method: must be one of {sorted(TABLEAUS) + ['radau']}, got {method!r}")
     sysf = _PrescribedElastic(arm, joint_path(path))
     n, nj, ne = arm.nq, arm.n_joints, arm.n_modes
     th0, thd0, _ = sysf.joint(0.0)
     y0 = np.concatenate([_initial(q0, n, nj, "q0", th0, "theta"), _initial(v0, n, nj, "v0", thd0, "theta_dot")])
-    if elastic_bound is None:
-        elastic_bound = 0.25 * min([lk.beam.length for lk in arm.links], default=1.0)
+    elastic_bound = check_elastic_bound(elastic_bound, arm)
     atol = _elastic_atol(atol, rtol, arm)
-    t_out = np.arange(0.0, t_final + 0.5 * dt_out, dt_out)
-    t_out = t_out[t_out <= t_final + 1e-12]
     # the path at every output time first: a bad path is an InputError before anything runs (a
     # path that raises another flexpin error, e.g. a SingularityError, fails the run there instead)
     n_ok, path_error = len(t_out), None

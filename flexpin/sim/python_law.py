@@ -40,7 +40,9 @@ from ..control.base import (
     Measurement,
     TorqueFunction,
     controller_jacobian,
+    controller_output,
     law_array,
+    nonfinite_note,
     torque_jacobian,
 )
 from ..control.digital import SampledLaw
@@ -84,6 +86,8 @@ class PythonLaw:
         self.error: BaseException | None = None
         #: (samples, last good time, counters) of a run the law stopped, for its failed Result
         self.partial = None
+        #: the last output of the law that was not finite (words for a failed run's message), or None
+        self.nonfinite: str | None = None
 
     # ------------------------------------------------------------------ the packed law
     def law_data(self) -> LawData:
@@ -152,10 +156,17 @@ class PythonLaw:
         """(τ, ż) of the law, shape-checked."""
         nj, nz = self.nj, self.nz
         if self.plain:
-            tau = self.ctrl.fn(t, q, v)
-            return self._checked(tau, (nj,), "a torque", t), np.zeros(0)
-        tau, zdot = self.ctrl.output(t, self._measurement(q, v, rho, rho_dot), z)
-        return self._checked(tau, (nj,), "a torque", t), self._checked(zdot, (nz,), "a state rate", t)
+            tau = law_array(self.ctrl.fn(t, q, v), (nj,), "a torque", self._what(), t, finite=False)
+            return self._noted(tau, "a torque", t), np.zeros(0)
+        tau, zdot = controller_output(self.ctrl, t, self._measurement(q, v, rho, rho_dot), z, nj, nz)
+        return self._noted(tau, "a torque", t), self._noted(zdot, "a state rate", t)
+
+    def _noted(self, a: np.ndarray, what: str, t: float) -> np.ndarray:
+        # (a stage's non-finite output rejects the step; if the run then fails, its message says why)
+        note = nonfinite_note(a, what, self._what(), t)
+        if note is not None:
+            self.nonfinite = note
+        return a
 
     def jacobian(self, t, q, v, z, rho, rho_dot) -> np.ndarray:
         """The rows [τ; ż] of the law's Jacobian (columns as ``LawData.cb_jac``), with ∂/∂t by a
@@ -168,11 +179,11 @@ class PythonLaw:
             fn = self.ctrl
             dtau_dt = None
             if fn.jacobian_fn is not None:
-                out[:, :n], out[:, n : 2 * n], dtau_dt = torque_jacobian(fn, t, q, v, nj)
+                out[:, :n], out[:, n : 2 * n], dtau_dt = torque_jacobian(fn, t, q.copy(), v.copy(), nj)
             else:
                 out[:, :n], out[:, n : 2 * n] = _forward_differences(fn.fn, t, q, v, tau)
             if dtau_dt is None:
-                tau1 = self._checked(fn.fn(t + dt, q, v), (nj,), "a torque", t)
+                tau1 = self._checked(fn.fn(t + dt, q.copy(), v.copy()), (nj,), "a torque", t + dt)
                 dtau_dt = (tau1 - tau) / dt
             out[:, 2 * n] = dtau_dt
             return out
@@ -190,18 +201,19 @@ class PythonLaw:
 
 def _forward_differences(fn, t, q, v, tau0):
     """∂τ/∂q, ∂τ/∂q̇ of a torque function by forward differences from τ0 = fn(t, q, v) (2 n calls,
-    steps 1e-7·max(1, |x_i|); each call gets arrays of its own)."""
+    steps 1e-7·max(1, |x_i|); each call gets arrays of its own, so a function that changes its
+    arguments in place changes neither q, v nor the other calls' points)."""
     n = q.size
     h = 1e-7 * np.maximum(1.0, np.abs(np.concatenate([q, v])))
     J = np.empty((tau0.size, 2 * n))
     for i in range(n):
         qp = q.copy()
         qp[i] += h[i]
-        J[:, i] = fn(t, qp, v)
+        J[:, i] = fn(t, qp, v.copy())
     for i in range(n):
         vp = v.copy()
         vp[i] += h[n + i]
-        J[:, n + i] = fn(t, q, vp)
+        J[:, n + i] = fn(t, q.copy(), vp)
     J -= tau0[:, None]
     J /= h
     return J[:, :n], J[:, n:]

@@ -26,8 +26,36 @@ from .digital import digital_loop, final_sample, held_plant_law, integrate_sampl
 from .python_law import pack_python_law
 from .prescribed import simulate_prescribed
 from .result import Result
+from .run_inputs import (
+    check_arm,
+    check_atol,
+    check_callbacks,
+    check_elastic_bound,
+    check_max_step,
+    check_rtol,
+    initial_state,
+    output_times,
+)
 from .tip_output import tip_quaternions
 from .tolerances import default_atol
+
+
+#: what ends a run on the Python path as a failed Result (an InputError is re-raised first): a
+#: flexpin error in the law or the plant (the Euler singularity, a law's own SimulationDiverged, a
+#: non-finite law output), a singular matrix, a collapsed or stalled step size
+_RUN_FAILURES = (np.linalg.LinAlgError, FloatingPointError, FlexpinError)
+
+
+def _failure(loop: _ClosedLoop, t: float, x: np.ndarray, exc: BaseException) -> str:
+    """The message of a run that failed at (t, x) with ``exc``: the Euler singularity explained
+    when the run stopped near it."""
+    why = None
+    if not isinstance(exc, SingularityError):
+        try:
+            why = loop.euler_explanation(t, x, STALL_NEAR_EULER)
+        except FlexpinError:  # (the law raises there again: its own message explains the run)
+            why = None
+    return f"integrator failed at t = {t:.6g} s: {why or exc}"
 
 
 def _as_controller(torque) -> Controller:
@@ -148,29 +176,32 @@ def simulate(
             method,
             torque=torque,
         )
+    arm = check_arm(arm)
     t_final = positive(t_final, "t_final")
     dt_out = positive(dt_out, "dt_out")
+    rtol, max_step = check_rtol(rtol), check_max_step(max_step)
+    meta = check_callbacks(progress, meta)
+    t_out = output_times(t_final, dt_out)
     n = arm.nq
     q0 = np.zeros(n) if q0 is None else vector(q0, n, "q0")
     v0 = np.zeros(n) if v0 is None else vector(v0, n, "v0")
     ctrl = _as_controller(torque)
+    initial_state(ctrl)  # (checked before a digital loop wraps the law)
     digital = digital_loop(digital, control_rate)
     sampled = None
     if digital is not None:  # the plant sees the held torque; the law runs at the samples
         sampled, ctrl = held_plant_law(ctrl, digital, arm.n_joints, n)
     loop = _ClosedLoop(arm, ctrl)
-    z0 = np.asarray(ctrl.initial_state(), dtype=float)
+    z0 = initial_state(ctrl)
     x0 = np.concatenate([q0, v0, z0])
-    if elastic_bound is None:
-        elastic_bound = 0.25 * min([lk.beam.length for lk in arm.links], default=1.0)
+    elastic_bound = check_elastic_bound(elastic_bound, arm)
+    atol = check_atol(atol, x0.size)
     # the energy norm measures the error estimate after the method's damping (undamped ripple the
     # L-stable method leaves unresolved does not set the step size); the unit norm and an explicit
     # atol measure the estimate itself, as the paper's runs always have
     filter_error = atol is None or (isinstance(atol, str) and atol == "energy")
     if atol is None or isinstance(atol, str):
         atol = default_atol(arm, rtol, z0, "energy" if atol is None else atol)
-    t_out = np.arange(0.0, t_final + 0.5 * dt_out, dt_out)
-    t_out = t_out[t_out <= t_final + 1e-12]
     xs = [x0]
     status, message = "ok", ""
     wall0 = time.perf_counter()
@@ -199,7 +230,12 @@ def simulate(
         )
         xs = list(X)
     elif method in TABLEAUS or method == "radau":
-        solver, dense_of = start_solver(loop, x0, t_final, method, rtol, atol, max_step, filter_error)
+        try:  # (the start evaluates the law and its Jacobian at t = 0)
+            solver, dense_of = start_solver(loop, x0, t_final, method, rtol, atol, max_step, filter_error)
+        except InputError:
+            raise
+        except _RUN_FAILURES as exc:
+            solver, status, message = None, "failed", _failure(loop, 0.0, x0, exc)
     else:
         raise InputError(f"method: must be one of {sorted(TABLEAUS) + ['radau']}, got {method!r}")
     k = 1
@@ -207,20 +243,13 @@ def simulate(
     python_loop = law is None and sampled is None
     if python_loop:
         t_good = 0.0
-    while python_loop and k < len(t_out):
+    while python_loop and solver is not None and k < len(t_out):
         try:
             msg = solver.step()
         except InputError:
             raise  # bad input (e.g. a torque of the wrong shape): an error, not a failed run
-        except (np.linalg.LinAlgError, FloatingPointError, FlexpinError) as exc:
-            # a flexpin error in the law or the plant (the Euler singularity, a law's own
-            # SimulationDiverged), a singular matrix, a collapsed or stalled step size: a failed run
-            why = (
-                None
-                if isinstance(exc, SingularityError)
-                else loop.euler_explanation(solver.t, solver.y, STALL_NEAR_EULER)
-            )
-            status, message = "failed", f"integrator failed at t = {solver.t:.6g} s: {why or exc}"
+        except _RUN_FAILURES as exc:
+            status, message = "failed", _failure(loop, solver.t, solver.y, exc)
             break
         if solver.status == "failed":
             status, message = "failed", f"integrator failed at t = {solver.t:.6g} s: {msg}"
@@ -234,7 +263,13 @@ def simulate(
         elif arm.n_modes and np.abs(q[arm.n_joints :]).max() > elastic_bound:
             why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
         elif not isinstance(ctrl, TorqueFunction):
-            why = ctrl.diverged(solver.t, loop.measurement_of(solver.t, x), z)
+            try:
+                why = ctrl.diverged(solver.t, loop.measurement_of(solver.t, x), z)
+            except InputError:
+                raise
+            except FlexpinError as exc:  # (as a law's output: a failed run with its message)
+                status, message = "failed", _failure(loop, solver.t, x, exc)
+                break
         if why is not None:
             # keep the data up to the last good step: the diverged step contributes no samples
             status, message = "diverged", f"diverged at t = {solver.t:.4g} s: {why}"
@@ -249,6 +284,9 @@ def simulate(
         if solver.status == "finished":
             break
     wall = time.perf_counter() - wall0
+    nonfinite = python_law.nonfinite if python_law is not None else loop.nonfinite
+    if status == "failed" and nonfinite is not None and "that is not finite at t =" not in message:
+        message = f"{message}; {nonfinite}"  # (why the step size collapsed)
     X = np.array(xs)
     T = t_out[: len(X)]
     Q, V, Z = X[:, :n], X[:, n : 2 * n], X[:, 2 * n :]
@@ -273,11 +311,8 @@ def simulate(
         except SingularityError:
             rho, rho_dot = arm._tip_state_at_singularity(qi, vi)
         try:
-            tau = (
-                np.asarray(ctrl.fn(ti, qi, vi), dtype=float)
-                if loop._plain
-                else ctrl.output(ti, Measurement(qi[:nj].copy(), vi[:nj].copy(), rho, rho_dot), zi)[0]
-            )
+            # (the law gets arrays of its own: changing them changes nothing of the Result)
+            tau = loop._law(ti, qi, vi, zi, Measurement(qi[:nj].copy(), vi[:nj].copy(), rho, rho_dot))[0]
         except FlexpinError:
             tau = np.full(nj, np.nan)
         taus.append(tau)
@@ -304,7 +339,7 @@ def simulate(
             stats.update(control_rate=digital.rate, n_samples=len(sampled.log_t))
             meta = dict(meta or {}, digital=digital.to_dict())
     else:
-        nlu = solver.stats.nlu if rosenbrock else int(getattr(solver, "nlu", 0))
+        nlu = solver.stats.nlu if rosenbrock and solver is not None else int(getattr(solver, "nlu", 0))
         stats = dict(
             method=method,
             rtol=rtol,
@@ -316,7 +351,7 @@ def simulate(
             compiled=law is not None,
         )
         if rosenbrock:
-            stats["n_rejected"] = solver.stats.n_rejected
+            stats["n_rejected"] = solver.stats.n_rejected if solver is not None else 0
     rho_all = np.array(rhos).reshape(len(T), 6)
     res = Result(
         T,
