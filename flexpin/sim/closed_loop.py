@@ -100,9 +100,10 @@ class _ClosedLoop:
             tau, zdot = controller_output(self.ctrl, t, _own(y), z.copy(), self.nj, self.nz)
         # (a stage's non-finite output rejects the step; if the run then fails, its message says why)
         for a, what in ((tau, "a torque"), (zdot, "a state rate")):
-            note = nonfinite_note(a, what, self._what(), t)
-            if note is not None:
-                self.nonfinite = note
+            d = a.dot(a)  # (NaN or inf when an entry is, or above 1e154: nonfinite_note then decides)
+            if d - d != 0.0:
+                note = nonfinite_note(a, what, self._what(), t)
+                self.nonfinite = note or self.nonfinite
         return tau, zdot
 
     def torque(self, t, q, v, z):

@@ -162,10 +162,13 @@ class PythonLaw:
         return self._noted(tau, "a torque", t), self._noted(zdot, "a state rate", t)
 
     def _noted(self, a: np.ndarray, what: str, t: float) -> np.ndarray:
-        # (a stage's non-finite output rejects the step; if the run then fails, its message says why)
-        note = nonfinite_note(a, what, self._what(), t)
-        if note is not None:
-            self.nonfinite = note
+        # (a stage's non-finite output rejects the step; if the run then fails, its message says
+        # why.  a·a is NaN or inf when an entry is, or above 1e154: nonfinite_note then decides)
+        d = a.dot(a)
+        if d - d != 0.0:
+            note = nonfinite_note(a, what, self._what(), t)
+            if note is not None:
+                self.nonfinite = note
         return a
 
     def jacobian(self, t, q, v, z, rho, rho_dot) -> np.ndarray:
@@ -206,14 +209,15 @@ def _forward_differences(fn, t, q, v, tau0):
     n = q.size
     h = 1e-7 * np.maximum(1.0, np.abs(np.concatenate([q, v])))
     J = np.empty((tau0.size, 2 * n))
-    for i in range(n):
-        qp = q.copy()
-        qp[i] += h[i]
-        J[:, i] = fn(t, qp, v.copy())
-    for i in range(n):
-        vp = v.copy()
-        vp[i] += h[n + i]
-        J[:, n + i] = fn(t, q.copy(), vp)
+    # the points as rows of four blocks: every call gets rows of its own (cheaper than copies)
+    i = np.arange(n)
+    Qp, Vp, Q, V = np.tile(q, (n, 1)), np.tile(v, (n, 1)), np.tile(q, (n, 1)), np.tile(v, (n, 1))
+    Qp[i, i] += h[:n]
+    Vp[i, i] += h[n:]
+    for k in range(n):
+        J[:, k] = fn(t, Qp[k], V[k])
+    for k in range(n):
+        J[:, n + k] = fn(t, Q[k], Vp[k])
     J -= tau0[:, None]
     J /= h
     return J[:, :n], J[:, n:]
