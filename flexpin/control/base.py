@@ -212,6 +212,19 @@ def nonfinite_note(a: np.ndarray, what: str, who: str, t: float) -> str | None:
     return f"the {who} returned {what} that is not finite at t = {t:.6g} s: {a}"
 
 
+def output_pair(ctrl: Controller, out, t: float, n_joints: int, n_states: int):
+    """``out``, what ``ctrl.output`` returned, if it is a pair (τ, ż); else an InputError."""
+    if type(out) is tuple and len(out) == 2:
+        return out
+    if not isinstance(out, (tuple, list)) or len(out) != 2:
+        got = f"{len(out)} items" if isinstance(out, (tuple, list)) else f"{type(out).__name__}"
+        raise InputError(
+            f"controller: {type(ctrl).__name__}.output returned {got} at t = {t:.6g} s; expected the pair "
+            f"(tau, zdot) of shapes ({n_joints},), ({n_states},)"
+        )
+    return out
+
+
 def controller_output(ctrl: Controller, t: float, y: Measurement, z: np.ndarray, n_joints: int, n_states: int):
     """``ctrl.output(t, y, z)`` checked: (τ, ż) as float arrays of shapes (n_joints,), (n_states,).
 
@@ -222,13 +235,7 @@ def controller_output(ctrl: Controller, t: float, y: Measurement, z: np.ndarray,
     NaN and inf pass (a stage is a trial point: see :func:`law_array`).
     """
     who = f"controller {type(ctrl).__name__}"
-    out = ctrl.output(t, y, z)
-    if not isinstance(out, (tuple, list)) or len(out) != 2:
-        got = f"{len(out)} items" if isinstance(out, (tuple, list)) else f"{type(out).__name__}"
-        raise InputError(
-            f"controller: {type(ctrl).__name__}.output returned {got} at t = {t:.6g} s; expected the pair "
-            f"(tau, zdot) of shapes ({n_joints},), ({n_states},)"
-        )
+    out = output_pair(ctrl, ctrl.output(t, y, z), t, n_joints, n_states)
     return (
         law_array(out[0], (n_joints,), "a torque", who, t, finite=False),
         law_array(out[1], (n_states,), "a state rate", who, t, finite=False),

@@ -40,7 +40,7 @@ from ..control.base import (
     Measurement,
     TorqueFunction,
     controller_jacobian,
-    controller_output,
+    output_pair,
     law_array,
     nonfinite_note,
     torque_jacobian,
@@ -88,6 +88,7 @@ class PythonLaw:
         self.partial = None
         #: the last output of the law that was not finite (words for a failed run's message), or None
         self.nonfinite: str | None = None
+        self._who = self._what()  # (the law's name in messages, formed once)
 
     # ------------------------------------------------------------------ the packed law
     def law_data(self) -> LawData:
@@ -150,26 +151,23 @@ class PythonLaw:
         return "torque function" if self.plain else f"controller {type(self.ctrl).__name__}"
 
     def _checked(self, a, shape, what: str, t: float) -> np.ndarray:
-        return law_array(a, shape, what, self._what(), t)
+        return law_array(a, shape, what, self._who, t)
 
     def output(self, t, q, v, z, rho, rho_dot):
-        """(τ, ż) of the law, shape-checked."""
-        nj, nz = self.nj, self.nz
+        """(τ, ż) of the law, checked (:func:`~flexpin.control.base.law_array`; NaN and inf pass,
+        noted for the message of a run that then fails)."""
+        nj, nz, who = self.nj, self.nz, self._who
         if self.plain:
-            tau = law_array(self.ctrl.fn(t, q, v), (nj,), "a torque", self._what(), t, finite=False)
-            return self._noted(tau, "a torque", t), np.zeros(0)
-        tau, zdot = controller_output(self.ctrl, t, self._measurement(q, v, rho, rho_dot), z, nj, nz)
-        return self._noted(tau, "a torque", t), self._noted(zdot, "a state rate", t)
-
-    def _noted(self, a: np.ndarray, what: str, t: float) -> np.ndarray:
-        # (a stage's non-finite output rejects the step; if the run then fails, its message says
-        # why.  a·a is NaN or inf when an entry is, or above 1e154: nonfinite_note then decides)
-        d = a.dot(a)
+            tau, zdot = law_array(self.ctrl.fn(t, q, v), (nj,), "a torque", who, t, False), _NO_STATES
+        else:
+            out = output_pair(self.ctrl, self.ctrl.output(t, self._measurement(q, v, rho, rho_dot), z), t, nj, nz)
+            tau = law_array(out[0], (nj,), "a torque", who, t, False)
+            zdot = law_array(out[1], (nz,), "a state rate", who, t, False)
+        # a·a is NaN or inf when an entry is (or above 1e154: nonfinite_note then decides)
+        d = tau.dot(tau) + zdot.dot(zdot) if nz else tau.dot(tau)
         if d - d != 0.0:
-            note = nonfinite_note(a, what, self._what(), t)
-            if note is not None:
-                self.nonfinite = note
-        return a
+            self.nonfinite = nonfinite_note(tau, "a torque", who, t) or nonfinite_note(zdot, "a state rate", who, t)
+        return tau, zdot
 
     def jacobian(self, t, q, v, z, rho, rho_dot) -> np.ndarray:
         """The rows [τ; ż] of the law's Jacobian (columns as ``LawData.cb_jac``), with ∂/∂t by a
@@ -202,22 +200,24 @@ class PythonLaw:
         return out
 
 
+_NO_STATES = np.zeros(0)
+_NO_STATES.flags.writeable = False  # (shared by every output of a law without states)
+
+
 def _forward_differences(fn, t, q, v, tau0):
     """∂τ/∂q, ∂τ/∂q̇ of a torque function by forward differences from τ0 = fn(t, q, v) (2 n calls,
     steps 1e-7·max(1, |x_i|); each call gets arrays of its own, so a function that changes its
     arguments in place changes neither q, v nor the other calls' points)."""
     n = q.size
-    h = 1e-7 * np.maximum(1.0, np.abs(np.concatenate([q, v])))
+    x = np.concatenate([q, v])
+    h = 1e-7 * np.maximum(1.0, np.abs(x))
     J = np.empty((tau0.size, 2 * n))
-    # the points as rows of four blocks: every call gets rows of its own (cheaper than copies)
-    i = np.arange(n)
-    Qp, Vp, Q, V = np.tile(q, (n, 1)), np.tile(v, (n, 1)), np.tile(q, (n, 1)), np.tile(v, (n, 1))
-    Qp[i, i] += h[:n]
-    Vp[i, i] += h[n:]
-    for k in range(n):
-        J[:, k] = fn(t, Qp[k], V[k])
-    for k in range(n):
-        J[:, n + k] = fn(t, Q[k], Vp[k])
+    # the 2n points as the rows of one block, row k moved in entry k: every call gets the two
+    # halves of a row of its own (5 us a Jacobian more than shared arrays; two copies a call: 23 us)
+    X = np.tile(x, (2 * n, 1))
+    X.flat[:: 2 * n + 1] += h
+    for k, row in enumerate(X):
+        J[:, k] = fn(t, row[:n], row[n:])
     J -= tau0[:, None]
     J /= h
     return J[:, :n], J[:, n:]
