@@ -67,8 +67,15 @@ class Controller:
       differences: 1 + 2 n_joints + 12 + n_states calls of :meth:`output`.  ∂/∂t is a forward
       difference of :meth:`output` (one more call per step) unless :meth:`jacobian` returns it
       too, as a fifth and sixth item (∂τ/∂t, ∂ż/∂t).
-    * A :class:`~flexpin.errors.FlexpinError` raised by either ends the run as a failed
-      :class:`~flexpin.Result` with its message; any other exception (a bug) propagates.
+    * A :class:`~flexpin.errors.FlexpinError` raised by :meth:`output`, :meth:`jacobian` or
+      :meth:`diverged` (at t = 0 too) ends the run as a failed :class:`~flexpin.Result` with its
+      message; an :class:`~flexpin.errors.InputError` and any other exception (a bug) propagate.
+      An output of the wrong shape, or not a pair (τ, ż), is an InputError.
+    * A NaN or inf output rejects its stage's step, as any non-finite evaluation does (a stage is
+      a trial point); if the run then fails, its message names the output.  A non-finite
+      Jacobian (or ∂/∂t point) ends the run at once.
+    * Every call gets arrays of its own (y's and z's): changing them in place changes nothing
+      else.
     """
 
     #: Number of internal states z.
@@ -95,8 +102,8 @@ class Controller:
         yv = y.as_vector()
         n = y.theta.size
         # (copies: an output that returns its own buffer, refilled by the next call, is fine)
-        tau0, zd0 = (np.array(a, dtype=float) for a in self.output(t, Measurement.from_vector(yv.copy(), n), z))
-        z = np.asarray(z, dtype=float)
+        z = np.array(z, dtype=float)  # (every call gets a z of its own too)
+        tau0, zd0 = (np.array(a, dtype=float) for a in self.output(t, Measurement.from_vector(yv.copy(), n), z.copy()))
         ny, nz = yv.size, z.size
         dtau_dy = np.zeros((tau0.size, ny))
         dzd_dy = np.zeros((zd0.size, ny))
@@ -104,7 +111,7 @@ class Controller:
             h = 1e-7 * max(1.0, abs(yv[i]))
             yp = yv.copy()
             yp[i] += h
-            tp, zp = self.output(t, Measurement.from_vector(yp, n), z)
+            tp, zp = self.output(t, Measurement.from_vector(yp, n), z.copy())
             dtau_dy[:, i] = (np.asarray(tp) - tau0) / h
             dzd_dy[:, i] = (np.asarray(zp) - zd0) / h
         dtau_dz = np.zeros((tau0.size, nz))
@@ -186,17 +193,19 @@ def law_array(a, shape: tuple, what: str, who: str, t: float, finite: bool = Tru
         :class:`~flexpin.Result` naming the law, the quantity and the time).
     """
     if type(a) is not np.ndarray or a.dtype != np.float64:
-        if np.iscomplexobj(a):
-            raise InputError(
-                f"torque: the {who} returned complex numbers as {what} at t = {t:.6g} s; expected real ones"
-            )
         try:
-            a = np.asarray(a, dtype=float)
-        except (TypeError, ValueError) as exc:
+            complex_ = np.iscomplexobj(a)
+            if not complex_:
+                a = np.asarray(a, dtype=float)
+        except (TypeError, ValueError) as exc:  # (a dict, strings, a ragged list, …)
             raise InputError(
                 f"torque: the {who} returned {what} that is not an array of numbers at t = {t:.6g} s: "
                 f"{type(a).__name__} {a!r:.60}; expected shape {shape}"
             ) from exc
+        if complex_:
+            raise InputError(
+                f"torque: the {who} returned complex numbers as {what} at t = {t:.6g} s; expected real ones"
+            )
     if a.shape != shape:
         raise InputError(f"torque: the {who} returned {what} of shape {np.shape(a)} at t = {t:.6g} s; expected {shape}")
     if finite and not np.isfinite(a).all():
@@ -204,12 +213,27 @@ def law_array(a, shape: tuple, what: str, who: str, t: float, finite: bool = Tru
     return a
 
 
+def finite_law_array(a: np.ndarray, what: str, who: str, t: float) -> np.ndarray:
+    """``a`` (already checked by :func:`law_array`) if it is finite, else :class:`SimulationDiverged`
+    naming it: for the points of a Jacobian (forward differences, the ∂/∂t point), which are
+    taken at an accepted state."""
+    if not np.isfinite(a).all():
+        raise SimulationDiverged(nonfinite_note(a, what, who, t), t)
+    return a
+
+
 def nonfinite_note(a: np.ndarray, what: str, who: str, t: float) -> str | None:
     """The words for a law's output ``a`` that is not finite ("the torque function returned a
     torque that is not finite at t = …"), or None when it is finite."""
-    if np.isfinite(a).all():
+    bad = ~np.isfinite(a)
+    if not bad.any():
         return None
-    return f"the {who} returned {what} that is not finite at t = {t:.6g} s: {a}"
+    if a.ndim == 1 and a.size <= 12:
+        where = np.array2string(a, precision=4)
+    else:  # (a Jacobian: where, not the whole matrix)
+        first = tuple(int(i) for i in np.argwhere(bad)[0])
+        where = f"{int(bad.sum())} of its {a.size} entries (the first at index {first}, shape {a.shape})"
+    return f"the {who} returned {what} that is not finite at t = {t:.6g} s: {where}"
 
 
 def output_pair(ctrl: Controller, out, t: float, n_joints: int, n_states: int):
@@ -251,6 +275,8 @@ def controller_jacobian(ctrl: Controller, t: float, y: Measurement, z: np.ndarra
     ------
     InputError
         When the controller returned neither 4 nor 6 items, or a piece of the wrong shape.
+    SimulationDiverged
+        When a piece is not finite.
     """
     J = ctrl.jacobian(t, y, z)
     J = tuple(J) if isinstance(J, (tuple, list)) else (J,)
@@ -274,6 +300,8 @@ def torque_jacobian(fn: TorqueFunction, t: float, q: np.ndarray, v: np.ndarray, 
     ------
     InputError
         When the Jacobian returned neither 2 nor 3 items, or a piece of the wrong shape.
+    SimulationDiverged
+        When a piece is not finite.
     """
     J = fn.jacobian_fn(t, q, v)
     J = tuple(J) if isinstance(J, (tuple, list)) else (J,)

@@ -200,8 +200,13 @@ class SampledLaw:
 
     def held(self, ts) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The zero-order-hold values at times ``ts``: (applied τ, commanded τ, z, saturated),
-        each row the last sample at or before that time."""
+        each row the last sample at or before that time; NaN (not saturated) before the first
+        sample, and everywhere when the law failed at its first sample."""
         tk = np.asarray(self.log_t)
+        if tk.size == 0:
+            m = np.size(ts)
+            nan = np.full((m, self.nj), np.nan)
+            return nan, nan.copy(), np.full((m, self.z.size), np.nan), np.zeros((m, self.nj), dtype=bool)
         idx = np.clip(np.searchsorted(tk, np.asarray(ts) + 1e-12, side="right") - 1, 0, len(tk) - 1)
         tau = np.asarray(self.log_tau)[idx]
         cmd = np.asarray(self.log_command)[idx]

@@ -1,7 +1,7 @@
 """RMS and maximum tip errors per case, ratios between the laws, and the paper's claims checked.
 
-RMS values are taken over every output sample of a run, 0 ≤ t ≤ t_end (uniform spacing
-``dt_out``), per coordinate of ρ̃ = ρ − ρ_d and of ρ̃̇ = ρ̇ − ρ̇_d (angle errors wrapped to
+RMS values are taken over every output sample of a run, 0 ≤ t ≤ t_end (spacing ``dt_out``;
+the last interval shorter when dt_out does not divide t_final: the mean of the samples), per coordinate of ρ̃ = ρ − ρ_d and of ρ̃̇ = ρ̇ − ρ̇_d (angle errors wrapped to
 (−π, π]).
 """
 

@@ -18,6 +18,7 @@ from ..control.base import (
     TorqueFunction,
     controller_jacobian,
     controller_output,
+    finite_law_array,
     law_array,
     nonfinite_note,
     torque_jacobian,
@@ -29,7 +30,7 @@ from .derivatives import _fine_derivatives
 from .python_law import _forward_differences
 
 
-def _own(y: Measurement) -> Measurement:
+def own_copy(y: Measurement) -> Measurement:
     """A copy of y with arrays of its own (what a law gets)."""
     return Measurement(y.theta.copy(), y.theta_dot.copy(), y.rho.copy(), y.rho_dot.copy())
 
@@ -57,7 +58,7 @@ class _ClosedLoop:
         self._last = None  # (t, x, M, qdd, tau, zdot, measurement) of the last evaluation
         self._kargs = None  # (plant, K, D, law) once use_compiled() is called
         #: the last output of the law that was not finite (words for a failed run's message), or None
-        self.nonfinite: str | None = None
+        self.nonfinite: tuple[float, str] | None = None  # (t, words)
 
     def use_compiled(self, law) -> tuple:
         """Evaluate with the compiled closed loop (:mod:`flexpin._kernels.closed_loop`) of the packed
@@ -97,14 +98,26 @@ class _ClosedLoop:
             tau = law_array(self.ctrl.fn(t, q.copy(), v.copy()), (self.nj,), "a torque", self._what(), t, finite=False)
             zdot = np.zeros(0)
         else:
-            tau, zdot = controller_output(self.ctrl, t, _own(y), z.copy(), self.nj, self.nz)
-        # (a stage's non-finite output rejects the step; if the run then fails, its message says why)
-        for a, what in ((tau, "a torque"), (zdot, "a state rate")):
-            d = a.dot(a)  # (NaN or inf when an entry is, or above 1e154: nonfinite_note then decides)
-            if d - d != 0.0:
-                note = nonfinite_note(a, what, self._what(), t)
-                self.nonfinite = note or self.nonfinite
+            tau, zdot = controller_output(self.ctrl, t, own_copy(y), z.copy(), self.nj, self.nz)
+        # copies: an output that is the law's own buffer, refilled by its next call, is kept as it was
+        tau, zdot = np.array(tau), np.array(zdot)
+        # (a stage's non-finite output rejects the step; if the run then fails, its message says
+        # why — unless the law was handed a non-finite state, which is not the law's doing)
+        d = tau.dot(tau) + zdot.dot(zdot)  # (NaN or inf when an entry is, or above 1e154)
+        if d - d != 0.0 and np.isfinite(q).all() and np.isfinite(v).all() and np.isfinite(z).all():
+            note = nonfinite_note(tau, "a torque", self._what(), t) or nonfinite_note(
+                zdot, "a state rate", self._what(), t
+            )
+            if note is not None:
+                self.nonfinite = (t, note)
         return tau, zdot
+
+    def _law_at(self, t, q, v, z, y: Measurement):
+        """:meth:`_law` at a Jacobian's point (the ∂/∂t difference), which must be finite."""
+        tau, zdot = self._law(t, q, v, z, y)
+        return finite_law_array(tau, "a torque", self._what(), t), finite_law_array(
+            zdot, "a state rate", self._what(), t
+        )
 
     def torque(self, t, q, v, z):
         return self._law(t, q, v, z, None if self._plain else self.measurement(q, v))
@@ -172,12 +185,14 @@ class _ClosedLoop:
             dzq = dzv = np.zeros((0, n))
             dzz = np.zeros((0, 0))
             if dtau_dt is None:
-                dtau_dt = (self._law(t + dt, q, v, z, y)[0] - tau) / dt
+                dtau_dt = (self._law_at(t + dt, q, v, z, y)[0] - tau) / dt
             dzdt = np.zeros(0)
         else:
-            dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, _own(y), z.copy(), nj, zdot.size)
+            dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(
+                self.ctrl, t, own_copy(y), z.copy(), nj, zdot.size
+            )
             if time is None:
-                tau1, zdot1 = self._law(t + dt, q, v, z, y)
+                tau1, zdot1 = self._law_at(t + dt, q, v, z, y)
                 time = ((tau1 - tau) / dt, (zdot1 - zdot) / dt)
             dtau_dt, dzdt = time
         # RNEA derivatives at (q, q̇, q̈); the pass also leaves the tip-velocity derivatives
@@ -271,6 +286,6 @@ class _ClosedLoop:
         if self.ctrl.jacobian_fn is not None:
             dq, dv, dtau_dt = torque_jacobian(self.ctrl, t, q.copy(), v.copy(), self.nj)
             return dq, dv, np.zeros((self.nj, 0)), dtau_dt
-        tau0 = law_array(fn(t, q.copy(), v.copy()), (self.nj,), "a torque", "torque function", t)
-        dq, dv = _forward_differences(fn, t, q, v, tau0)
+        tau0 = law_array(fn(t, q.copy(), v.copy()), (self.nj,), "a torque", "torque function", t).copy()
+        dq, dv = _forward_differences(fn, t, q, v, finite_law_array(tau0, "a torque", "torque function", t))
         return dq, dv, np.zeros((self.nj, 0)), None

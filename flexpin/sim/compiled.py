@@ -200,6 +200,7 @@ def _integrate_compiled(
                 if isinstance(exc, InputError) or python_law.partial is None:
                     raise
                 X, t_good, cnt = python_law.partial
+                python_law.raised = True  # (its message says why: no note of a non-finite output)
                 return X, "failed", f"integrator failed at t = {t_good:.6g} s: {exc}", t_good, cnt
     return _integrate(loop, kargs, None, x0, t_out, t_final, ctl, elastic_bound, progress, cl, ck)
 

@@ -68,9 +68,8 @@ def integrate_sampled_python(
     cnt = dict(n_steps=0, nfev=0, njev=0, nlu=0, n_rejected=0)
     status, message, t_good = "ok", "", 0.0
     while t < t_final - 1e-12 * max(1.0, t_final) and k_out < len(t_out):
-        y = loop.measurement(x[:n], x[n : 2 * n])
-        try:
-            sampled.sample(t, y)
+        try:  # (the measurement too: the tip may be at the Euler singularity)
+            sampled.sample(t, loop.measurement(x[:n], x[n : 2 * n]))
         except InputError:
             raise
         except FlexpinError as exc:
@@ -150,6 +149,6 @@ def sampled_outputs(sampled: SampledLaw, T: np.ndarray):
         tau_command=cmd,
         saturated=sat,
         sample_t=np.asarray(sampled.log_t),
-        sample_tau=np.asarray(sampled.log_tau).reshape(len(sampled.log_t), -1),
+        sample_tau=np.asarray(sampled.log_tau, dtype=float).reshape(len(sampled.log_t), sampled.nj),
     )
     return tau, z, extra

@@ -300,8 +300,8 @@ def _elastic_atol(atol, rtol: float, arm: FlexibleArm) -> np.ndarray:
         a = np.concatenate([a[nj:n], a[n + nj :]])
     elif a.size == 1:
         a = np.full(2 * ne, a[0])
-    if a.size != 2 * ne or not np.all(np.isfinite(a)) or np.any(a < 0):
-        raise InputError(f"atol: expected a number >= 0, {2 * ne} numbers (q_e, q̇_e) or {2 * n} (q, q̇), got {atol!r}")
+    if a.size != 2 * ne or not np.all(np.isfinite(a)) or np.any(a <= 0):
+        raise InputError(f"atol: expected a number > 0, {2 * ne} numbers (q_e, q̇_e) or {2 * n} (q, q̇), got {atol!r}")
     return a
 
 

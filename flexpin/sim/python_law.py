@@ -41,6 +41,7 @@ from ..control.base import (
     TorqueFunction,
     controller_jacobian,
     output_pair,
+    finite_law_array,
     law_array,
     nonfinite_note,
     torque_jacobian,
@@ -87,7 +88,9 @@ class PythonLaw:
         #: (samples, last good time, counters) of a run the law stopped, for its failed Result
         self.partial = None
         #: the last output of the law that was not finite (words for a failed run's message), or None
-        self.nonfinite: str | None = None
+        self.nonfinite: tuple[float, str] | None = None  # (t, words)
+        #: True when the law's own exception ended the run (its message then says all)
+        self.raised = False
         self._who = self._what()  # (the law's name in messages, formed once)
 
     # ------------------------------------------------------------------ the packed law
@@ -163,10 +166,14 @@ class PythonLaw:
             out = output_pair(self.ctrl, self.ctrl.output(t, self._measurement(q, v, rho, rho_dot), z), t, nj, nz)
             tau = law_array(out[0], (nj,), "a torque", who, t, False)
             zdot = law_array(out[1], (nz,), "a state rate", who, t, False)
-        # a·a is NaN or inf when an entry is (or above 1e154: nonfinite_note then decides)
+        # a·a is NaN or inf when an entry is (or above 1e154: nonfinite_note then decides); noted
+        # only when the law was handed a finite state (else the NaN is not the law's doing)
         d = tau.dot(tau) + zdot.dot(zdot) if nz else tau.dot(tau)
-        if d - d != 0.0:
-            self.nonfinite = nonfinite_note(tau, "a torque", who, t) or nonfinite_note(zdot, "a state rate", who, t)
+        seen = (q, v) if self.plain else (q[:nj], v[:nj], z, rho, rho_dot)
+        if d - d != 0.0 and all(np.isfinite(a).all() for a in seen):
+            note = nonfinite_note(tau, "a torque", who, t) or nonfinite_note(zdot, "a state rate", who, t)
+            if note is not None:
+                self.nonfinite = (t, note)
         return tau, zdot
 
     def jacobian(self, t, q, v, z, rho, rho_dot) -> np.ndarray:
@@ -190,11 +197,14 @@ class PythonLaw:
             return out
         y = self._measurement(q.copy(), v.copy(), rho.copy(), rho_dot.copy())  # (q, v, … serve ∂/∂t below)
         ny = 2 * nj + 12
-        dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, y, z, nj, nz)
+        dtau_dy, dtau_dz, dzd_dy, dzd_dz, time = controller_jacobian(self.ctrl, t, y, z.copy(), nj, nz)
         out[:nj, :ny], out[:nj, ny : ny + nz] = dtau_dy, dtau_dz
         out[nj:, :ny], out[nj:, ny : ny + nz] = dzd_dy, dzd_dz
         if time is None:
             tau1, zdot1 = self.output(t + dt, q, v, z, rho, rho_dot)
+            who = self._who
+            tau1 = finite_law_array(tau1, "a torque", who, t + dt)
+            zdot1 = finite_law_array(zdot1, "a state rate", who, t + dt)
             time = ((tau1 - tau) / dt, (zdot1 - zdot) / dt)
         out[:nj, ny + nz], out[nj:, ny + nz] = time
         return out
@@ -218,6 +228,7 @@ def _forward_differences(fn, t, q, v, tau0):
     X.flat[:: 2 * n + 1] += h
     for k, row in enumerate(X):
         J[:, k] = fn(t, row[:n], row[n:])
+    finite_law_array(J, "a torque at a forward-difference point (dtau/dq, dtau/dv)", "torque function", t)
     J -= tau0[:, None]
     J /= h
     return J[:, :n], J[:, n:]

@@ -70,8 +70,9 @@ def check_elastic_bound(elastic_bound, arm: FlexibleArm) -> float:
 
 
 def check_atol(atol, n_state: int):
-    """atol as :func:`flexpin.simulate` takes it: None, one of the norms' names, a number >= 0 or
-    ``n_state`` numbers >= 0 (returned as an array of that length)."""
+    """atol as :func:`flexpin.simulate` takes it: None, one of the norms' names, a number > 0 or
+    ``n_state`` numbers > 0 (returned as an array of that length; a zero would divide the error
+    of a state at zero by zero)."""
     if atol is None:
         return None
     if isinstance(atol, str):
@@ -88,8 +89,8 @@ def check_atol(atol, n_state: int):
         raise InputError(
             f"atol: expected a number or {n_state} numbers (one per state q, q_dot, z), got shape {a.shape}"
         )
-    if not (np.all(np.isfinite(a)) and np.all(a >= 0.0)):
-        raise InputError("atol: every entry must be a finite number >= 0")
+    if not (np.all(np.isfinite(a)) and np.all(a > 0.0)):
+        raise InputError("atol: every entry must be a finite number > 0 (None: the default, rtol x the state's scale)")
     return a
 
 
@@ -131,10 +132,10 @@ def output_times(t_final: float, dt_out: float) -> np.ndarray:
     count = output_count(t_final, dt_out)
     t_out = np.arange(count, dtype=float) * dt_out
     t_out = t_out[t_out <= t_final * (1.0 + 1e-12)]
-    if t_final - t_out[-1] > 1e-9 * max(1.0, t_final):
-        t_out = np.append(t_out, t_final)
+    if len(t_out) > 1 and t_final - t_out[-1] <= 1e-6 * dt_out:
+        t_out[-1] = t_final  # (dt_out divides t_final, up to rounding: its last sample is t_final)
     else:
-        t_out[-1] = min(t_out[-1], t_final)
+        t_out = np.append(t_out, t_final)
     return t_out
 
 

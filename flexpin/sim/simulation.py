@@ -19,7 +19,7 @@ from ..control.base import Controller, Measurement, TorqueFunction
 from ..control.digital import DigitalLoop
 from ..errors import FlexpinError, InputError, SingularityError
 from ..model.arm import FlexibleArm
-from .closed_loop import _ClosedLoop
+from .closed_loop import _ClosedLoop, own_copy
 from .compiled import _integrate_compiled
 from .integrators import STALL_NEAR_EULER, TABLEAUS, StepControl, start_solver
 from .digital import digital_loop, final_sample, held_plant_law, integrate_sampled_python, sampled_outputs
@@ -47,13 +47,16 @@ _RUN_FAILURES = (np.linalg.LinAlgError, FloatingPointError, FlexpinError)
 
 
 def _failure(loop: _ClosedLoop, t: float, x: np.ndarray, exc: BaseException) -> str:
-    """The message of a run that failed at (t, x) with ``exc``: the Euler singularity explained
-    when the run stopped near it."""
+    """The message of a run that failed at (t, x) with ``exc``: a flexpin error's own words (the
+    law's, or the plant's explained singularity); a numerical failure (a singular matrix) with the
+    Euler singularity explained when the run stopped near it."""
     why = None
-    if not isinstance(exc, SingularityError):
+    if not isinstance(exc, FlexpinError):
         try:
             why = loop.euler_explanation(t, x, STALL_NEAR_EULER)
-        except FlexpinError:  # (the law raises there again: its own message explains the run)
+        except InputError:
+            raise
+        except FlexpinError:  # (the law raises there: the numerical failure's words then)
             why = None
     return f"integrator failed at t = {t:.6g} s: {why or exc}"
 
@@ -216,6 +219,7 @@ def simulate(
         python_law = pack_python_law(arm, ctrl, sampled)
         law = python_law.law_data()
         kargs = (arm._chain, np.ascontiguousarray(arm.stiffness), np.ascontiguousarray(arm.damping), law)
+    law_raised = False  # (the Python path: the law's own exception ended the run)
     ctl = StepControl(TABLEAUS[method], rtol, atol, max_step, filter_error) if method in TABLEAUS else None
     if sampled is not None and law is None:  # a digital loop on the Python path
         if method not in TABLEAUS:
@@ -236,6 +240,7 @@ def simulate(
             raise
         except _RUN_FAILURES as exc:
             solver, status, message = None, "failed", _failure(loop, 0.0, x0, exc)
+            law_raised = isinstance(exc, FlexpinError)
     else:
         raise InputError(f"method: must be one of {sorted(TABLEAUS) + ['radau']}, got {method!r}")
     k = 1
@@ -250,6 +255,7 @@ def simulate(
             raise  # bad input (e.g. a torque of the wrong shape): an error, not a failed run
         except _RUN_FAILURES as exc:
             status, message = "failed", _failure(loop, solver.t, solver.y, exc)
+            law_raised = isinstance(exc, FlexpinError)
             break
         if solver.status == "failed":
             status, message = "failed", f"integrator failed at t = {solver.t:.6g} s: {msg}"
@@ -264,11 +270,11 @@ def simulate(
             why = f"elastic coordinate exceeded {elastic_bound:.3g} m"
         elif not isinstance(ctrl, TorqueFunction):
             try:
-                why = ctrl.diverged(solver.t, loop.measurement_of(solver.t, x), z)
+                why = ctrl.diverged(solver.t, own_copy(loop.measurement_of(solver.t, x)), z.copy())
             except InputError:
                 raise
             except FlexpinError as exc:  # (as a law's output: a failed run with its message)
-                status, message = "failed", _failure(loop, solver.t, x, exc)
+                status, message, law_raised = "failed", _failure(loop, solver.t, x, exc), True
                 break
         if why is not None:
             # keep the data up to the last good step: the diverged step contributes no samples
@@ -284,9 +290,12 @@ def simulate(
         if solver.status == "finished":
             break
     wall = time.perf_counter() - wall0
-    nonfinite = python_law.nonfinite if python_law is not None else loop.nonfinite
-    if status == "failed" and nonfinite is not None and "that is not finite at t =" not in message:
-        message = f"{message}; {nonfinite}"  # (why the step size collapsed)
+    # why the step size collapsed: the law's last non-finite output in the failing step, unless
+    # the law's own exception ended the run (its message says all)
+    note = python_law.nonfinite if python_law is not None else loop.nonfinite
+    law_raised = python_law.raised if python_law is not None else law_raised
+    if status == "failed" and note is not None and note[0] >= t_good - 1e-12 * max(1.0, t_good) and not law_raised:
+        message = f"{message}; {note[1]}"
     X = np.array(xs)
     T = t_out[: len(X)]
     Q, V, Z = X[:, :n], X[:, n : 2 * n], X[:, 2 * n :]
@@ -313,6 +322,8 @@ def simulate(
         try:
             # (the law gets arrays of its own: changing them changes nothing of the Result)
             tau = loop._law(ti, qi, vi, zi, Measurement(qi[:nj].copy(), vi[:nj].copy(), rho, rho_dot))[0]
+        except InputError:
+            raise
         except FlexpinError:
             tau = np.full(nj, np.nan)
         taus.append(tau)

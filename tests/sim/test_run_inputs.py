@@ -45,6 +45,7 @@ class _Still(flexpin.Controller):
         (dict(rtol=np.nan), "rtol"),
         (dict(rtol="1e-6"), "rtol"),
         (dict(atol=-1.0), "atol"),
+        (dict(atol=0.0), "atol"),
         (dict(atol=np.nan), "atol"),
         (dict(atol=np.ones(5)), "atol"),
         (dict(atol="energies"), "atol"),
@@ -195,8 +196,58 @@ def test_a_non_finite_torque_ends_the_run_where_it_appears_and_is_named(srms, co
     r = flexpin.simulate(srms, torque, 0.3, compiled=compiled)
     assert r.status == "failed"
     assert "the torque function returned a torque that is not finite at t = 0.1" in r.message, r.message
+    assert "underflow" not in r.message  # (the step that reaches 0.1 stops at its ∂τ/∂t point)
     assert 0.1 - 1e-6 < r.t_end <= 0.1  # the stages beyond it were rejected, the steps before kept
     assert_allclose(r.t, np.arange(10) * 0.01, rtol=0, atol=1e-15)
+    other = flexpin.simulate(srms, torque, 0.3, compiled=not compiled)
+    assert (other.message, other.stats["n_steps"]) == (r.message, r.stats["n_steps"])
+
+
+@PATHS
+def test_a_rejected_non_finite_stage_is_not_blamed_for_a_later_failure(srms, compiled):
+    hit = []
+
+    def torque(t, q, v):
+        if t > 0.2:
+            raise FlexpinError("my law: the commanded torque exceeds the actuator rating")
+        if 0.05 < t < 0.06 and not hit:  # one stage, once: its step is rejected and retried
+            hit.append(t)
+            return np.full(6, np.nan)
+        return 100.0 * np.ones(6)
+
+    r = flexpin.simulate(srms, torque, 0.3, compiled=compiled)
+    assert hit and r.status == "failed"
+    assert r.message.endswith("my law: the commanded torque exceeds the actuator rating"), r.message
+
+
+@PATHS
+def test_a_non_finite_controller_jacobian_ends_the_run_naming_where(srms, compiled):
+    class BadJacobian(_Still):
+        def jacobian(self, t, y, z):
+            J = super().jacobian(t, y, z)
+            J[0][2, 5] = np.nan
+            return J
+
+    r = flexpin.simulate(srms, BadJacobian(), 0.1, compiled=compiled)
+    assert r.status == "failed" and r.t_end == 0.0
+    assert (
+        "returned dtau/dy that is not finite at t = 0 s: 1 of its 144 entries (the first at index (2, 5)" in r.message
+    )
+
+
+@pytest.mark.parametrize("how", ["nan", "raises"])
+@PATHS
+def test_a_digital_law_that_fails_at_its_first_sample(srms, compiled, how):
+    class FirstSample(_Still):
+        def output(self, t, y, z):
+            if how == "raises":
+                raise FlexpinError("my law cannot start here")
+            return np.full(6, np.nan), np.zeros(0)
+
+    r = flexpin.simulate(srms, FirstSample(), 0.1, control_rate=100.0, compiled=compiled)
+    assert r.status == "failed" and r.t_end == 0.0 and len(r.t) == 1
+    assert ("my law cannot start here" if how == "raises" else "a torque that is not finite at t = 0 s") in r.message
+    assert np.isnan(r.tau).all()
 
 
 # ---------------------------------------------------------------- the law's own arrays
@@ -235,30 +286,77 @@ def test_forward_differences_give_every_call_its_own_arrays():
     assert_allclose(want[0], [[0.6, -0.4], [np.sin(1.0), 0.0]], rtol=0, atol=1e-6)  # (the exact derivatives)
 
 
-def test_the_default_jacobian_of_a_law_that_returns_its_buffer(srms):
-    """An output that refills and returns one array: the default forward differences used to see
-    every perturbed output in their base point (a zero Jacobian: 15x the steps)."""
+class _Copying(flexpin.Controller):
+    def output(self, t, y, z):
+        return -2e4 * y.theta - 4e4 * y.theta_dot + 100.0 * np.sin(t), np.zeros(0)
 
-    class Copying(flexpin.Controller):
-        def output(self, t, y, z):
-            return -2e4 * y.theta - 4e4 * y.theta_dot + 100.0 * np.sin(t), np.zeros(0)
 
-    class Buffered(Copying):
-        def __init__(self):
-            self.b = np.zeros(6)
+class _Buffered(_Copying):
+    """The same law, refilling and returning one array of its own."""
 
-        def output(self, t, y, z):
-            self.b[:] = super().output(t, y, z)[0]
-            return self.b, np.zeros(0)
+    def __init__(self):
+        self.b = np.zeros(6)
 
+    def output(self, t, y, z):
+        self.b[:] = super().output(t, y, z)[0]
+        return self.b, np.zeros(0)
+
+
+def test_the_default_jacobian_of_a_law_that_returns_its_buffer():
+    """The default forward differences used to see every perturbed output in their base point (a
+    zero Jacobian: 15x the steps)."""
     rng = np.random.default_rng(3)
     y = flexpin.Measurement(rng.normal(size=6), rng.normal(size=6), rng.normal(size=6), rng.normal(size=6))
-    for a, b in zip(Copying().jacobian(0.3, y, np.zeros(0)), Buffered().jacobian(0.3, y, np.zeros(0))):
+    for a, b in zip(_Copying().jacobian(0.3, y, np.zeros(0)), _Buffered().jacobian(0.3, y, np.zeros(0))):
         assert_allclose(b, a, rtol=0, atol=0)
-    assert_allclose(Copying().jacobian(0.3, y, np.zeros(0))[0][:, :6], -2e4 * np.eye(6), rtol=1e-6)
-    a, b = flexpin.simulate(srms, Copying(), 0.5), flexpin.simulate(srms, Buffered(), 0.5)
+    assert_allclose(_Copying().jacobian(0.3, y, np.zeros(0))[0][:, :6], -2e4 * np.eye(6), rtol=1e-6)
+
+
+@PATHS
+def test_a_law_that_returns_its_buffer_runs_as_one_that_does_not(srms, compiled):
+    """On the Python path the cached torque, ∂τ/∂t's base point and every output sample were the
+    law's one buffer (the Result's τ one row 31 times, 58 steps against 9)."""
+    a = flexpin.simulate(srms, _Copying(), 0.3, compiled=compiled)
+    b = flexpin.simulate(srms, _Buffered(), 0.3, compiled=compiled)
     assert a.stats["n_steps"] == b.stats["n_steps"]
     assert_allclose(b.q, a.q, rtol=0, atol=1e-14)
+    assert_allclose(b.tau, a.tau, rtol=0, atol=1e-9)
+    assert len(np.unique(b.tau[:, 0])) == len(b.t)  # (a torque that changes, sample by sample)
+
+
+@PATHS
+def test_a_controller_that_changes_its_arguments_changes_nothing_else(srms, compiled):
+    """Changing y and z in place, in output (also at the default Jacobian's points) and in diverged."""
+
+    class Pure(flexpin.Controller):
+        n_states = 1
+
+        def output(self, t, y, z):
+            return -2e4 * (y.theta - 0.01 * z[0]) - 4e4 * y.theta_dot, np.array([1.0 - z[0]])
+
+        def diverged(self, t, y, z):
+            return None
+
+    class InPlace(Pure):
+        def output(self, t, y, z):
+            out = super().output(t, y, z)
+            y.theta[:] = 0.0
+            y.rho[:] = 0.0
+            z -= 5.0
+            return out
+
+        def diverged(self, t, y, z):
+            y.theta_dot[:] = 1.0
+            z *= 0.0
+            return None
+
+    a = flexpin.simulate(srms, Pure(), 0.3, compiled=compiled)
+    b = flexpin.simulate(srms, InPlace(), 0.3, compiled=compiled)
+    assert a.status == b.status == "ok"
+    assert a.stats["n_steps"] == b.stats["n_steps"]
+    assert_allclose(b.q, a.q, rtol=0, atol=1e-14)
+    assert_allclose(b.z, a.z, rtol=0, atol=1e-14)
+    assert_allclose(a.z[:, 0], 1.0 - np.exp(-a.t), rtol=0, atol=1e-6)  # (ż = 1 - z)
 
 
 # ---------------------------------------------------------------- the last sample
@@ -275,6 +373,19 @@ def test_the_last_sample_is_at_t_final_when_dt_out_does_not_divide_it(srms, comp
     assert_allclose(r.q[:3], fine.q[[0, 2, 4]], rtol=0, atol=1e-12)
     one = flexpin.simulate(srms, torque, 0.2, dt_out=1.0, compiled=compiled)
     assert_allclose(one.t, [0.0, 0.2], rtol=0, atol=0)
+
+
+def test_output_times_at_rounding_and_tiny_lengths():
+    assert_allclose(output_times(1e-10, 0.01), [0.0, 1e-10], rtol=0, atol=0)
+    for t_final, dt_out, n in (
+        (30.0, 0.01, 3001),
+        (0.3, 0.1, 4),
+        (1e4, 0.01, 1_000_001),
+        (0.1, float(np.float32(0.01)), 11),
+    ):
+        t = output_times(t_final, dt_out)
+        assert (len(t), t[0], t[-1]) == (n, 0.0, t_final)
+        assert_allclose(np.diff(t), dt_out, rtol=1e-6)
 
 
 def test_a_prescribed_run_ends_at_t_final_and_runs_through_the_euler_singularity(srms):
