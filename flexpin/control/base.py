@@ -208,9 +208,7 @@ def law_array(a, shape: tuple, what: str, who: str, t: float, finite: bool = Tru
             )
     if a.shape != shape:
         raise InputError(f"torque: the {who} returned {what} of shape {np.shape(a)} at t = {t:.6g} s; expected {shape}")
-    if finite and not np.isfinite(a).all():
-        raise SimulationDiverged(nonfinite_note(a, what, who, t), t)
-    return a
+    return finite_law_array(a, what, who, t) if finite else a
 
 
 def finite_law_array(a: np.ndarray, what: str, who: str, t: float) -> np.ndarray:
@@ -236,6 +234,17 @@ def nonfinite_note(a: np.ndarray, what: str, who: str, t: float) -> str | None:
     return f"the {who} returned {what} that is not finite at t = {t:.6g} s: {where}"
 
 
+def stage_note(tau: np.ndarray, zdot: np.ndarray, seen: tuple, who: str, t: float) -> str | None:
+    """The words for a stage's non-finite output (τ, ż) of the law ``who``, or None: None too when
+    an array the law was handed (``seen``) is not finite — the NaN is then not the law's doing.
+    a·a is NaN or inf when an entry is (or above 1e154: :func:`nonfinite_note` then decides), so
+    a finite output costs one dot product per array."""
+    d = tau.dot(tau) + zdot.dot(zdot) if zdot.size else tau.dot(tau)
+    if d - d == 0.0 or not all(np.isfinite(a).all() for a in seen):
+        return None
+    return nonfinite_note(tau, "a torque", who, t) or nonfinite_note(zdot, "a state rate", who, t)
+
+
 def output_pair(ctrl: Controller, out, t: float, n_joints: int, n_states: int):
     """``out``, what ``ctrl.output`` returned, if it is a pair (τ, ż); else an InputError."""
     if type(out) is tuple and len(out) == 2:
@@ -249,20 +258,33 @@ def output_pair(ctrl: Controller, out, t: float, n_joints: int, n_states: int):
     return out
 
 
-def controller_output(ctrl: Controller, t: float, y: Measurement, z: np.ndarray, n_joints: int, n_states: int):
+def controller_output(
+    ctrl: Controller,
+    t: float,
+    y: Measurement,
+    z: np.ndarray,
+    n_joints: int,
+    n_states: int,
+    finite: bool = False,
+    who: str | None = None,
+):
     """``ctrl.output(t, y, z)`` checked: (τ, ż) as float arrays of shapes (n_joints,), (n_states,).
+
+    ``finite`` as in :func:`law_array` (False: NaN and inf pass, a stage being a trial point);
+    ``who``, the controller's name in messages, is formed from its class when not given.
 
     Raises
     ------
     InputError
         When the controller returned anything but a pair, or a piece of the wrong shape.
-    NaN and inf pass (a stage is a trial point: see :func:`law_array`).
+    SimulationDiverged
+        With ``finite``, when τ or ż is not finite.
     """
-    who = f"controller {type(ctrl).__name__}"
+    who = f"controller {type(ctrl).__name__}" if who is None else who
     out = output_pair(ctrl, ctrl.output(t, y, z), t, n_joints, n_states)
     return (
-        law_array(out[0], (n_joints,), "a torque", who, t, finite=False),
-        law_array(out[1], (n_states,), "a state rate", who, t, finite=False),
+        law_array(out[0], (n_joints,), "a torque", who, t, finite),
+        law_array(out[1], (n_states,), "a state rate", who, t, finite),
     )
 
 

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import InputError
-from .base import Controller, Measurement, controller_output, law_array
+from .base import Controller, Measurement, controller_output
 
 #: the measured signals noise and quantisation may act on, with their sizes (n = joints)
 SIGNALS = ("theta", "theta_dot", "rho", "rho_dot")
@@ -182,10 +182,7 @@ class SampledLaw:
         y_k = self.measure(y)
         z_k = self.z
         # (checked; a sample is no trial point: a NaN or inf output ends the run, naming the law)
-        tau, zdot = controller_output(self.law, t, y_k, z_k.copy(), self.nj, z_k.size)
-        who = f"controller {type(self.law).__name__}"
-        tau = law_array(tau, (self.nj,), "a torque", who, t)
-        zdot = law_array(zdot, z_k.shape, "a state rate", who, t)
+        tau, zdot = controller_output(self.law, t, y_k, z_k.copy(), self.nj, z_k.size, finite=True)
         applied = tau if self.limit is None else np.clip(tau, -self.limit, self.limit)
         self.log_t.append(float(t))
         self.log_command.append(tau.copy())

@@ -20,7 +20,7 @@ from ..control.base import (
     controller_output,
     finite_law_array,
     law_array,
-    nonfinite_note,
+    stage_note,
     torque_jacobian,
 )
 from ..control.mu_tip import MuTipController
@@ -101,15 +101,10 @@ class _ClosedLoop:
             tau, zdot = controller_output(self.ctrl, t, own_copy(y), z.copy(), self.nj, self.nz)
         # copies: an output that is the law's own buffer, refilled by its next call, is kept as it was
         tau, zdot = np.array(tau), np.array(zdot)
-        # (a stage's non-finite output rejects the step; if the run then fails, its message says
-        # why — unless the law was handed a non-finite state, which is not the law's doing)
-        d = tau.dot(tau) + zdot.dot(zdot)  # (NaN or inf when an entry is, or above 1e154)
-        if d - d != 0.0 and np.isfinite(q).all() and np.isfinite(v).all() and np.isfinite(z).all():
-            note = nonfinite_note(tau, "a torque", self._what(), t) or nonfinite_note(
-                zdot, "a state rate", self._what(), t
-            )
-            if note is not None:
-                self.nonfinite = (t, note)
+        # (a stage's non-finite output rejects the step; if the run then fails, its message says why)
+        note = stage_note(tau, zdot, (q, v, z), self._what(), t)
+        if note is not None:
+            self.nonfinite = (t, note)
         return tau, zdot
 
     def _law_at(self, t, q, v, z, y: Measurement):

@@ -40,7 +40,7 @@ from ..model.arm import FlexibleArm
 from .integrators import TABLEAUS, start_solver
 from .result import Result
 from .tip_output import tip_quaternions
-from .run_inputs import check_callbacks, check_elastic_bound, check_max_step, check_rtol, output_times
+from .run_inputs import check_arm, check_callbacks, check_elastic_bound, check_max_step, check_rtol, output_times
 from .tolerances import default_atol
 
 _NAMES = ("theta", "theta_dot", "theta_ddot")
@@ -349,8 +349,7 @@ def simulate_prescribed(
             "torque: got None; give a torque(t, q, v) callable or a Controller, or torque=None with "
             "prescribed=path(t) -> (theta, theta_dot, theta_ddot)"
         )
-    if not isinstance(arm, FlexibleArm):
-        raise InputError(f"arm: expected a flexpin.FlexibleArm, got {type(arm).__name__}")
+    arm = check_arm(arm)
     t_final = positive(t_final, "t_final")
     dt_out = positive(dt_out, "dt_out")
     rtol, max_step = check_rtol(rtol), check_max_step(max_step)

@@ -40,10 +40,10 @@ from ..control.base import (
     Measurement,
     TorqueFunction,
     controller_jacobian,
-    output_pair,
+    controller_output,
     finite_law_array,
     law_array,
-    nonfinite_note,
+    stage_note,
     torque_jacobian,
 )
 from ..control.digital import SampledLaw
@@ -162,18 +162,14 @@ class PythonLaw:
         nj, nz, who = self.nj, self.nz, self._who
         if self.plain:
             tau, zdot = law_array(self.ctrl.fn(t, q, v), (nj,), "a torque", who, t, False), _NO_STATES
+            seen = (q, v)
         else:
-            out = output_pair(self.ctrl, self.ctrl.output(t, self._measurement(q, v, rho, rho_dot), z), t, nj, nz)
-            tau = law_array(out[0], (nj,), "a torque", who, t, False)
-            zdot = law_array(out[1], (nz,), "a state rate", who, t, False)
-        # a·a is NaN or inf when an entry is (or above 1e154: nonfinite_note then decides); noted
-        # only when the law was handed a finite state (else the NaN is not the law's doing)
-        d = tau.dot(tau) + zdot.dot(zdot) if nz else tau.dot(tau)
-        seen = (q, v) if self.plain else (q[:nj], v[:nj], z, rho, rho_dot)
-        if d - d != 0.0 and all(np.isfinite(a).all() for a in seen):
-            note = nonfinite_note(tau, "a torque", who, t) or nonfinite_note(zdot, "a state rate", who, t)
-            if note is not None:
-                self.nonfinite = (t, note)
+            y = self._measurement(q, v, rho, rho_dot)
+            tau, zdot = controller_output(self.ctrl, t, y, z, nj, nz, who=who)
+            seen = (q[:nj], v[:nj], z, rho, rho_dot)
+        note = stage_note(tau, zdot, seen, who, t)
+        if note is not None:
+            self.nonfinite = (t, note)
         return tau, zdot
 
     def jacobian(self, t, q, v, z, rho, rho_dot) -> np.ndarray:

@@ -189,13 +189,13 @@ def simulate(
     q0 = np.zeros(n) if q0 is None else vector(q0, n, "q0")
     v0 = np.zeros(n) if v0 is None else vector(v0, n, "v0")
     ctrl = _as_controller(torque)
-    initial_state(ctrl)  # (checked before a digital loop wraps the law)
+    z0 = initial_state(ctrl)  # (checked before a digital loop wraps the law)
     digital = digital_loop(digital, control_rate)
     sampled = None
     if digital is not None:  # the plant sees the held torque; the law runs at the samples
         sampled, ctrl = held_plant_law(ctrl, digital, arm.n_joints, n)
+        z0 = initial_state(ctrl)  # (the held law's: the sampled law keeps its states itself)
     loop = _ClosedLoop(arm, ctrl)
-    z0 = initial_state(ctrl)
     x0 = np.concatenate([q0, v0, z0])
     elastic_bound = check_elastic_bound(elastic_bound, arm)
     atol = check_atol(atol, x0.size)
