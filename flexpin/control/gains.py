@@ -17,6 +17,7 @@ import numpy as np
 
 from .._checks import matrix, positive, vector
 from ..errors import InputError
+from ..model.packing import rigid_view
 from ..model.payload import Payload
 from .payload_regressor import _P, _P_dot, _regressor
 from .trajectory import CycloidalTrajectory
@@ -69,11 +70,16 @@ def nu_d_history(trajectory, t) -> tuple[np.ndarray, np.ndarray]:
     """ν_d = P_t(ρ_d) ρ̇_d and ν̇_d = Ṗ_t(ρ_d, ρ̇_d) ρ̇_d + P_t(ρ_d) ρ̈_d at the times ``t``.
 
     For the paper's cycloidal path the result is kept on the trajectory, keyed by its end points,
-    duration and ``t`` (a scenario designs the gains twice: once to check them, once to run; each
-    design samples the path 240 times, ~30 ms)."""
+    duration and ``t`` (a scenario designs the gains twice: once to check them, once to run), and
+    computed by the compiled desired-motion kernel the closed loop itself evaluates
+    (:func:`flexpin._kernels.plant.cycloid_desired`: 2.5 ms for the 240 nodes of the Γ integral,
+    where the path's numpy evaluation took 28 ms — 4 % of a paper run)."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
 
     def compute():
+        fast = _cycloid_nu_history(trajectory, t)
+        if fast is not None:
+            return fast
         nus, nuds = [], []
         for ti in t:
             d = trajectory(float(ti))
@@ -83,6 +89,28 @@ def nu_d_history(trajectory, t) -> tuple[np.ndarray, np.ndarray]:
         return np.array(nus), np.array(nuds)
 
     return _kept_on_path(trajectory, "_nu_d_cache", t.tobytes(), compute)
+
+
+def _cycloid_nu_history(trajectory, t: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+    """:func:`nu_d_history` of a cycloidal path on a compiled rigid chain, by the kernel of the
+    closed loop's desired motion; None where that does not apply (another path, a chain the
+    kernels do not cover, or ρ_d undefined at a node: the numpy evaluation then says why)."""
+    if type(trajectory) is not CycloidalTrajectory or trajectory.kinematics._chain is None:
+        return None
+    from .._kernels.plant import cycloid_desired  # (deferred for start-up time, as in mu_tip)
+
+    cd = rigid_view(trajectory.kinematics._chain)
+    th0 = np.array(trajectory.theta_start, dtype=float)
+    thT = np.array(trajectory.theta_final, dtype=float)
+    T = float(trajectory.T)
+    nus, nuds = np.empty((t.size, 6)), np.empty((t.size, 6))
+    for i, ti in enumerate(t):
+        _, rho_dot, rho_ddot, P, P_dot = cycloid_desired(cd, th0, thT, T, float(ti))
+        nus[i] = P @ rho_dot
+        nuds[i] = P_dot @ rho_dot + P @ rho_ddot
+    if not (np.all(np.isfinite(nus)) and np.all(np.isfinite(nuds))):
+        return None
+    return nus, nuds
 
 
 @functools.lru_cache(maxsize=8)

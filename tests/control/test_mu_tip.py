@@ -132,6 +132,39 @@ def test_gamma_integral_is_kept_per_path_and_weight(setup):
     np.testing.assert_array_equal(C.gamma_integral(traj, Kbar), G2)
 
 
+def test_nu_d_history_of_the_compiled_path_equals_the_trajectory(setup):
+    """ν_d = P_t(ρ_d) ρ̇_d and ν̇_d = Ṗ_t ρ̇_d + P_t ρ̈_d from the closed loop's desired-motion kernel
+    (the cycloidal path's fast branch) equal the trajectory's own numpy evaluation, node by node."""
+    _, _, traj, _ = setup
+    t = np.linspace(0.0, traj.T + 1.0, 57)  # (past T too: the path at rest)
+    fast = G._cycloid_nu_history(traj, t)
+    assert fast is not None
+    for i, ti in enumerate(t):
+        d = traj(float(ti))
+        P = flexpin.P_t(d.rho)
+        nu = P @ d.rho_dot
+        nud = R._P_dot(d.rho, d.rho_dot) @ d.rho_dot + P @ d.rho_ddot
+        np.testing.assert_allclose(fast[0][i], nu, rtol=0, atol=1e-14 * max(1.0, np.abs(nu).max()))
+        np.testing.assert_allclose(fast[1][i], nud, rtol=0, atol=1e-14 * max(1.0, np.abs(nud).max()))
+
+
+def test_nu_d_history_of_another_path_is_its_own_evaluation(setup):
+    """A path that is not the cycloidal one (here a subclass) is sampled through its own __call__."""
+    _, _, traj, _ = setup
+
+    class Slower(flexpin.CycloidalTrajectory):
+        def __call__(self, t):
+            d = super().__call__(t)
+            return type(d)(d.t, d.rho, 0.5 * d.rho_dot, 0.25 * d.rho_ddot)
+
+    slow = Slower(traj.kinematics, traj.theta_final, traj.T, traj.theta_start)
+    assert G._cycloid_nu_history(slow, np.array([3.0])) is None
+    nu, nud = G.nu_d_history(slow, np.array([3.0, 7.0]))
+    ref_nu, ref_nud = G.nu_d_history(traj, np.array([3.0, 7.0]))
+    np.testing.assert_allclose(nu, 0.5 * ref_nu, rtol=1e-12, atol=1e-15)
+    assert not np.allclose(nud, ref_nud)
+
+
 def test_gamma_integral_against_trapezoid(setup):
     """Independent quadrature: dense trapezoid of Wᵀ K̄⁻¹ W with ν_d, ν̇_d from finite differences."""
     _, arm, traj, g = setup
