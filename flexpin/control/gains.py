@@ -147,6 +147,12 @@ def gamma_integral(trajectory, K_d_bar: np.ndarray, n_nodes: int = 240) -> np.nd
     return _kept_on_path(trajectory, "_gamma_cache", (K_d_bar.tobytes(), K_d_bar.shape, int(n_nodes)), compute)
 
 
+#: a diagonal entry of the Γ integral at most this fraction of the largest is taken as zero: the
+#: integral is quadratic in ν_d, so this is a part of ν_d below 1e-12 of the motion — far above
+#: the round-off of its evaluation (~1e-18 relative), far below any motion that excites a parameter
+NOT_EXCITED = 1e-24
+
+
 @dataclass(frozen=True)
 class PaperGains:
     """Gains of the μ-tip controllers (paper §4).
@@ -234,11 +240,14 @@ class PaperGains:
         if Gamma is None:
             G = gamma_integral(trajectory, np.diag(np.diag(Kd)), n_nodes)
             dg = np.diag(G)
-            if np.any(dg <= 0) or not np.all(np.isfinite(dg)):
-                bad = [i for i in range(10) if not dg[i] > 0]
+            # an entry of W's columns that is round-off (a path of the compiled kernel leaves ~1e-18
+            # where the motion has none) is squared in the integral: "not excited" is an entry
+            # below NOT_EXCITED of the largest, not only an exact zero
+            if not np.all(np.isfinite(dg)) or np.any(dg <= NOT_EXCITED * max(dg.max(), 0.0)):
+                bad = [i for i in range(10) if not dg[i] > NOT_EXCITED * dg.max()]
                 raise InputError(
                     f"gains.Gamma: the trajectory does not excite parameter(s) {bad} "
-                    f"(zero diagonal of the Gamma integral); give gains.Gamma explicitly"
+                    f"(zero diagonal of the Gamma integral, to round-off); give gains.Gamma explicitly"
                 )
             Gam = np.diag(10.0 * Omega_c / dg)
         else:

@@ -165,6 +165,16 @@ def test_nu_d_history_of_another_path_is_its_own_evaluation(setup):
     assert not np.allclose(nud, ref_nud)
 
 
+def test_a_path_that_does_not_translate_the_tip_does_not_excite_the_mass(setup):
+    """Only the wrist roll moves: the tip does not translate, and the Γ integral's mass and
+    first-moment entries are zero up to the round-off of the compiled path (about 1e-41 against
+    4e-9): the paper's Γ is undefined and the design says which parameters are not excited."""
+    pl, arm, _, _ = setup
+    roll = flexpin.CycloidalTrajectory(arm.rigid, [0, 0, 0.5, 0, 0, 0.4], 20.0, [0, 0, 0.5, 0, 0, 0])
+    with pytest.raises(InputError, match=r"does not excite parameter\(s\) \[0, 1, 5, 6, 9\]"):
+        C.PaperGains.design(pl, roll)
+
+
 def test_gamma_integral_against_trapezoid(setup):
     """Independent quadrature: dense trapezoid of Wᵀ K̄⁻¹ W with ν_d, ν̇_d from finite differences."""
     _, arm, traj, g = setup
