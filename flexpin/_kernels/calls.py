@@ -32,7 +32,7 @@ from numba.core.errors import TypingError
 from numba.core.extending import intrinsic
 from numba.core.typing import signature
 
-__all__ = ["call_kernel", "call_kernel_returning", "jit_address", "kernel_only"]
+__all__ = ["call_kernel", "call_kernel_returning", "jit_address", "kernel_only", "unowned"]
 
 
 #: ``@kernel_only``: numba's ``njit(cache=True)`` for a kernel that only other kernels call (through
@@ -203,3 +203,45 @@ def _call_directly(kernel, *args):
 #: ``call_kernel(kernel, arg, ...)``: ``kernel(arg, ...)`` through its address (in compiled code;
 #: with numba's JIT disabled, a plain call)
 call_kernel = _call_directly if numba.config.DISABLE_JIT else _call_kernel
+
+
+def _strip_owner(context, builder, ty, val):
+    """``val`` of type ``ty`` with the meminfo and parent of every array in it set to null."""
+    if isinstance(ty, types.Array):
+        ary = context.make_array(ty)(context, builder, value=val)
+        ary.meminfo = cgutils.get_null_value(ary.meminfo.type)
+        ary.parent = cgutils.get_null_value(ary.parent.type)
+        return ary._getvalue()
+    if isinstance(ty, types.BaseTuple):
+        vals = [_strip_owner(context, builder, t, builder.extract_value(val, i)) for i, t in enumerate(ty.types)]
+        return context.make_tuple(builder, ty, vals)
+    return val
+
+
+@intrinsic
+def _unowned(typingctx, x):
+    """``unowned(x)``: ``x`` (an array, or a tuple or NamedTuple of arrays, nested) with every
+    array's reference to its owner cleared — the same data, type and shapes, seen as borrowed.
+
+    numba counts a reference to each array a compiled call receives, on entry and on exit, with an
+    atomic increment and decrement of the array's owner; the packed plant and law are NamedTuples
+    of about a hundred arrays, so every call of a kernel that takes them costs some two hundred
+    atomic operations (perf on the adaptive paper run: 13.1 % of the samples in those two
+    instructions; 7.1 % with the step loop's arguments borrowed, the run 1–3 % faster).  An array
+    without an owner costs a null test instead.  Use it only on arguments that the caller
+    keeps alive for the whole call (a kernel's arguments from Python are), and never return such an
+    array, or a view of one, to Python: it would not keep its data alive.
+    """
+
+    def codegen(context, builder, sig, args):
+        return _strip_owner(context, builder, sig.args[0], args[0])
+
+    return x(x), codegen
+
+
+def _same(x):
+    return x
+
+
+#: ``unowned(x)`` in compiled code (:func:`_unowned`); with numba's JIT disabled, ``x`` itself
+unowned = _same if numba.config.DISABLE_JIT else _unowned

@@ -18,7 +18,7 @@ import numpy as np
 from numba import njit
 from numba.core.extending import intrinsic
 
-from .calls import call_kernel, kernel_only
+from .calls import call_kernel, kernel_only, unowned
 from .chain import tip_jacobian
 from .layouts import (
     CB_ADDRESS,
@@ -418,6 +418,7 @@ def _closed_loop_f(plant, K, D, law, t, x):
 @njit(cache=True)
 def sample_outputs(plant, K, D, law, ts, X):
     """(τ, ρ, ρ̇) at the output samples (rows of X at times ts)."""
+    plant, K, D, law = unowned((plant, K, D, law))  # (borrowed: calls.unowned)
     m = ts.size
     nj = plant.jtype.shape[0]
     taus = np.empty((m, nj))
@@ -479,6 +480,7 @@ def mu_tip_signals(law, ts, TH, THD, RHO, RHOD, Z):
     """The result-file signals of :func:`flexpin.experiment.case_signals` at every sample, for a
     μ-tip law: an array (7, m, 6) of ρ_d, ρ̇_d, ρ − ρ_d (angles wrapped),
     ρ̇ − ρ̇_d, ρ̃_μ, s_μ, ρ − F(θ) (wrapped)."""
+    law = unowned(law)  # (borrowed: calls.unowned)
     m = ts.size
     out = np.empty((7, m, 6))
     for i in range(m):

@@ -36,7 +36,7 @@ import math
 import numpy as np
 from numba import njit, types
 
-from .calls import call_kernel, call_kernel_returning, kernel_only
+from .calls import call_kernel, call_kernel_returning, kernel_only, unowned
 from .closed_loop import _jacobian, closed_loop_f, call_address, python_law, tip_divergence
 from .layouts import CB_CHECKS, CB_DIVERGED, CB_DONE, CB_FAILED, CB_SAMPLE, PY_HELD, STALL_FRACTION, STALL_STEPS
 from .plant import mat_mul
@@ -459,6 +459,10 @@ def integrate(
     the time of the last step of this call that passed the divergence checks (the start time if
     none did).
     """
+    # the packed plant and law, the tableau and the shared arrays as borrowed (the caller holds
+    # them for the call; nothing below returns them): no atomic reference counts at every call
+    plant, K, D, law, T_csr, io = unowned((plant, K, D, law, T_csr, io))
+    A, C, Mw, E, H, new_f, atol = unowned((A, C, Mw, E, H, new_f, atol))
     fine_in, dtau_q, dtau_v, R_tip, nu_tip, Jb_tip, dnu_dq, done = io
     n = plant.nq
     nj = plant.jtype.shape[0]

@@ -15,7 +15,7 @@ from numpy.testing import assert_allclose, assert_array_equal
 
 from numba import types
 
-from flexpin._kernels.calls import call_kernel, call_kernel_returning
+from flexpin._kernels.calls import call_kernel, call_kernel_returning, unowned
 
 
 @njit
@@ -258,3 +258,42 @@ def test_no_code_outside_the_kernels_calls_a_kernel_without_a_python_wrapper():
         if call.search(line) and not line.lstrip().startswith(("def ", "#"))
     ]
     assert not offenders, offenders
+
+
+# ---------------------------------------------------------------- borrowed arguments (unowned)
+_Pack = __import__("collections").namedtuple("_Pack", ["a", "b", "inner", "n"])
+
+
+@njit
+def _sum_pack(p, i):
+    return p.a[i % p.a.size] + p.b[0, i % p.b.shape[1]] + p.inner[0][0] + p.n
+
+
+@njit
+def _borrowing(p, m):
+    u = unowned(p)
+    total = 0.0
+    for i in range(m):
+        total += call_kernel(_sum_pack, u, i)
+    u.a[0] += 1.0  # (the same memory as the caller's array)
+    return total, u.a[1:].copy()
+
+
+def test_unowned_arrays_are_the_callers_data_and_their_owners_are_untouched():
+    """``unowned`` gives the same values (a NamedTuple with a nested tuple, through a call by
+    address), writes reach the caller's arrays, and the arrays' reference counts are as before:
+    nothing was counted on objects it no longer owns."""
+    import sys
+
+    a, b = np.arange(4.0), np.arange(6.0).reshape(2, 3)
+    inner = (np.array([0.5]), np.zeros(2))
+    p = _Pack(a, b, inner, 2)
+    refs = [sys.getrefcount(x) for x in (a, b, inner[0])]
+    total, tail = _borrowing(p, 12)
+    expected = sum(np.arange(4.0)[i % 4] + b[0, i % 3] + 0.5 + 2 for i in range(12))
+    assert total == expected
+    assert_array_equal(tail, [1.0, 2.0, 3.0])
+    assert a[0] == 1.0  # written through the borrowed view
+    tail[0] = -1.0  # a copy: the caller's array is not its owner
+    assert a[1] == 1.0
+    assert [sys.getrefcount(x) for x in (a, b, inner[0])] == refs
