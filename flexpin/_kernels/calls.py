@@ -227,14 +227,21 @@ def _unowned(typingctx, x):
     atomic increment and decrement of the array's owner; the packed plant and law are NamedTuples
     of about a hundred arrays, so every call of a kernel that takes them costs some two hundred
     atomic operations (perf on the adaptive paper run: 13.1 % of the samples in those two
-    instructions; 7.1 % with the step loop's arguments borrowed, the run 1–3 % faster).  An array
-    without an owner costs a null test instead.  Use it only on arguments that the caller
+    instructions; 7.1 % with the step loop's arguments borrowed, the run about 1.5 % faster).  An
+    array without an owner costs a null test instead.  Use it only on arguments that the caller
     keeps alive for the whole call (a kernel's arguments from Python are), and never return such an
-    array, or a view of one, to Python: it would not keep its data alive.
+    array, or a view of one, to Python: it would not keep its data alive
+    (``tests/kernels/test_borrowed_arguments.py`` checks what the kernels that use it return).
+    Leaves that are not arrays (numbers, and any reference-counted value such as a typed list)
+    pass through unchanged, with the new reference numba expects of an intrinsic's result.
     """
 
     def codegen(context, builder, sig, args):
-        return _strip_owner(context, builder, sig.args[0], args[0])
+        out = _strip_owner(context, builder, sig.args[0], args[0])
+        # numba takes an intrinsic's result as a new reference: count one for the leaves that keep
+        # their owners (a no-op on the stripped arrays)
+        context.nrt.incref(builder, sig.return_type, out)
+        return out
 
     return x(x), codegen
 

@@ -72,8 +72,8 @@ def nu_d_history(trajectory, t) -> tuple[np.ndarray, np.ndarray]:
     For the paper's cycloidal path the result is kept on the trajectory, keyed by its end points,
     duration and ``t`` (a scenario designs the gains twice: once to check them, once to run), and
     computed by the compiled desired-motion kernel the closed loop itself evaluates
-    (:func:`flexpin._kernels.plant.cycloid_desired`: 2.5 ms for the 240 nodes of the Γ integral,
-    where the path's numpy evaluation took 28 ms — 4 % of a paper run)."""
+    (:func:`flexpin._kernels.plant.cycloid_desired`: 4.2 ms for the 240 nodes of the Γ integral,
+    where the path's numpy evaluation took 25 ms — 3–4 % of a paper run)."""
     t = np.atleast_1d(np.asarray(t, dtype=float))
 
     def compute():
@@ -243,11 +243,18 @@ class PaperGains:
             # an entry of W's columns that is round-off (a path of the compiled kernel leaves ~1e-18
             # where the motion has none) is squared in the integral: "not excited" is an entry
             # below NOT_EXCITED of the largest, not only an exact zero
-            if not np.all(np.isfinite(dg)) or np.any(dg <= NOT_EXCITED * max(dg.max(), 0.0)):
+            if not np.all(np.isfinite(dg)):
+                bad = [i for i in range(10) if not np.isfinite(dg[i])]
+                raise InputError(
+                    f"gains.Gamma: the Gamma integral of the trajectory is not finite for parameter(s) "
+                    f"{bad}; give gains.Gamma explicitly"
+                )
+            if np.any(dg <= NOT_EXCITED * max(dg.max(), 0.0)):
                 bad = [i for i in range(10) if not dg[i] > NOT_EXCITED * dg.max()]
                 raise InputError(
-                    f"gains.Gamma: the trajectory does not excite parameter(s) {bad} "
-                    f"(zero diagonal of the Gamma integral, to round-off); give gains.Gamma explicitly"
+                    f"gains.Gamma: the trajectory does not excite parameter(s) {bad} (their diagonal entries "
+                    f"of the Gamma integral are zero or below {NOT_EXCITED:g} of the largest); give "
+                    f"gains.Gamma explicitly"
                 )
             Gam = np.diag(10.0 * Omega_c / dg)
         else:

@@ -297,3 +297,35 @@ def test_unowned_arrays_are_the_callers_data_and_their_owners_are_untouched():
     tail[0] = -1.0  # a copy: the caller's array is not its owner
     assert a[1] == 1.0
     assert [sys.getrefcount(x) for x in (a, b, inner[0])] == refs
+
+
+@njit
+def _borrow_with_a_list(a, lst, m):
+    total = 0.0
+    for _ in range(m):
+        u, items = unowned((a, lst))
+        total += u[0] + items[0]
+    return total
+
+
+@njit
+def _returned(a):
+    return unowned(a)
+
+
+def test_unowned_keeps_reference_counted_leaves_and_strips_arrays():
+    """A reference-counted leaf that is not an array (a typed list) keeps its owner and its count
+    (numba takes the intrinsic's result as a new reference: an uncounted leaf was freed early and
+    corrupted the heap); an array comes back without an owner, which is why such an array must
+    never be returned to Python (``base`` None: nothing keeps its data alive)."""
+    from numba.typed import List
+
+    lst = List([1.5, 2.5])
+    a = np.arange(3.0) + 1.0
+    for _ in range(3):
+        assert _borrow_with_a_list(a, lst, 50) == 50 * (1.0 + 1.5)
+    assert list(lst) == [1.5, 2.5] and len(lst) == 2
+    lst.append(3.5)  # (a freed list's storage would not take this)
+    assert list(lst) == [1.5, 2.5, 3.5]
+    view = _returned(a)
+    assert view.base is None and np.shares_memory(view, a)
