@@ -175,6 +175,18 @@ def test_a_path_that_does_not_translate_the_tip_does_not_excite_the_mass(setup):
         C.PaperGains.design(pl, roll)
 
 
+def test_a_gamma_integral_that_is_not_finite_is_named_as_such(setup, monkeypatch):
+    """A NaN on the Γ integral's diagonal is reported as not finite, for that parameter alone (not
+    as "does not excite" for all ten, which a NaN reference level would give)."""
+    pl, _, traj, g = setup
+    G_ok = C.gamma_integral(traj, np.diag(np.diag(g.K_d)))
+    bad = G_ok.copy()
+    bad[3, 3] = np.nan
+    monkeypatch.setattr(G, "gamma_integral", lambda *a, **k: bad)
+    with pytest.raises(InputError, match=r"not finite for parameter\(s\) \[3\]"):
+        C.PaperGains.design(pl, traj)
+
+
 def test_gamma_integral_against_trapezoid(setup):
     """Independent quadrature: dense trapezoid of Wᵀ K̄⁻¹ W with ν_d, ν̇_d from finite differences."""
     _, arm, traj, g = setup
