@@ -20,7 +20,7 @@ from ..errors import InputError
 from ..model.packing import rigid_view
 from ..model.payload import Payload
 from .payload_regressor import _P, _P_dot, _regressor
-from .trajectory import CycloidalTrajectory
+from .trajectory import CycloidalTrajectory, cycloid_kernel_args
 
 __all__ = ["PaperGains", "DivergenceBounds", "gamma_integral", "nu_d_history"]
 
@@ -95,14 +95,13 @@ def _cycloid_nu_history(trajectory, t: np.ndarray) -> tuple[np.ndarray, np.ndarr
     """:func:`nu_d_history` of a cycloidal path on a compiled rigid chain, by the kernel of the
     closed loop's desired motion; None where that does not apply (another path, a chain the
     kernels do not cover, or ρ_d undefined at a node: the numpy evaluation then says why)."""
-    if type(trajectory) is not CycloidalTrajectory or trajectory.kinematics._chain is None:
+    args = cycloid_kernel_args(trajectory)
+    if args is None:
         return None
     from .._kernels.plant import cycloid_desired  # (deferred for start-up time, as in mu_tip)
 
-    cd = rigid_view(trajectory.kinematics._chain)
-    th0 = np.array(trajectory.theta_start, dtype=float)
-    thT = np.array(trajectory.theta_final, dtype=float)
-    T = float(trajectory.T)
+    chain, th0, thT, T = args
+    cd = rigid_view(chain)
     nus, nuds = np.empty((t.size, 6)), np.empty((t.size, 6))
     for i, ti in enumerate(t):
         _, rho_dot, rho_ddot, P, P_dot = cycloid_desired(cd, th0, thT, T, float(ti))

@@ -17,7 +17,7 @@ from ..errors import InputError
 from ..model.packing import rigid_view
 from .base import Controller, Measurement
 from .law_packing import pack_law
-from .trajectory import CycloidalTrajectory
+from .trajectory import cycloid_kernel_args
 
 
 class JointPDController(Controller):
@@ -67,12 +67,11 @@ class JointPDController(Controller):
     def _law_data(self):
         """This law packed for :mod:`flexpin._kernels.closed_loop` when its trajectory is the
         cycloidal path of a compilable chain, else None."""
-        tr = self.trajectory
-        if type(self) is not JointPDController or type(tr) is not CycloidalTrajectory or tr.kinematics._chain is None:
+        args = cycloid_kernel_args(self.trajectory)
+        if type(self) is not JointPDController or args is None:
             return None
-        cd = tr.kinematics._chain
+        cd, path = args[0], args[1:]
         rigid = rigid_view(cd)
-        path = (np.array(tr.theta_start, dtype=float), np.array(tr.theta_final, dtype=float), float(tr.T))
         return pack_law(JOINT_PD, rigid, rigid, cd, path=path, Kp_joint=self.K_p, Kd_joint=self.K_d)
 
     def jacobian(self, t: float, y: Measurement, z: np.ndarray):

@@ -82,7 +82,7 @@ from .payload_regressor import (
     _wrap_angles,
     _Yt_apply,
 )
-from .trajectory import CycloidalTrajectory
+from .trajectory import cycloid_kernel_args
 
 __all__ = ["MuTipTerms", "MuTipController"]
 
@@ -205,16 +205,8 @@ class MuTipController(Controller):
         # the kernels called from here get the rigid chains as RigidChain views, the type the
         # compiled step loop passes them: one compiled specialisation of each kernel, not two
         self._rigid_chain = None if self._chain is None else rigid_view(self._chain)
-        self._cycloid = self._cycloid_rigid = None
-        if type(trajectory) is CycloidalTrajectory and trajectory.kinematics._chain is not None:
-            tr = trajectory
-            self._cycloid = (
-                tr.kinematics._chain,
-                np.array(tr.theta_start, dtype=float),
-                np.array(tr.theta_final, dtype=float),
-                float(tr.T),
-            )
-            self._cycloid_rigid = (rigid_view(self._cycloid[0]), *self._cycloid[1:])
+        self._cycloid = cycloid_kernel_args(trajectory)
+        self._cycloid_rigid = None if self._cycloid is None else (rigid_view(self._cycloid[0]), *self._cycloid[1:])
 
     # ------------------------------------------------------------------ pieces
     def _desired(self, t: float):

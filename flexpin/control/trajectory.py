@@ -100,6 +100,31 @@ class CycloidalTrajectory:
         return (np.array([d.rho for d in ds]), np.array([d.rho_dot for d in ds]), np.array([d.rho_ddot for d in ds]))
 
 
+def cycloid_kernel_args(trajectory) -> tuple | None:
+    """(chain, θ_start, θ_final, T) of the paper's cycloidal path, as the compiled desired-motion
+    kernels take it (:func:`flexpin._kernels.plant.cycloid_desired`, with the chain's
+    ``RigidChain`` view), or None for any other path (a subclass included: it may change
+    ``__call__``) and for a chain the kernels do not cover.
+
+    Parameters
+    ----------
+    trajectory : object
+        The desired motion of a law.
+
+    Returns
+    -------
+    tuple (ChainData, ndarray (n,), ndarray (n,), float) or None
+    """
+    if type(trajectory) is not CycloidalTrajectory or trajectory.kinematics._chain is None:
+        return None
+    return (
+        trajectory.kinematics._chain,
+        np.array(trajectory.theta_start, dtype=float),
+        np.array(trajectory.theta_final, dtype=float),
+        float(trajectory.T),
+    )
+
+
 #: Table 2 of the paper: maximum absolute values of the prescribed trajectory.
 TABLE2_PAPER = {
     "x": (16.2, "m"),
