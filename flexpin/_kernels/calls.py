@@ -32,7 +32,7 @@ from numba.core.errors import TypingError
 from numba.core.extending import intrinsic
 from numba.core.typing import signature
 
-__all__ = ["call_kernel", "call_kernel_returning", "jit_address", "kernel_only", "unowned"]
+__all__ = ["call_kernel", "call_kernel_returning", "jit_address", "kept_until_here", "kernel_only", "unowned"]
 
 
 #: ``@kernel_only``: numba's ``njit(cache=True)`` for a kernel that only other kernels call (through
@@ -246,9 +246,31 @@ def _unowned(typingctx, x):
     return x(x), codegen
 
 
+@intrinsic
+def _kept_until_here(typingctx, x):
+    """``kept_until_here(x)``: no code, a use of ``x`` (an array or a tuple of arrays) at this point.
+
+    A kernel that works on :func:`unowned` views of its own scratch arrays calls it after their
+    last use, with the arrays themselves: numba frees an array after the last use of the variable
+    that owns it, so the owners must live until the views are done.
+    """
+
+    def codegen(context, builder, sig, args):
+        return context.get_dummy_value()
+
+    return types.none(x), codegen
+
+
 def _same(x):
     return x
 
 
+def _nothing(x):
+    return None
+
+
 #: ``unowned(x)`` in compiled code (:func:`_unowned`); with numba's JIT disabled, ``x`` itself
 unowned = _same if numba.config.DISABLE_JIT else _unowned
+
+#: ``kept_until_here(x)`` in compiled code (:func:`_kept_until_here`); with numba's JIT disabled, nothing
+kept_until_here = _nothing if numba.config.DISABLE_JIT else _kept_until_here

@@ -35,6 +35,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .calls import kept_until_here, unowned
+
 from .frames import (
     _I9,
     _add,
@@ -123,18 +125,26 @@ def inverse_dynamics(cd, q, v, a):
     nu_dot_ee : (6,)
         Its LOCAL spatial acceleration (as ``getFrameAcceleration(..., LOCAL)``).
     """
+    # the arguments seen as borrowed (the caller keeps them alive; none is returned): no atomic
+    # reference counts where the per-station helpers below take them
+    cd, q, v, a = unowned((cd, q, v, a))
     nj = cd.jtype.shape[0]
     tau = np.zeros(cd.nq)
-    P = np.empty((nj, 3))  # joint origin and axis
-    Z = np.empty((nj, 3))
-    Po = np.empty((nj, 3))  # outboard origin (tip point of a flexible link)
-    Rbw = np.empty((nj, 9))  # beam frame rotation of a flexible link
-    fb = np.empty((nj, 3))  # wrench of the link's own bodies about its joint origin
-    nb = np.empty((nj, 3))
-    ft = np.zeros((nj, 3))  # wrench of a body on the tip frame, about the tip point
-    nt = np.zeros((nj, 3))
-    tcx = np.zeros((nj, 3))  # tip section axes c_x, c_y (beam frame)
-    tcy = np.zeros((nj, 3))
+    own = (
+        np.empty((nj, 3)),  # P: joint origin
+        np.empty((nj, 3)),  # Z: joint axis
+        np.empty((nj, 3)),  # Po: outboard origin (tip point of a flexible link)
+        np.empty((nj, 9)),  # Rbw: beam frame rotation of a flexible link
+        np.empty((nj, 3)),  # fb, nb: wrench of the link's own bodies about its joint origin
+        np.empty((nj, 3)),
+        np.zeros((nj, 3)),  # ft, nt: wrench of a body on the tip frame, about the tip point
+        np.zeros((nj, 3)),
+        np.zeros((nj, 3)),  # tcx, tcy: tip section axes c_x, c_y (beam frame)
+        np.zeros((nj, 3)),
+    )
+    # the scratch arrays seen as borrowed: no atomic reference counts where the helpers below
+    # take them (kept alive until the end by kept_until_here)
+    P, Z, Po, Rbw, fb, nb, ft, nt, tcx, tcy = unowned(own)
     zero = (0.0, 0.0, 0.0)
     g = (cd.grav[0], cd.grav[1], cd.grav[2])
     po, wo, vo, alo = zero, zero, zero, zero
@@ -261,6 +271,7 @@ def inverse_dynamics(cd, q, v, a):
     nu_dot = np.empty(6)
     nu_dot[0], nu_dot[1], nu_dot[2] = a_l
     nu_dot[3], nu_dot[4], nu_dot[5] = al_l
+    kept_until_here(own)
     return tau, _array33(R9), p_ee, nu, nu_dot
 
 
@@ -340,22 +351,31 @@ def _apply(G, S, slot, mc, I):
 def mass_matrix(cd, q):
     """M(q) = Σ_b J_bᵀ I_b J_b over the rigid bodies, the Gauss-station bodies and tip bodies
     (composite-rigid-body form, see the comment above)."""
+    cd, q = unowned((cd, q))  # (borrowed from the caller: see inverse_dynamics)
     nj = cd.jtype.shape[0]
     nq = cd.nq
     NM = cd.Phi.shape[3]
-    S = np.zeros((6, nq))  # slot motions (ω, v_O), world origin
-    G = np.zeros((6, nq))
-    act = np.empty(nq, dtype=np.int64)  # slot → coordinate
-    slot_of_joint = np.empty(nj, dtype=np.int64)
-    grp = np.zeros((nj, 4))  # moments of joint i's rigid body and its stations
-    grpI = np.zeros((nj, 3, 3))
-    tip = np.zeros((nj, 4))  # moments of a body on the tip frame
-    tipI = np.zeros((nj, 3, 3))
-    P = np.zeros((nj, NM, 3))
-    Q = np.zeros((nj, NM, 3))
-    Mee = np.zeros((nj, NM, NM))
-    phi = np.empty((NM, 3))
-    h = np.empty(NM)
+    own = (
+        np.zeros((6, nq)),  # S: slot motions (ω, v_O), world origin
+        np.zeros((6, nq)),  # G
+        np.empty(nq, dtype=np.int64),  # act: slot → coordinate
+        np.empty(nj, dtype=np.int64),  # slot_of_joint
+        np.zeros((nj, 4)),  # grp, grpI: moments of joint i's rigid body and its stations
+        np.zeros((nj, 3, 3)),
+        np.zeros((nj, 4)),  # tip, tipI: moments of a body on the tip frame
+        np.zeros((nj, 3, 3)),
+        np.zeros((nj, NM, 3)),  # P
+        np.zeros((nj, NM, 3)),  # Q
+        np.zeros((nj, NM, NM)),  # Mee
+        np.empty((NM, 3)),  # phi
+        np.empty(NM),  # h
+        np.zeros(4),  # mc, Ic: the composite moments of the backward pass
+        np.zeros((3, 3)),
+        np.zeros((nq, nq)),  # Mc: M by slots
+    )
+    # the scratch arrays seen as borrowed: no atomic reference counts where the helpers below
+    # take them or views of them (kept alive until the end by kept_until_here)
+    S, G, act, slot_of_joint, grp, grpI, tip, tipI, P, Q, Mee, phi, h, mc, Ic, Mc = unowned(own)
     na = 0
     Rpar = _I9
     po = (0.0, 0.0, 0.0)
@@ -423,8 +443,6 @@ def mass_matrix(cd, q):
         Rpar = Ro
         po = pt
     # ---- backward: composite moments, G = composite · S per slot
-    mc = np.zeros(4)
-    Ic = np.zeros((3, 3))
     for i in range(nj - 1, -1, -1):
         l = cd.flex[i]
         if l >= 0:
@@ -437,7 +455,6 @@ def mass_matrix(cd, q):
         Ic += grpI[i]
         _apply(G, S, slot_of_joint[i], mc, Ic)
     # ---- M by slots (upper triangle), the stations' own-mode terms, scatter to coordinates
-    Mc = np.zeros((nq, nq))
     for ia in range(nq):
         for ib in range(ia, nq):
             Mc[ia, ib] = (
@@ -475,6 +492,7 @@ def mass_matrix(cd, q):
             b_ = act[ib]
             M[a_, b_] = Mc[ia, ib]
             M[b_, a_] = Mc[ia, ib]
+    kept_until_here(own)
     return M
 
 

@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from .calls import unowned
 from .tip_algebra import (
     _jit,
     _gemm,
@@ -68,6 +69,7 @@ _TH, _THD, _R, _RD = 0, N, 2 * N, 2 * N + 6  # column offsets of θ, θ̇, ρ, �
 @_jit
 def desired_P(rho_d, rho_dot_d):
     """(P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)) of the desired trajectory at one time."""
+    rho_d, rho_dot_d = unowned((rho_d, rho_dot_d))
     return P_t(rho_d), P_t_dot(rho_d, rho_dot_d)
 
 
@@ -75,6 +77,11 @@ def desired_P(rho_d, rho_dot_d):
 @_jit
 def mu_tip_errors(theta_dot, rho, rho_dot, F, Pinv_F, Jb, rho_d, rho_dot_d, mu):
     """ρ̃_μ and ρ̃̇_μ of eqs. (28)–(29), the angles wrapped if any |ρ̃_μ[3:]| > π."""
+    # the arguments seen as borrowed (the caller keeps them alive; none is returned), as in the
+    # kernels below: no atomic reference counts where they are passed on
+    theta_dot, rho, rho_dot, F, Pinv_F, Jb, rho_d, rho_dot_d = unowned(
+        (theta_dot, rho, rho_dot, F, Pinv_F, Jb, rho_d, rho_dot_d)
+    )
     e = np.empty(6)
     for i in range(6):
         e[i] = mu * rho[i] + (1.0 - mu) * F[i] - rho_d[i]
@@ -121,6 +128,9 @@ def mu_tip_terms(
     tuple
         (F, P_t⁻¹(F), ρ̃_μ, ρ̃̇_μ, s_μ, P_t(ρ), ν_t, ν_r, ν̇_r, w = W â, K_d s_μ, τ).
     """
+    theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d, Lam, Kd, a_hat = unowned(
+        (theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d, Lam, Kd, a_hat)
+    )
     F = rho_of_placement(p, R)
     Pinv_F = P_t_inv(F)
     e, e_dot = mu_tip_errors(theta_dot, rho, rho_dot, F, Pinv_F, Jb, rho_d, rho_dot_d, mu)
@@ -221,6 +231,9 @@ def mu_tip_output(
     tau : ndarray (6,)
     z_dot : ndarray (10,) or (0,)
     """
+    theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d, Lam, Kd, Gam, a_hat = unowned(
+        (theta_dot, rho, rho_dot, p, R, Jb, rho_d, rho_dot_d, rho_ddot_d, P_d, Pdot_d, Lam, Kd, Gam, a_hat)
+    )
     (F, Pinv_F, e, e_dot, s_mu, P_rho, nu_t, nu_r, nu_r_dot, wrench, Ks, tau) = mu_tip_terms(
         theta_dot,
         rho,

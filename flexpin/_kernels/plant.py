@@ -17,7 +17,7 @@ import math
 import numpy as np
 from numba import njit
 
-from .calls import call_kernel
+from .calls import call_kernel, unowned
 from .chain import inverse_dynamics, mass_matrix, tip_motion
 from .rigid import rigid_ee_motion
 from .rigid import rigid_placement_and_jacobian  # noqa: F401  (control calls it through this module)
@@ -71,9 +71,11 @@ def mat_t_vec(A, x):
 @njit(cache=True)
 def rho_of(R, p):
     """ρ = [p, ψ] of a placement (R, p); NaN angles at the Euler singularity |ψ2| = π/2."""
+    R, p = unowned((R, p))  # (borrowed from the caller; the small kernels here do the same)
     rho = rho_of_placement(p, R)
     if math.hypot(R[0, 0], R[1, 0]) < EULER_SINGULAR_COS:
-        rho[3:] = np.nan
+        for i in range(3, 6):
+            rho[i] = np.nan
     return rho
 
 
@@ -92,10 +94,16 @@ def S_inv_apply(psi, w):
 @njit(cache=True)
 def rho_dot_of(rho, R, nu):
     """ρ̇ = P_t(ρ)⁻¹ ν_t = [R v_t, S(ψ)⁻¹ ω_t] for the body twist ν_t = [v_t, ω_t]."""
+    rho, R, nu = unowned((rho, R, nu))
     out = np.empty(6)
     for i in range(3):
         out[i] = R[i, 0] * nu[0] + R[i, 1] * nu[1] + R[i, 2] * nu[2]
-    out[3:] = S_inv_apply(rho[3:], nu[3:])
+    # S(ψ)⁻¹ ω_t, the arithmetic of S_inv_apply (without its slices and temporary)
+    c1, s1 = math.cos(rho[3]), math.sin(rho[3])
+    c2, s2 = math.cos(rho[4]), math.sin(rho[4])
+    out[3] = nu[3] + (s1 * nu[4] + c1 * nu[5]) * s2 / c2
+    out[4] = c1 * nu[4] - s1 * nu[5]
+    out[5] = (s1 * nu[4] + c1 * nu[5]) / c2
     return out
 
 
@@ -105,11 +113,12 @@ def rho_rates_of(R, p, nu, nu_dot):
 
     ρ̈ = P_t⁻¹ (ν̇ − Ṗ_t ρ̇), Ṗ_t = diag{−(S ψ̇)^× Rᵀ, Ṡ(ψ, ψ̇)}.
     """
+    R, p, nu, nu_dot = unowned((R, p, nu, nu_dot))
     rho = rho_of(R, p)
     rho_dot = rho_dot_of(rho, R, nu)
-    psi, pd = rho[3:], rho_dot[3:]
-    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
-    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
+    pd = (rho_dot[3], rho_dot[4], rho_dot[5])
+    c1, s1 = math.cos(rho[3]), math.sin(rho[3])
+    c2, s2 = math.cos(rho[4]), math.sin(rho[4])
     # ω = S ψ̇, and Ṗ_t ρ̇ = [−ω × (Rᵀ ṗ), Ṡ ψ̇]
     w0 = pd[0] - s2 * pd[2]
     w1 = c1 * pd[1] + s1 * c2 * pd[2]
@@ -227,24 +236,32 @@ def chain_tip_state(cd, q, v):
 @njit(cache=True)
 def cycloid_joint(theta_start, theta_final, T, t):
     """θ_d, θ̇_d, θ̈_d of :meth:`flexpin.control.trajectory.CycloidalTrajectory.joint` (same formulas)."""
+    theta_start, theta_final = unowned((theta_start, theta_final))
     n = theta_start.size
     if t >= T:
         return theta_final.copy(), np.zeros(n), np.zeros(n)
     if t <= 0.0:
         return theta_start.copy(), np.zeros(n), np.zeros(n)
-    d = theta_final - theta_start
     w = 2.0 * np.pi / T
-    return (
-        theta_start + d * (t / T - np.sin(w * t) / (2.0 * np.pi)),
-        d * ((1.0 - np.cos(w * t)) / T),
-        d * (w * np.sin(w * t) / T),
-    )
+    # element by element, the same operations as the array expressions
+    # θ_s + d (t/T − sin(wt)/2π), d (1 − cos(wt))/T, d w sin(wt)/T with d = θ_f − θ_s (no temporaries)
+    a0 = t / T - np.sin(w * t) / (2.0 * np.pi)
+    a1 = (1.0 - np.cos(w * t)) / T
+    a2 = w * np.sin(w * t) / T
+    th, thd, thdd = np.empty(n), np.empty(n), np.empty(n)
+    for i in range(n):
+        d = theta_final[i] - theta_start[i]
+        th[i] = theta_start[i] + d * a0
+        thd[i] = d * a1
+        thdd[i] = d * a2
+    return th, thd, thdd
 
 
 @njit(cache=True)
 def cycloid_desired(cd, theta_start, theta_final, T, t):
     """(ρ_d, ρ̇_d, ρ̈_d, P_t(ρ_d), Ṗ_t(ρ_d, ρ̇_d)) of :class:`flexpin.control.trajectory.CycloidalTrajectory`
     at time t through the rigid chain ``cd`` (ρ_d NaN-marked at the Euler singularity)."""
+    cd, theta_start, theta_final = unowned((cd, theta_start, theta_final))
     th, thd, thdd = cycloid_joint(theta_start, theta_final, T, t)
     R, p, nu, nu_dot = rigid_ee_motion(cd, th, thd, thdd)
     rho, rho_dot, rho_ddot = rho_rates_of(R, p, nu, nu_dot)

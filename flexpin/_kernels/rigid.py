@@ -14,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from .calls import kept_until_here, unowned
 from .chain import _joint_frame, _joint_motion
 from .frames import _I9, _add, _array33, _cross, _m9, _point_motion, _rr, _rtv, _rv, _set, _sub, _vec
 
@@ -23,9 +24,12 @@ def rigid_placement_and_jacobian(cd, q):
     """(p, R, Ĵ) of the end effector of a *rigid* chain (no flexible links): world placement and
     LOCAL Jacobian, Ĵ[:, j] = [Rᵀ (z_j × (p − p_j)); Rᵀ z_j] for a revolute joint, [Rᵀ z_j; 0] for a
     prismatic one (as Pinocchio's ``getFrameJacobian(..., LOCAL)``)."""
+    # the arguments and the scratch arrays seen as borrowed (:func:`flexpin._kernels.calls.unowned`):
+    # no atomic reference counts where the helpers take them
+    cd, q = unowned((cd, q))
     nj = cd.jtype.shape[0]
-    P = np.empty((nj, 3))
-    Z = np.empty((nj, 3))
+    own = (np.empty((nj, 3)), np.empty((nj, 3)))
+    P, Z = unowned(own)
     Rpar = _I9
     po = (0.0, 0.0, 0.0)
     ie = cd.ee[0]
@@ -48,6 +52,7 @@ def rigid_placement_and_jacobian(cd, q):
         else:
             lin = _rtv(R, z)
         J[0, j], J[1, j], J[2, j] = lin
+    kept_until_here(own)
     return p, _array33(R), J
 
 
@@ -57,6 +62,7 @@ def rigid_ee_motion(cd, q, v, a):
     LOCAL twist and LOCAL spatial acceleration (as Pinocchio's ``getFrameVelocity`` /
     ``getFrameAcceleration(..., LOCAL)``) — the kinematics of :func:`inverse_dynamics` without its
     dynamics."""
+    cd, q, v, a = unowned((cd, q, v, a))
     zero = (0.0, 0.0, 0.0)
     po, wo, vo, alo, aco = zero, zero, zero, zero, zero
     Rpar = _I9

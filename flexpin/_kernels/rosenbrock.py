@@ -46,6 +46,7 @@ from .plant import mat_mul
 @njit(cache=True)
 def _lu_factor(A, piv):
     """In-place LU with partial pivoting (A = P L U); False if singular."""
+    A, piv = unowned((A, piv))  # (borrowed from the caller; written in place, not returned)
     m = A.shape[0]
     for k in range(m):
         p = k
@@ -73,6 +74,7 @@ def _lu_factor(A, piv):
 @njit(cache=True)
 def _lu_solve(LU, piv, b):
     """Solve with the factors of :func:`_lu_factor` (b overwritten and returned)."""
+    LU, piv = unowned((LU, piv))  # (b, returned, keeps its owner)
     m = LU.shape[0]
     for k in range(m):
         p = piv[k]
@@ -108,6 +110,7 @@ def reduced_matrix(J, c, n):
 @njit(cache=True)
 def reduced_solve(LU, piv, J, c, n, r):
     """k with (c I − J) k = r from the factors of :func:`reduced_matrix`."""
+    LU, piv, J, r = unowned((LU, piv, J, r))  # (borrowed from the caller; k is new)
     N = r.size
     m = N - n
     b = np.empty(m)

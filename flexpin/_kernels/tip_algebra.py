@@ -14,6 +14,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .calls import unowned
+
 
 def _jit(fn=None, **kw):
     """``njit(cache=True, error_model="numpy")``: compiled once, cached on disk; a float division
@@ -29,6 +31,7 @@ def _jit(fn=None, **kw):
 @_jit
 def _gemm(C, A, B, alpha):
     """C += α A B."""
+    C, A, B = unowned((C, A, B))  # (borrowed from the caller; C is written in place, none returned)
     m, k = A.shape
     n = B.shape[1]
     for i in range(m):
@@ -41,6 +44,7 @@ def _gemm(C, A, B, alpha):
 @_jit
 def _gemm_t(C, A, B, alpha):
     """C += α Aᵀ B."""
+    C, A, B = unowned((C, A, B))
     k, m = A.shape
     n = B.shape[1]
     for l in range(k):
@@ -53,6 +57,7 @@ def _gemm_t(C, A, B, alpha):
 @_jit
 def _gemv(y, A, x, alpha):
     """y += α A x."""
+    y, A, x = unowned((y, A, x))
     m, k = A.shape
     for i in range(m):
         acc = 0.0
@@ -64,6 +69,7 @@ def _gemv(y, A, x, alpha):
 @_jit
 def _gemv_t(y, A, x, alpha):
     """y += α Aᵀ x."""
+    y, A, x = unowned((y, A, x))
     k, m = A.shape
     for i in range(m):
         acc = 0.0
@@ -91,6 +97,7 @@ def _mtm(A, B):
 @_jit
 def _mv(A, x):
     """A x."""
+    A, x = unowned((A, x))
     y = np.zeros(A.shape[0])
     _gemv(y, A, x, 1.0)
     return y
@@ -99,6 +106,7 @@ def _mv(A, x):
 @_jit
 def _mtv(A, x):
     """Aᵀ x."""
+    A, x = unowned((A, x))
     y = np.zeros(A.shape[1])
     _gemv_t(y, A, x, 1.0)
     return y
@@ -136,29 +144,47 @@ def rho_of_placement(p, R):
     return F
 
 
-@_jit
-def rotation_321(psi0, psi1, psi2):
-    """R = Rz(ψ3) Ry(ψ2) Rx(ψ1) (end-effector components → F0); C_{N+1,0} = Rᵀ."""
+@_jit(inline="always")
+def _r321(psi0, psi1, psi2):
+    """The entries of :func:`rotation_321` by rows, as a tuple (no array to allocate)."""
     c1, s1 = math.cos(psi0), math.sin(psi0)
     c2, s2 = math.cos(psi1), math.sin(psi1)
     c3, s3 = math.cos(psi2), math.sin(psi2)
+    return (
+        c3 * c2,
+        c3 * s2 * s1 - s3 * c1,
+        c3 * s2 * c1 + s3 * s1,
+        s3 * c2,
+        s3 * s2 * s1 + c3 * c1,
+        s3 * s2 * c1 - c3 * s1,
+        -s2,
+        c2 * s1,
+        c2 * c1,
+    )
+
+
+@_jit
+def rotation_321(psi0, psi1, psi2):
+    """R = Rz(ψ3) Ry(ψ2) Rx(ψ1) (end-effector components → F0); C_{N+1,0} = Rᵀ."""
+    r = _r321(psi0, psi1, psi2)
     R = np.empty((3, 3))
-    R[0, 0], R[0, 1], R[0, 2] = c3 * c2, c3 * s2 * s1 - s3 * c1, c3 * s2 * c1 + s3 * s1
-    R[1, 0], R[1, 1], R[1, 2] = s3 * c2, s3 * s2 * s1 + c3 * c1, s3 * s2 * c1 - c3 * s1
-    R[2, 0], R[2, 1], R[2, 2] = -s2, c2 * s1, c2 * c1
+    R[0, 0], R[0, 1], R[0, 2] = r[0], r[1], r[2]
+    R[1, 0], R[1, 1], R[1, 2] = r[3], r[4], r[5]
+    R[2, 0], R[2, 1], R[2, 2] = r[6], r[7], r[8]
     return R
 
 
 @_jit
 def P_t(rho):
     """P_t(ρ) = diag{C_{N+1,0}, S(ψ)} (eq. 3)."""
-    R = rotation_321(rho[3], rho[4], rho[5])
+    rho = unowned(rho)  # (borrowed from the caller, as in the kernels below)
+    r = _r321(rho[3], rho[4], rho[5])  # R by rows; C = Rᵀ
     c1, s1 = math.cos(rho[3]), math.sin(rho[3])
     c2, s2 = math.cos(rho[4]), math.sin(rho[4])
     P = np.zeros((6, 6))
-    for i in range(3):
-        for j in range(3):
-            P[i, j] = R[j, i]
+    P[0, 0], P[0, 1], P[0, 2] = r[0], r[3], r[6]
+    P[1, 0], P[1, 1], P[1, 2] = r[1], r[4], r[7]
+    P[2, 0], P[2, 1], P[2, 2] = r[2], r[5], r[8]
     P[3, 3], P[3, 5] = 1.0, -s2
     P[4, 4], P[4, 5] = c1, s1 * c2
     P[5, 4], P[5, 5] = -s1, c1 * c2
@@ -168,22 +194,34 @@ def P_t(rho):
 @_jit
 def P_t_inv(rho):
     """P_t(ρ)⁻¹ = diag{R, S⁻¹(ψ)} in closed form."""
-    R = rotation_321(rho[3], rho[4], rho[5])
+    rho = unowned(rho)
+    r = _r321(rho[3], rho[4], rho[5])
     c1, s1 = math.cos(rho[3]), math.sin(rho[3])
     c2, s2 = math.cos(rho[4]), math.sin(rho[4])
     t2 = s2 / c2
     Pi = np.zeros((6, 6))
-    _set_block(Pi, 0, 0, R)
+    Pi[0, 0], Pi[0, 1], Pi[0, 2] = r[0], r[1], r[2]
+    Pi[1, 0], Pi[1, 1], Pi[1, 2] = r[3], r[4], r[5]
+    Pi[2, 0], Pi[2, 1], Pi[2, 2] = r[6], r[7], r[8]
     Pi[3, 3], Pi[3, 4], Pi[3, 5] = 1.0, s1 * t2, c1 * t2
     Pi[4, 4], Pi[4, 5] = c1, -s1
     Pi[5, 4], Pi[5, 5] = s1 / c2, c1 / c2
     return Pi
 
 
+@_jit(inline="always")
+def _minus_cross_col(Pd, j, w0, w1, w2, C0j, C1j, C2j):
+    """Pd[:3, j] = −ω × C[:, j]."""
+    Pd[0, j] = -(-w2 * C1j + w1 * C2j)
+    Pd[1, j] = -(w2 * C0j - w0 * C2j)
+    Pd[2, j] = -(-w1 * C0j + w0 * C1j)
+
+
 @_jit
 def P_t_dot(rho, rho_dot):
     """Ṗ_t(ρ, ρ̇) = diag{−ω_t^× C, Ṡ(ψ, ψ̇)}, ω_t = S(ψ) ψ̇ (linear in ρ̇)."""
-    R = rotation_321(rho[3], rho[4], rho[5])
+    rho, rho_dot = unowned((rho, rho_dot))
+    r = _r321(rho[3], rho[4], rho[5])
     c1, s1 = math.cos(rho[3]), math.sin(rho[3])
     c2, s2 = math.cos(rho[4]), math.sin(rho[4])
     d0, d1, d2 = rho_dot[3], rho_dot[4], rho_dot[5]
@@ -192,11 +230,8 @@ def P_t_dot(rho, rho_dot):
     w1 = c1 * d1 + s1 * c2 * d2
     w2 = -s1 * d1 + c1 * c2 * d2
     Pd = np.zeros((6, 6))
-    for j in range(3):
-        C0j, C1j, C2j = R[j, 0], R[j, 1], R[j, 2]  # column j of C = Rᵀ
-        Pd[0, j] = -(-w2 * C1j + w1 * C2j)
-        Pd[1, j] = -(w2 * C0j - w0 * C2j)
-        Pd[2, j] = -(-w1 * C0j + w0 * C1j)
+    for j in range(3):  # column j of C = Rᵀ: row j of R
+        _minus_cross_col(Pd, j, w0, w1, w2, r[3 * j], r[3 * j + 1], r[3 * j + 2])
     Pd[3, 5] = -c2 * d1
     Pd[4, 4], Pd[4, 5] = -s1 * d0, c1 * c2 * d0 - s1 * s2 * d1
     Pd[5, 4], Pd[5, 5] = -c1 * d0, -s1 * c2 * d0 - c1 * s2 * d1
