@@ -130,21 +130,20 @@ def inverse_dynamics(cd, q, v, a):
     cd, q, v, a = unowned((cd, q, v, a))
     nj = cd.jtype.shape[0]
     tau = np.zeros(cd.nq)
-    own = (
-        np.empty((nj, 3)),  # P: joint origin
-        np.empty((nj, 3)),  # Z: joint axis
-        np.empty((nj, 3)),  # Po: outboard origin (tip point of a flexible link)
-        np.empty((nj, 9)),  # Rbw: beam frame rotation of a flexible link
-        np.empty((nj, 3)),  # fb, nb: wrench of the link's own bodies about its joint origin
-        np.empty((nj, 3)),
-        np.zeros((nj, 3)),  # ft, nt: wrench of a body on the tip frame, about the tip point
-        np.zeros((nj, 3)),
-        np.zeros((nj, 3)),  # tcx, tcy: tip section axes c_x, c_y (beam frame)
-        np.zeros((nj, 3)),
-    )
-    # the scratch arrays seen as borrowed: no atomic reference counts where the helpers below
-    # take them (kept alive until the end by kept_until_here)
-    P, Z, Po, Rbw, fb, nb, ft, nt, tcx, tcy = unowned(own)
+    # the scratch arrays: views of one zeroed buffer, seen as borrowed (no atomic reference
+    # counts where the helpers below take them; the buffer is kept alive by kept_until_here)
+    own = np.zeros(36 * nj)
+    buf = unowned(own)
+    P = buf[: 3 * nj].reshape((nj, 3))  # joint origin
+    Z = buf[3 * nj : 6 * nj].reshape((nj, 3))  # joint axis
+    Po = buf[6 * nj : 9 * nj].reshape((nj, 3))  # outboard origin (tip point of a flexible link)
+    fb = buf[9 * nj : 12 * nj].reshape((nj, 3))  # wrench of the link's own bodies about its joint origin
+    nb = buf[12 * nj : 15 * nj].reshape((nj, 3))
+    ft = buf[15 * nj : 18 * nj].reshape((nj, 3))  # wrench of a body on the tip frame, about the tip point
+    nt = buf[18 * nj : 21 * nj].reshape((nj, 3))
+    tcx = buf[21 * nj : 24 * nj].reshape((nj, 3))  # tip section axes c_x, c_y (beam frame)
+    tcy = buf[24 * nj : 27 * nj].reshape((nj, 3))
+    Rbw = buf[27 * nj : 36 * nj].reshape((nj, 9))  # beam frame rotation of a flexible link
     zero = (0.0, 0.0, 0.0)
     g = (cd.grav[0], cd.grav[1], cd.grav[2])
     po, wo, vo, alo = zero, zero, zero, zero
@@ -355,27 +354,43 @@ def mass_matrix(cd, q):
     nj = cd.jtype.shape[0]
     nq = cd.nq
     NM = cd.Phi.shape[3]
+    # the scratch arrays: views of two zeroed buffers, seen as borrowed (no atomic reference
+    # counts where the helpers below take them or views of them; kept alive by kept_until_here)
     own = (
-        np.zeros((6, nq)),  # S: slot motions (ω, v_O), world origin
-        np.zeros((6, nq)),  # G
-        np.empty(nq, dtype=np.int64),  # act: slot → coordinate
-        np.empty(nj, dtype=np.int64),  # slot_of_joint
-        np.zeros((nj, 4)),  # grp, grpI: moments of joint i's rigid body and its stations
-        np.zeros((nj, 3, 3)),
-        np.zeros((nj, 4)),  # tip, tipI: moments of a body on the tip frame
-        np.zeros((nj, 3, 3)),
-        np.zeros((nj, NM, 3)),  # P
-        np.zeros((nj, NM, 3)),  # Q
-        np.zeros((nj, NM, NM)),  # Mee
-        np.empty((NM, 3)),  # phi
-        np.empty(NM),  # h
-        np.zeros(4),  # mc, Ic: the composite moments of the backward pass
-        np.zeros((3, 3)),
-        np.zeros((nq, nq)),  # Mc: M by slots
+        np.zeros(12 * nq + 26 * nj + 6 * nj * NM + nj * NM * NM + 4 * NM + 13 + nq * nq),
+        np.zeros(nq + nj, np.int64),
     )
-    # the scratch arrays seen as borrowed: no atomic reference counts where the helpers below
-    # take them or views of them (kept alive until the end by kept_until_here)
-    S, G, act, slot_of_joint, grp, grpI, tip, tipI, P, Q, Mee, phi, h, mc, Ic, Mc = unowned(own)
+    buf, ibuf = unowned(own)
+    o = 0
+    S = buf[o : o + 6 * nq].reshape((6, nq))  # slot motions (ω, v_O), world origin
+    o += 6 * nq
+    G = buf[o : o + 6 * nq].reshape((6, nq))
+    o += 6 * nq
+    grp = buf[o : o + 4 * nj].reshape((nj, 4))  # moments of joint i's rigid body and its stations
+    o += 4 * nj
+    grpI = buf[o : o + 9 * nj].reshape((nj, 3, 3))
+    o += 9 * nj
+    tip = buf[o : o + 4 * nj].reshape((nj, 4))  # moments of a body on the tip frame
+    o += 4 * nj
+    tipI = buf[o : o + 9 * nj].reshape((nj, 3, 3))
+    o += 9 * nj
+    P = buf[o : o + 3 * nj * NM].reshape((nj, NM, 3))
+    o += 3 * nj * NM
+    Q = buf[o : o + 3 * nj * NM].reshape((nj, NM, 3))
+    o += 3 * nj * NM
+    Mee = buf[o : o + nj * NM * NM].reshape((nj, NM, NM))
+    o += nj * NM * NM
+    phi = buf[o : o + 3 * NM].reshape((NM, 3))
+    o += 3 * NM
+    h = buf[o : o + NM]
+    o += NM
+    mc = buf[o : o + 4]  # mc, Ic: the composite moments of the backward pass
+    o += 4
+    Ic = buf[o : o + 9].reshape((3, 3))
+    o += 9
+    Mc = buf[o : o + nq * nq].reshape((nq, nq))  # M by slots
+    act = ibuf[:nq]  # slot → coordinate
+    slot_of_joint = ibuf[nq:]
     na = 0
     Rpar = _I9
     po = (0.0, 0.0, 0.0)

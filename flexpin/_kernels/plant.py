@@ -217,7 +217,16 @@ def chain_state_terms(cd, K, D, q, v):
     geometric-stiffening force of the links that have it (:func:`add_geometric_force`)."""
     h, R, p, nu, _ = call_kernel(inverse_dynamics, cd, q, v, np.zeros(q.size))
     M = call_kernel(mass_matrix, cd, q)
-    n = h + mat_vec(K, q) + mat_vec(D, v)
+    # n = h + K q + D q̇, written into h (the arithmetic of the array expression, no temporaries)
+    n = h
+    for i in range(n.size):
+        kq = 0.0
+        dv = 0.0
+        for p_ in range(q.size):
+            kq += K[i, p_] * q[p_]
+        for p_ in range(v.size):
+            dv += D[i, p_] * v[p_]
+        n[i] = (n[i] + kq) + dv
     if cd.ngeo:
         add_geometric_force(cd, q, n)
     rho = rho_of(R, p)
