@@ -9,7 +9,9 @@ overwritten by the next allocation of the same size.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
+import pytest
 from numba import njit
 
 import flexpin
@@ -58,6 +60,7 @@ def _owned(out) -> list:
     return []
 
 
+@pytest.mark.skipif(numba.config.DISABLE_JIT, reason="a property of compiled code (plain numpy arrays have base None)")
 def test_borrowing_kernels_return_owned_arrays():
     arm = flexpin.srms(payload=flexpin.Payload.paper())
     cd = arm._chain
