@@ -357,7 +357,7 @@ def mass_matrix(cd, q):
     # the scratch arrays: views of two zeroed buffers, seen as borrowed (no atomic reference
     # counts where the helpers below take them or views of them; kept alive by kept_until_here)
     own = (
-        np.zeros(12 * nq + 26 * nj + 6 * nj * NM + nj * NM * NM + 4 * NM + 13 + nq * nq),
+        np.zeros(12 * nq + 26 * nj + 6 * nj * NM + nj * NM * NM + NM + 13 + nq * nq),
         np.zeros(nq + nj, np.int64),
     )
     buf, ibuf = unowned(own)
@@ -380,8 +380,6 @@ def mass_matrix(cd, q):
     o += 3 * nj * NM
     Mee = buf[o : o + nj * NM * NM].reshape((nj, NM, NM))
     o += nj * NM * NM
-    phi = buf[o : o + 3 * NM].reshape((NM, 3))
-    o += 3 * NM
     h = buf[o : o + NM]
     o += NM
     mc = buf[o : o + 4]  # mc, Ic: the composite moments of the backward pass
@@ -432,20 +430,30 @@ def mass_matrix(cd, q):
                 grp[i, 1 + r] += mk * x[r]
                 for c in range(3):
                     grpI[i, r, c] += mk * ((xx if r == c else 0.0) - x[r] * x[c]) + Jk * e[r] * e[c]
+            # the section-normal terms (the translational ones are the link's modal integrals, below)
             for j in range(nm):
-                f = _rv(Rb, (Phi[k, 0, j], Phi[k, 1, j], Phi[k, 2, j]))
-                phi[j, 0], phi[j, 1], phi[j, 2] = f
                 h[j] = Th[k, 0, j] - sy * Th[k, 2, j]
-                xf = _cross(x, f)
                 for r in range(3):
-                    P[i, j, r] += mk * f[r]
-                    Q[i, j, r] += mk * xf[r] + Jk * h[j] * e[r]
+                    Q[i, j, r] += Jk * h[j] * e[r]
             for j in range(nm):
                 for jj in range(j, nm):
-                    Mee[i, j, jj] += (
-                        mk * (phi[j, 0] * phi[jj, 0] + phi[j, 1] * phi[jj, 1] + phi[j, 2] * phi[jj, 2])
-                        + Jk * h[j] * h[jj]
-                    )
+                    Mee[i, j, jj] += Jk * h[j] * h[jj]
+        # Σ_k m_k φ_kj = R_b Σ_k m_k Φ_kj,  Σ_k m_k φ_kj · φ_kj' = Σ_k m_k Φ_kj · Φ_kj',
+        # Σ_k m_k x_k × φ_kj = p × P_j + R_b Σ_k m_k (x_k e_x + Φ_k q_e) × Φ_kj  (x_k = p + R_b(x_k e_x + Φ_k q_e))
+        for j in range(nm):
+            Pj = _rv(Rb, (cd.mPhi[l, 0, j], cd.mPhi[l, 1, j], cd.mPhi[l, 2, j]))
+            u0, u1, u2 = cd.mxPhi[l, j, 0], cd.mxPhi[l, j, 1], cd.mxPhi[l, j, 2]
+            for a_ in range(nm):
+                qa = q[off + a_]
+                u0 += qa * cd.mPhixPhi[l, a_, j, 0]
+                u1 += qa * cd.mPhixPhi[l, a_, j, 1]
+                u2 += qa * cd.mPhixPhi[l, a_, j, 2]
+            xq = _add(_cross(p, Pj), _rv(Rb, (u0, u1, u2)))
+            for r in range(3):
+                P[i, j, r] = Pj[r]
+                Q[i, j, r] += xq[r]
+            for jj in range(j, nm):
+                Mee[i, j, jj] += cd.mPhiPhi[l, j, jj]
         # tip frame and the slot motions of the modes (the tip's rigid motion per unit q̇_j)
         pt, Ro, cxs, cys = _tip_frame(cd, l, off, nm, q, p, Rb)
         for j in range(nm):

@@ -60,6 +60,13 @@ class ChainData(NamedTuple):
     gG: np.ndarray  #: (nl, NA, NB, NB) G_m,ij = EA ∫ ψ_m′ ψ_i′ ψ_j′
     gk: np.ndarray  #: (nl, NA) k_m = EA ∫ ψ_m′²
     ngeo: int  #: number of links with geometric stiffening (0: the linear elastic force K q)
+    #: the stations' configuration-independent modal integrals (beam frame), read by the mass
+    #: matrix: Σ_k m_k Φ_k (nl, 3, NM), Σ_k m_k Φ_kᵀ Φ_k (nl, NM, NM),
+    #: Σ_k m_k (x_k e_x) × Φ_k[:, j] (nl, NM, 3) and Σ_k m_k Φ_k[:, a] × Φ_k[:, j] (nl, NM, NM, 3)
+    mPhi: np.ndarray
+    mPhiPhi: np.ndarray
+    mxPhi: np.ndarray
+    mPhixPhi: np.ndarray
 
 
 class RigidChain(NamedTuple):

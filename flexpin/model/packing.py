@@ -192,4 +192,19 @@ def _pack(rm: pin.Model, fm: pin.Model, links, ee_id: int, nq: int, gravity: np.
         nq,
         np.array(gravity, dtype=float),
         *_stiffening_arrays(links),
+        *_modal_integrals(xs, ms, Phi),
     )
+
+
+def _modal_integrals(xs: np.ndarray, ms: np.ndarray, Phi: np.ndarray) -> tuple:
+    """(mPhi, mPhiPhi, mxPhi, mPhixPhi) of :class:`ChainData`: the sums over a link's stations that
+    do not depend on the configuration (the beam frame rotates, but R_b is orthogonal)."""
+    mPhi = np.ascontiguousarray(np.einsum("ls,lsrj->lrj", ms, Phi))
+    mPhiPhi = np.ascontiguousarray(np.einsum("ls,lsri,lsrj->lij", ms, Phi, Phi))
+    ex = np.zeros(Phi.shape[:2] + (3,))
+    ex[..., 0] = xs
+    # (x_k e_x) × Φ_k[:, j] and Φ_k[:, a] × Φ_k[:, j], weighted by m_k
+    mxPhi = np.ascontiguousarray(np.einsum("ls,lsjr->ljr", ms, np.cross(ex[:, :, None, :], Phi.transpose(0, 1, 3, 2))))
+    cr = np.cross(Phi.transpose(0, 1, 3, 2)[:, :, :, None, :], Phi.transpose(0, 1, 3, 2)[:, :, None, :, :])
+    mPhixPhi = np.ascontiguousarray(np.einsum("ls,lsajr->lajr", ms, cr))
+    return mPhi, mPhiPhi, mxPhi, mPhixPhi
