@@ -79,15 +79,19 @@ def rho_of(R, p):
     return rho
 
 
+@njit(cache=True, inline="always")
+def _s_inv3(psi0, psi1, w0, w1, w2):
+    """S(ψ)⁻¹ w (closed form) as a tuple, from ψ1, ψ2 and w."""
+    c1, s1 = math.cos(psi0), math.sin(psi0)
+    c2, s2 = math.cos(psi1), math.sin(psi1)
+    return w0 + (s1 * w1 + c1 * w2) * s2 / c2, c1 * w1 - s1 * w2, (s1 * w1 + c1 * w2) / c2
+
+
 @njit(cache=True)
 def S_inv_apply(psi, w):
     """S(ψ)⁻¹ w (closed form)."""
-    c1, s1 = math.cos(psi[0]), math.sin(psi[0])
-    c2, s2 = math.cos(psi[1]), math.sin(psi[1])
     out = np.empty(3)
-    out[0] = w[0] + (s1 * w[1] + c1 * w[2]) * s2 / c2
-    out[1] = c1 * w[1] - s1 * w[2]
-    out[2] = (s1 * w[1] + c1 * w[2]) / c2
+    out[0], out[1], out[2] = _s_inv3(psi[0], psi[1], w[0], w[1], w[2])
     return out
 
 
@@ -98,12 +102,7 @@ def rho_dot_of(rho, R, nu):
     out = np.empty(6)
     for i in range(3):
         out[i] = R[i, 0] * nu[0] + R[i, 1] * nu[1] + R[i, 2] * nu[2]
-    # S(ψ)⁻¹ ω_t, the arithmetic of S_inv_apply (without its slices and temporary)
-    c1, s1 = math.cos(rho[3]), math.sin(rho[3])
-    c2, s2 = math.cos(rho[4]), math.sin(rho[4])
-    out[3] = nu[3] + (s1 * nu[4] + c1 * nu[5]) * s2 / c2
-    out[4] = c1 * nu[4] - s1 * nu[5]
-    out[5] = (s1 * nu[4] + c1 * nu[5]) / c2
+    out[3], out[4], out[5] = _s_inv3(rho[3], rho[4], nu[3], nu[4], nu[5])  # S(ψ)⁻¹ ω_t
     return out
 
 

@@ -15,6 +15,7 @@ import numpy as np
 from numba import njit
 
 from .calls import unowned
+from .frames import _zyx
 
 
 def _jit(fn=None, **kw):
@@ -144,29 +145,10 @@ def rho_of_placement(p, R):
     return F
 
 
-@_jit(inline="always")
-def _r321(psi0, psi1, psi2):
-    """The entries of :func:`rotation_321` by rows, as a tuple (no array to allocate)."""
-    c1, s1 = math.cos(psi0), math.sin(psi0)
-    c2, s2 = math.cos(psi1), math.sin(psi1)
-    c3, s3 = math.cos(psi2), math.sin(psi2)
-    return (
-        c3 * c2,
-        c3 * s2 * s1 - s3 * c1,
-        c3 * s2 * c1 + s3 * s1,
-        s3 * c2,
-        s3 * s2 * s1 + c3 * c1,
-        s3 * s2 * c1 - c3 * s1,
-        -s2,
-        c2 * s1,
-        c2 * c1,
-    )
-
-
 @_jit
 def rotation_321(psi0, psi1, psi2):
     """R = Rz(ψ3) Ry(ψ2) Rx(ψ1) (end-effector components → F0); C_{N+1,0} = Rᵀ."""
-    r = _r321(psi0, psi1, psi2)
+    r = _zyx(psi0, psi1, psi2)  # (the entries by rows, as a tuple: the chain kernels' R_z R_y R_x)
     R = np.empty((3, 3))
     R[0, 0], R[0, 1], R[0, 2] = r[0], r[1], r[2]
     R[1, 0], R[1, 1], R[1, 2] = r[3], r[4], r[5]
@@ -178,7 +160,7 @@ def rotation_321(psi0, psi1, psi2):
 def P_t(rho):
     """P_t(ρ) = diag{C_{N+1,0}, S(ψ)} (eq. 3)."""
     rho = unowned(rho)  # (borrowed from the caller, as in the kernels below)
-    r = _r321(rho[3], rho[4], rho[5])  # R by rows; C = Rᵀ
+    r = _zyx(rho[3], rho[4], rho[5])  # R by rows; C = Rᵀ
     c1, s1 = math.cos(rho[3]), math.sin(rho[3])
     c2, s2 = math.cos(rho[4]), math.sin(rho[4])
     P = np.zeros((6, 6))
@@ -195,7 +177,7 @@ def P_t(rho):
 def P_t_inv(rho):
     """P_t(ρ)⁻¹ = diag{R, S⁻¹(ψ)} in closed form."""
     rho = unowned(rho)
-    r = _r321(rho[3], rho[4], rho[5])
+    r = _zyx(rho[3], rho[4], rho[5])
     c1, s1 = math.cos(rho[3]), math.sin(rho[3])
     c2, s2 = math.cos(rho[4]), math.sin(rho[4])
     t2 = s2 / c2
@@ -221,7 +203,7 @@ def _minus_cross_col(Pd, j, w0, w1, w2, C0j, C1j, C2j):
 def P_t_dot(rho, rho_dot):
     """Ṗ_t(ρ, ρ̇) = diag{−ω_t^× C, Ṡ(ψ, ψ̇)}, ω_t = S(ψ) ψ̇ (linear in ρ̇)."""
     rho, rho_dot = unowned((rho, rho_dot))
-    r = _r321(rho[3], rho[4], rho[5])
+    r = _zyx(rho[3], rho[4], rho[5])
     c1, s1 = math.cos(rho[3]), math.sin(rho[3])
     c2, s2 = math.cos(rho[4]), math.sin(rho[4])
     d0, d1, d2 = rho_dot[3], rho_dot[4], rho_dot[5]
